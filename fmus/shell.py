@@ -1,0 +1,275 @@
+"""The thin pythonfmu shell every unit of ``fmus/`` is built on.
+
+A unit declares its interface once, as a tuple of :class:`Var` records, and
+supplies a plain model object (the equations, importable and testable without
+an FMU).  This module turns that into an FMI 2.0 co-simulation slave:
+
+* every variable is registered with pythonfmu (vector ``q`` of size 3 becomes
+  the structured scalars ``q[1]``, ``q[2]``, ``q[3]``);
+* the builder (``cosim/fmu_build``) reads the same records to add what
+  pythonfmu leaves out of ``modelDescription.xml``: units, descriptions,
+  output dependencies, ``InitialUnknowns``;
+* the model is (re)built from the parameter values when the first output is
+  asked for or the first step is taken, so ``__init__`` stays cheap;
+* outputs are computed lazily: setting an input marks them stale, and the next
+  get recomputes them (direct feedthrough works in initialization mode and
+  between steps, as a Gauss-Seidel master needs);
+* the FMU state (``fmi2GetFMUstate``) holds the registered values *and* the
+  model's hidden state, so get/set state really restores a unit.
+
+Run-time needs: the standard library, pythonfmu (bundled into every FMU by
+pythonfmu itself) and numpy at most.  Only relative imports inside ``fmus/``:
+the builder bundles this package under a unique name per FMU.
+"""
+
+from __future__ import annotations
+
+import base64
+import copy
+import pickle
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Initial
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+
+@dataclass(frozen=True)
+class Var:
+    """One variable of a unit's interface.
+
+    ``size`` 0 is a scalar; ``size`` n > 0 is a vector exposed as the FMI
+    structured names ``name[1]`` .. ``name[n]``.  ``unit`` is a unit string
+    understood by :mod:`cosim.units` (``"rad"``, ``"N.m"``, ``"kg.m2"``,
+    ``"1"`` ...), or a tuple with one unit per vector element.
+    ``depends_on`` (outputs only) names the inputs with direct feedthrough
+    to this output; an empty tuple means the output depends on states only.
+    """
+
+    name: str
+    causality: str  # "input" | "output" | "parameter" | "local"
+    unit: str | tuple[str, ...] = "1"
+    description: str = ""
+    start: Any = 0.0
+    size: int = 0
+    type: str = "Real"
+    variability: str | None = None  # default: parameter -> fixed, others continuous/discrete
+    depends_on: tuple[str, ...] = ()
+
+    def scalar_names(self) -> list[str]:
+        if self.size == 0:
+            return [self.name]
+        return [f"{self.name}[{i}]" for i in range(1, self.size + 1)]
+
+    def unit_of(self, index: int) -> str:
+        """Unit of element ``index`` (0-based; 0 for a scalar)."""
+        if isinstance(self.unit, tuple):
+            return self.unit[index]
+        return self.unit
+
+    def start_of(self, index: int) -> Any:
+        if isinstance(self.start, (list, tuple)):
+            return self.start[index]
+        return self.start
+
+    def resolved_variability(self) -> str:
+        if self.variability is not None:
+            return self.variability
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+
+class Model(Protocol):
+    """What a unit's plain model object offers the shell.
+
+    ``inputs`` maps base names to values (a float, or a list for a vector).
+    ``outputs`` returns every output (and local) by base name at time ``t``
+    for the given inputs (direct feedthrough allowed); ``step`` advances the
+    model's states from ``t`` to ``t + dt`` with the inputs held constant.
+    """
+
+    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]: ...
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None: ...
+
+
+class UnitStepError(RuntimeError):
+    """Raised by a model when a step cannot be completed (bad input, blow-up)."""
+
+
+class ShellSlave(Fmi2Slave):
+    """Base class of every unit's pythonfmu class.
+
+    Subclasses set ``VARIABLES``, ``description`` (class attribute, becomes
+    the FMU description) and implement :meth:`make_model`.
+    """
+
+    VARIABLES: tuple[Var, ...] = ()
+    #: default experiment written into the model description (start, stop, step)
+    DEFAULT_EXPERIMENT: tuple[float, float, float] = (0.0, 10.0, 1e-3)
+    author = "haptic-cosim"
+    license = "MIT"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._values: dict[str, Any] = {}
+        self._by_name = {v.name: v for v in self.VARIABLES}
+        self._model: Any = None
+        self._params_changed = True
+        self._outputs_stale = True
+        self._time = 0.0
+        self._stepping = False
+        for var in self.VARIABLES:
+            cast = _CAST[var.type]
+            if var.size == 0:
+                self._values[var.name] = cast(var.start)
+            else:
+                self._values[var.name] = [cast(var.start_of(i)) for i in range(var.size)]
+            for i, scalar in enumerate(var.scalar_names()):
+                self.register_variable(self._make_scalar(var, i, scalar), nested=False)
+
+    # -- registration ---------------------------------------------------------
+    def _make_scalar(self, var: Var, index: int, scalar: str) -> Any:
+        causality = Fmi2Causality[var.causality]
+        variability = Fmi2Variability[var.resolved_variability()]
+        initial = None
+        if var.causality == "output":
+            initial = Fmi2Initial.calculated
+        elif var.causality == "local":
+            initial = Fmi2Initial.calculated
+        kwargs: dict[str, Any] = dict(
+            causality=causality,
+            variability=variability,
+            description=var.description or None,
+            getter=self._getter(var, index),
+            setter=self._setter(var, index),
+        )
+        if initial is not None:
+            kwargs["initial"] = initial
+        return _TYPES[var.type](scalar, **kwargs)
+
+    def _getter(self, var: Var, index: int) -> Any:
+        name = var.name
+        cast = _CAST[var.type]
+        computed = var.causality in ("output", "local")
+        if var.size == 0:
+            def get_scalar() -> Any:
+                if computed:
+                    self._refresh_outputs()
+                return cast(self._values[name])
+            return get_scalar
+
+        def get_element() -> Any:
+            if computed:
+                self._refresh_outputs()
+            return cast(self._values[name][index])
+        return get_element
+
+    def _setter(self, var: Var, index: int) -> Any:
+        name = var.name
+        cast = _CAST[var.type]
+        is_param = var.causality == "parameter"
+        if var.size == 0:
+            def set_scalar(value: Any) -> None:
+                self._values[name] = cast(value)
+                self._mark_changed(is_param)
+            return set_scalar
+
+        def set_element(value: Any) -> None:
+            self._values[name][index] = cast(value)
+            self._mark_changed(is_param)
+        return set_element
+
+    def _mark_changed(self, is_param: bool) -> None:
+        self._outputs_stale = True
+        if is_param:
+            self._params_changed = True
+
+    # -- what a unit implements -------------------------------------------------
+    def make_model(self, params: dict[str, Any]) -> Model:  # pragma: no cover - abstract
+        """Build the plain model from the parameter values (by base name)."""
+        raise NotImplementedError
+
+    # -- plumbing ---------------------------------------------------------------
+    def parameters(self) -> dict[str, Any]:
+        return {
+            v.name: copy.copy(self._values[v.name])
+            for v in self.VARIABLES
+            if v.causality == "parameter"
+        }
+
+    def inputs(self) -> dict[str, Any]:
+        return {v.name: self._values[v.name] for v in self.VARIABLES if v.causality == "input"}
+
+    def _ensure_model(self) -> Any:
+        # Parameters are fixed once stepping starts (tunable ones are read by
+        # the model through ``inputs``-like access if a unit wants that).
+        if self._model is None or (self._params_changed and not self._stepping):
+            self._model = self.make_model(self.parameters())
+            self._params_changed = False
+        return self._model
+
+    def _refresh_outputs(self) -> None:
+        if not self._outputs_stale:
+            return
+        model = self._ensure_model()
+        self._outputs_stale = False  # set before the call: no recursion from getters
+        values = model.outputs(self._time, self.inputs())
+        for name, value in values.items():
+            var = self._by_name.get(name)
+            if var is None or var.causality not in ("output", "local"):
+                continue
+            if var.size == 0:
+                self._values[name] = value
+            else:
+                self._values[name] = [float(x) for x in value]
+
+    def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
+        self._time = float(start_time)
+
+    def exit_initialization_mode(self) -> None:
+        self._ensure_model()
+        self._stepping = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        model = self._ensure_model()
+        self._stepping = True
+        try:
+            model.step(current_time, step_size, self.inputs())
+        except UnitStepError as exc:
+            self.log(f"{type(self).__name__} at t={current_time}: {exc}")
+            return False
+        self._time = current_time + step_size
+        self._outputs_stale = True
+        return True
+
+    # -- FMU state: registered values plus the model's hidden state -------------
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return {
+            "values": copy.deepcopy(self._values),
+            "model": copy.deepcopy(self._model),
+            "time": self._time,
+            "stepping": self._stepping,
+            "params_changed": self._params_changed,
+        }
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        self._values = copy.deepcopy(state["values"])
+        self._model = copy.deepcopy(state["model"])
+        self._time = state["time"]
+        self._stepping = state["stepping"]
+        self._params_changed = state["params_changed"]
+        self._outputs_stale = True
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return base64.b64encode(pickle.dumps(state))
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        return pickle.loads(base64.b64decode(state))
