@@ -1,0 +1,339 @@
+"""An FMI 2.0 co-simulation FMU as a master :class:`~cosim.component.Unit` (via FMPy).
+
+The model description is read once per FMU file and the archive extracted once
+(:class:`FmuFile`); every instance (:class:`FmuUnit`) of it loads the same
+binary.  Value access goes straight to the ctypes functions FMPy binds, with
+value-reference and value arrays preallocated per prepared accessor, so one
+macro step costs one ``fmi2SetReal``/``fmi2GetReal`` per unit and direction.
+
+Every failing FMI call raises :class:`~cosim.errors.SimulationError` naming
+the instance, the call and the simulation time; a NaN or Inf read from an
+output names the variable too.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .component import Reader, Unit, Variable, Writer
+from .errors import InputError, SimulationError
+
+_STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class FmuFile:
+    """One FMU archive: its model description and its extracted folder."""
+
+    def __init__(self, path: str | Path, unzip_root: str | Path | None = None) -> None:
+        import zipfile
+
+        from fmpy import extract, read_model_description
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise InputError(f"{self.path}: FMU not found")
+        try:
+            self.model_description = read_model_description(str(self.path), validate=False)
+        except zipfile.BadZipFile as exc:
+            raise InputError(f"{self.path}: not an FMU (not a zip archive: {exc})") from exc
+        except Exception as exc:  # fmpy raises plain Exceptions for bad XML
+            raise InputError(f"{self.path}: cannot read modelDescription.xml: {exc}") from exc
+        md = self.model_description
+        if md.fmiVersion != "2.0":
+            raise InputError(f"{self.path}: FMI version {md.fmiVersion} is not supported (FMI 2.0 only)")
+        if md.coSimulation is None:
+            raise InputError(f"{self.path}: the FMU does not support co-simulation")
+        self._own_dir = unzip_root is None
+        if self.path.is_dir():
+            self.unzip_dir = str(self.path)
+            self._own_dir = False
+        else:
+            root = tempfile.mkdtemp(prefix="cosim_fmu_") if unzip_root is None else str(unzip_root)
+            try:
+                self.unzip_dir = extract(str(self.path), unzipdir=tempfile.mkdtemp(dir=root))
+            except Exception as exc:
+                raise InputError(f"{self.path}: cannot extract FMU: {exc}") from exc
+            self._root = root
+        self.variables: dict[str, Variable] = {}
+        for sv in md.modelVariables:
+            unit = sv.unit
+            if unit is None and sv.declaredType is not None:
+                unit = getattr(sv.declaredType, "unit", None)
+            self.variables[sv.name] = Variable(
+                name=sv.name,
+                value_reference=int(sv.valueReference),
+                type=sv.type,
+                causality=sv.causality or "local",
+                variability=sv.variability or ("continuous" if sv.type == "Real" else "discrete"),
+                unit=unit,
+                start=_typed_start(sv.type, sv.start),
+                description=sv.description or "",
+                initial=sv.initial,
+            )
+        self.output_dependencies: dict[str, list[str]] | None = None
+        outputs = md.outputs or []
+        if outputs and all(u.dependencies is not None for u in outputs):
+            self.output_dependencies = {
+                u.variable.name: [d.name for d in u.dependencies if d.causality == "input"] for u in outputs
+            }
+        elif outputs:
+            # some outputs declare dependencies: the others depend on every input
+            declared = {u.variable.name: [d.name for d in u.dependencies if d.causality == "input"]
+                        for u in outputs if u.dependencies is not None}
+            self.output_dependencies = declared or None
+
+    @property
+    def model_identifier(self) -> str:
+        return self.model_description.coSimulation.modelIdentifier
+
+    def cleanup(self) -> None:
+        if self._own_dir:
+            shutil.rmtree(getattr(self, "_root", ""), ignore_errors=True)
+
+
+def _typed_start(vtype: str, start: Any) -> Any:
+    if start is None:
+        return None
+    try:
+        if vtype == "Real":
+            return float(start)
+        if vtype in ("Integer", "Enumeration"):
+            return int(start)
+        if vtype == "Boolean":
+            return start in (True, "true", "1", 1)
+    except (TypeError, ValueError):
+        return start
+    return start
+
+
+class FmuUnit(Unit):
+    """One instance of an FMU in the master."""
+
+    def __init__(self, name: str, fmu: FmuFile | str | Path, logging: bool = False) -> None:
+        from fmpy.fmi2 import FMU2Slave
+
+        self.name = name
+        self.fmu_file = fmu if isinstance(fmu, FmuFile) else FmuFile(fmu)
+        self._owns_file = not isinstance(fmu, FmuFile)
+        md = self.fmu_file.model_description
+        self._variables = self.fmu_file.variables
+        self.time = 0.0
+        self._messages: list[str] = []
+        self._instantiated = False
+        self._terminated = False
+        self._slave = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=self.fmu_file.unzip_dir,
+            modelIdentifier=self.fmu_file.model_identifier,
+            instanceName=name,
+        )
+        f = self._slave._functions
+        self._do_step = f["fmi2DoStep"]
+        self._get_fn = {"Real": f["fmi2GetReal"], "Integer": f["fmi2GetInteger"],
+                        "Boolean": f["fmi2GetBoolean"], "String": f["fmi2GetString"]}
+        self._set_fn = {"Real": f["fmi2SetReal"], "Integer": f["fmi2SetInteger"],
+                        "Boolean": f["fmi2SetBoolean"], "String": f["fmi2SetString"]}
+        self._logging = logging
+
+    # -- metadata ---------------------------------------------------------------
+    @property
+    def variables(self) -> dict[str, Variable]:
+        return self._variables
+
+    @property
+    def output_dependencies(self) -> dict[str, list[str]] | None:
+        return self.fmu_file.output_dependencies
+
+    # -- errors -----------------------------------------------------------------
+    def _fail(self, call: str, status: int | None = None, detail: str = "") -> SimulationError:
+        what = f" returned {_STATUS.get(status, status)}" if status is not None else " failed"
+        log = "; ".join(self._messages[-3:])
+        text = f"unit {self.name!r}: {call}{what} at t={self.time:.9g}"
+        if detail:
+            text += f": {detail}"
+        if log:
+            text += f" (FMU log: {log})"
+        return SimulationError(text)
+
+    def _guard(self, call: str, fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except SimulationError:
+            raise
+        except Exception as exc:
+            status = getattr(exc, "status", None)
+            raise self._fail(call, status, "" if status is not None else str(exc)) from exc
+
+    # -- life cycle -------------------------------------------------------------
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        self.time = start_time
+
+        def logger(component: Any, instance: Any, status: int, category: Any, message: bytes) -> None:
+            text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+            self._messages.append(text)
+            del self._messages[:-20]
+
+        from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+        callbacks = fmi2CallbackFunctions()
+        self._logger_ref = fmi2CallbackLoggerTYPE(logger)  # keep alive while the FMU lives
+        callbacks.logger = self._logger_ref
+        callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        callbacks.freeMemory = defaultCallbacks.freeMemory
+        self._callbacks = callbacks
+        self._guard("fmi2Instantiate", self._instantiate, callbacks)
+        self._instantiated = True
+        self._guard("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
+
+    def _instantiate(self, callbacks: Any) -> None:
+        self._slave.instantiate(callbacks=callbacks, loggingOn=self._logging)
+
+    def enter_initialization(self) -> None:
+        self._guard("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self._guard("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+
+    def step(self, time: float, step_size: float) -> None:
+        self.time = time
+        status = self._do_step(self._slave.component, time, step_size, 1)
+        if status > 1:
+            raise self._fail(f"fmi2DoStep(t={time:.9g}, h={step_size:.9g})", status)
+        self.time = time + step_size
+
+    def terminate(self) -> None:
+        if self._instantiated and not self._terminated:
+            self._terminated = True
+            self._guard("fmi2Terminate", self._slave.terminate)
+
+    def close(self) -> None:
+        if self._instantiated:
+            self._instantiated = False
+            try:
+                self._slave.freeInstance()
+            except Exception:  # noqa: BLE001 - best effort on shutdown
+                pass
+        if self._owns_file:
+            self.fmu_file.cleanup()
+
+    # -- values -----------------------------------------------------------------
+    def _lookup(self, names: Sequence[str]) -> list[Variable]:
+        try:
+            return [self._variables[n] for n in names]
+        except KeyError as exc:
+            raise InputError(f"unit {self.name!r} has no variable {exc.args[0]!r}") from None
+
+    def _groups(self, names: Sequence[str]) -> dict[str, list[int]]:
+        groups: dict[str, list[int]] = {}
+        for i, var in enumerate(self._lookup(names)):
+            vtype = "Integer" if var.type == "Enumeration" else var.type
+            groups.setdefault(vtype, []).append(i)
+        return groups
+
+    def get(self, names: Sequence[str]) -> list[Any]:
+        names = list(names)
+        out: list[Any] = [None] * len(names)
+        for _vtype, idx in self._groups(names).items():
+            values = self.reader([names[i] for i in idx])()
+            for i, v in zip(idx, values, strict=True):
+                out[i] = v
+        return out
+
+    def set(self, values: dict[str, Any]) -> None:
+        names = list(values)
+        for _vtype, idx in self._groups(names).items():
+            group = [names[i] for i in idx]
+            variables = self._lookup(group)
+            try:
+                cast = [var.cast(values[n]) for var, n in zip(variables, group, strict=True)]
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"unit {self.name!r}: bad value for {group}: {exc}") from None
+            self.writer(group)(cast)
+
+    def reader(self, names: Sequence[str]) -> Reader:
+        variables = self._lookup(names)
+        n = len(variables)
+        types = {("Integer" if v.type == "Enumeration" else v.type) for v in variables}
+        if len(types) != 1:
+            raise ValueError("reader(): all names must have one type")
+        vtype = types.pop()
+        vrs = (ctypes.c_uint * n)(*[v.value_reference for v in variables])
+        buf: Any
+        if vtype == "Real":
+            buf = (ctypes.c_double * n)()
+        elif vtype == "Integer":
+            buf = (ctypes.c_int * n)()
+        elif vtype == "Boolean":
+            buf = (ctypes.c_int * n)()
+        else:
+            buf = (ctypes.c_char_p * n)()
+        fn = self._get_fn[vtype]
+        slave = self._slave
+        unit = self
+        checked = [v.name for v in variables] if vtype == "Real" else None
+
+        def read() -> list[Any]:
+            status = fn(slave.component, vrs, n, buf)
+            if status > 1:
+                raise unit._fail(f"fmi2Get{vtype}({checked or [v.name for v in variables]})", status)
+            values = buf[:]
+            if checked is not None:
+                total = sum(values)
+                if total - total != 0.0:  # NaN or Inf somewhere
+                    bad = [name for name, x in zip(checked, values, strict=True) if not math.isfinite(x)]
+                    raise SimulationError(
+                        f"unit {unit.name!r}: output {bad[0]!r} = {values[checked.index(bad[0])]!r}"
+                        f" at t={unit.time:.9g}"
+                    )
+                return values
+            if vtype == "Boolean":
+                return [bool(x) for x in values]
+            if vtype == "String":
+                return [(x or b"").decode() for x in values]
+            return values
+
+        return read
+
+    def writer(self, names: Sequence[str]) -> Writer:
+        variables = self._lookup(names)
+        n = len(variables)
+        types = {("Integer" if v.type == "Enumeration" else v.type) for v in variables}
+        if len(types) != 1:
+            raise ValueError("writer(): all names must have one type")
+        vtype = types.pop()
+        vrs = (ctypes.c_uint * n)(*[v.value_reference for v in variables])
+        array_type: Any = {"Real": ctypes.c_double, "Integer": ctypes.c_int,
+                           "Boolean": ctypes.c_int, "String": ctypes.c_char_p}[vtype]
+        buf = (array_type * n)()
+        fn = self._set_fn[vtype]
+        slave = self._slave
+        unit = self
+        label = [v.name for v in variables]
+
+        if vtype == "String":
+            def write(values: Sequence[Any]) -> None:
+                data = (array_type * n)(*[str(v).encode() for v in values])
+                status = fn(slave.component, vrs, n, data)
+                if status > 1:
+                    raise unit._fail(f"fmi2SetString({label})", status)
+            return write
+
+        def write_numbers(values: Sequence[Any]) -> None:
+            buf[:] = values
+            status = fn(slave.component, vrs, n, buf)
+            if status > 1:
+                raise unit._fail(f"fmi2Set{vtype}({label})", status)
+
+        if vtype == "Real":
+            return write_numbers
+
+        def write_ints(values: Sequence[Any]) -> None:
+            write_numbers([int(v) for v in values])
+
+        return write_ints
