@@ -1,0 +1,493 @@
+"""Build the units of ``fmus/`` into FMI 2.0 co-simulation FMUs with pythonfmu.
+
+Staging.  Every FMU gets the part of the ``fmus`` package it needs, under a package
+name of its own, so that many Python FMUs can share one interpreter:
+
+* the bundle holds the top-level modules of ``fmus/`` (``shell.py`` ...), every shared
+  sub-package (a folder without ``fmu.py``, e.g. ``sbw_common``), the unit's own folder,
+  and any other unit folder the unit imports relatively (``from ..other_unit.model``);
+  data files go along, ``__pycache__`` and ``tests`` folders do not;
+* a unit folder outside ``fmus/`` (test units, ``tests/units/<name>``) is bundled as a
+  sub-package of that copy, so its ``from ..shell import ShellSlave`` resolves;
+* the bundle is staged as package ``_hc_<unit>_<hash8>``, where ``hash8`` comes from the
+  bundled content, with an entry script ``hc_<unit>_<hash8>.py`` that imports the class.
+
+Build.  pythonfmu builds the FMU from the entry script; then the model description is
+completed from the unit's ``VARIABLES`` (:mod:`cosim.model_description`), the Linux binary
+gets a ``DT_NEEDED`` on libpython (so a C host needs no preloading, see
+:func:`link_libpython`), and the archive is rewritten with sorted members and fixed time
+stamps.  The content hash is stored as the zip comment (``haptic-cosim-build <json>``):
+:func:`build_unit` skips a unit whose FMU already carries the current hash.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import uuid
+import zipfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+from .model_description import ModelDescriptionError, patch_model_description
+
+log = logging.getLogger(__name__)
+
+#: the repository's ``fmus`` package (the units)
+FMUS_DIR = Path(__file__).resolve().parent.parent / "fmus"
+#: zip comment prefix that marks an FMU/SSP written by this builder
+STAMP_PREFIX = b"haptic-cosim-build "
+#: fixed time stamp of every zip member (the zip epoch), so rebuilds do not churn
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+#: bump when the staging/patching changes in a way that must rebuild every FMU
+BUILDER_REVISION = "3"
+_GUID_NAMESPACE = uuid.UUID("5b0e7f5c-6a0b-4c59-9a53-1f0d8e4c2a11")
+_SKIP_DIRS = {"__pycache__", "tests", ".pytest_cache", ".ruff_cache"}
+_SKIP_SUFFIXES = {".pyc", ".pyo", ".fmu", ".ssp"}
+
+
+class BuildError(InputError):
+    """A unit cannot be built (bad folder, bad VARIABLES, pythonfmu failure)."""
+
+
+@dataclass(frozen=True)
+class Bundle:
+    """What goes into one FMU: archive path inside the package -> source file."""
+
+    unit: str
+    files: dict[str, Path]
+    content_hash: str
+
+    @property
+    def package(self) -> str:
+        return f"_hc_{self.unit}_{self.content_hash[:8]}"
+
+    @property
+    def entry_module(self) -> str:
+        return f"hc_{self.unit}_{self.content_hash[:8]}"
+
+
+# -- discovering units ---------------------------------------------------------
+def is_unit_dir(path: Path) -> bool:
+    return path.is_dir() and (path / "fmu.py").is_file()
+
+
+def discover_units(fmus_dir: Path = FMUS_DIR) -> dict[str, Path]:
+    """Every unit of ``fmus/`` (a sub-folder with an ``fmu.py``), by name."""
+    return {p.name: p for p in sorted(fmus_dir.iterdir()) if is_unit_dir(p) and p.name.isidentifier()}
+
+
+def _package_files(folder: Path, prefix: str) -> dict[str, Path]:
+    files: dict[str, Path] = {}
+    for path in sorted(folder.rglob("*")):
+        rel = path.relative_to(folder)
+        if any(part in _SKIP_DIRS or part.startswith(".") for part in rel.parts):
+            continue
+        if path.is_file() and path.suffix not in _SKIP_SUFFIXES:
+            files[f"{prefix}{rel.as_posix()}"] = path
+    return files
+
+
+def _relative_import_targets(py_file: Path, package_parts: Sequence[str]) -> set[str]:
+    """First component (below the bundle root) of every relative import leaving the unit."""
+    try:
+        tree = ast.parse(py_file.read_text(encoding="utf-8"), filename=str(py_file))
+    except SyntaxError as exc:
+        raise BuildError(f"{py_file}: syntax error: {exc}") from None
+    targets: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 0:
+                top = (node.module or "").split(".")[0]
+                if top in ("fmus", "cosim", "hil"):
+                    raise BuildError(
+                        f"{py_file}:{node.lineno}: absolute import of {node.module!r}; units use "
+                        "relative imports only (the package is renamed in every FMU)"
+                    )
+                continue
+            if node.level > len(package_parts):
+                raise BuildError(f"{py_file}:{node.lineno}: relative import beyond the fmus package")
+            base = list(package_parts[: len(package_parts) - node.level + 1])
+            if node.module:
+                names = [base + node.module.split(".")]
+            else:
+                names = [base + [alias.name] for alias in node.names]
+            for parts in names:
+                if len(parts) >= 2:
+                    targets.add(parts[1])
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] in ("fmus", "cosim", "hil"):
+                    raise BuildError(f"{py_file}:{node.lineno}: import of {alias.name!r} inside a unit")
+    return targets
+
+
+def collect_bundle(unit_dir: Path, fmus_dir: Path = FMUS_DIR) -> Bundle:
+    """The files one unit's FMU bundles, and their content hash."""
+    unit_dir = Path(unit_dir).resolve()
+    fmus_dir = Path(fmus_dir).resolve()
+    unit = unit_dir.name
+    if not is_unit_dir(unit_dir):
+        raise BuildError(f"{unit_dir}: not a unit folder (no fmu.py)")
+    if not unit.isidentifier():
+        raise BuildError(f"{unit_dir}: unit name {unit!r} is not a Python identifier")
+    inside = unit_dir.parent == fmus_dir
+    siblings = discover_units(fmus_dir)
+    if not inside and unit in siblings:
+        raise BuildError(f"{unit_dir}: a unit named {unit!r} already exists in {fmus_dir}")
+
+    files: dict[str, Path] = {}
+    for path in sorted(fmus_dir.iterdir()):
+        if path.is_file() and path.suffix not in _SKIP_SUFFIXES and not path.name.startswith("."):
+            files[path.name] = path
+        elif path.is_dir() and path.name not in _SKIP_DIRS and not path.name.startswith("."):
+            if not is_unit_dir(path) and (path / "__init__.py").is_file():
+                files.update(_package_files(path, f"{path.name}/"))
+
+    # the unit, plus any sibling unit it (transitively) imports relatively
+    wanted = [unit_dir]
+    seen: set[str] = set()
+    while wanted:
+        folder = wanted.pop()
+        if folder.name in seen:
+            continue
+        seen.add(folder.name)
+        files.update(_package_files(folder, f"{folder.name}/"))
+        for py in sorted(folder.rglob("*.py")):
+            if any(part in _SKIP_DIRS for part in py.relative_to(folder).parts):
+                continue
+            parts = ["fmus", folder.name, *py.relative_to(folder).parent.parts]
+            for target in _relative_import_targets(py, parts):
+                if target in siblings and target not in seen:
+                    wanted.append(siblings[target])
+    if f"{unit}/__init__.py" not in files:
+        files[f"{unit}/__init__.py"] = Path(os.devnull)
+
+    digest = hashlib.sha256()
+    digest.update(f"builder {BUILDER_REVISION} pythonfmu {_pythonfmu_version()}\n".encode())
+    digest.update(_builder_source_digest())
+    for arcname in sorted(files):
+        digest.update(arcname.encode() + b"\0")
+        digest.update(hashlib.sha256(files[arcname].read_bytes()).digest())
+    return Bundle(unit=unit, files=files, content_hash=digest.hexdigest())
+
+
+def _pythonfmu_version() -> str:
+    from pythonfmu import __version__
+
+    return str(__version__)
+
+
+def _builder_source_digest() -> bytes:
+    """The builder's own sources: a change in the patcher rebuilds every FMU."""
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for name in ("fmu_build.py", "model_description.py", "units.py"):
+        digest.update((here / name).read_bytes())
+    return digest.digest()
+
+
+# -- stamps ----------------------------------------------------------------------
+def read_stamp(archive: Path) -> dict[str, Any] | None:
+    """The build stamp stored in an FMU's / SSP's zip comment, or None."""
+    try:
+        with zipfile.ZipFile(archive) as zf:
+            comment = zf.comment
+    except (OSError, zipfile.BadZipFile):
+        return None
+    if not comment.startswith(STAMP_PREFIX):
+        return None
+    try:
+        return json.loads(comment[len(STAMP_PREFIX) :].decode())
+    except (ValueError, UnicodeDecodeError):
+        return None
+
+
+def write_deterministic_zip(dest: Path, members: dict[str, bytes], stamp: dict[str, Any]) -> None:
+    """Write ``members`` sorted, with fixed dates and the stamp as comment; atomic replace."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name in sorted(members):
+                info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = (0o755 if name.endswith((".so", ".dll", ".dylib")) else 0o644) << 16
+                zf.writestr(info, members[name])
+            zf.comment = STAMP_PREFIX + json.dumps(stamp, sort_keys=True).encode()
+        os.replace(tmp, dest)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+# -- libpython -------------------------------------------------------------------
+def libpython_name() -> tuple[str, str] | None:
+    """(soname, directory) of this interpreter's shared libpython, or None if static."""
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        return None
+    ldlibrary = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    if not ldlibrary:
+        return None
+    return str(ldlibrary), str(libdir)
+
+
+def _patchelf() -> str | None:
+    found = shutil.which("patchelf")
+    if found:
+        return found
+    candidate = Path(sys.executable).parent / "patchelf"
+    return str(candidate) if candidate.exists() else None
+
+
+def link_libpython(binary: bytes) -> tuple[bytes, str]:
+    """Give pythonfmu's Linux binary a DT_NEEDED on libpython and a RUNPATH to it.
+
+    pythonfmu's ``.so`` leaves the CPython symbols undefined (it expects to be loaded into
+    a Python process).  With the dependency recorded, any FMI host (C, C++, Java...) can
+    ``dlopen`` the binary: the dynamic linker loads ``libpython3.X.so.1.0`` from the
+    RUNPATH (this build's interpreter) or the system library path.  Inside a Python host
+    the already-loaded libpython of that process is reused (same soname).
+    Returns the new bytes and a note for the log ("" when unchanged).
+    """
+    lib = libpython_name()
+    tool = _patchelf()
+    if lib is None or tool is None:
+        why = "no shared libpython" if lib is None else "patchelf not found (pip install patchelf)"
+        return binary, f"binary left without a libpython dependency: {why}"
+    soname, libdir = lib
+    with tempfile.TemporaryDirectory(prefix="hc_elf_") as tmp:
+        path = Path(tmp) / "binary.so"
+        path.write_bytes(binary)
+        try:
+            needed = subprocess.run(
+                [tool, "--print-needed", str(path)], check=True, capture_output=True, text=True
+            ).stdout.split()
+            if soname not in needed:
+                subprocess.run([tool, "--add-needed", soname, str(path)], check=True, capture_output=True)
+            if libdir:
+                subprocess.run([tool, "--set-rpath", libdir, str(path)], check=True, capture_output=True)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            detail = getattr(exc, "stderr", b"") or b""
+            raise BuildError(f"patchelf failed on the FMU binary: {exc} {detail!r}") from None
+        return path.read_bytes(), f"binary needs {soname} (runpath {libdir})"
+
+
+# -- building --------------------------------------------------------------------
+def _entry_script(bundle: Bundle) -> str:
+    site_dirs = [p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir()]
+    return (
+        f'"""pythonfmu entry script of unit {bundle.unit} (generated by cosim build)."""\n'
+        "import importlib.util as _util\n"
+        "import sys as _sys\n\n"
+        "# pythonfmu 0.7's fmi2Instantiate re-executes this file in the module's globals and then\n"
+        "# Py_DECREFs that dict (a borrowed reference): without a new reference per execution the\n"
+        "# module dict is freed after a few instances and the process crashes.  Balance it here.\n"
+        'globals().setdefault("_HC_DICT_REFS", []).append(globals())\n\n'
+        "# A non-Python host starts an embedded interpreter that sees only its base installation:\n"
+        "# when numpy is not importable there, fall back to the site-packages of the build.\n"
+        f"_BUILD_SITE_PACKAGES = {site_dirs!r}\n"
+        'if _util.find_spec("numpy") is None:\n'
+        "    _sys.path.extend(p for p in _BUILD_SITE_PACKAGES if p not in _sys.path)\n\n"
+        f"from {bundle.package}.{bundle.unit}.fmu import {bundle.unit}  # noqa: E402,F401\n"
+    )
+
+
+def _stage(bundle: Bundle, stage_dir: Path) -> tuple[Path, Path]:
+    package_dir = stage_dir / bundle.package
+    for arcname, source in bundle.files.items():
+        target = package_dir / arcname
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if source == Path(os.devnull):
+            target.write_text("")
+        else:
+            shutil.copyfile(source, target)
+    entry = stage_dir / f"{bundle.entry_module}.py"
+    entry.write_text(_entry_script(bundle))
+    return entry, package_dir
+
+
+def _forget_modules(prefixes: Iterable[str]) -> None:
+    prefixes = tuple(prefixes)
+    for name in [m for m in sys.modules if m.startswith(prefixes)]:
+        del sys.modules[name]
+
+
+def _variables_of(bundle: Bundle) -> tuple[Any, tuple[Any, ...]]:
+    module = importlib.import_module(f"{bundle.package}.{bundle.unit}.fmu")
+    cls = getattr(module, bundle.unit, None)
+    if cls is None:
+        raise BuildError(f"{bundle.unit}/fmu.py defines no class named {bundle.unit!r}")
+    variables = tuple(getattr(cls, "VARIABLES", ()))
+    if not variables:
+        raise BuildError(f"{bundle.unit}: class {bundle.unit} declares no VARIABLES")
+    return cls, variables
+
+
+def fmu_path(unit: str, out_dir: Path) -> Path:
+    return Path(out_dir) / f"{unit}.fmu"
+
+
+def is_up_to_date(unit_dir: Path, out_dir: Path, fmus_dir: Path = FMUS_DIR) -> bool:
+    bundle = collect_bundle(unit_dir, fmus_dir)
+    stamp = read_stamp(fmu_path(bundle.unit, out_dir))
+    return bool(stamp) and stamp.get("hash") == bundle.content_hash
+
+
+def build_unit(
+    unit_dir: Path | str,
+    out_dir: Path | str,
+    *,
+    force: bool = False,
+    fmus_dir: Path | str = FMUS_DIR,
+    validate: bool = True,
+) -> Path:
+    """Build ``unit_dir`` (``fmus/<unit>`` or a test unit folder) into ``out_dir/<unit>.fmu``.
+
+    Skips the build when the FMU there already carries the current content hash (unless
+    ``force``).  Returns the FMU path.  Raises :class:`BuildError` on any problem.
+    """
+    from pythonfmu.builder import FmuBuilder
+
+    unit_dir, out_dir, fmus_dir = Path(unit_dir), Path(out_dir), Path(fmus_dir)
+    bundle = collect_bundle(unit_dir, fmus_dir)
+    dest = fmu_path(bundle.unit, out_dir)
+    stamp = read_stamp(dest)
+    if not force and stamp and stamp.get("hash") == bundle.content_hash:
+        return dest
+
+    with tempfile.TemporaryDirectory(prefix=f"hc_build_{bundle.unit}_") as tmp:
+        stage_dir = Path(tmp) / "stage"
+        stage_dir.mkdir()
+        raw_dir = Path(tmp) / "raw"
+        entry, package_dir = _stage(bundle, stage_dir)
+        saved_path = list(sys.path)
+        try:
+            sys.path.insert(0, str(stage_dir))
+            try:
+                raw_fmu = FmuBuilder.build_FMU(
+                    entry,
+                    dest=raw_dir,
+                    project_files=[package_dir],
+                    canGetAndSetFMUstate=True,
+                    canSerializeFMUstate=True,
+                )
+            except Exception as exc:  # pythonfmu raises anything the unit's import raises
+                raise BuildError(f"{unit_dir}: pythonfmu could not build the unit: {exc!r}") from exc
+            cls, variables = _variables_of(bundle)
+        finally:
+            sys.path[:] = saved_path
+        try:
+            members = _finish_members(Path(raw_fmu), bundle, cls, variables)
+        finally:
+            _forget_modules((bundle.package, bundle.entry_module))
+        importlib.invalidate_caches()
+    write_deterministic_zip(dest, members, {"hash": bundle.content_hash, "unit": bundle.unit})
+    if validate:
+        problems = validate_fmu(dest)
+        if problems:
+            dest.unlink()
+            raise BuildError(f"{dest}: fmpy validation failed: " + "; ".join(problems))
+    return dest
+
+
+def _finish_members(raw_fmu: Path, bundle: Bundle, cls: Any, variables: tuple[Any, ...]) -> dict[str, bytes]:
+    with zipfile.ZipFile(raw_fmu) as zf:
+        members = {info.filename: zf.read(info) for info in zf.infolist() if not info.is_dir()}
+    members = {
+        name: data
+        for name, data in members.items()
+        if "__pycache__" not in name and not name.endswith((".pyc", ".pyo"))
+    }
+    guid = "{" + str(uuid.uuid5(_GUID_NAMESPACE, bundle.content_hash)) + "}"
+    experiment = getattr(cls, "DEFAULT_EXPERIMENT", None)
+    try:
+        members["modelDescription.xml"] = patch_model_description(
+            members["modelDescription.xml"],
+            variables,
+            guid=guid,
+            default_experiment=tuple(experiment) if experiment else None,
+            description=getattr(cls, "description", None),
+            generation_tool=f"PythonFMU {_pythonfmu_version()} + haptic-cosim build {BUILDER_REVISION}",
+            cosimulation_options={"canGetAndSetFMUstate": True, "canSerializeFMUstate": True},
+        )
+    except ModelDescriptionError as exc:
+        raise BuildError(f"unit {bundle.unit}: {exc}") from None
+    for name in list(members):
+        if name.startswith("binaries/linux64/") and name.endswith(".so"):
+            members[name], note = link_libpython(members[name])
+            log.debug("%s: %s", bundle.unit, note)
+    return members
+
+
+def validate_fmu(path: Path) -> list[str]:
+    """fmpy's validation of an FMU (schema, variables, model structure, units)."""
+    from fmpy.validation import validate_fmu as fmpy_validate
+
+    return list(fmpy_validate(str(path)))
+
+
+def build_all(
+    out_dir: Path | str,
+    units: Sequence[str] | None = None,
+    *,
+    force: bool = False,
+    fmus_dir: Path | str = FMUS_DIR,
+) -> dict[str, tuple[Path, bool]]:
+    """Build every unit of ``fmus/`` (or those named) into ``out_dir``.
+
+    Returns ``{unit: (fmu_path, rebuilt)}``.
+    """
+    available = discover_units(Path(fmus_dir))
+    names = list(available) if units is None else list(units)
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise BuildError(f"unknown unit(s) {', '.join(unknown)}; units in {fmus_dir}: {', '.join(available)}")
+    results: dict[str, tuple[Path, bool]] = {}
+    for name in names:
+        fresh = not force and is_up_to_date(available[name], Path(out_dir), Path(fmus_dir))
+        path = build_unit(available[name], out_dir, force=force, fmus_dir=fmus_dir)
+        results[name] = (path, not fresh)
+    return results
+
+
+def unit_content_hash(unit: str, fmus_dir: Path | str = FMUS_DIR) -> str:
+    """Content hash a fresh FMU of ``unit`` carries (used for SSP staleness)."""
+    units = discover_units(Path(fmus_dir))
+    if unit not in units:
+        raise BuildError(f"unknown unit {unit!r} (no {Path(fmus_dir) / unit / 'fmu.py'})")
+    return collect_bundle(units[unit], Path(fmus_dir)).content_hash
+
+
+def member_bytes(archive: Path, name: str) -> bytes:
+    with zipfile.ZipFile(archive) as zf:
+        return zf.read(name)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - debugging aid
+    import argparse
+
+    parser = argparse.ArgumentParser(description="build one unit folder into an FMU")
+    parser.add_argument("unit_dir")
+    parser.add_argument("out_dir")
+    parser.add_argument("--force", action="store_true")
+    args = parser.parse_args(argv)
+    print(build_unit(args.unit_dir, args.out_dir, force=args.force))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(_main())

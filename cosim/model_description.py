@@ -1,0 +1,237 @@
+"""Complete the ``modelDescription.xml`` that pythonfmu writes, from a unit's ``VARIABLES``.
+
+pythonfmu 0.7 leaves out what other FMI tools rely on.  :func:`patch_model_description`
+adds, from the :class:`fmus.shell.Var` records of the unit (read from the staged class):
+
+* ``UnitDefinitions`` with SI ``BaseUnit`` exponents (:mod:`cosim.units`) and a ``unit``
+  on every ``Real``;
+* descriptions on every variable;
+* ``ModelStructure``: ``Outputs`` with ``dependencies``/``dependenciesKind`` from
+  ``Var.depends_on`` (the inputs with direct feedthrough; ``dependencies=""`` means none),
+  and ``InitialUnknowns`` (every output with ``initial="calculated"``, depending on its
+  feedthrough inputs and on the exact parameters);
+* ``DefaultExperiment`` from the class's ``DEFAULT_EXPERIMENT``;
+* a variability on every parameter, ``initial`` and ``start`` as the FMI 2.0 tables allow
+  (no ``start`` on a calculated variable, none of ``initial`` on inputs);
+* a GUID and no generation time stamp, so the file is a pure function of the sources.
+
+The element order follows the FMI 2.0 schema (``fmi2ModelDescription.xsd``).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from . import units as unit_table
+
+#: children of fmiModelDescription in schema order
+_ROOT_ORDER = (
+    "ModelExchange",
+    "CoSimulation",
+    "UnitDefinitions",
+    "TypeDefinitions",
+    "LogCategories",
+    "DefaultExperiment",
+    "VendorAnnotations",
+    "ModelVariables",
+    "ModelStructure",
+)
+
+
+class ModelDescriptionError(ValueError):
+    """The unit's VARIABLES and the model description do not agree, or a unit is bad."""
+
+
+@dataclass(frozen=True)
+class ScalarRecord:
+    """One FMI scalar of a unit, as the patcher needs it (from a ``Var`` element)."""
+
+    name: str
+    base: str
+    causality: str
+    variability: str
+    type: str
+    unit: str
+    description: str
+    depends_on: tuple[str, ...]
+
+
+def scalar_records(variables: Iterable[Any]) -> list[ScalarRecord]:
+    """Expand ``Var`` records (duck-typed: staged copies are a different class) to scalars."""
+    records: list[ScalarRecord] = []
+    for var in variables:
+        for index, scalar in enumerate(var.scalar_names()):
+            unit = var.unit_of(index) if var.type == "Real" else ""
+            if var.type == "Real":
+                try:
+                    unit_table.parse(unit)
+                except unit_table.UnitError as exc:
+                    raise ModelDescriptionError(f"variable {scalar!r}: {exc}") from None
+            records.append(
+                ScalarRecord(
+                    name=scalar,
+                    base=var.name,
+                    causality=var.causality,
+                    variability=var.resolved_variability(),
+                    type=var.type,
+                    unit=unit or "1",
+                    description=var.description or "",
+                    depends_on=tuple(var.depends_on),
+                )
+            )
+    return records
+
+
+def _format_number(value: float) -> str:
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _unit_definitions(units_used: Sequence[str]) -> ET.Element:
+    node = ET.Element("UnitDefinitions")
+    for name in sorted(set(units_used)):
+        unit = ET.SubElement(node, "Unit", {"name": name})
+        ET.SubElement(unit, "BaseUnit", unit_table.parse(name).base_unit_attributes())
+    return node
+
+
+def _reorder_root(root: ET.Element) -> None:
+    children = list(root)
+    rank = {tag: i for i, tag in enumerate(_ROOT_ORDER)}
+    children.sort(key=lambda el: rank.get(el.tag, len(rank)))
+    for child in list(root):
+        root.remove(child)
+    root.extend(children)
+
+
+def patch_model_description(
+    xml_text: bytes | str,
+    variables: Iterable[Any],
+    *,
+    guid: str,
+    default_experiment: tuple[float, float, float] | None,
+    description: str | None = None,
+    generation_tool: str | None = None,
+    cosimulation_options: dict[str, bool] | None = None,
+) -> bytes:
+    """Return the completed ``modelDescription.xml`` (UTF-8 bytes, indented, deterministic)."""
+    root = ET.fromstring(xml_text)
+    if root.tag != "fmiModelDescription" or root.get("fmiVersion") != "2.0":
+        raise ModelDescriptionError("not an FMI 2.0 model description")
+    records = scalar_records(variables)
+    by_name = {r.name: r for r in records}
+
+    # -- root attributes -----------------------------------------------------
+    root.set("guid", guid)
+    root.attrib.pop("generationDateAndTime", None)
+    if generation_tool:
+        root.set("generationTool", generation_tool)
+    if description:
+        root.set("description", description)
+
+    cosim_node = root.find("CoSimulation")
+    if cosim_node is None:
+        raise ModelDescriptionError("no CoSimulation element")
+    for option, value in (cosimulation_options or {}).items():
+        cosim_node.set(option, "true" if value else "false")
+
+    # -- model variables -----------------------------------------------------
+    model_variables = root.find("ModelVariables")
+    if model_variables is None:
+        raise ModelDescriptionError("no ModelVariables element")
+    index_of: dict[str, int] = {}
+    units_used: list[str] = []
+    for index, sv in enumerate(model_variables.findall("ScalarVariable"), start=1):
+        name = sv.get("name", "")
+        index_of[name] = index
+        record = by_name.get(name)
+        if record is None:
+            raise ModelDescriptionError(f"variable {name!r} is registered but not in VARIABLES")
+        type_node = next(iter(sv), None)
+        if type_node is None or type_node.tag != record.type:
+            raise ModelDescriptionError(f"variable {name!r}: type in XML differs from VARIABLES")
+        if record.description:
+            sv.set("description", record.description)
+        sv.set("causality", record.causality)
+        sv.set("variability", record.variability)
+        if record.causality == "parameter":
+            sv.set("initial", "exact")
+        elif record.causality == "input":
+            sv.attrib.pop("initial", None)
+        if sv.get("initial") == "calculated":
+            type_node.attrib.pop("start", None)
+        elif record.causality in ("input", "parameter") and type_node.get("start") is None:
+            raise ModelDescriptionError(f"variable {name!r} needs a start value")
+        if record.type == "Real":
+            type_node.set("unit", record.unit)
+            units_used.append(record.unit)
+    missing = sorted(set(by_name) - set(index_of))
+    if missing:
+        raise ModelDescriptionError(f"variables in VARIABLES but not registered: {', '.join(missing)}")
+
+    # -- unit definitions and default experiment -----------------------------
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    if units_used:
+        root.append(_unit_definitions(units_used))
+    for old in root.findall("DefaultExperiment"):
+        root.remove(old)
+    if default_experiment is not None:
+        start, stop, step = default_experiment
+        root.append(
+            ET.Element(
+                "DefaultExperiment",
+                {
+                    "startTime": _format_number(start),
+                    "stopTime": _format_number(stop),
+                    "stepSize": _format_number(step),
+                },
+            )
+        )
+
+    # -- model structure -----------------------------------------------------
+    inputs_by_base: dict[str, list[str]] = {}
+    for r in records:
+        if r.causality == "input":
+            inputs_by_base.setdefault(r.base, []).append(r.name)
+    exact_parameters = [r.name for r in records if r.causality == "parameter"]
+    structure = root.find("ModelStructure")
+    if structure is not None:
+        root.remove(structure)
+    structure = ET.Element("ModelStructure")
+    outputs = [r for r in records if r.causality == "output"]
+    initial_unknowns: list[tuple[ScalarRecord, list[str]]] = []
+    if outputs:
+        outputs_node = ET.SubElement(structure, "Outputs")
+        for r in sorted(outputs, key=lambda r: index_of[r.name]):
+            feedthrough: list[str] = []
+            for base in r.depends_on:
+                if base not in inputs_by_base:
+                    raise ModelDescriptionError(
+                        f"output {r.name!r}: depends_on names {base!r}, which is not an input"
+                    )
+                feedthrough.extend(inputs_by_base[base])
+            deps = sorted({index_of[n] for n in feedthrough})
+            attrs = {"index": str(index_of[r.name]), "dependencies": " ".join(map(str, deps))}
+            if deps:
+                attrs["dependenciesKind"] = " ".join("dependent" for _ in deps)
+            ET.SubElement(outputs_node, "Unknown", attrs)
+            sv_initial = model_variables[index_of[r.name] - 1].get("initial")
+            if sv_initial in ("calculated", "approx"):
+                initial_unknowns.append((r, feedthrough))
+    if initial_unknowns:
+        node = ET.SubElement(structure, "InitialUnknowns")
+        for r, feedthrough in initial_unknowns:
+            deps = sorted({index_of[n] for n in feedthrough + exact_parameters})
+            attrs = {"index": str(index_of[r.name]), "dependencies": " ".join(map(str, deps))}
+            if deps:
+                attrs["dependenciesKind"] = " ".join("dependent" for _ in deps)
+            ET.SubElement(node, "Unknown", attrs)
+    root.append(structure)
+
+    _reorder_root(root)
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"

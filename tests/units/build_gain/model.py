@@ -1,0 +1,23 @@
+"""A static two-channel gain whose sign is chosen by a String parameter (build tests)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+_SIGN = {"plain": 1.0, "negate": -1.0}
+
+
+class Gain:
+    """y[i] = s * k * u[i] with s = +1 for mode "plain", -1 for "negate"; no state."""
+
+    def __init__(self, k: float, mode: str) -> None:
+        if mode not in _SIGN:
+            raise ValueError(f"mode must be one of {sorted(_SIGN)}, not {mode!r}")
+        self.scale = _SIGN[mode] * k
+
+    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
+        u = inputs["u"]
+        return {"y": [self.scale * u[0], self.scale * u[1]]}
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        return None
