@@ -1,0 +1,349 @@
+"""Validation case files (TOML): which unit, which data, how columns map, the limits.
+
+A case file, every path relative to the case file's folder::
+
+    name = "carsim_aligning_torque"
+    description = "..."
+    kind = "characteristic"            # or "time_series"
+    data = "../data/carsim_aligning_torque.csv"
+
+    [unit]                             # exactly one of fmu / unit / ssp
+    fmu = "path/to/model.fmu"          # any FMI 2.0 co-simulation FMU
+    unit = "sbw_reference"             # a unit of this project's fmus/ (built on demand)
+    ssp = "sbw_circle.ssp"             # a system (path or bundled name) ...
+    instance = "sbw_reference"         # ... and the component in it; also the name --set uses
+    parameter_set = "default"          # with ssp: whose parameter values to apply
+
+    [parameters]                       # applied before initialization (after the SSP's)
+    mz_sign = -1.0
+
+    # time_series: data columns replayed into inputs, outputs compared at the time stamps
+    [time]
+    column = "t"
+    unit = "s"
+    [[inputs]]
+    column = "T1"
+    variable = "T_1"
+    unit = "N.m"                       # data column unit (default: '# units:' line, else the variable's)
+    factor = 1.0                       # data -> variable after unit conversion: factor*x + offset
+    offset = 0.0
+    hold = "zoh"                       # or "linear" (inputs interpolated at each sub-step)
+    step_size = 1e-3                   # optional: sub-steps no longer than this between samples
+
+    # characteristic: a quasi-static sweep of one input, y(x) compared with the data curve
+    [sweep]
+    input = "tau_sw"                   # the input that is swept
+    input_unit = "N.m"
+    input_start = 0.0
+    input_min = -20.0                  # bounds the sweep never leaves
+    input_max = 20.0
+    mode = "target_x"                  # aim at x values over the data range (secant continuation)
+                                       # or "input_levels" with input_levels = [...] / {start, stop, count}
+    points = 31                        # x targets over the data range
+    margin = 0.98                      # fraction of the data's x range targeted
+    probe = 0.1                        # first input increment
+    ramp_time = 0.1                    # input ramped to each new level over this time
+    settle_time = 0.3                  # then held this long; x and y are sampled at the end
+    step_size = 1e-3
+    interpolation = "linear"           # data curve between its points; "cubic": not-a-knot spline
+    [sweep.x]
+    column = "theta_rw"
+    variable = "theta_rw"
+    unit = "deg"
+
+    [[outputs]]                        # compared signals (both kinds)
+    column = "Mz"
+    variable = "tau_road"
+    unit = "N.m"
+    [outputs.limits]                   # rmse, nrmse, max_abs: upper bounds; r2: lower bound
+    max_abs = 0.05
+    r2 = 0.99999
+
+Bundled cases live in ``cosim/cases/<name>.toml``; ``cosim validate NAME`` finds them.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+from .metrics import LIMITS
+
+CASES_DIR = Path(__file__).resolve().parent.parent / "cases"
+KINDS = ("time_series", "characteristic")
+
+
+@dataclass
+class SignalMap:
+    """A data column and the unit variable it stands for."""
+
+    column: str
+    variable: str
+    unit: str | None = None  # unit of the data column
+    factor: float = 1.0
+    offset: float = 0.0
+    limits: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class UnitSource:
+    fmu: Path | None = None
+    unit: str | None = None
+    ssp: str | None = None
+    instance: str = ""
+    parameter_set: str | None = None
+
+
+@dataclass
+class SweepSettings:
+    input: str
+    x: SignalMap
+    input_unit: str | None = None
+    input_start: float = 0.0
+    input_min: float = -float("inf")
+    input_max: float = float("inf")
+    mode: str = "target_x"
+    input_levels: list[float] = field(default_factory=list)
+    points: int = 31
+    margin: float = 0.98
+    probe: float = 0.1
+    ramp_time: float = 0.1
+    settle_time: float = 0.3
+    step_size: float = 1e-3
+    interpolation: str = "linear"  # of the data curve between its points: linear | cubic
+
+
+@dataclass
+class Case:
+    name: str
+    path: Path
+    kind: str
+    data: Path
+    unit: UnitSource
+    description: str = ""
+    parameters: dict[str, Any] = field(default_factory=dict)
+    outputs: list[SignalMap] = field(default_factory=list)
+    # time series
+    time: SignalMap | None = None
+    inputs: list[SignalMap] = field(default_factory=list)
+    hold: str = "zoh"
+    step_size: float | None = None
+    # characteristic
+    sweep: SweepSettings | None = None
+
+
+def find_case(name_or_path: str | Path) -> Path:
+    """A case file path, or the bundled case ``cosim/cases/<name>.toml``."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    bundled = CASES_DIR / f"{path.stem if path.suffix == '.toml' else path.name}.toml"
+    if path.parent == Path(".") and bundled.is_file():
+        return bundled
+    known = ", ".join(sorted(p.stem for p in CASES_DIR.glob("*.toml"))) or "none"
+    raise InputError(f"{name_or_path}: no such case file, and no bundled case of that name "
+                     f"(bundled: {known})")
+
+
+class _Table:
+    """A TOML table with the file and key path at hand, for errors that name both."""
+
+    def __init__(self, path: Path, where: str, table: Any) -> None:
+        if not isinstance(table, dict):
+            raise InputError(f"{path}: [{where}] must be a table")
+        self.path, self.where, self.table = path, where, table
+        self.used: set[str] = set()
+
+    def _name(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def get(self, key: str, kind: type | tuple[type, ...], default: Any = None,
+            required: bool = False) -> Any:
+        self.used.add(key)
+        if key not in self.table:
+            if required:
+                raise InputError(f"{self.path}: missing key {self._name(key)!r}")
+            return default
+        value = self.table[key]
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
+            name = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+            raise InputError(f"{self.path}: {self._name(key)!r} must be a {name}, not {value!r}")
+        return value
+
+    def sub(self, key: str, required: bool = False) -> _Table | None:
+        self.used.add(key)
+        if key not in self.table:
+            if required:
+                raise InputError(f"{self.path}: missing table [{self._name(key)}]")
+            return None
+        return _Table(self.path, self._name(key), self.table[key])
+
+    def check_unknown(self) -> None:
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise InputError(f"{self.path}: unknown key(s) {', '.join(self._name(k) for k in unknown)}")
+
+
+def _signal(table: _Table, with_limits: bool) -> SignalMap:
+    signal = SignalMap(
+        column=table.get("column", str, required=True),
+        variable=table.get("variable", str, required=True),
+        unit=table.get("unit", str),
+        factor=table.get("factor", float, 1.0),
+        offset=table.get("offset", float, 0.0),
+    )
+    if with_limits:
+        limits = table.sub("limits")
+        if limits is not None:
+            for key in limits.table:
+                if key not in LIMITS:
+                    raise InputError(f"{table.path}: unknown limit {limits.where}.{key} "
+                                     f"(known: {', '.join(LIMITS)})")
+                signal.limits[key] = limits.get(key, float)
+    table.check_unknown()
+    return signal
+
+
+def _signals(root: _Table, key: str, with_limits: bool) -> list[SignalMap]:
+    root.used.add(key)
+    items = root.table.get(key, [])
+    if not isinstance(items, list):
+        raise InputError(f"{root.path}: {key} must be an array of tables ([[{key}]])")
+    return [_signal(_Table(root.path, f"{key}[{i}]", item), with_limits) for i, item in enumerate(items)]
+
+
+def load_case(name_or_path: str | Path) -> Case:
+    path = find_case(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    root = _Table(path, "", raw)
+    base = path.parent
+    kind = root.get("kind", str, required=True)
+    if kind not in KINDS:
+        raise InputError(f"{path}: kind = {kind!r}: must be one of {', '.join(KINDS)}")
+    unit_table = root.sub("unit", required=True)
+    assert unit_table is not None
+    source = UnitSource(
+        unit=unit_table.get("unit", str),
+        ssp=unit_table.get("ssp", str),
+        instance=unit_table.get("instance", str, ""),
+        parameter_set=unit_table.get("parameter_set", str),
+    )
+    fmu = unit_table.get("fmu", str)
+    if fmu is not None:
+        source.fmu = (base / fmu) if not Path(fmu).is_absolute() else Path(fmu)
+    chosen = [k for k in ("fmu", "unit", "ssp") if unit_table.table.get(k) is not None]
+    if len(chosen) != 1:
+        raise InputError(f"{path}: [unit] needs exactly one of fmu, unit, ssp "
+                         f"(has: {', '.join(chosen) or 'none'})")
+    if source.ssp is not None and not source.instance:
+        raise InputError(f"{path}: [unit] ssp needs instance = the component to validate")
+    if not source.instance:
+        source.instance = source.unit or (source.fmu.stem if source.fmu else "")
+    unit_table.check_unknown()
+
+    case = Case(
+        name=root.get("name", str, path.stem),
+        path=path,
+        kind=kind,
+        data=base / root.get("data", str, required=True),
+        unit=source,
+        description=root.get("description", str, ""),
+    )
+    params = root.sub("parameters")
+    if params is not None:
+        case.parameters = dict(params.table)
+        for key, value in case.parameters.items():
+            if not isinstance(value, (int, float, str, bool)):
+                raise InputError(f"{path}: parameters.{key} must be a number, string or boolean")
+    case.outputs = _signals(root, "outputs", with_limits=True)
+    if not case.outputs:
+        raise InputError(f"{path}: no [[outputs]]: nothing to compare")
+
+    if kind == "time_series":
+        time = root.sub("time", required=True)
+        assert time is not None
+        case.time = SignalMap(column=time.get("column", str, required=True), variable="time",
+                              unit=time.get("unit", str, "s"))
+        time.check_unknown()
+        case.inputs = _signals(root, "inputs", with_limits=False)
+        case.hold = root.get("hold", str, "zoh")
+        if case.hold not in ("zoh", "linear"):
+            raise InputError(f"{path}: hold = {case.hold!r}: must be 'zoh' or 'linear'")
+        case.step_size = root.get("step_size", float)
+        if case.step_size is not None and case.step_size <= 0:
+            raise InputError(f"{path}: step_size must be > 0")
+    else:
+        sweep = root.sub("sweep", required=True)
+        assert sweep is not None
+        x_table = sweep.sub("x", required=True)
+        assert x_table is not None
+        s = SweepSettings(input=sweep.get("input", str, required=True), x=_signal(x_table, with_limits=False))
+        s.input_unit = sweep.get("input_unit", str)
+        for key in ("input_start", "input_min", "input_max", "margin", "probe", "ramp_time",
+                    "settle_time", "step_size"):
+            setattr(s, key, sweep.get(key, float, getattr(s, key)))
+        s.points = sweep.get("points", int, s.points)
+        s.mode = sweep.get("mode", str, s.mode)
+        s.interpolation = sweep.get("interpolation", str, s.interpolation)
+        if s.interpolation not in ("linear", "cubic"):
+            raise InputError(f"{path}: sweep.interpolation = {s.interpolation!r}: "
+                             "must be 'linear' or 'cubic'")
+        levels = sweep.get("input_levels", (list, dict))
+        if s.mode not in ("target_x", "input_levels"):
+            raise InputError(f"{path}: sweep.mode = {s.mode!r}: must be 'target_x' or 'input_levels'")
+        if s.mode == "input_levels":
+            s.input_levels = _levels(path, levels)
+        if not s.input_min <= s.input_start <= s.input_max:
+            raise InputError(f"{path}: sweep.input_start must lie within [input_min, input_max]")
+        if s.points < 2 or not 0 < s.margin <= 1 or s.settle_time <= 0 or s.step_size <= 0 or s.probe == 0:
+            raise InputError(f"{path}: sweep needs points >= 2, 0 < margin <= 1, settle_time > 0, "
+                             "step_size > 0, probe != 0")
+        sweep.check_unknown()
+        case.sweep = s
+    root.check_unknown()
+    return case
+
+
+def _levels(path: Path, levels: Any) -> list[float]:
+    if isinstance(levels, list) and levels and all(isinstance(v, (int, float)) for v in levels):
+        return [float(v) for v in levels]
+    if isinstance(levels, dict) and set(levels) == {"start", "stop", "count"}:
+        start, stop, count = float(levels["start"]), float(levels["stop"]), int(levels["count"])
+        if count < 2:
+            raise InputError(f"{path}: sweep.input_levels.count must be >= 2")
+        return [start + (stop - start) * i / (count - 1) for i in range(count)]
+    raise InputError(f"{path}: sweep.input_levels must be a list of numbers or {{start, stop, count}}")
+
+
+def parse_set(items: list[str] | None, instance: str) -> dict[str, Any]:
+    """``--set INSTANCE.VAR=VALUE`` items for the case's instance -> {VAR: value}."""
+    values: dict[str, Any] = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise InputError(f"--set {item!r}: expected INSTANCE.VAR=VALUE")
+        owner, dot, var = name.partition(".")
+        if not dot or not var:
+            raise InputError(f"--set {item!r}: expected INSTANCE.VAR=VALUE")
+        if owner != instance:
+            raise InputError(f"--set {item!r}: the case validates instance {instance!r}, not {owner!r}")
+        values[var] = parse_value(text.strip())
+    return values
+
+
+def parse_value(text: str) -> Any:
+    """A number when the text is one, else the string itself (``rad``, ``true``)."""
+    try:
+        number = float(text)
+    except ValueError:
+        return text
+    return int(number) if text.lstrip("+-").isdigit() else number
