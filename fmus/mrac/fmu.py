@@ -1,0 +1,67 @@
+"""FMI shell of the sampled MRAC (equations in :mod:`.model`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..shell import ShellSlave, Var
+from .model import DEFAULT_GAINS, PHI1_NAMES, PHI2_NAMES, Mrac, MracGains
+
+_INPUTS = ("theta_sw", "dtheta_sw", "ddtheta_sw", "theta_1", "dtheta_1", "theta_2", "dtheta_2",
+           "tau_sw_meas", "tau_road_meas")
+_PHI1_UNITS = ("N.m.s/rad", "N.m/rad", "N.m", "1", "kg.m2")
+_PHI2_UNITS = ("N.m.s/rad", "N.m/rad", "N.m", "1", "1", "N.m.s/rad", "N.m/rad", "N.m", "1", "kg.m2")
+
+
+class mrac(ShellSlave):
+    description = (
+        "Model-reference adaptive controller of the steer-by-wire haptic interface (thesis eqs. 4.11-4.20, "
+        "appendix E; spec section 5): e_1 = theta_sw - theta_1, e_2 = theta_1 - theta_2, r_i = de_i + "
+        "mu_i*e_i, T_1 = k_1*r_1 + Y_1.phi1_hat (computed first, enters Y_2), T_2 = k_2*r_2 + Y_2.phi2_hat, "
+        "d(phi_hat)/dt = Gamma*Y^T*r with diagonal Gamma, all estimates starting at phi1_hat_0/phi2_hat_0 "
+        "(default 0). Sampled at the macro step: reads the measurements, outputs T (direct feedthrough), "
+        "holds it over the step and advances the estimates by one explicit Euler step; sgn is the plain "
+        "sign of the measured velocity. Default gains from cosim/tuning/sbw_gains.py: k_1*h/I1 = 0.26 "
+        "at h = 1 ms (well below 1), mu_i*h = 0.1, Gamma per entry scaled to the regressor's size in the "
+        "thesis cases, then refined by coordinate search on both cases against the claims (e_1, e_2 "
+        "after 1 s within 2 % of peak |theta_sw|, estimates settled over the last 2 s, |T_1| <= 5 N.m, "
+        "|T_2| <= 70 N.m); the sgn(dtheta_2) entry's gain is kept small."
+    )
+
+    VARIABLES = (
+        Var("theta_sw", "input", "rad", "reference steering-wheel angle"),
+        Var("dtheta_sw", "input", "rad/s", "reference steering-wheel velocity"),
+        Var("ddtheta_sw", "input", "rad/s2", "reference steering-wheel acceleration"),
+        Var("theta_1", "input", "rad", "measured feedback assembly angle"),
+        Var("dtheta_1", "input", "rad/s", "measured feedback assembly velocity"),
+        Var("theta_2", "input", "rad", "measured drive assembly angle"),
+        Var("dtheta_2", "input", "rad/s", "measured drive assembly velocity"),
+        Var("tau_sw_meas", "input", "N.m", "measured driver torque"),
+        Var("tau_road_meas", "input", "N.m", "measured road torque on the drive assembly"),
+        Var("T_1", "output", "N.m", "feedback motor torque command", depends_on=_INPUTS),
+        Var("T_2", "output", "N.m", "drive motor torque command", depends_on=_INPUTS),
+        Var("e_1", "output", "rad", "driver experience error theta_sw - theta_1",
+            depends_on=("theta_sw", "theta_1")),
+        Var("e_2", "output", "rad", "locked error theta_1 - theta_2", depends_on=("theta_1", "theta_2")),
+        Var("r_1", "output", "rad/s", "filtered error de_1 + mu_1*e_1",
+            depends_on=("theta_sw", "dtheta_sw", "theta_1", "dtheta_1")),
+        Var("r_2", "output", "rad/s", "filtered error de_2 + mu_2*e_2",
+            depends_on=("theta_1", "dtheta_1", "theta_2", "dtheta_2")),
+        Var("phi1_hat", "output", _PHI1_UNITS, "estimates of phi_1 = [" + ", ".join(PHI1_NAMES) + "]",
+            size=5),
+        Var("phi2_hat", "output", _PHI2_UNITS, "estimates of phi_2 = [" + ", ".join(PHI2_NAMES) + "]",
+            size=10),
+        Var("k_1", "parameter", "N.m.s/rad", "feedback gain on r_1", start=DEFAULT_GAINS["k_1"]),
+        Var("k_2", "parameter", "N.m.s/rad", "feedback gain on r_2", start=DEFAULT_GAINS["k_2"]),
+        Var("mu_1", "parameter", "1/s", "filtered-error gain of e_1", start=DEFAULT_GAINS["mu_1"]),
+        Var("mu_2", "parameter", "1/s", "filtered-error gain of e_2", start=DEFAULT_GAINS["mu_2"]),
+        Var("Gamma_1", "parameter", "1", "adaptation gains of phi1_hat (diagonal of Gamma_1)",
+            start=tuple(DEFAULT_GAINS["Gamma_1"]), size=5),
+        Var("Gamma_2", "parameter", "1", "adaptation gains of phi2_hat (diagonal of Gamma_2)",
+            start=tuple(DEFAULT_GAINS["Gamma_2"]), size=10),
+        Var("phi1_hat_0", "parameter", _PHI1_UNITS, "initial estimates of phi_1", start=(0.0,) * 5, size=5),
+        Var("phi2_hat_0", "parameter", _PHI2_UNITS, "initial estimates of phi_2", start=(0.0,) * 10, size=10),
+    )
+
+    def make_model(self, params: dict[str, Any]) -> Mrac:
+        return Mrac(MracGains.from_mapping(params))

@@ -1,0 +1,70 @@
+"""FMI shell of the steer-by-wire plant (equations in :mod:`.model`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..shell import ShellSlave, Var
+from .model import PlantParameters, SbwPlant
+
+_D = PlantParameters()
+
+
+def _param(name: str, unit: str, description: str, type: str = "Real") -> Var:
+    return Var(name, "parameter", unit, description, start=getattr(_D, name), type=type)
+
+
+class sbw_plant(ShellSlave):
+    description = (
+        "Steer-by-wire plant (thesis eqs. 4.1, 4.2, 5.1; table 5.1 parameters): feedback assembly "
+        "I1*ddtheta_1 + B1*dtheta_1 + K1*theta_1 + Tsc1*sgn(dtheta_1) = alpha1*tau_sw + T_1 and drive "
+        "assembly I2*ddtheta_2 + B2*dtheta_2 + K2*theta_2 + Tsc2*sgn(dtheta_2) = alpha2*tau_road + T_2. "
+        "Coulomb friction smoothed as Tsc*tanh(v/v_eps) (friction='tanh', v_eps default 1e-3 rad/s) or "
+        "set-valued sign with stiction (friction='sign'). Inputs held over the macro step; sub-steps of at "
+        "most max_substep (default 0.1 ms), each one L-stable TR-BDF2 step with the velocity solved "
+        "implicitly (the tanh friction is stiff near zero velocity). tau_road_source='drive_angle' replaces "
+        "the tau_road input by the aligning torque -mz_sign*Mz(drive_to_road_wheel*theta_2)."
+    )
+
+    VARIABLES = (
+        Var("T_1", "input", "N.m", "feedback (steering-wheel) motor torque"),
+        Var("T_2", "input", "N.m", "drive (road-wheel) motor torque"),
+        Var("tau_sw", "input", "N.m", "driver torque on the steering wheel"),
+        Var("tau_road", "input", "N.m", "road reaction torque on the drive assembly"),
+        Var("theta_1", "output", "rad", "feedback assembly angle (encoder)"),
+        Var("dtheta_1", "output", "rad/s", "feedback assembly angular velocity"),
+        Var("theta_2", "output", "rad", "drive assembly angle (encoder)"),
+        Var("dtheta_2", "output", "rad/s", "drive assembly angular velocity"),
+        Var("tau_sw_meas", "output", "N.m", "measured driver torque (= tau_sw)", depends_on=("tau_sw",)),
+        Var("tau_road_meas", "output", "N.m", "measured road torque acting on the drive assembly",
+            depends_on=("tau_road",)),
+        _param("I1", "kg.m2", "feedback assembly inertia"),
+        _param("B1", "N.m.s/rad", "feedback assembly viscous damping"),
+        _param("K1", "N.m/rad", "feedback assembly stiffness"),
+        _param("Tsc1", "N.m", "feedback assembly Coulomb friction"),
+        _param("alpha1", "1", "driver torque gain on the feedback assembly"),
+        _param("I2", "kg.m2", "drive assembly inertia"),
+        _param("B2", "N.m.s/rad", "drive assembly viscous damping"),
+        _param("K2", "N.m/rad", "drive assembly stiffness"),
+        _param("Tsc2", "N.m", "drive assembly Coulomb friction"),
+        _param("alpha2", "1", "road torque gain (gearing) on the drive assembly"),
+        _param("friction", "1", "Coulomb friction model: 'tanh' (smoothed) or 'sign' (stiction)", "String"),
+        _param("v_eps", "rad/s", "velocity scale of the tanh friction smoothing"),
+        _param("max_substep", "s", "largest integration sub-step inside a macro step"),
+        _param("theta_1_0", "rad", "initial feedback assembly angle"),
+        _param("dtheta_1_0", "rad/s", "initial feedback assembly velocity"),
+        _param("theta_2_0", "rad", "initial drive assembly angle"),
+        _param("dtheta_2_0", "rad/s", "initial drive assembly velocity"),
+        _param("tau_road_source", "1", "'input' (tau_road input) or 'drive_angle' (own aligning torque)",
+               "String"),
+        _param("drive_to_road_wheel", "1", "road-wheel angle per drive angle (drive_angle mode; Rp/NL)"),
+        _param("Mz0", "N.m", "aligning torque fit constant (drive_angle mode)"),
+        _param("Mz1", "N.m", "aligning torque fit linear coefficient per angle unit (drive_angle mode)"),
+        _param("Mz2", "N.m", "aligning torque fit quadratic coefficient per angle unit^2 (drive_angle mode)"),
+        _param("Mz3", "N.m", "aligning torque fit cubic coefficient per angle unit^3 (drive_angle mode)"),
+        _param("mz_angle_unit", "1", "angle unit of the fit argument: 'deg' or 'rad'", "String"),
+        _param("mz_sign", "1", "sign of tau_fb = mz_sign*Mz; tau_road = -tau_fb"),
+    )
+
+    def make_model(self, params: dict[str, Any]) -> SbwPlant:
+        return SbwPlant(PlantParameters.from_mapping(params))
