@@ -14,8 +14,8 @@ name of its own, so that many Python FMUs can share one interpreter:
 
 Build.  pythonfmu builds the FMU from the entry script; then the model description is
 completed from the unit's ``VARIABLES`` (:mod:`cosim.model_description`), the Linux binary
-gets a ``DT_NEEDED`` on libpython (so a C host needs no preloading, see
-:func:`link_libpython`), and the archive is rewritten with sorted members and fixed time
+is linked to libpython and an interpreter shim so that a C host needs no preloading
+(:mod:`cosim.libpython_link`), and the archive is rewritten with sorted members and fixed time
 stamps.  The content hash is stored as the zip comment (``haptic-cosim-build <json>``):
 :func:`build_unit` skips a unit whose FMU already carries the current hash.
 """
@@ -29,9 +29,7 @@ import json
 import logging
 import os
 import shutil
-import subprocess
 import sys
-import sysconfig
 import tempfile
 import uuid
 import zipfile
@@ -41,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
+from .libpython_link import LinkError, link_fmu_members
 from .model_description import ModelDescriptionError, patch_model_description
 
 log = logging.getLogger(__name__)
@@ -233,59 +232,6 @@ def write_deterministic_zip(dest: Path, members: dict[str, bytes], stamp: dict[s
             tmp.unlink()
 
 
-# -- libpython -------------------------------------------------------------------
-def libpython_name() -> tuple[str, str] | None:
-    """(soname, directory) of this interpreter's shared libpython, or None if static."""
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        return None
-    ldlibrary = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
-    libdir = sysconfig.get_config_var("LIBDIR") or ""
-    if not ldlibrary:
-        return None
-    return str(ldlibrary), str(libdir)
-
-
-def _patchelf() -> str | None:
-    found = shutil.which("patchelf")
-    if found:
-        return found
-    candidate = Path(sys.executable).parent / "patchelf"
-    return str(candidate) if candidate.exists() else None
-
-
-def link_libpython(binary: bytes) -> tuple[bytes, str]:
-    """Give pythonfmu's Linux binary a DT_NEEDED on libpython and a RUNPATH to it.
-
-    pythonfmu's ``.so`` leaves the CPython symbols undefined (it expects to be loaded into
-    a Python process).  With the dependency recorded, any FMI host (C, C++, Java...) can
-    ``dlopen`` the binary: the dynamic linker loads ``libpython3.X.so.1.0`` from the
-    RUNPATH (this build's interpreter) or the system library path.  Inside a Python host
-    the already-loaded libpython of that process is reused (same soname).
-    Returns the new bytes and a note for the log ("" when unchanged).
-    """
-    lib = libpython_name()
-    tool = _patchelf()
-    if lib is None or tool is None:
-        why = "no shared libpython" if lib is None else "patchelf not found (pip install patchelf)"
-        return binary, f"binary left without a libpython dependency: {why}"
-    soname, libdir = lib
-    with tempfile.TemporaryDirectory(prefix="hc_elf_") as tmp:
-        path = Path(tmp) / "binary.so"
-        path.write_bytes(binary)
-        try:
-            needed = subprocess.run(
-                [tool, "--print-needed", str(path)], check=True, capture_output=True, text=True
-            ).stdout.split()
-            if soname not in needed:
-                subprocess.run([tool, "--add-needed", soname, str(path)], check=True, capture_output=True)
-            if libdir:
-                subprocess.run([tool, "--set-rpath", libdir, str(path)], check=True, capture_output=True)
-        except (OSError, subprocess.CalledProcessError) as exc:
-            detail = getattr(exc, "stderr", b"") or b""
-            raise BuildError(f"patchelf failed on the FMU binary: {exc} {detail!r}") from None
-        return path.read_bytes(), f"binary needs {soname} (runpath {libdir})"
-
-
 # -- building --------------------------------------------------------------------
 def _entry_script(bundle: Bundle) -> str:
     site_dirs = [p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir()]
@@ -326,8 +272,12 @@ def _forget_modules(prefixes: Iterable[str]) -> None:
         del sys.modules[name]
 
 
-def _variables_of(bundle: Bundle) -> tuple[Any, tuple[Any, ...]]:
-    module = importlib.import_module(f"{bundle.package}.{bundle.unit}.fmu")
+def _variables_of(bundle: Bundle, unit_dir: Path) -> tuple[Any, tuple[Any, ...]]:
+    """Import the staged unit module (from the staging dir on sys.path) and read its class."""
+    try:
+        module = importlib.import_module(f"{bundle.package}.{bundle.unit}.fmu")
+    except Exception as exc:  # the unit's own import error, whatever it is
+        raise BuildError(f"{unit_dir}/fmu.py cannot be imported: {exc!r}") from exc
     cls = getattr(module, bundle.unit, None)
     if cls is None:
         raise BuildError(f"{bundle.unit}/fmu.py defines no class named {bundle.unit!r}")
@@ -377,6 +327,7 @@ def build_unit(
         saved_path = list(sys.path)
         try:
             sys.path.insert(0, str(stage_dir))
+            cls, variables = _variables_of(bundle, unit_dir)
             try:
                 raw_fmu = FmuBuilder.build_FMU(
                     entry,
@@ -387,12 +338,10 @@ def build_unit(
                 )
             except Exception as exc:  # pythonfmu raises anything the unit's import raises
                 raise BuildError(f"{unit_dir}: pythonfmu could not build the unit: {exc!r}") from exc
-            cls, variables = _variables_of(bundle)
-        finally:
             sys.path[:] = saved_path
-        try:
             members = _finish_members(Path(raw_fmu), bundle, cls, variables)
         finally:
+            sys.path[:] = saved_path
             _forget_modules((bundle.package, bundle.entry_module))
         importlib.invalidate_caches()
     write_deterministic_zip(dest, members, {"hash": bundle.content_hash, "unit": bundle.unit})
@@ -426,10 +375,11 @@ def _finish_members(raw_fmu: Path, bundle: Bundle, cls: Any, variables: tuple[An
         )
     except ModelDescriptionError as exc:
         raise BuildError(f"unit {bundle.unit}: {exc}") from None
-    for name in list(members):
-        if name.startswith("binaries/linux64/") and name.endswith(".so"):
-            members[name], note = link_libpython(members[name])
-            log.debug("%s: %s", bundle.unit, note)
+    try:
+        note = link_fmu_members(members)
+    except LinkError as exc:
+        raise BuildError(f"unit {bundle.unit}: {exc}") from None
+    log.debug("%s: %s", bundle.unit, note)
     return members
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 _SIGN = {"plain": 1.0, "negate": -1.0}
 
 
@@ -16,8 +18,8 @@ class Gain:
         self.scale = _SIGN[mode] * k
 
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
-        u = inputs["u"]
-        return {"y": [self.scale * u[0], self.scale * u[1]]}
+        # numpy on purpose: proves a non-Python host's embedded interpreter can import it
+        return {"y": (self.scale * np.asarray(inputs["u"], dtype=float)).tolist()}
 
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
         return None

@@ -1,0 +1,267 @@
+"""FMU build: staging, modelDescription completion, rebuild decisions, FMU state, many instances."""
+
+from __future__ import annotations
+
+import shutil
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+
+from cosim import units
+from cosim.fmu_build import (
+    BuildError,
+    build_unit,
+    collect_bundle,
+    discover_units,
+    read_stamp,
+)
+
+UNITS = Path(__file__).parent / "units"
+GAIN = UNITS / "build_gain"
+INTEGRATOR = UNITS / "build_integrator"
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("fmus")
+    return {"gain": build_unit(GAIN, out), "integrator": build_unit(INTEGRATOR, out)}
+
+
+def _md_xml(fmu: Path) -> ET.Element:
+    with zipfile.ZipFile(fmu) as zf:
+        return ET.fromstring(zf.read("modelDescription.xml"))
+
+
+def _slave(fmu: Path, name: str, unzip: str | None = None) -> tuple[FMU2Slave, dict[str, int], str]:
+    md = read_model_description(str(fmu))
+    unzip = unzip or extract(str(fmu))
+    slave = FMU2Slave(
+        guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name
+    )
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    return slave, refs, unzip
+
+
+def test_fmu_named_after_unit_with_stamp_and_unique_package(built: dict[str, Path]) -> None:
+    fmu = built["gain"]
+    assert fmu.name == "build_gain.fmu"
+    bundle = collect_bundle(GAIN)
+    assert read_stamp(fmu) == {"hash": bundle.content_hash, "unit": "build_gain"}
+    with zipfile.ZipFile(fmu) as zf:
+        names = zf.namelist()
+        assert zf.read("resources/slavemodule.txt").decode().strip() == bundle.entry_module
+        entry = zf.read(f"resources/{bundle.entry_module}.py").decode()
+    assert f"from {bundle.package}.build_gain.fmu import build_gain" in entry
+    assert names == sorted(names), "members are sorted so rebuilds do not churn"
+    assert "binaries/linux64/build_gain.so" in names
+    assert f"resources/{bundle.package}/shell.py" in names
+    assert f"resources/{bundle.package}/build_gain/model.py" in names
+    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
+    # no other unit of fmus/ is bundled with a test unit
+    for other in discover_units():
+        assert not [n for n in names if n.startswith(f"resources/{bundle.package}/{other}/")]
+
+
+def test_rebuild_only_when_sources_change_and_output_is_deterministic(tmp_path: Path) -> None:
+    unit = tmp_path / "src" / "build_gain"
+    shutil.copytree(GAIN, unit)
+    out = tmp_path / "out"
+    first = build_unit(unit, out)
+    data = first.read_bytes()
+    mtime = first.stat().st_mtime_ns
+    assert build_unit(unit, out) == first
+    assert first.stat().st_mtime_ns == mtime, "an up-to-date FMU is not rebuilt"
+    assert build_unit(unit, out, force=True).read_bytes() == data, "a forced rebuild is byte-identical"
+
+    old_hash = read_stamp(first)["hash"]
+    (unit / "model.py").write_text((unit / "model.py").read_text() + "\n# changed\n")
+    build_unit(unit, out)
+    assert read_stamp(first)["hash"] != old_hash, "a changed source rebuilds the FMU"
+    assert first.read_bytes() != data
+
+
+def test_guid_follows_content(tmp_path: Path) -> None:
+    unit = tmp_path / "src" / "build_integrator"
+    shutil.copytree(INTEGRATOR, unit)
+    fmu = build_unit(unit, tmp_path / "out")
+    guid_before = _md_xml(fmu).get("guid")
+    (unit / "fmu.py").write_text((unit / "fmu.py").read_text().replace("integration gain", "gain k"))
+    guid_after = _md_xml(build_unit(unit, tmp_path / "out")).get("guid")
+    assert guid_before != guid_after
+    assert _md_xml(fmu).find("ModelVariables/ScalarVariable[@name='k']").get("description") == "gain k"
+
+
+def test_unit_definitions_and_units_on_every_real(built: dict[str, Path]) -> None:
+    root = _md_xml(built["integrator"])
+    defined = {u.get("name"): u.find("BaseUnit").attrib for u in root.find("UnitDefinitions")}
+    assert defined["1/s"] == {"s": "-1"}
+    assert defined["m"] == {"m": "1"}
+    assert defined["1"] == {}
+    for sv in root.iter("ScalarVariable"):
+        real = sv.find("Real")
+        if real is not None:
+            assert real.get("unit") in defined, sv.get("name")
+            exps = dict(zip(units.BASE, units.parse(real.get("unit")).exponents, strict=True))
+            assert {k: int(v) for k, v in defined[real.get("unit")].items()} == {
+                k: e for k, e in exps.items() if e
+            }
+        assert sv.get("description"), f"{sv.get('name')} has a description"
+    assert root.get("generationDateAndTime") is None
+
+
+def test_model_structure_from_depends_on(built: dict[str, Path]) -> None:
+    md = read_model_description(str(built["gain"]))
+    by_name = {v.name: v for v in md.modelVariables}
+    outputs = {o.variable.name: sorted(d.name for d in o.dependencies) for o in md.outputs}
+    assert outputs == {"y[1]": ["u[1]", "u[2]"], "y[2]": ["u[1]", "u[2]"]}
+    assert all(o.dependenciesKind == ["dependent", "dependent"] for o in md.outputs)
+    initial = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.initialUnknowns}
+    assert initial == {n: ["k", "mode", "u[1]", "u[2]"] for n in ("y[1]", "y[2]")}
+    assert by_name["mode"].type == "String" and by_name["mode"].start == "plain"
+    assert by_name["k"].variability == "fixed" and by_name["k"].causality == "parameter"
+
+    md = read_model_description(str(built["integrator"]))
+    assert {o.variable.name: o.dependencies for o in md.outputs} == {"y": [], "n_steps": []}
+    assert md.defaultExperiment.stopTime == "2" and md.defaultExperiment.stepSize == "0.001"
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+
+
+def test_string_parameter_and_feedthrough_in_fmpy(built: dict[str, Path]) -> None:
+    import numpy as np
+
+    dtype = [("time", np.float64), ("u[1]", np.float64), ("u[2]", np.float64)]
+    signal = np.array([(0.0, 1.0, -2.0), (1.0, 1.0, -2.0)], dtype=dtype)
+    res = simulate_fmu(
+        str(built["gain"]), start_values={"k": 1.5, "mode": "negate"}, input=signal, stop_time=1.0,
+        output_interval=0.25, output=["y[1]", "y[2]"],
+    )
+    assert len(res) == 5
+    assert np.all(res["y[1]"] == -1.5) and np.all(res["y[2]"] == 3.0)
+
+
+def test_fmu_state_get_set_and_serialize_restore_hidden_state(built: dict[str, Path]) -> None:
+    slave, vr, _ = _slave(built["integrator"], "state")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal([vr["k"], vr["y0"]], [2.0, 0.5])
+    slave.exitInitializationMode()
+    slave.setReal([vr["u"]], [1.0])
+    t, dt = 0.0, 0.1
+    for _ in range(3):
+        slave.doStep(t, dt)
+        t += dt
+    state = slave.getFMUstate()
+    blob = slave.serializeFMUstate(state)
+
+    def run_three(u: float) -> list[float]:
+        slave.setReal([vr["u"]], [u])
+        tt = t
+        for _ in range(3):
+            slave.doStep(tt, dt)
+            tt += dt
+        return slave.getReal([vr["y"], vr["n_steps"]])
+
+    first = run_three(1.0)
+    assert first == pytest.approx([0.5 + 2.0 * 0.6, 6.0])
+    run_three(-7.0)  # wander off
+    slave.setFMUstate(state)
+    assert slave.getReal([vr["y"], vr["n_steps"]]) == pytest.approx([0.5 + 2.0 * 0.3, 3.0])
+    assert run_three(1.0) == first, "set state + same steps gives identical outputs"
+    restored = slave.deSerializeFMUstate(blob)
+    slave.setFMUstate(restored)
+    assert slave.getReal([vr["y"], vr["n_steps"]]) == pytest.approx([0.5 + 2.0 * 0.3, 3.0])
+    assert run_three(1.0) == first
+    slave.freeFMUstate(state)
+    slave.freeFMUstate(restored)
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_many_instances_one_process(built: dict[str, Path]) -> None:
+    """pythonfmu 0.7 DECREFs the entry module's dict per fmi2Instantiate: 40 must still work."""
+    unzip = extract(str(built["integrator"]))
+    for i in range(40):
+        slave, vr, _ = _slave(built["integrator"], f"i{i}", unzip)
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.setReal([vr["k"]], [float(i)])
+        slave.exitInitializationMode()
+        slave.setReal([vr["u"]], [1.0])
+        slave.doStep(0.0, 0.5)
+        assert slave.getReal([vr["y"]]) == [pytest.approx(0.5 * i)]
+        slave.terminate()
+        slave.freeInstance()
+    for _ in range(3):
+        res = simulate_fmu(str(built["integrator"]), stop_time=0.01)
+        assert len(res) > 1
+
+
+def test_two_fmus_share_one_interpreter(built: dict[str, Path]) -> None:
+    gain, gvr, _ = _slave(built["gain"], "g")
+    integ, ivr, _ = _slave(built["integrator"], "i")
+    for s in (gain, integ):
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+    gain.setReal([gvr["u[1]"], gvr["u[2]"]], [0.25, -1.0])
+    integ.setReal([ivr["u"]], gain.getReal([gvr["y[1]"]]))
+    integ.doStep(0.0, 1.0)
+    assert integ.getReal([ivr["y"]]) == [pytest.approx(0.5)]
+    assert gain.getReal([gvr["y[2]"]]) == [pytest.approx(-2.0)]
+    for s in (gain, integ):
+        s.terminate()
+        s.freeInstance()
+
+
+def _write_unit(folder: Path, fmu_py: str, model_py: str = "") -> Path:
+    folder.mkdir(parents=True)
+    (folder / "__init__.py").write_text("")
+    (folder / "fmu.py").write_text(fmu_py)
+    if model_py:
+        (folder / "model.py").write_text(model_py)
+    return folder
+
+
+_GOOD_SHELL = '''
+from ..shell import ShellSlave, Var
+
+
+class {name}(ShellSlave):
+    description = "bad unit"
+    VARIABLES = (
+        Var("u", "input", "m", "in"),
+        Var("y", "output", "{unit}", "out", depends_on=({deps})),
+    )
+
+    def make_model(self, params):
+        raise NotImplementedError
+'''
+
+
+def test_bad_units_are_rejected_with_clear_errors(tmp_path: Path) -> None:
+    with pytest.raises(BuildError, match="no fmu.py"):
+        build_unit(tmp_path, tmp_path / "out")
+    absolute = _write_unit(tmp_path / "abs_import", "from fmus.shell import ShellSlave\n")
+    with pytest.raises(BuildError, match="absolute import of 'fmus.shell'"):
+        build_unit(absolute, tmp_path / "out")
+    cosim_import = _write_unit(tmp_path / "uses_cosim", "import cosim.units\n")
+    with pytest.raises(BuildError, match="cosim.units"):
+        build_unit(cosim_import, tmp_path / "out")
+    bad_dep = _write_unit(tmp_path / "bad_dep", _GOOD_SHELL.format(name="bad_dep", unit="m", deps='"v",'))
+    with pytest.raises(BuildError, match="depends_on names 'v', which is not an input"):
+        build_unit(bad_dep, tmp_path / "out")
+    furlong = _GOOD_SHELL.format(name="bad_unit", unit="furlong", deps="")
+    bad_unit = _write_unit(tmp_path / "bad_unit", furlong)
+    with pytest.raises(BuildError, match="furlong"):
+        build_unit(bad_unit, tmp_path / "out")
+    wrong_class = _write_unit(tmp_path / "wrong_class", _GOOD_SHELL.format(name="other", unit="m", deps=""))
+    with pytest.raises(BuildError, match="no class named 'wrong_class'"):
+        build_unit(wrong_class, tmp_path / "out")
+    assert not (tmp_path / "out" / "bad_dep.fmu").exists()
