@@ -1,0 +1,315 @@
+"""The planned path table (tier 1 output, read by tier 2): r_d(s) and what the generator needs.
+
+Contents, on a uniform grid of s (the planner's step, default 2.5e-4): ``r``,
+``r'``, ``r''``, ``r'''``, the Frenet frame ``u``, ``p``, ``b``, curvature
+``kappa`` and torsion ``tau``, and ``psi1, psi2, psi3, Psi``.
+``r'`` is the filter's right-hand side at each node (exact for the RK4
+solution); ``r''`` and ``r'''`` are second-order central differences of
+``r'`` and ``r''`` along the grid.
+
+Frenet frame (spec section 4): ``u = r'/|r'|``, ``p = u'/|u'|``, ``b = u x p``,
+``kappa = |r' x r''|/|r'|^3``, ``tau = r'.(r'' x r''')/|r' x r''|^2``.  In
+the plane: signed ``kappa = (x'y'' - y'x'')/|r'|^3``, ``p`` = ``u`` rotated
+by +90 degrees, ``b`` is None and ``tau`` = 0.
+
+``lookup(s)`` (a :class:`PathPoint` of float tuples) interpolates with cubic
+Hermite pieces: ``r`` from (r, r'), ``r'`` from (r', r''), ``r''`` from
+(r'', r'''), ``r'''`` linearly; the frame, kappa and tau are computed from the
+interpolated derivatives (so they are consistent with each other), the
+measures linearly.  O(1): the grid is uniform.
+
+Past the end: the planned contour is not periodic in its first lap (it starts
+at x_d(0)); from the second lap on it is (the filter forgets its start like
+exp(-gamma3 s), ~1e-11 after a lap).  For ``s > s_end`` the table repeats its
+last full lap: ``s -> s_end - period + (s - s_end + period) mod period``
+(``periodic_mismatch`` says how well the seam closes).  ``s < 0`` is clamped
+to 0.
+
+How the controller FMU gets its table (an SSP alone must be enough):
+:func:`planned_table` plans from the scenario and arm (both built from the
+controller's parameters) at initialization, and caches the result on disk
+under ``$HAPTIC_COSIM_CACHE`` (default ``~/.cache/haptic-cosim/paths``) keyed
+by a hash of every planning input and of the planner's source code, so only
+the first run on a machine pays the planning time (about a second or two per
+lap: ``meta["planning_seconds"]``).  A cache that cannot be written is
+skipped silently.  A table written by ``cosim plan -o table.csv`` loads with
+:meth:`PathTable.from_csv`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+Vec = tuple[float, ...]
+
+#: where cached tables go unless $HAPTIC_COSIM_CACHE says otherwise
+DEFAULT_CACHE = Path.home() / ".cache" / "haptic-cosim" / "paths"
+
+
+@dataclass(frozen=True)
+class PathPoint:
+    """Everything the table knows at one s (vectors as float tuples of the table's dim)."""
+
+    s: float
+    r: Vec
+    dr: Vec
+    ddr: Vec
+    dddr: Vec
+    u: Vec
+    p: Vec
+    b: Vec | None
+    kappa: float
+    tau: float
+    speed: float  # |r'|
+    psi1: float
+    psi2: float
+    psi3: float
+    Psi: float
+
+
+def _cross(a: Vec, b: Vec) -> Vec:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def frenet(dr: Vec, ddr: Vec, dddr: Vec) -> tuple[Vec, Vec, Vec | None, float, float, float]:
+    """(u, p, b, kappa, tau, |r'|) from r', r'', r''' (2-D: signed kappa, b None, tau 0)."""
+    if len(dr) == 2:
+        speed = math.hypot(dr[0], dr[1])
+        u = (dr[0] / speed, dr[1] / speed)
+        kappa = (dr[0] * ddr[1] - dr[1] * ddr[0]) / speed**3
+        return u, (-u[1], u[0]), None, kappa, 0.0, speed
+    speed = math.sqrt(dr[0] * dr[0] + dr[1] * dr[1] + dr[2] * dr[2])
+    u = (dr[0] / speed, dr[1] / speed, dr[2] / speed)
+    c = _cross(dr, ddr)
+    c_norm = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+    kappa = c_norm / speed**3
+    if c_norm == 0.0:  # straight piece: any normal will do, keep it continuous-ish
+        helper = (0.0, 0.0, 1.0) if abs(u[2]) < 0.9 else (1.0, 0.0, 0.0)
+        b = _cross(u, helper)
+        nb = math.sqrt(sum(x * x for x in b))
+        b = tuple(x / nb for x in b)
+        return u, _cross(b, u), b, 0.0, 0.0, speed
+    b = (c[0] / c_norm, c[1] / c_norm, c[2] / c_norm)
+    p = _cross(b, u)
+    tau = (c[0] * dddr[0] + c[1] * dddr[1] + c[2] * dddr[2]) / (c_norm * c_norm)
+    return u, p, b, kappa, tau, speed
+
+
+class PathTable:
+    """r_d(s) on a uniform grid s_i = i*ds, i = 0..N-1, with derivatives, frame and measures."""
+
+    def __init__(
+        self,
+        ds: float,
+        r: np.ndarray,
+        dr: np.ndarray,
+        ddr: np.ndarray,
+        dddr: np.ndarray,
+        psi: np.ndarray,
+        period: float,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        r = np.asarray(r, dtype=float)
+        if r.ndim != 2 or r.shape[1] not in (2, 3) or len(r) < 3:
+            raise ValueError(f"path table needs >= 3 rows of 2 or 3 coordinates, got shape {r.shape}")
+        self.ds = float(ds)
+        self.dim = r.shape[1]
+        self.r, self.dr = r, np.asarray(dr, dtype=float)
+        self.ddr, self.dddr = np.asarray(ddr, dtype=float), np.asarray(dddr, dtype=float)
+        self.psi = np.asarray(psi, dtype=float)  # columns psi1, psi2, psi3, Psi
+        self.period = float(period)
+        self.meta = dict(meta or {})
+        self.s = np.arange(len(r)) * self.ds
+        self.s_end = float(self.s[-1])
+        if self.s_end < self.period:
+            raise ValueError(
+                f"path table covers s in [0, {self.s_end:.4g}], less than one lap ({self.period:.4g})"
+            )
+        self.lap_start = self.s_end - self.period
+        # plain lists for the O(1) lookup hot path
+        self._r = [tuple(row) for row in self.r.tolist()]
+        self._dr = [tuple(row) for row in self.dr.tolist()]
+        self._ddr = [tuple(row) for row in self.ddr.tolist()]
+        self._dddr = [tuple(row) for row in self.dddr.tolist()]
+        self._psi = [tuple(row) for row in self.psi.tolist()]
+        self._last = len(r) - 2
+        end = np.array(self.lookup(self.s_end).r)
+        self.periodic_mismatch = float(np.linalg.norm(end - np.array(self.lookup(self.lap_start).r)))
+
+    # -- construction -----------------------------------------------------------
+    @classmethod
+    def from_samples(
+        cls, ds: float, r: np.ndarray, dr: np.ndarray, psi: np.ndarray, period: float,
+        meta: dict[str, Any] | None = None,
+    ) -> PathTable:
+        """r'' and r''' by second-order central differences of r' along the grid."""
+        ddr = np.gradient(dr, ds, axis=0, edge_order=2)
+        dddr = np.gradient(ddr, ds, axis=0, edge_order=2)
+        return cls(ds, r, dr, ddr, dddr, psi, period, meta)
+
+    # -- lookup -------------------------------------------------------------------
+    def wrap(self, s: float) -> float:
+        """The table's s for a run's s (periodic past the end, clamped below 0)."""
+        if s > self.s_end:
+            return self.lap_start + (s - self.lap_start) % self.period
+        if s < 0.0:
+            return 0.0
+        return s
+
+    def lookup(self, s: float) -> PathPoint:
+        """Everything at s (see the module docstring for the interpolation)."""
+        s_run = s
+        s = self.wrap(s)
+        x = s / self.ds
+        i = int(x)
+        if i > self._last:
+            i = self._last
+        t = x - i
+        h = self.ds
+        t2, t3 = t * t, t * t * t
+        h00 = 2.0 * t3 - 3.0 * t2 + 1.0
+        h10 = (t3 - 2.0 * t2 + t) * h
+        h01 = -2.0 * t3 + 3.0 * t2
+        h11 = (t3 - t2) * h
+        r0, r1 = self._r[i], self._r[i + 1]
+        d0, d1 = self._dr[i], self._dr[i + 1]
+        a0, a1 = self._ddr[i], self._ddr[i + 1]
+        j0, j1 = self._dddr[i], self._dddr[i + 1]
+        rng = range(self.dim)
+        r = tuple(h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng)
+        dr = tuple(h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng)
+        ddr = tuple(h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng)
+        dddr = tuple(j0[k] + t * (j1[k] - j0[k]) for k in rng)
+        u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
+        m0, m1 = self._psi[i], self._psi[i + 1]
+        psi = [m0[k] + t * (m1[k] - m0[k]) for k in range(4)]
+        return PathPoint(s_run, r, dr, ddr, dddr, u, p, b, kappa, tau, speed, psi[0], psi[1], psi[2], psi[3])
+
+    # -- whole-table views ----------------------------------------------------------
+    def frames(self) -> dict[str, np.ndarray]:
+        """u, p, b, kappa, tau, speed at every node (arrays)."""
+        cols: dict[str, list] = {k: [] for k in ("u", "p", "b", "kappa", "tau", "speed")}
+        for dr, ddr, dddr in zip(self._dr, self._ddr, self._dddr, strict=True):
+            u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
+            cols["u"].append(u)
+            cols["p"].append(p)
+            cols["b"].append(b if b is not None else (0.0, 0.0, 1.0))
+            cols["kappa"].append(kappa)
+            cols["tau"].append(tau)
+            cols["speed"].append(speed)
+        return {k: np.array(v) for k, v in cols.items()}
+
+    def lap_index(self, s: float) -> int:
+        """Which lap of the nominal contour s falls in (0-based)."""
+        return int(s // self.period)
+
+    # -- files -------------------------------------------------------------------------
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        axes = "xyz"[: self.dim]
+        names = ["s"]
+        blocks = [self.s[:, None]]
+        for base, arr in (("r", self.r), ("dr", self.dr), ("ddr", self.ddr), ("dddr", self.dddr)):
+            names += [f"{base}_{a}" for a in axes]
+            blocks.append(arr)
+        fr = self.frames()
+        for base in ("u", "p", "b"):
+            names += [f"{base}_{a}" for a in "xyz"[: fr[base].shape[1]]]
+            blocks.append(fr[base])
+        names += ["kappa", "tau", "speed", "psi1", "psi2", "psi3", "Psi"]
+        blocks += [fr["kappa"][:, None], fr["tau"][:, None], fr["speed"][:, None], self.psi]
+        return names, np.hstack(blocks)
+
+    def to_csv(self, path: str | Path, every: int = 1) -> Path:
+        """Write the table (every ``every``-th node; the last lap must stay whole)."""
+        path = Path(path)
+        names, data = self.columns()
+        meta = {**self.meta, "period": self.period, "ds": self.ds * every, "dim": self.dim}
+        rows = data[::every]
+        with path.open("w") as fh:
+            fh.write("# " + json.dumps(meta, sort_keys=True, default=str) + "\n")
+            fh.write(",".join(names) + "\n")
+            np.savetxt(fh, rows, delimiter=",", fmt="%.17g")
+        return path
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> PathTable:
+        path = Path(path)
+        with path.open() as fh:
+            first = fh.readline()
+            header = fh.readline()
+        if not first.startswith("# "):
+            raise ValueError(f"{path}: not a path table (first line must be '# {{json meta}}')")
+        meta = json.loads(first[2:])
+        names = header.strip().split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=2, ndmin=2)
+        col = {n: i for i, n in enumerate(names)}
+        dim = int(meta["dim"])
+        axes = "xyz"[:dim]
+
+        def block(base: str) -> np.ndarray:
+            return data[:, [col[f"{base}_{a}"] for a in axes]]
+
+        psi = data[:, [col[n] for n in ("psi1", "psi2", "psi3", "Psi")]]
+        return cls(float(meta["ds"]), block("r"), block("dr"), block("ddr"), block("dddr"), psi,
+                   float(meta["period"]), meta)
+
+    def save_npz(self, path: str | Path) -> None:
+        np.savez(path, ds=self.ds, r=self.r, dr=self.dr, ddr=self.ddr, dddr=self.dddr, psi=self.psi,
+                 period=self.period, meta=json.dumps(self.meta, default=str))
+
+    @classmethod
+    def load_npz(cls, path: str | Path) -> PathTable:
+        with np.load(path) as z:
+            return cls(float(z["ds"]), z["r"], z["dr"], z["ddr"], z["dddr"], z["psi"], float(z["period"]),
+                       json.loads(str(z["meta"])))
+
+
+def _source_fingerprint() -> str:
+    here = Path(__file__).parent
+    digest = hashlib.sha256()
+    for name in ("arms.py", "planner.py", "path_table.py", "scenarios.py"):
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()
+
+
+def planning_key(arm, scenario, s_end: float | None, ds: float) -> str:
+    """Hash of every planning input and of the planner's code."""
+    text = repr((repr(arm), scenario.planning_key(), s_end, ds, _source_fingerprint()))
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("HAPTIC_COSIM_CACHE") or DEFAULT_CACHE)
+
+
+def planned_table(arm, scenario, s_end: float | None = None, ds: float | None = None,
+                  use_cache: bool = True) -> PathTable:
+    """The planned table for this arm and scenario: from the disk cache, or planned now."""
+    from .planner import DEFAULT_DS, plan  # lazy: planner imports this module
+
+    ds = DEFAULT_DS if ds is None else float(ds)
+    key = planning_key(arm, scenario, s_end, ds)
+    path = cache_dir() / f"{arm.name}_{key}.npz"
+    if use_cache and path.is_file():
+        try:
+            return PathTable.load_npz(path)
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable cache entry: plan again
+    table = plan(arm, scenario, s_end=s_end, ds=ds)
+    if use_cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+            table.save_npz(tmp)
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    return table
