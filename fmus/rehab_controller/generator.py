@@ -1,0 +1,299 @@
+"""Tier 2: the desired trajectory generator (spec section 4, thesis eqs. 2.12-2.22).
+
+A virtual mass ``m_d`` rides on the planned contour ``r_d(s)`` and is pushed by
+the measured user force ``F_bar`` (inertial frame).  Damping is anisotropic in
+the Frenet frame ``Gamma = [u p b]`` of the contour: ``B = diag(B_u, B_p, B_b)``.
+
+Two modes (parameter ``mode``):
+
+``constrained`` (default, thesis 2.17 with the constraint imposed exactly)
+    Only ``v_d1`` is a state::
+
+        m_d dv_d1/dt + B_u v_d1 = F_bar . u(s),   ds/dt = v_d1/|r_d'(s)|,
+        x_d = r_d(s),   dx_d/dt = v_d1 u(s)
+
+``full`` (the anisotropic mass-damper, spec section 4)
+    Newton's law ``m_d d(Gamma v_d)/dt = F_bar - Gamma B v_d``; in Frenet
+    components ``dv_d/dt = (F - B v_d)/m_d - v_d1 K v_d``.  There is no force
+    back towards the path: a steady sideways push drifts ``x_d`` off the path
+    at ``F_p/B_p`` (2 cm/s in the 3-link scenario).
+
+Integration (both modes).  The macro step's force is held constant (the
+co-simulation hands it over once per step).  The step is cut into sub-steps
+whose length limits the turn of the Frenet frame (``max_turn`` rad per
+sub-step: the 2-link contour turns 167 degrees within 3 mm) and the advance in
+``s`` (``max_ds``).  Within a sub-step the frame is frozen at its predicted
+midpoint and the linear mass-damper is solved *exactly* (exponential), so
+the stiff normal damping (``B_p/m_d = 1e4 1/s``) is unconditionally stable at
+any step.  ``full`` integrates the *inertial* velocity ``w = Gamma v_d``: the
+frame's rotation (the ``v_d1 K v_d`` term) then costs nothing and is exact.
+
+Energy balance (2.21): ``W_d = V_d - V_d(t0) + D_d`` with
+``W_d = int F_bar^T dx_d dt``, ``V_d = m_d/2 |v_d|^2``,
+``D_d = int v_d^T B v_d dt``.  ``W_d`` is accumulated as
+``F_bar . (x_d(t+dt) - x_d(t))``, exact for the held force; ``D_d`` in closed
+form per sub-step.  In ``full`` mode each exact sub-step satisfies the balance
+to round-off; in ``constrained`` mode the residual is the integration error of
+``s`` (the frame is frozen per sub-step while ``x_d = r_d(s)`` is exact).
+Passivity (2.22): ``W_d >= -V_d(t0)`` follows.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+MODES = ("constrained", "full")
+
+
+@dataclass(frozen=True)
+class ContourFrame:
+    """The planned contour at one ``s``: point, speed in s, Frenet frame, curvature."""
+
+    r: tuple[float, ...]
+    speed: float  # |r_d'(s)|
+    u: tuple[float, ...]
+    p: tuple[float, ...]
+    b: tuple[float, ...]
+    kappa: float  # signed curvature in the plane, 1/m
+    tau: float = 0.0  # torsion, 1/m
+
+
+class Contour(Protocol):
+    """What the generator needs of the planned contour (adapter over the path table)."""
+
+    dim: int
+
+    def frame(self, s: float) -> ContourFrame: ...
+
+
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    return sum(x * y for x, y in zip(a, b, strict=False))
+
+
+def _exp_segment(
+    v0: float, force: float, damping: float, mass: float, h: float
+) -> tuple[float, float, float]:
+    """Exact solution of ``mass dv/dt = force - damping v`` over ``h``.
+
+    Returns ``(v(h), int v dt, int v^2 dt)``; stable for any ``damping*h/mass``.
+    """
+    if damping <= 0.0:
+        acc = force / mass
+        v1 = v0 + acc * h
+        integral = v0 * h + 0.5 * acc * h * h
+        square = v0 * v0 * h + v0 * acc * h * h + acc * acc * h ** 3 / 3.0
+        return v1, integral, square
+    lam = damping / mass
+    steady = force / damping
+    c = v0 - steady
+    x = lam * h
+    decay = math.exp(-x)
+    one_minus = -math.expm1(-x)  # 1 - e^{-x}, accurate for small x
+    one_minus2 = -math.expm1(-2.0 * x)
+    v1 = steady + c * decay
+    integral = steady * h + c * one_minus / lam
+    square = steady * steady * h + 2.0 * steady * c * one_minus / lam + c * c * one_minus2 / (2.0 * lam)
+    return v1, integral, square
+
+
+class TrajectoryGenerator:
+    """The virtual mass on the planned contour; states ``s``, velocity, ``x_d`` and energy terms."""
+
+    def __init__(
+        self,
+        contour: Contour,
+        mass: float,
+        damping: Sequence[float],
+        mode: str = "constrained",
+        s0: float = 0.0,
+        v0: float = 0.0,
+        max_turn: float = 0.02,
+        max_ds: float = 0.01,
+        max_substeps: int = 20000,
+    ) -> None:
+        if mode not in MODES:
+            raise ValueError(f"generator mode must be one of {MODES}, got {mode!r}")
+        if mass <= 0.0:
+            raise ValueError(f"virtual mass m_d must be > 0, got {mass}")
+        self.contour = contour
+        self.dim = contour.dim
+        if len(damping) < self.dim:
+            raise ValueError(f"damping needs {self.dim} components, got {len(damping)}")
+        self.damping = tuple(float(b) for b in damping[: self.dim])
+        if any(b < 0.0 for b in self.damping):
+            raise ValueError(f"damping must be >= 0, got {self.damping}")
+        self.mass = float(mass)
+        self.mode = mode
+        self.max_turn = float(max_turn)
+        self.max_ds = float(max_ds)
+        self.max_substeps = int(max_substeps)
+        self.s = float(s0)
+        frame = contour.frame(self.s)
+        self.x_d = tuple(frame.r)
+        # v_d(0) = v0 along u (the spec: 0); the inertial velocity w = Gamma v_d is the full
+        # mode's state, v_d1 the constrained mode's
+        self.v_d1 = float(v0)
+        self.w = tuple(self.v_d1 * ui for ui in frame.u)
+        self.work = 0.0  # W_d = int F_bar^T dx_d dt
+        self.dissipated = 0.0  # D_d = int v_d^T B v_d dt
+        self.energy0 = self.kinetic_energy()
+        self.substeps = 0  # total sub-steps taken (diagnostics)
+
+    # -- observations ------------------------------------------------------------
+    def kinetic_energy(self) -> float:
+        if self.mode == "constrained":
+            return 0.5 * self.mass * self.v_d1 * self.v_d1
+        return 0.5 * self.mass * _dot(self.w, self.w)
+
+    def frame(self) -> ContourFrame:
+        return self.contour.frame(self.s)
+
+    def velocity(self, frame: ContourFrame | None = None) -> tuple[float, ...]:
+        """dx_d/dt in the inertial frame."""
+        if self.mode == "full":
+            return self.w
+        frame = frame or self.frame()
+        return tuple(self.v_d1 * ui for ui in frame.u)
+
+    def frenet_velocity(self, frame: ContourFrame | None = None) -> tuple[float, ...]:
+        """v_d: the velocity in Frenet components (u, p[, b])."""
+        if self.mode == "constrained":
+            return (self.v_d1,) + tuple(0.0 for _ in range(self.dim - 1))
+        frame = frame or self.frame()
+        axes = (frame.u, frame.p, frame.b)[: self.dim]
+        return tuple(_dot(a, self.w) for a in axes)
+
+    def energy_residual(self) -> float:
+        """W_d - (V_d - V_d(t0)) - D_d: zero for exact integration (eq. 2.21)."""
+        return self.work - (self.kinetic_energy() - self.energy0) - self.dissipated
+
+    # -- integration ---------------------------------------------------------------
+    def _substep_length(self, frame: ContourFrame, speed_est: float, remaining: float) -> float:
+        """Sub-step so that the frame turns at most max_turn and s advances at most max_ds."""
+        h = remaining
+        if speed_est > 0.0:
+            turn_rate = abs(frame.kappa) * speed_est  # rad/s of u
+            if turn_rate > 0.0:
+                h = min(h, self.max_turn / turn_rate)
+            if frame.speed > 0.0:
+                h = min(h, self.max_ds * frame.speed / speed_est)
+        return h
+
+    def step(self, dt: float, force: Sequence[float]) -> None:
+        """Advance by ``dt`` with the inertial user force ``force`` held constant."""
+        force = tuple(float(f) for f in force[: self.dim])
+        t_left = dt
+        count = 0
+        x_start = self.x_d
+        while t_left > 1e-15 * max(dt, 1.0):
+            frame = self.contour.frame(self.s)
+            if self.mode == "constrained":
+                h = self._constrained_substep(frame, force, t_left)
+            else:
+                h = self._full_substep(frame, force, t_left)
+            t_left -= h
+            count += 1
+            if count > self.max_substeps:
+                raise RuntimeError(
+                    f"generator needs more than {self.max_substeps} sub-steps in one step of {dt} s "
+                    f"at s={self.s:.6g}"
+                )
+        self.substeps += count
+        if self.mode == "constrained":
+            self.x_d = tuple(self.contour.frame(self.s).r)
+        # exact for the held force: int F^T dx_d dt = F . (x_d(t+dt) - x_d(t))
+        self.work += _dot(force, [b - a for a, b in zip(x_start, self.x_d, strict=False)])
+
+    def _speed_bound(self, v0: float, force: float, damping: float) -> float:
+        steady = abs(force / damping) if damping > 0.0 else abs(v0) + 1.0
+        return max(abs(v0), steady, 1e-9)
+
+    def _constrained_substep(self, frame: ContourFrame, force: tuple[float, ...], t_left: float) -> float:
+        b_u = self.damping[0]
+        f_u0 = _dot(force, frame.u)
+        h = self._substep_length(frame, self._speed_bound(self.v_d1, f_u0, b_u), t_left)
+        # predict the midpoint in s, freeze the frame there (second order)
+        _, travel, _ = _exp_segment(self.v_d1, f_u0, b_u, self.mass, 0.5 * h)
+        mid = self.contour.frame(self.s + travel / max(frame.speed, 1e-12))
+        f_u = _dot(force, mid.u)
+        v1, travel, square = _exp_segment(self.v_d1, f_u, b_u, self.mass, h)
+        self.s += travel / max(mid.speed, 1e-12)
+        self.v_d1 = v1
+        self.dissipated += b_u * square
+        return h
+
+    def _full_substep(self, frame: ContourFrame, force: tuple[float, ...], t_left: float) -> float:
+        dim = self.dim
+        axes0 = (frame.u, frame.p, frame.b)[:dim]
+        v0 = [_dot(a, self.w) for a in axes0]  # Frenet components at the sub-step's start
+        f_u0 = _dot(force, frame.u)
+        h = self._substep_length(frame, self._speed_bound(v0[0], f_u0, self.damping[0]), t_left)
+        # predict the midpoint (s, v_d1) with the tangential motion; freeze frame and rates there
+        v1_mid, travel, _ = _exp_segment(v0[0], f_u0, self.damping[0], self.mass, 0.5 * h)
+        mid = self.contour.frame(self.s + travel / max(frame.speed, 1e-12))
+        axes_mid = (mid.u, mid.p, mid.b)[:dim]
+        f = [_dot(a, force) for a in axes_mid]
+        v1, integral = coupled_segment(v0, f, self.damping, self.mass, v1_mid * mid.kappa,
+                                       v1_mid * mid.tau, h)
+        self.s += integral[0] / max(mid.speed, 1e-12)
+        end = self.contour.frame(self.s)
+        axes1 = (end.u, end.p, end.b)[:dim]
+        self.w = tuple(sum(v1[k] * axes1[k][i] for k in range(dim)) for i in range(dim))
+        self.x_d = tuple(
+            x + sum(integral[k] * axes_mid[k][i] for k in range(dim)) for i, x in enumerate(self.x_d)
+        )
+        # exact dissipation of the frozen sub-step ODE: the rotation term is skew, so
+        # int v^T B v dt = F . int v dt - (V(h) - V(0))
+        delta_v = 0.5 * self.mass * (_dot(v1, v1) - _dot(v0, v0))
+        self.dissipated += _dot(f, integral) - delta_v
+        return h
+
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small dense matrices)."""
+    norm = float(np.abs(a).sum(axis=0).max())
+    squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    x = a / (2.0 ** squarings)
+    result = np.eye(a.shape[0])
+    term = np.eye(a.shape[0])
+    for k in range(1, 13):
+        term = term @ x / k
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+def coupled_segment(
+    v0: Sequence[float], force: Sequence[float], damping: Sequence[float], mass: float,
+    turn_rate: float, twist_rate: float, h: float,
+) -> tuple[list[float], list[float]]:
+    """Exact solution over ``h`` of ``dv/dt = (F - B v)/m - v_d1 K v`` with the rates frozen.
+
+    ``turn_rate = v_d1 kappa``, ``twist_rate = v_d1 tau``; returns ``(v(h), int v dt)``.
+    Solved as one linear system ``z = [v, int v, 1]`` through a matrix exponential, so the
+    stiff damping and the fast frame rotation at a sharp turn are both exact.
+    """
+    dim = len(v0)
+    n = 2 * dim + 1
+    z = np.zeros((n, n))
+    for i in range(dim):
+        z[i, i] = -damping[i] / mass
+        z[i, n - 1] = force[i] / mass
+        z[dim + i, i] = 1.0
+    # - v_d1 K v with K = [[0, -kappa, 0], [kappa, 0, -tau], [0, tau, 0]]
+    z[0, 1] += turn_rate
+    z[1, 0] -= turn_rate
+    if dim == 3:
+        z[1, 2] += twist_rate
+        z[2, 1] -= twist_rate
+    start = np.zeros(n)
+    start[:dim] = v0
+    start[n - 1] = 1.0
+    end = _expm(z * h) @ start
+    return [float(x) for x in end[:dim]], [float(x) for x in end[dim:2 * dim]]

@@ -1,0 +1,155 @@
+"""The rehab controller unit as plain Python: tier 2 generator + tier 3 controller.
+
+``RehabController(arm, table, ...)`` is what the FMU shell builds from its
+parameters; it is importable and testable without an FMU.  ``arm`` is a
+``rehab_common.arms`` arm (``n``, ``dim``, ``fk``, ``jacobian``); ``table`` a
+planned path (``lookup(s)`` -> point with ``r``, ``speed``, ``u``, ``p``, ``b``,
+``kappa`` and the measures ``psi1..3``), e.g. ``rehab_common.path_table.PathTable``.
+
+The FMU interface has size-3 vectors for both arms (one interface, like
+``arm_plant``): the 2-link arm uses elements 1 and 2, element 3 is 0, and its
+binormal is ``e_z``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from .controller import RobustController, WorkObserver, times, tracking_errors, transpose_times
+from .generator import ContourFrame, TrajectoryGenerator
+
+#: every vector of the interface has this many elements
+SIZE = 3
+
+
+def _pad(values: Sequence[float], size: int = SIZE) -> list[float]:
+    out = [float(v) for v in values[:size]]
+    return out + [0.0] * (size - len(out))
+
+
+class TableContour:
+    """Adapter: the path table as the generator's ``Contour`` (Frenet frame per ``s``)."""
+
+    def __init__(self, table: Any, dim: int, orthonormal: bool = False) -> None:
+        self.table = table
+        self.dim = dim
+        self.orthonormal = orthonormal
+
+    def point(self, s: float) -> Any:
+        return self.table.lookup(s)
+
+    def frame(self, s: float) -> ContourFrame:
+        pt = self.table.lookup(s)
+        u = tuple(float(x) for x in pt.u)
+        p = tuple(float(x) for x in pt.p)
+        if self.dim == 2:
+            b: tuple[float, ...] = ()
+        else:
+            b = tuple(float(x) for x in pt.b)
+        if self.orthonormal:
+            u, p, b = _orthonormal(u, p, b)
+        speed = float(getattr(pt, "speed", 0.0)) or math.sqrt(sum(float(x) ** 2 for x in pt.dr))
+        return ContourFrame(r=tuple(float(x) for x in pt.r), speed=speed, u=u, p=p, b=b,
+                            kappa=float(pt.kappa), tau=float(getattr(pt, "tau", 0.0) or 0.0))
+
+
+def _orthonormal(
+    u: tuple[float, ...], p: tuple[float, ...], b: tuple[float, ...]
+) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """Gram-Schmidt on interpolated frames (the full mode's energy balance needs Gamma^T Gamma = I)."""
+    nu = math.sqrt(sum(x * x for x in u)) or 1.0
+    u = tuple(x / nu for x in u)
+    if len(u) == 2:
+        return u, (-u[1], u[0]), ()
+    d = sum(a * c for a, c in zip(u, p, strict=False))
+    p = tuple(a - d * c for a, c in zip(p, u, strict=False))
+    n_p = math.sqrt(sum(x * x for x in p)) or 1.0
+    p = tuple(x / n_p for x in p)
+    b = (u[1] * p[2] - u[2] * p[1], u[2] * p[0] - u[0] * p[2], u[0] * p[1] - u[1] * p[0])
+    return u, p, b
+
+
+class RehabController:
+    """Generator + controller + passivity observer, sampled at the macro step."""
+
+    def __init__(
+        self,
+        arm: Any,
+        table: Any,
+        mass: float,
+        damping: Sequence[float],
+        k_s: float,
+        beta: float,
+        eps: float = 1e-4,
+        mode: str = "constrained",
+        s0: float = 0.0,
+        max_turn: float = 0.02,
+        max_ds: float = 0.01,
+    ) -> None:
+        self.arm = arm
+        self.n = int(arm.n)
+        self.dim = int(arm.dim)
+        self.contour = TableContour(table, self.dim, orthonormal=(mode == "full"))
+        self.generator = TrajectoryGenerator(self.contour, mass, damping, mode=mode, s0=s0,
+                                             max_turn=max_turn, max_ds=max_ds)
+        self.control = RobustController(self.dim, k_s, beta, eps)
+        self.observer = WorkObserver()
+        # the arms' plain-tuple methods are much faster than their numpy API
+        self._fk = getattr(arm, "fk_t", arm.fk)
+        self._jacobian = getattr(arm, "jacobian_t", arm.jacobian)
+
+    # -- measurement -------------------------------------------------------------------
+    def _measure(self, inputs: dict[str, Any]) -> dict[str, Any]:
+        q = [float(v) for v in inputs["q"][: self.n]]
+        dq = [float(v) for v in inputs["dq"][: self.n]]
+        force = [float(v) for v in inputs["F_meas"][: self.dim]]
+        x = list(self._fk(q))
+        jac = self._jacobian(q)
+        dx = times(jac, dq)
+        gen = self.generator
+        frame = gen.frame()
+        x_d = list(gen.x_d)
+        dx_d = list(gen.velocity(frame))
+        e1, e2 = tracking_errors(x_d, dx_d, x, dx)
+        return dict(q=q, dq=dq, force=force, x=x, dx=dx, jac=jac, frame=frame,
+                    x_d=x_d, dx_d=dx_d, e1=e1, e2=e2)
+
+    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
+        m = self._measure(inputs)
+        gen = self.generator
+        frame: ContourFrame = m["frame"]
+        tau_bar = self.control.task_torque(m["e2"], m["force"])
+        tau_q = transpose_times(m["jac"], tau_bar)
+        b = frame.b if self.dim == 3 else (0.0, 0.0, 1.0)
+        point = self.contour.point(gen.s)
+        kinetic = gen.kinetic_energy()
+        return {
+            "s": gen.s,
+            "v_d": _pad(gen.frenet_velocity(frame)),
+            "x_d": _pad(m["x_d"]),
+            "dx_d": _pad(m["dx_d"]),
+            "u": _pad(frame.u),
+            "p": _pad(frame.p),
+            "b": _pad(b),
+            "kappa": frame.kappa,
+            "e_1": _pad(m["e1"]),
+            "e_2": _pad(m["e2"]),
+            "tau_bar": _pad(tau_bar),
+            "tau_q": _pad(tau_q),
+            "W": self.observer.value(m["x"]),
+            "W_d": gen.work,
+            "V_d": kinetic,
+            "D_d": gen.dissipated,
+            "energy_residual": gen.energy_residual(),
+            "psi1_d": float(getattr(point, "psi1", 0.0)),
+            "psi2_d": float(getattr(point, "psi2", 0.0)),
+            "psi3_d": float(getattr(point, "psi3", 0.0)),
+        }
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        m = self._measure(inputs)
+        self.observer.advance(m["x"], m["force"])
+        self.control.advance(dt, m["e2"])
+        self.generator.step(dt, m["force"])
