@@ -1,0 +1,105 @@
+"""``cosim run SYSTEM``: simulate an SSP system and write the results CSV."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "run",
+        help="simulate an SSP system",
+        description="Simulate an SSP 1.0 system (archive, folder, or the file name of a bundled system "
+                    "such as sbw_circle.ssp). Defaults come from the SSD's DefaultExperiment.",
+    )
+    p.add_argument("system", help="SSP archive or folder, or a bundled system name (sbw_circle.ssp)")
+    p.add_argument("--start-time", type=float, metavar="T", help="start time [s]")
+    p.add_argument("--stop-time", type=float, metavar="T", help="stop time [s]")
+    p.add_argument("--step-size", type=float, metavar="H", help="macro step [s]")
+    p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
+                   help="gauss-seidel (default: ordered, fresh outputs) or jacobi (libcosim semantics)")
+    p.add_argument("--parameter-set", metavar="NAME", help="named parameter set of the SSP")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
+                   help="set a parameter or start value (repeatable)")
+    p.add_argument("-o", "--output", metavar="FILE.csv", help="results CSV (default: results/<system>.csv)")
+    p.add_argument("--record", action="append", metavar="PATTERN",
+                   help="record only variables matching PATTERN (fnmatch on instance.variable; repeatable)")
+    p.add_argument("--output-interval", type=float, metavar="DT", help="record every DT seconds")
+    p.add_argument("--real-time", nargs="?", const=1.0, type=float, metavar="FACTOR",
+                   help="pace against the wall clock (FACTOR x real time, default 1)")
+    p.add_argument("--rig", metavar="CONFIG", help="HIL rig configuration (TOML): units replaced by the rig")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
+    p.add_argument("--metrics", action=argparse.BooleanOptionalAction, default=True,
+                   help="print the system's metrics at the end (default on)")
+    p.set_defaults(func=run)
+
+
+def parse_assignments(items: list[str]) -> dict[str, str]:
+    values: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or "." not in name:
+            raise InputError(f"--set {item!r}: expected INSTANCE.VARIABLE=VALUE")
+        values[name.strip()] = value.strip()
+    return values
+
+
+def rig_units(config: str, system: Any) -> dict[str, Any]:
+    try:
+        from hil.rig import units_for
+    except ImportError as exc:
+        raise InputError(f"--rig needs the hil package (hil.rig.units_for), which is not available: "
+                         f"{exc}") from None
+    return dict(units_for(config, system))
+
+
+def default_output(system_arg: str) -> Path:
+    stem = Path(system_arg).stem or "results"
+    return Path("results") / f"{stem}.csv"
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import metrics
+    from ..observers import summary_lines
+    from ..simulation import open_system, simulate
+
+    set_values = parse_assignments(args.set)
+    if args.real_time is not None and not args.real_time > 0:
+        raise InputError(f"--real-time {args.real_time}: the factor must be positive")
+    output = Path(args.output) if args.output else default_output(args.system)
+    if output.suffix.lower() != ".csv":
+        raise InputError(f"-o {output}: the results file must end in .csv")
+    system, owned = open_system(args.system)
+    try:
+        replace = rig_units(args.rig, system) if args.rig else None
+        try:
+            results = simulate(
+                system, stop_time=args.stop_time, step_size=args.step_size, start_time=args.start_time,
+                algorithm=args.algorithm, parameter_set=args.parameter_set, set_values=set_values,
+                output=output, record=args.record, quiet=args.quiet, real_time=args.real_time,
+                replace_units=replace, output_interval=args.output_interval,
+            )
+        finally:
+            for unit in (replace or {}).values():
+                close = getattr(unit, "close", None)
+                if close is not None:
+                    close()
+        if not args.quiet:
+            for line in summary_lines(results.stats, results.csv_path):
+                print(line)
+        if args.metrics:
+            evaluation = metrics.evaluate(system, results)
+            for line in evaluation.lines:
+                print(line)
+            if evaluation.violations:
+                for v in evaluation.violations:
+                    print(f"violation: {v}", file=sys.stderr)
+    finally:
+        if owned:
+            system.close()
+    return 0

@@ -1,0 +1,469 @@
+"""The fixed-step master: initialization, Gauss-Seidel and Jacobi stepping.
+
+The master works on :class:`~cosim.component.Unit` objects and a flat value
+table: every output it needs (connected or recorded) has a slot in one Python
+list, refreshed by one prepared reader per unit and type after the unit steps;
+every unit's inputs are written by one prepared writer per type, gathering
+their slots (with the connection's affine map where it is not the identity).
+
+Algorithms (``algorithm=``):
+
+``gauss-seidel`` (default)
+    Units step one after another in an order computed from the connections
+    and the output dependencies; a unit's inputs are written from the freshest
+    values right before it steps, so a controller stepping after the plant
+    sees the plant's new outputs in the same macro step.  A connection into
+    an input with direct feedthrough forces its source earlier; a loop of
+    such dependencies at variable level (an algebraic loop) is an
+    :class:`~cosim.errors.InputError` naming the loop.
+
+``jacobi``
+    libcosim's fixed-step semantics: every unit steps on the values
+    transferred at the end of the previous macro step, then outputs are read
+    and transferred.  A unit with step multiple ``m`` steps every ``m`` macro
+    steps with ``m * h``; a connection transfers when the step counter is a
+    multiple of the lcm of both ends' multiples.
+
+Initialization: start values and parameters are set after ``setup``, then in
+initialization mode outputs are propagated through feedthrough chains (one
+pass per unit, as libcosim does), then initialization mode is left and the
+outputs are read and transferred once more.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
+from operator import itemgetter
+from typing import Any, Protocol
+
+from .component import Unit, Variable
+from .errors import InputError, SimulationError
+from .system import Connection, System
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+_SOURCE_CAUSALITIES = ("output", "local", "calculatedParameter", "parameter")
+_TARGET_CAUSALITIES = ("input", "parameter")
+
+
+class Observer(Protocol):
+    """Receives the recorded values; see :mod:`cosim.observers`."""
+
+    def start(self, columns: list[str], units: dict[str, str | None]) -> None: ...
+
+    def sample(self, time: float, values: Sequence[Any]) -> None: ...
+
+    def finish(self) -> None: ...
+
+
+@dataclass
+class RunStats:
+    steps: int = 0
+    start_time: float = 0.0
+    end_time: float = 0.0
+    wall_time: float = 0.0
+    init_wall_time: float = 0.0
+    unit_time: dict[str, float] = field(default_factory=dict)  # wall time inside each unit's calls
+    overruns: int = 0  # real-time deadlines missed
+
+    @property
+    def simulated_time(self) -> float:
+        return self.end_time - self.start_time
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.simulated_time / self.wall_time if self.wall_time > 0 else math.inf
+
+    @property
+    def time_in_units(self) -> float:
+        return sum(self.unit_time.values())
+
+    @property
+    def overhead_share(self) -> float:
+        """Share of the stepping wall time spent outside unit calls (the master's own cost)."""
+        return max(0.0, 1.0 - self.time_in_units / self.wall_time) if self.wall_time > 0 else 0.0
+
+
+def pattern_matches(pattern: str, name: str) -> bool:
+    """fnmatch with ``*``/``?`` wildcards; brackets are literal (``q[1]``).
+
+    A base name (``arm.q``) also matches its vector elements (``arm.q[1]``).
+    """
+    if pattern == name:
+        return True
+    escaped = pattern.replace("[", "\0").replace("]", "[]]").replace("\0", "[[]")
+    if fnmatchcase(name, escaped):
+        return True
+    base = name.split("[", 1)[0]
+    return base != name and fnmatchcase(base, escaped)
+
+
+def _lcm(a: int, b: int) -> int:
+    return a * b // math.gcd(a, b)
+
+
+def _gather(slots: list[int], maps: list[tuple[float, float]]) -> Callable[[list[Any]], list[Any]]:
+    """A fast function picking ``slots`` from the value table, applying affine maps."""
+    if all(f == 1.0 and o == 0.0 for f, o in maps):
+        if len(slots) == 1:
+            (s,) = slots
+            return lambda values: [values[s]]
+        getter = itemgetter(*slots)
+        return lambda values: getter(values)
+    triples = [(s, f, o) for s, (f, o) in zip(slots, maps, strict=True)]
+    return lambda values: [values[s] * f + o for s, f, o in triples]
+
+
+@dataclass
+class _UnitPlan:
+    unit: Unit
+    multiple: int
+    readers: list[tuple[Callable[[], list[Any]], int, int]] = field(default_factory=list)
+    # (writer, gather, lcm of source/target multiples) per input group
+    writers: list[tuple[Callable[[Sequence[Any]], None], Callable[[list[Any]], Any], int]] = field(
+        default_factory=list)
+    time: float = 0.0
+
+
+class Master:
+    """Runs a :class:`~cosim.system.System` whose units are instantiated already."""
+
+    def __init__(
+        self,
+        system: System,
+        units: dict[str, Unit],
+        step_size: float,
+        algorithm: str = "gauss-seidel",
+        record: Iterable[str] | None = None,
+        step_multiples: dict[str, int] | None = None,
+    ) -> None:
+        if algorithm not in ALGORITHMS:
+            raise InputError(f"unknown algorithm {algorithm!r} (choose {' or '.join(ALGORITHMS)})")
+        if not (step_size > 0 and math.isfinite(step_size)):
+            raise InputError(f"step size {step_size!r} must be positive")
+        self.system = system
+        self.units = units
+        self.step_size = float(step_size)
+        self.algorithm = algorithm
+        multiples = {name: comp.step_multiple for name, comp in system.components.items()}
+        multiples.update(step_multiples or {})
+        self.multiples = {name: max(1, int(multiples.get(name, 1))) for name in units}
+        self.connections = list(system.connections)
+        self._check_connections()
+        self.order = self._order()
+        self.record_patterns = list(record) if record else None
+        self._build_tables()
+        self.stats = RunStats()
+
+    # -- checks -----------------------------------------------------------------
+    def variable(self, instance: str, name: str, where: str = "") -> Variable:
+        unit = self.units.get(instance)
+        prefix = f"{where}: " if where else ""
+        if unit is None:
+            raise InputError(f"{prefix}no component {instance!r} (components: {', '.join(self.units)})")
+        var = unit.variables.get(name)
+        if var is None:
+            raise InputError(f"{prefix}component {instance!r} has no variable {name!r}")
+        return var
+
+    def _check_connections(self) -> None:
+        seen: dict[tuple[str, str], Connection] = {}
+        for c in self.connections:
+            where = c.where or str(c)
+            src = self.variable(*c.start, where=where)
+            dst = self.variable(*c.end, where=where)
+            if src.causality not in _SOURCE_CAUSALITIES:
+                raise InputError(f"{where}: {c.source} is an {src.causality}; a connection starts at an "
+                                 "output "
+                                 f"(connects {src.causality} to {dst.causality})")
+            if dst.causality not in _TARGET_CAUSALITIES:
+                raise InputError(f"{where}: {c.target} is an {dst.causality}; a connection ends at an input "
+                                 f"(connects {src.causality} to {dst.causality})")
+            if src.type != dst.type and {src.type, dst.type} != {"Integer", "Enumeration"}:
+                raise InputError(f"{where}: type mismatch: {c.source} is {src.type}, "
+                                 f"{c.target} is {dst.type}")
+            if c.end in seen:
+                raise InputError(f"{where}: input {c.target} is connected twice ({seen[c.end]} and {c})")
+            seen[c.end] = c
+
+    # -- ordering ---------------------------------------------------------------
+    def _feedthrough(self, instance: str) -> dict[str, list[str]]:
+        """Output -> its direct-feedthrough inputs, for one unit (unknown: all inputs)."""
+        unit = self.units[instance]
+        inputs = unit.inputs
+        deps = unit.output_dependencies
+        result = {}
+        for out in unit.outputs:
+            result[out] = list(deps[out]) if deps is not None and out in deps else list(inputs)
+        return result
+
+    def _algebraic_loop(self) -> list[str] | None:
+        """A cycle output -> input -> (feedthrough) -> output ..., as variable names, or None."""
+        feed = {name: self._feedthrough(name) for name in self.units}
+        # input -> outputs depending on it
+        dependents: dict[tuple[str, str], list[tuple[str, str]]] = {}
+        for inst, outs in feed.items():
+            for out, ins in outs.items():
+                for i in ins:
+                    dependents.setdefault((inst, i), []).append((inst, out))
+        graph: dict[tuple[str, str], list[tuple[str, str]]] = {}
+        for c in self.connections:
+            for out in dependents.get(c.end, []):
+                graph.setdefault(c.start, []).append(out)  # output -> output through one unit
+        state: dict[tuple[str, str], int] = {}
+        stack: list[tuple[str, str]] = []
+
+        def visit(node: tuple[str, str]) -> list[tuple[str, str]] | None:
+            state[node] = 1
+            stack.append(node)
+            for nxt in graph.get(node, []):
+                if state.get(nxt) == 1:
+                    return stack[stack.index(nxt):] + [nxt]
+                if nxt not in state:
+                    found = visit(nxt)
+                    if found:
+                        return found
+            stack.pop()
+            state[node] = 2
+            return None
+
+        for node in list(graph):
+            if node not in state:
+                found = visit(node)
+                if found:
+                    return [f"{i}.{v}" for i, v in found]
+        return None
+
+    def _order(self) -> list[str]:
+        names = list(self.units)
+        if self.algorithm == "jacobi":
+            return names
+        loop = self._algebraic_loop()
+        if loop:
+            raise InputError("algebraic loop through units with direct feedthrough: " + " -> ".join(loop)
+                             + " (break it with a unit without feedthrough, or use --algorithm jacobi)")
+        feed_inputs = {name: {i for ins in self._feedthrough(name).values() for i in ins} for name in names}
+        hard: dict[str, set[str]] = {n: set() for n in names}
+        soft: dict[str, set[str]] = {n: set() for n in names}
+        for c in self.connections:
+            src, dst = c.start[0], c.end[0]
+            if src == dst:
+                continue
+            (hard if c.end[1] in feed_inputs[dst] else soft)[dst].add(src)
+        order: list[str] = []
+        remaining = list(names)
+        while remaining:
+            done = set(order)
+            ready = [n for n in remaining if (hard[n] | soft[n]) <= done]
+            if not ready:
+                ready = [n for n in remaining if hard[n] <= done]
+            if not ready:  # unit-level cycle without a variable-level loop: break it
+                ready = sorted(remaining, key=lambda n: len(hard[n] - done))[:1]
+            order.append(ready[0])
+            remaining.remove(ready[0])
+        return order
+
+    # -- value tables -------------------------------------------------------------
+    def _recorded(self) -> list[tuple[str, str]]:
+        result = []
+        for inst, unit in self.units.items():
+            for var in unit.variables.values():
+                qualified = f"{inst}.{var.name}"
+                if self.record_patterns is None:
+                    if var.causality == "output":
+                        result.append((inst, var.name))
+                elif var.causality != "independent" and any(
+                        pattern_matches(p, qualified) for p in self.record_patterns):
+                    result.append((inst, var.name))
+        if self.record_patterns is not None:
+            for p in self.record_patterns:
+                if not any(pattern_matches(p, f"{i}.{v}") for i, v in result):
+                    raise InputError(f"--record {p!r} matches no variable")
+        return result
+
+    def _build_tables(self) -> None:
+        recorded = self._recorded()
+        needed: dict[str, list[str]] = {name: [] for name in self.units}
+        for c in self.connections:
+            if c.start[1] not in needed[c.start[0]]:
+                needed[c.start[0]].append(c.start[1])
+        for inst, vname in recorded:
+            if vname not in needed[inst]:
+                needed[inst].append(vname)
+        self.slot: dict[tuple[str, str], int] = {}
+        self.plans: dict[str, _UnitPlan] = {}
+        next_slot = 0
+        for inst, unit in self.units.items():
+            plan = _UnitPlan(unit, self.multiples[inst])
+            by_type: dict[str, list[str]] = {}
+            for vname in needed[inst]:
+                by_type.setdefault(unit.variables[vname].type, []).append(vname)
+            for names in by_type.values():
+                for vname in names:
+                    self.slot[(inst, vname)] = next_slot
+                    next_slot += 1
+                start = self.slot[(inst, names[0])]
+                plan.readers.append((unit.reader(names), start, start + len(names)))
+            self.plans[inst] = plan
+        self.values: list[Any] = [0.0] * next_slot
+        for inst, unit in self.units.items():
+            groups: dict[tuple[str, int], list[Connection]] = {}
+            for c in self.connections:
+                if c.end[0] != inst:
+                    continue
+                vtype = unit.variables[c.end[1]].type
+                period = _lcm(self.multiples[c.start[0]], self.multiples[inst])
+                groups.setdefault((vtype, period), []).append(c)
+            for (_, period), conns in groups.items():
+                writer = unit.writer([c.end[1] for c in conns])
+                gather = _gather([self.slot[c.start] for c in conns], [(c.factor, c.offset) for c in conns])
+                self.plans[inst].writers.append((writer, gather, period))
+        self.recorded = recorded
+        self.columns = [f"{i}.{v}" for i, v in recorded]
+        self.column_units = {f"{i}.{v}": self.units[i].variables[v].unit for i, v in recorded}
+        slots = [self.slot[r] for r in recorded]
+        if len(slots) == 1:
+            (only,) = slots
+            self.row: Callable[[list[Any]], Sequence[Any]] = lambda values: (values[only],)
+        elif slots:
+            self.row = itemgetter(*slots)
+        else:
+            self.row = lambda values: ()
+
+    # -- running ------------------------------------------------------------------
+    def _read(self, plan: _UnitPlan) -> None:
+        values = self.values
+        for reader, a, b in plan.readers:
+            values[a:b] = reader()
+
+    def _write(self, plan: _UnitPlan, counter: int | None = None) -> None:
+        values = self.values
+        for writer, gather, period in plan.writers:
+            if counter is None or counter % period == 0:
+                writer(gather(values))
+
+    def _timed(self, name: str, fn: Callable[[], Any]) -> Any:
+        t0 = _time.perf_counter()
+        try:
+            return fn()
+        finally:
+            self.stats.unit_time[name] = self.stats.unit_time.get(name, 0.0) + _time.perf_counter() - t0
+
+    def initialize(self, start_time: float, stop_time: float | None,
+                   values: dict[tuple[str, str], Any]) -> None:
+        """Set up every unit, apply ``values`` (parameters, start values) and initialize."""
+        t_wall = _time.perf_counter()
+        self.start_time = float(start_time)
+        self.time = self.start_time
+        self.counter = 0
+        by_unit: dict[str, dict[str, Any]] = {}
+        for (inst, vname), value in values.items():
+            var = self.variable(inst, vname, where="parameter")
+            if var.causality not in ("parameter", "input") and var.initial not in ("exact", "approx"):
+                raise InputError(f"{inst}.{vname} is an {var.causality}; only parameters, inputs and start "
+                                 "values can be set")
+            try:
+                by_unit.setdefault(inst, {})[vname] = var.cast(value)
+            except (TypeError, ValueError):
+                raise InputError(f"{inst}.{vname}: {value!r} is not a valid {var.type}") from None
+        for name in self.order:
+            unit = self.units[name]
+            self._timed(name, lambda u=unit: u.setup(self.start_time, stop_time))
+            if name in by_unit:
+                self._timed(name, lambda u=unit, v=by_unit[name]: u.set(v))
+        for name in self.order:
+            self._timed(name, self.units[name].enter_initialization)
+        passes = max(1, len(self.units))
+        if self.algorithm == "jacobi":  # libcosim: N rounds of (set, get) on every unit, then transfer
+            for _ in range(passes):
+                for name in self.order:
+                    self._timed(name, lambda p=self.plans[name]: (self._write(p), self._read(p)))
+        else:
+            for _ in range(passes):
+                before = list(self.values)
+                for name in self.order:
+                    self._timed(name, lambda p=self.plans[name]: (self._write(p), self._read(p)))
+                if self.values == before:
+                    break
+        for name in self.order:
+            self._timed(name, self.units[name].exit_initialization)
+        for name in self.order:
+            self._timed(name, lambda p=self.plans[name]: self._read(p))
+        for name in self.order:
+            self._timed(name, lambda p=self.plans[name]: self._write(p))
+        self.stats.start_time = self.start_time
+        self.stats.end_time = self.start_time
+        self.stats.init_wall_time = _time.perf_counter() - t_wall
+
+    def step(self) -> float:
+        """One macro step; returns the new time."""
+        h = self.step_size
+        k = self.counter
+        t = self.start_time + k * h
+        perf = _time.perf_counter
+        unit_time = self.stats.unit_time
+        values = self.values
+        if self.algorithm == "gauss-seidel":
+            for name in self.order:
+                plan = self.plans[name]
+                m = plan.multiple
+                if k % m:
+                    continue
+                t0 = perf()
+                for writer, gather, _period in plan.writers:
+                    writer(gather(values))
+                plan.unit.step(t, h * m)
+                if m == 1:
+                    for reader, a, b in plan.readers:
+                        values[a:b] = reader()
+                unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+            k += 1
+            for plan in self._slow_finishing(k):
+                t0 = perf()
+                self._read(plan)
+                unit_time[plan.unit.name] = unit_time.get(plan.unit.name, 0.0) + perf() - t0
+        else:
+            for name in self.order:
+                plan = self.plans[name]
+                m = plan.multiple
+                if k % m == 0:
+                    t0 = perf()
+                    plan.unit.step(t, h * m)
+                    unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+            k += 1
+            for name in self.order:
+                plan = self.plans[name]
+                if k % plan.multiple == 0:
+                    t0 = perf()
+                    for reader, a, b in plan.readers:
+                        values[a:b] = reader()
+                    unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+            for name in self.order:
+                plan = self.plans[name]
+                t0 = perf()
+                for writer, gather, period in plan.writers:
+                    if k % period == 0:
+                        writer(gather(values))
+                unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+        self.counter = k
+        self.time = self.start_time + k * h
+        self.stats.steps = k
+        self.stats.end_time = self.time
+        return self.time
+
+    def _slow_finishing(self, counter: int) -> list[_UnitPlan]:
+        return [p for n, p in self.plans.items() if p.multiple > 1 and counter % p.multiple == 0]
+
+    def terminate(self) -> None:
+        errors = []
+        for name in self.order:
+            try:
+                self.units[name].terminate()
+            except SimulationError as exc:
+                errors.append(str(exc))
+        if errors:
+            raise SimulationError("; ".join(errors))

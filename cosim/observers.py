@@ -1,0 +1,183 @@
+"""Who watches a run: the CSV writer, the in-memory recorder, the progress bar.
+
+Results CSV: a header ``time,instance.variable,...`` (vector elements as
+``name[i]``), then one row per recorded macro step, numbers written with
+``repr`` (shortest round-trip form, so a re-read value is bit-identical).
+Units per column go to a sidecar ``<stem>.units.json`` ({column: unit}), so
+the CSV stays plain for numpy, pandas and spreadsheets.
+
+The writer appends whole rows only and hands them to the OS at least every
+``flush_interval`` wall seconds with one ``os.write``, so a run that fails,
+is interrupted (Ctrl-C, SIGTERM) or is killed leaves a valid file: a header
+and complete rows (on failure and interruption every completed step; on
+SIGKILL every step up to the last flush).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+
+def units_path(csv_path: str | Path) -> Path:
+    """The sidecar JSON holding the unit of every column of ``csv_path``."""
+    p = Path(csv_path)
+    return p.with_name(p.stem + ".units.json")
+
+
+def _format(value: Any) -> str:
+    if value is True:
+        return "1"
+    if value is False:
+        return "0"
+    if isinstance(value, str):
+        return '"' + value.replace('"', '""') + '"' if any(c in value for c in ',"\n') else value
+    return repr(value)
+
+
+class CsvWriter:
+    """Writes the results CSV incrementally (see the module docstring)."""
+
+    def __init__(self, path: str | Path, every: int = 1, flush_interval: float = 0.1) -> None:
+        self.path = Path(path)
+        self.every = max(1, int(every))
+        self.flush_interval = flush_interval
+        self._fd: int | None = None
+        self._buffer: list[str] = []
+        self._count = 0
+        self._last_flush = 0.0
+        self._all_real = True
+        self.rows = 0
+        self._last_time: float | None = None
+
+    def start(self, columns: list[str], units: dict[str, str | None], real: bool = True) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._all_real = real
+        os.write(self._fd, (",".join(["time", *columns]) + "\n").encode())
+        sidecar = {"time": "s", **{c: (units.get(c) or "") for c in columns}}
+        units_path(self.path).write_text(json.dumps(sidecar, indent=1) + "\n")
+        self._last_flush = time.perf_counter()
+
+    def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
+        count = self._count
+        self._count = count + 1
+        if count % self.every and not force:
+            return
+        if self._last_time == t:
+            return
+        self._last_time = t
+        if self._all_real:
+            line = repr(t) + ("," + ",".join(map(repr, values)) if values else "") + "\n"
+        else:
+            line = repr(t) + ("," + ",".join(map(_format, values)) if values else "") + "\n"
+        self._buffer.append(line)
+        self.rows += 1
+        now = time.perf_counter()
+        if now - self._last_flush >= self.flush_interval:
+            self.flush()
+            self._last_flush = now
+
+    def flush(self) -> None:
+        if self._fd is not None and self._buffer:
+            data = "".join(self._buffer).encode()
+            self._buffer.clear()
+            view = memoryview(data)
+            while view:
+                written = os.write(self._fd, view)
+                view = view[written:]
+
+    def finish(self) -> None:
+        self.flush()
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+class MemoryRecorder:
+    """Keeps every recorded row in memory (for :class:`cosim.simulation.Results`)."""
+
+    def __init__(self, every: int = 1) -> None:
+        self.every = max(1, int(every))
+        self.times: list[float] = []
+        self.rows: list[Sequence[Any]] = []
+        self._count = 0
+        self.columns: list[str] = []
+        self.units: dict[str, str | None] = {}
+
+    def start(self, columns: list[str], units: dict[str, str | None], real: bool = True) -> None:
+        self.columns = list(columns)
+        self.units = dict(units)
+
+    def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
+        count = self._count
+        self._count = count + 1
+        if count % self.every and not force:
+            return
+        if self.times and self.times[-1] == t:
+            return
+        self.times.append(t)
+        self.rows.append(values)
+
+    def finish(self) -> None:
+        pass
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr, shown once a run has taken ``delay`` seconds."""
+
+    def __init__(self, start: float, stop: float, stream: TextIO | None = None, delay: float = 2.0,
+                 enabled: bool | None = None) -> None:
+        self.stream = stream or sys.stderr
+        self.start_time, self.stop_time = start, stop
+        self.delay = delay
+        self.enabled = self.stream.isatty() if enabled is None else enabled
+        self._wall0 = time.perf_counter()
+        self._last = 0.0
+        self._shown = False
+
+    def update(self, t: float) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        elapsed = now - self._wall0
+        if elapsed < self.delay or now - self._last < 0.2:
+            return
+        self._last = now
+        span = self.stop_time - self.start_time
+        frac = min(1.0, (t - self.start_time) / span) if span > 0 else 1.0
+        width = 30
+        filled = int(round(frac * width))
+        rtf = (t - self.start_time) / elapsed if elapsed > 0 else math.inf
+        eta = elapsed * (1 - frac) / frac if frac > 0 else math.inf
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {frac * 100:5.1f}%  "
+                          f"t={t:.3f}/{self.stop_time:.3f} s  {rtf:.2f}x real time  eta {eta:.0f} s ")
+        self.stream.flush()
+        self._shown = True
+
+    def close(self) -> None:
+        if self._shown:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._shown = False
+
+
+def summary_lines(stats: Any, csv_path: Path | None) -> list[str]:
+    """The end-of-run summary ``cosim run`` prints."""
+    lines = [
+        f"steps: {stats.steps}",
+        f"simulated time: {stats.simulated_time:.6g} s ({stats.start_time:.6g} .. {stats.end_time:.6g})",
+        f"wall time: {stats.wall_time:.3f} s (+{stats.init_wall_time:.3f} s setup)",
+        f"real-time factor: {stats.real_time_factor:.3g}x",
+        f"time in units: {stats.time_in_units:.3f} s; master overhead {stats.overhead_share * 100:.1f} %",
+    ]
+    if stats.overruns:
+        lines.append(f"real-time overruns: {stats.overruns}")
+    lines.append(f"results: {csv_path}" if csv_path else "results: not written (no -o)")
+    return lines

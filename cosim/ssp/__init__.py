@@ -1,0 +1,28 @@
+"""SSP 1.0 systems: safe archive access, the SSD/SSV reader (and the writer, ``writer.py``).
+
+``load_ssp(path)`` opens an archive or folder and returns the flattened
+:class:`cosim.system.System`; call ``system.close()`` (or use it as a context
+manager) to remove the extraction folder.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..system import System
+from .archive import SspSource, open_ssp
+
+
+def load_ssp(path: str | Path) -> System:
+    """Read the SSP archive/folder (or a bare ``.ssd`` file) at ``path``."""
+    from .ssd import read_ssd
+
+    source = open_ssp(path)
+    try:
+        return read_ssd(source)
+    except BaseException:
+        source.close()
+        raise
+
+
+__all__ = ["SspSource", "load_ssp", "open_ssp"]

@@ -1,0 +1,592 @@
+"""Read an SSP 1.0 ``SystemStructure.ssd`` into a flattened :class:`cosim.system.System`.
+
+Supported (anything else gets an :class:`~cosim.errors.InputError` naming the
+file and the element):
+
+* ``ssd:Component`` of type ``application/x-fmu-sharedlibrary`` (FMI 2.0
+  co-simulation), ``ssd:Connectors`` with ``ssc:Real``/``Integer``/
+  ``Boolean``/``String``/``Enumeration`` types and units;
+* nested ``ssd:System`` elements, flattened: instance ``inner`` of system
+  ``sub`` becomes ``sub.inner``; connections through system connectors are
+  followed to the component connectors on both ends;
+* ``ssd:Connection`` with an optional ``ssc:LinearTransformation``; where the
+  units of the two ends differ (connector units, else the FMU variables'
+  units; definitions from ``ssd:Units``, the FMU's ``UnitDefinitions`` or
+  :mod:`cosim.units`), the value is converted, after the transformation,
+  unless ``suppressUnitConversion="true"``; a connector whose unit differs
+  from its FMU variable's unit converts too;
+* ``ssd:ParameterBinding`` inline (``ssd:ParameterValues``) or by ``source``
+  (an ``.ssv`` file inside the SSP), with ``prefix`` (only names starting with
+  the prefix apply, prefix removed), on components and on systems (names
+  ``instance.variable`` relative to that system);
+* ``ssd:DefaultExperiment`` ``startTime``/``stopTime`` and the OSP annotation
+  ``osp:FixedStepAlgorithm baseStepSize`` (or ``ssd:SimulationInformation/
+  ssd:FixedStepMaster stepSize``) as the macro step; a component's
+  ``osp:StepSizeHint value`` becomes its step multiple.
+
+Parameter sets (the convention libcosim's ``ssp_parser`` uses, so OSP tools
+and this reader apply the same default): the ``ParameterBinding`` elements of
+an element are alternatives, each named by its ``ssv:ParameterSet name``.
+Without ``--parameter-set`` the *first* binding of every element applies.
+With ``--parameter-set NAME``, the first binding applies and then every
+binding whose set is named ``NAME`` on top of it (so a named set may carry
+only its overrides, or the full set; both give the same values).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lxml import etree
+
+from .. import units as unitlib
+from ..component import Variable
+from ..errors import InputError
+from ..system import Component, Connection, Connector, Experiment, System
+from .archive import SspSource
+from .ssv import ParameterSet, parse_real, read_parameter_set, read_ssv_file
+from .xml import describe, local, parse_xml, q
+
+FMU_TYPE = "application/x-fmu-sharedlibrary"
+SSP_TYPE = "application/x-ssp-package"
+OSP_ANNOTATION = "com.opensimulationplatform"
+_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+_OUT_KINDS = ("output", "calculatedParameter", "inout")
+_IN_KINDS = ("input", "parameter", "inout")
+#: elements that carry only geometry / graphics and are ignored
+_IGNORED = {"ElementGeometry", "SystemGeometry", "GraphicalElements", "ConnectorGeometry",
+            "ConnectionGeometry", "Annotations", "Enumerations"}
+
+
+def read_units(element: etree._Element, source: str) -> dict[str, unitlib.Unit]:
+    """``ssd:Units``/``ssv:Units`` -> name -> :class:`cosim.units.Unit`."""
+    result: dict[str, unitlib.Unit] = {}
+    for unit_el in element:
+        if local(unit_el.tag) != "Unit":
+            continue
+        name = unit_el.get("name")
+        base = unit_el.find(q("ssc", "BaseUnit"))
+        where = f"{source}: {describe(unit_el)}"
+        if name is None:
+            raise InputError(f"{where}: unit without a name")
+        if base is None:
+            result[name] = unitlib.Unit((0,) * len(unitlib.BASE))
+            continue
+        try:
+            exps = tuple(int(base.get(b, "0")) for b in unitlib.BASE)
+        except ValueError:
+            raise InputError(f"{where}: BaseUnit exponents must be integers") from None
+        factor = parse_real(base.get("factor", "1"), f"{where} factor")
+        offset = parse_real(base.get("offset", "0"), f"{where} offset")
+        result[name] = unitlib.Unit(exps, factor, offset)
+    return result
+
+
+@dataclass
+class _Endpoint:
+    """A connector somewhere in the hierarchy: component (instance) or system (relay)."""
+
+    path: tuple[str, ...]
+    connector: str
+
+
+@dataclass
+class _Edge:
+    start: tuple[tuple[str, ...], str]
+    end: tuple[tuple[str, ...], str]
+    factor: float
+    offset: float
+    suppress: bool
+    where: str
+
+
+class SsdReader:
+    """One pass over an SSD; :meth:`read` returns the flattened system."""
+
+    def __init__(self, source: SspSource, parameter_set: str | None = None) -> None:
+        self.source = source
+        self.ssd_label = (str(source.path) if source.path.suffix.lower() == ".ssd"
+                          else f"{source.path}/{source.ssd.name}")
+        self.system_paths: set[tuple[str, ...]] = set()
+        self.units: dict[str, unitlib.Unit] = {}
+        self.components: dict[str, Component] = {}
+        self.system_connectors: dict[tuple[tuple[str, ...], str], Connector] = {}
+        self.edges: list[_Edge] = []
+        self.fmus: dict[Path, Any] = {}
+        # element path -> list of (binding label, ParameterSet, system-level?)
+        self.bindings: list[tuple[tuple[str, ...], bool, list[ParameterSet]]] = []
+        self.base_step: float | None = None
+
+    # -- helpers ----------------------------------------------------------------
+    def where(self, element: etree._Element) -> str:
+        return f"{self.ssd_label}: {describe(element)}"
+
+    def fail(self, element: etree._Element, message: str) -> InputError:
+        return InputError(f"{self.where(element)}: {message}")
+
+    def attr(self, element: etree._Element, name: str) -> str:
+        value = element.get(name)
+        if value is None:
+            raise self.fail(element, f"missing attribute {name!r}")
+        return value
+
+    def inside_root(self, element: etree._Element, relative: str) -> Path:
+        if "://" in relative and not relative.startswith("file:"):
+            raise self.fail(element, f"source {relative!r}: only files inside the SSP are supported")
+        rel = relative[5:] if relative.startswith("file:") else relative
+        if rel.startswith("/") or (len(rel) > 1 and rel[1] == ":"):
+            raise self.fail(element, f"source {relative!r} must be relative to the SSP")
+        path = (self.source.ssd.parent / rel).resolve()
+        root = self.source.root.resolve()
+        if path != root and root not in path.parents:
+            raise self.fail(element, f"source {relative!r} points outside the SSP (refused)")
+        return path
+
+    # -- top level --------------------------------------------------------------
+    def read(self) -> System:
+        root = parse_xml(self.source.ssd)
+        if root.tag != q("ssd", "SystemStructureDescription"):
+            raise InputError(f"{self.ssd_label}: root element is {describe(root)}, "
+                             "expected <ssd:SystemStructureDescription> (SSP 1.0 namespace)")
+        version = root.get("version", "")
+        if not version.startswith("1."):
+            raise self.fail(root, f"SSP version {version!r} is not supported (1.0 only)")
+        name = self.attr(root, "name")
+        units_el = root.find(q("ssd", "Units"))
+        if units_el is not None:
+            self.units = read_units(units_el, self.ssd_label)
+        experiment = self.read_experiment(root.find(q("ssd", "DefaultExperiment")))
+        system_el = root.find(q("ssd", "System"))
+        if system_el is None:
+            raise self.fail(root, "has no <ssd:System>")
+        self.read_system(system_el, ())
+        if experiment.step_size is None and self.base_step is not None:
+            experiment.step_size = self.base_step
+        system = System(name=name, experiment=experiment, description=root.get("description") or
+                        system_el.get("description") or "", path=self.source.path)
+        system.components = self.components
+        self.apply_step_hints(experiment.step_size)
+        system.connections = self.resolve_connections()
+        system.parameter_sets = self.resolve_parameter_sets()
+        return system
+
+    def read_experiment(self, element: etree._Element | None) -> Experiment:
+        exp = Experiment()
+        if element is None:
+            return exp
+        where = self.where(element)
+        if element.get("startTime") is not None:
+            exp.start_time = parse_real(element.get("startTime"), f"{where} startTime")
+        if element.get("stopTime") is not None:
+            exp.stop_time = parse_real(element.get("stopTime"), f"{where} stopTime")
+        for ann in element.iterfind(f"{q('ssd', 'Annotations')}/{q('ssc', 'Annotation')}"):
+            if ann.get("type") != OSP_ANNOTATION:
+                continue
+            for algo in ann.iter():
+                if local(algo.tag) == "FixedStepAlgorithm":
+                    exp.step_size = parse_real(algo.get("baseStepSize"), f"{self.where(algo)} baseStepSize")
+        if exp.step_size is not None and not (exp.step_size > 0 and math.isfinite(exp.step_size)):
+            raise self.fail(element, f"baseStepSize {exp.step_size!r} must be positive")
+        return exp
+
+    # -- systems and components ---------------------------------------------------
+    def read_connectors(self, element: etree._Element) -> dict[str, Connector]:
+        result: dict[str, Connector] = {}
+        conns = element.find(q("ssd", "Connectors"))
+        if conns is None:
+            return result
+        for c in conns:
+            if local(c.tag) != "Connector":
+                continue
+            cname = self.attr(c, "name")
+            kind = self.attr(c, "kind")
+            if kind not in ("input", "output", "parameter", "calculatedParameter", "inout"):
+                raise self.fail(c, f"unknown connector kind {kind!r}")
+            vtype, unit = "Real", None
+            for child in c:
+                tag = local(child.tag)
+                if tag in _TYPES:
+                    vtype, unit = tag, child.get("unit")
+                elif tag == "Binary":
+                    raise self.fail(c, "Binary connectors are not supported")
+            if cname in result:
+                raise self.fail(c, f"duplicate connector {cname!r}")
+            result[cname] = Connector(cname, kind, vtype, unit)
+        return result
+
+    def read_system(self, element: etree._Element, path: tuple[str, ...]) -> None:
+        for child in element:
+            tag = local(child.tag)
+            if tag in ("Connectors", "ParameterBindings", "Elements", "Connections") or tag in _IGNORED:
+                continue
+            if tag == "SimulationInformation":
+                fixed = child.find(q("ssd", "FixedStepMaster"))
+                if fixed is not None and fixed.get("stepSize") and self.base_step is None:
+                    self.base_step = parse_real(fixed.get("stepSize"), f"{self.where(fixed)} stepSize")
+                continue
+            if tag == "SignalDictionaries":
+                if len(child):
+                    raise self.fail(child, "signal dictionaries are not supported")
+                continue
+            raise self.fail(child, "unsupported element")
+        self.system_paths.add(path)
+        for cname, conn in self.read_connectors(element).items():  # system connectors are relays
+            self.system_connectors[(path, cname)] = conn
+        self.read_bindings(element, path, system_level=True)
+        elements = element.find(q("ssd", "Elements"))
+        names: set[str] = set()
+        for el in elements if elements is not None else ():
+            tag = local(el.tag)
+            if tag in _IGNORED or not isinstance(el.tag, str):
+                continue
+            ename = self.attr(el, "name")
+            if ename in names:
+                raise self.fail(el, f"duplicate element name {ename!r}")
+            names.add(ename)
+            if tag == "Component":
+                self.read_component(el, path + (ename,))
+            elif tag == "System":
+                self.read_system(el, path + (ename,))
+            else:
+                raise self.fail(el, f"unsupported element <ssd:{tag}> (only Component and System)")
+        self.read_connections(element, path)
+
+    def read_component(self, element: etree._Element, path: tuple[str, ...]) -> None:
+        name = ".".join(path)
+        ctype = element.get("type", FMU_TYPE)
+        if ctype == SSP_TYPE:
+            raise self.fail(element, "components of type application/x-ssp-package are not supported; "
+                            "nest an <ssd:System> instead")
+        if ctype != FMU_TYPE:
+            raise self.fail(element, f"unsupported component type {ctype!r} (FMUs only)")
+        impl = element.get("implementation", "any")
+        if impl == "ModelExchange":
+            raise self.fail(element, "ModelExchange components are not supported (co-simulation only)")
+        source = self.attr(element, "source")
+        fmu_path = self.inside_root(element, source)
+        if not fmu_path.exists():
+            raise self.fail(element, f"FMU {source!r} is missing from the SSP")
+        fmu = self.fmus.get(fmu_path)
+        if fmu is None:
+            from ..fmu_unit import FmuFile
+
+            try:
+                fmu = FmuFile(fmu_path)
+            except InputError as exc:
+                raise self.fail(element, f"FMU {source!r}: {str(exc).split(': ', 1)[-1]}") from None
+            self.fmus[fmu_path] = fmu
+        connectors = self.read_connectors(element)
+        for _cname, conn in connectors.items():
+            self.check_connector(element, fmu, conn)
+        step_multiple = 1
+        for ann in element.iterfind(f"{q('ssd', 'Annotations')}/{q('ssc', 'Annotation')}"):
+            if ann.get("type") == OSP_ANNOTATION:
+                for hint in ann.iter():
+                    if local(hint.tag) == "StepSizeHint":
+                        step_multiple = -1  # resolved against the base step later
+                        self._hints = getattr(self, "_hints", {})
+                        self._hints[name] = (parse_real(hint.get("value"), f"{self.where(hint)} value"), hint)
+        comp = Component(name=name, source=fmu_path, connectors=connectors,
+                         step_multiple=max(step_multiple, 1),
+                         description=element.get("description") or "", fmu=fmu)
+        comp.element = self.where(element)  # type: ignore[attr-defined]
+        self.components[name] = comp
+        self.read_bindings(element, path, system_level=False)
+
+    def check_connector(self, element: etree._Element, fmu: Any, conn: Connector) -> None:
+        var: Variable | None = fmu.variables.get(conn.name)
+        label = f"connector {conn.name!r}"
+        if var is None:
+            raise self.fail(element, f"{label}: the FMU {fmu.path.name} has no variable {conn.name!r}")
+        ftype = var.type
+        if ftype != conn.type:
+            raise self.fail(element, f"{label} is declared {conn.type} but the FMU variable is {ftype}")
+        if conn.kind == "input" and var.causality not in ("input", "parameter"):
+            raise self.fail(element, f"{label} is an input but the FMU variable is {var.causality}")
+        if conn.kind == "output" and var.causality not in ("output", "local", "calculatedParameter"):
+            raise self.fail(element, f"{label} is an output but the FMU variable is {var.causality}")
+        if conn.kind == "parameter" and var.causality not in ("parameter", "input"):
+            raise self.fail(element, f"{label} is a parameter but the FMU variable is {var.causality}")
+
+    def apply_step_hints(self, base: float | None) -> None:
+        for name, (hint, element) in getattr(self, "_hints", {}).items():
+            if base is None:
+                raise self.fail(element, "a StepSizeHint needs a base step size (osp:FixedStepAlgorithm)")
+            if not (hint > 0):
+                continue
+            ratio = hint / base
+            multiple = round(ratio) if abs(ratio - round(ratio)) < 1e-6 else math.floor(ratio)
+            self.components[name].step_multiple = max(1, int(multiple))
+
+    # -- connections ------------------------------------------------------------
+    def read_connections(self, element: etree._Element, path: tuple[str, ...]) -> None:
+        conns = element.find(q("ssd", "Connections"))
+        if conns is None:
+            return
+        for c in conns:
+            if local(c.tag) != "Connection":
+                continue
+            start_el, end_el = c.get("startElement"), c.get("endElement")
+            start = (path + (start_el,) if start_el else path, self.attr(c, "startConnector"))
+            end = (path + (end_el,) if end_el else path, self.attr(c, "endConnector"))
+            factor, offset = 1.0, 0.0
+            for child in c:
+                tag = local(child.tag)
+                if tag == "LinearTransformation":
+                    factor = parse_real(child.get("factor", "1"), f"{self.where(child)} factor")
+                    offset = parse_real(child.get("offset", "0"), f"{self.where(child)} offset")
+                elif tag in ("BooleanMappingTransformation", "IntegerMappingTransformation",
+                             "EnumerationMappingTransformation"):
+                    raise self.fail(child, "mapping transformations are not supported")
+                elif tag not in _IGNORED:
+                    raise self.fail(child, "unsupported element in a connection")
+            suppress = c.get("suppressUnitConversion", "false") in ("true", "1")
+            for (epath, conn), side in ((start, "start"), (end, "end")):
+                self.check_endpoint(c, epath, conn, side)
+            self.edges.append(_Edge(start, end, factor, offset, suppress, self.where(c)))
+
+    def endpoint_connector(self, epath: tuple[str, ...], conn: str) -> tuple[Connector | None, bool]:
+        name = ".".join(epath)
+        if name in self.components:
+            return self.components[name].connectors.get(conn), True
+        return self.system_connectors.get((epath, conn)), False
+
+    def check_endpoint(self, element: etree._Element, epath: tuple[str, ...], conn: str, side: str) -> None:
+        name = ".".join(epath)
+        if name not in self.components and epath not in self.system_paths:
+            raise self.fail(element, f"{side}Element {epath[-1]!r}: no such component or system")
+        connector, _ = self.endpoint_connector(epath, conn)
+        if connector is None:
+            owner = f"component {name!r}" if name in self.components else f"system {name or '(top)'!r}"
+            raise self.fail(element, f"{side}Connector {conn!r}: {owner} has no such connector")
+
+    def unit_of(self, comp: Component | None, connector: Connector) -> str | None:
+        if connector.unit:
+            return connector.unit
+        if comp is not None and comp.fmu is not None:
+            var = comp.fmu.variables.get(connector.name)
+            return var.unit if var is not None else None
+        return None
+
+    def resolve_unit(self, name: str, comp: Component | None) -> unitlib.Unit | None:
+        if name in self.units:
+            return self.units[name]
+        if comp is not None and comp.fmu is not None:
+            for ud in comp.fmu.model_description.unitDefinitions or []:
+                if ud.name == name and ud.baseUnit is not None:
+                    b = ud.baseUnit
+                    exps = tuple(int(getattr(b, k, 0) or 0) for k in unitlib.BASE)
+                    return unitlib.Unit(exps, float(b.factor or 1.0), float(b.offset or 0.0))
+        try:
+            return unitlib.parse(name)
+        except unitlib.UnitError:
+            return None
+
+    def conversion(self, from_name: str | None, from_comp: Component | None,
+                   to_name: str | None, to_comp: Component | None, where: str) -> tuple[float, float]:
+        if not from_name or not to_name or from_name == to_name:
+            return 1.0, 0.0
+        a = self.resolve_unit(from_name, from_comp)
+        b = self.resolve_unit(to_name, to_comp)
+        if a is None or b is None:
+            unknown = from_name if a is None else to_name
+            raise InputError(f"{where}: unit {unknown!r} is not defined, cannot convert {from_name!r} "
+                             f"to {to_name!r}")
+        if not a.same_dimension(b):
+            raise InputError(f"{where}: unit {from_name!r} does not convert to {to_name!r} "
+                             "(different dimensions)")
+        return a.factor / b.factor, (a.offset - b.offset) / b.factor
+
+    def resolve_connections(self) -> list[Connection]:
+        """Follow every edge from a component output through system relays to component inputs."""
+        by_start: dict[tuple[tuple[str, ...], str], list[_Edge]] = {}
+        for e in self.edges:
+            by_start.setdefault(e.start, []).append(e)
+        result: list[Connection] = []
+        targets: dict[tuple[str, str], str] = {}
+
+        def comp_of(epath: tuple[str, ...]) -> Component | None:
+            return self.components.get(".".join(epath))
+
+        def walk(edge: _Edge, origin: tuple[str, str], factor: float, offset: float,
+                 depth: int, origin_unit: tuple[str | None, Component | None]) -> None:
+            if depth > 64:
+                raise InputError(f"{edge.where}: connection chain through system connectors is cyclic")
+            s_conn, _ = self.endpoint_connector(*edge.start)
+            e_conn, e_is_comp = self.endpoint_connector(*edge.end)
+            assert s_conn is not None and e_conn is not None
+            s_comp, e_comp = comp_of(edge.start[0]), comp_of(edge.end[0])
+            f, o = factor * edge.factor, offset * edge.factor + edge.offset
+            if not edge.suppress:
+                cf, co = self.conversion(self.unit_of(s_comp, s_conn), s_comp,
+                                         self.unit_of(e_comp, e_conn), e_comp, edge.where)
+                f, o = cf * f, cf * o + co
+            if e_is_comp:
+                assert e_comp is not None
+                if e_conn.kind not in _IN_KINDS:
+                    raise InputError(f"{edge.where}: connects {'.'.join(origin)} to "
+                                     f"{e_comp.name}.{e_conn.name}, which is an {e_conn.kind}, not an input")
+                src_comp = self.components[origin[0]]
+                src_conn = src_comp.connectors[origin[1]]
+                if src_conn.type != e_conn.type:
+                    raise InputError(f"{edge.where}: type mismatch: {'.'.join(origin)} is {src_conn.type}, "
+                                     f"{e_comp.name}.{e_conn.name} is {e_conn.type}")
+                # connector unit -> FMU variable unit at the input side
+                var = e_comp.fmu.variables.get(e_conn.name) if e_comp.fmu is not None else None
+                if e_conn.unit and var is not None and var.unit and var.unit != e_conn.unit:
+                    cf, co = self.conversion(e_conn.unit, e_comp, var.unit, e_comp, edge.where)
+                    f, o = cf * f, cf * o + co
+                key = (e_comp.name, e_conn.name)
+                if key in targets:
+                    raise InputError(f"{edge.where}: input {e_comp.name}.{e_conn.name} is already connected "
+                                     f"({targets[key]})")
+                targets[key] = edge.where
+                if src_conn.type != "Real" and (f != 1.0 or o != 0.0):
+                    raise InputError(f"{edge.where}: a transformation needs Real connectors")
+                result.append(Connection(origin, key, f, o, edge.where))
+                return
+            following = by_start.get(edge.end, [])
+            for nxt in following:
+                walk(nxt, origin, f, o, depth + 1, origin_unit)
+
+        for edge in self.edges:
+            s_conn, s_is_comp = self.endpoint_connector(*edge.start)
+            if not s_is_comp:
+                continue  # starts at a system connector: reached through its feeding edge
+            comp = comp_of(edge.start[0])
+            assert comp is not None and s_conn is not None
+            if s_conn.kind not in _OUT_KINDS:
+                e_conn, e_is_comp = self.endpoint_connector(*edge.end)
+                kind = e_conn.kind if e_conn is not None else "?"
+                raise InputError(f"{edge.where}: connection starts at {comp.name}.{s_conn.name}, which is an "
+                                 f"{s_conn.kind} (connected to an {kind}): a connection runs output -> input")
+            f, o = 1.0, 0.0
+            var = comp.fmu.variables.get(s_conn.name) if comp.fmu is not None else None
+            if s_conn.unit and var is not None and var.unit and var.unit != s_conn.unit:
+                f, o = self.conversion(var.unit, comp, s_conn.unit, comp, edge.where)
+            walk(edge, (comp.name, s_conn.name), f, o, 0, (s_conn.unit, comp))
+        return result
+
+    # -- parameters ---------------------------------------------------------------
+    def read_bindings(self, element: etree._Element, path: tuple[str, ...], system_level: bool) -> None:
+        pbs = element.find(q("ssd", "ParameterBindings"))
+        if pbs is None:
+            return
+        sets: list[ParameterSet] = []
+        for b in pbs:
+            if local(b.tag) != "ParameterBinding":
+                continue
+            if b.find(q("ssd", "ParameterMapping")) is not None:
+                raise self.fail(b, "ParameterMapping is not supported")
+            btype = b.get("type", "application/x-ssp-parameter-set")
+            if btype != "application/x-ssp-parameter-set":
+                raise self.fail(b, f"unsupported parameter binding type {btype!r}")
+            if b.get("sourceBase", "SSD") != "SSD":
+                raise self.fail(b, "sourceBase='component' is not supported")
+            source = b.get("source")
+            if source:
+                ssv_path = self.inside_root(b, source)
+                if not ssv_path.is_file():
+                    raise self.fail(b, f"parameter values file {source!r} is missing from the SSP")
+                pset = read_ssv_file(ssv_path)
+                pset.source = f"{self.source.path}/{source}"
+            else:
+                values = b.find(q("ssd", "ParameterValues"))
+                inner = values.find(q("ssv", "ParameterSet")) if values is not None else None
+                if inner is None:
+                    raise self.fail(b, "neither a source nor inline <ssd:ParameterValues>")
+                pset = read_parameter_set(inner, self.where(b))
+            prefix = b.get("prefix")
+            if prefix:
+                for p in pset.parameters:
+                    p.name = p.name[len(prefix):] if p.name.startswith(prefix) else "\0"
+                pset.parameters = [p for p in pset.parameters if p.name != "\0"]
+            sets.append(pset)
+        if sets:
+            self.bindings.append((path, system_level, sets))
+
+    def target_of(self, path: tuple[str, ...], system_level: bool, pname: str,
+                  pset: ParameterSet) -> tuple[Component, Variable]:
+        if system_level:
+            scope = ".".join(path)
+            full = f"{scope}.{pname}" if scope else pname
+            best = None
+            for inst in self.components:
+                if full.startswith(inst + ".") and (best is None or len(inst) > len(best)):
+                    best = inst
+            if best is None:
+                raise InputError(f"{pset.source}: parameter {pname!r}: no component "
+                                 f"{full.split('.', 1)[0]!r} in system {scope or '(top)'!r}")
+            comp, vname = self.components[best], full[len(best) + 1:]
+        else:
+            comp, vname = self.components[".".join(path)], pname
+        var = comp.fmu.variables.get(vname)
+        if var is None:
+            raise InputError(f"{pset.source}: parameter {pname!r}: component {comp.name!r} has no variable "
+                             f"{vname!r}")
+        if var.causality not in ("parameter", "input") and not (
+                var.causality == "local" and var.initial in ("exact", "approx")):
+            raise InputError(f"{pset.source}: parameter {pname!r}: {comp.name}.{vname} is an "
+                             f"{var.causality}, "
+                             "it cannot be set")
+        return comp, var
+
+    def typed_value(self, var: Variable, comp: Component, param: Any, pset: ParameterSet) -> Any:
+        where = f"{pset.source}: parameter {param.name!r}"
+        ptype = "Integer" if param.type == "Enumeration" else param.type
+        vtype = "Integer" if var.type == "Enumeration" else var.type
+        value = param.value
+        if ptype != vtype:
+            if vtype == "Real" and ptype == "Integer":
+                value = float(value)
+            else:
+                raise InputError(f"{where}: a {param.type} value for {comp.name}.{var.name}, "
+                                 f"which is {var.type}")
+        if vtype == "Real" and param.unit and var.unit and param.unit != var.unit:
+            units = dict(self.units)
+            units.update(pset.units)
+            saved, self.units = self.units, units
+            try:
+                f, o = self.conversion(param.unit, comp, var.unit, comp, where)
+            finally:
+                self.units = saved
+            value = f * value + o
+        return value
+
+    def resolve_parameter_sets(self) -> dict[str, dict[tuple[str, str], Any]]:
+        names: list[str] = []
+        for _, _, sets in self.bindings:
+            for s in sets:
+                if s.name not in names:
+                    names.append(s.name)
+
+        def values_of(pset: ParameterSet, path: tuple[str, ...], system_level: bool) -> dict:
+            out: dict[tuple[str, str], Any] = {}
+            for p in pset.parameters:
+                comp, var = self.target_of(path, system_level, p.name, pset)
+                out[(comp.name, var.name)] = self.typed_value(var, comp, p, pset)
+            return out
+
+        default: dict[tuple[str, str], Any] = {}
+        for path, system_level, sets in self.bindings:
+            default.update(values_of(sets[0], path, system_level))
+        result: dict[str, dict[tuple[str, str], Any]] = {"": default}
+        for name in names:
+            merged = dict(default)
+            for path, system_level, sets in self.bindings:
+                for s in sets[1:]:
+                    if s.name == name:
+                        merged.update(values_of(s, path, system_level))
+            result[name] = merged
+        return result
+
+
+def read_ssd(source: SspSource) -> System:
+    """Read the SSD of ``source`` into a flattened :class:`~cosim.system.System`."""
+    reader = SsdReader(source)
+    system = reader.read()
+    system.resources.append(source)
+    return system

@@ -1,0 +1,118 @@
+"""SSP parameter values (``.ssv`` files and inline ``ssd:ParameterValues``).
+
+A parameter set is read into :class:`ParameterSet`: its ``name`` (the
+``ssv:ParameterSet name`` attribute: that is how ``--parameter-set NAME``
+selects it, see :mod:`cosim.ssp.ssd`) and typed values.  A value that does
+not parse as its declared type is an :class:`~cosim.errors.InputError`
+naming the file and the parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lxml import etree
+
+from ..errors import InputError
+from .xml import describe, local, parse_xml, q
+
+_VALUE_TAGS = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
+
+
+@dataclass
+class Parameter:
+    name: str
+    type: str  # Real | Integer | Boolean | String | Enumeration
+    value: Any
+    unit: str | None = None
+
+
+@dataclass
+class ParameterSet:
+    name: str
+    parameters: list[Parameter] = field(default_factory=list)
+    source: str = ""  # file (and element) it came from, for messages
+    units: dict[str, Any] = field(default_factory=dict)  # ssv:Units, name -> cosim.units.Unit
+
+
+def parse_real(text: str | None, where: str) -> float:
+    """A Real attribute value (xs:double lexical space: also INF, -INF, NaN)."""
+    if text is None:
+        raise InputError(f"{where}: missing number")
+    raw = text.strip()
+    special = {"INF": math.inf, "+INF": math.inf, "-INF": -math.inf, "NaN": math.nan}
+    if raw in special:
+        return special[raw]
+    try:
+        value = float(raw)
+    except ValueError:
+        raise InputError(f"{where}: {text!r} is not a number") from None
+    if raw.lower() in ("inf", "+inf", "-inf", "infinity", "nan"):  # python spellings, not xs:double
+        raise InputError(f"{where}: {text!r} is not a number (use INF, -INF or NaN)")
+    return value
+
+
+def parse_typed(vtype: str, text: str | None, where: str) -> Any:
+    """A value of FMI/SSP type ``vtype`` from its XML attribute text."""
+    if text is None:
+        raise InputError(f"{where}: missing value")
+    if vtype == "Real":
+        return parse_real(text, where)
+    if vtype == "Integer":
+        try:
+            return int(text.strip())
+        except ValueError:
+            raise InputError(f"{where}: {text!r} is not an integer") from None
+    if vtype == "Boolean":
+        raw = text.strip()
+        if raw in ("true", "1"):
+            return True
+        if raw in ("false", "0"):
+            return False
+        raise InputError(f"{where}: {text!r} is not a boolean (true/false)")
+    return text
+
+
+def read_parameter_set(element: etree._Element, source: str) -> ParameterSet:
+    """Parse an ``ssv:ParameterSet`` element (``source`` names the file)."""
+    from .ssd import read_units
+
+    if element.tag != q("ssv", "ParameterSet"):
+        raise InputError(f"{source}: expected <ssv:ParameterSet>, found {describe(element)}")
+    name = element.get("name")
+    if name is None:
+        raise InputError(f"{source}: {describe(element)} has no name attribute")
+    pset = ParameterSet(name=name, source=source)
+    units_el = element.find(q("ssv", "Units"))
+    if units_el is not None:
+        pset.units = read_units(units_el, source)
+    params = element.find(q("ssv", "Parameters"))
+    if params is None:
+        return pset
+    for p in params:
+        if p.tag != q("ssv", "Parameter"):
+            continue
+        pname = p.get("name")
+        where = f"{source}: {describe(p)}"
+        if not pname:
+            raise InputError(f"{where}: parameter without a name")
+        typed = [c for c in p if local(c.tag) in _VALUE_TAGS]
+        if not typed:
+            raise InputError(f"{where}: no value element (ssv:Real, ssv:Integer, ...)")
+        value_el = typed[0]
+        vtype = local(value_el.tag)
+        if vtype == "Binary":
+            raise InputError(f"{where}: Binary parameter values are not supported")
+        value = parse_typed(vtype, value_el.get("value"), f"{where} <ssv:{vtype}>")
+        pset.parameters.append(Parameter(pname, vtype, value, value_el.get("unit")))
+    return pset
+
+
+def read_ssv_file(path: Path) -> ParameterSet:
+    """Read a ``.ssv`` file."""
+    if not path.is_file():
+        raise InputError(f"{path}: parameter values file not found")
+    return read_parameter_set(parse_xml(path), str(path))
