@@ -222,7 +222,8 @@ def write_deterministic_zip(dest: Path, members: dict[str, bytes], stamp: dict[s
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for name in sorted(members):
                 info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
-                info.compress_type = zipfile.ZIP_DEFLATED
+                # an FMU inside an SSP is a zip already: store it as is
+                info.compress_type = zipfile.ZIP_STORED if name.endswith(".fmu") else zipfile.ZIP_DEFLATED
                 info.external_attr = (0o755 if name.endswith((".so", ".dll", ".dylib")) else 0o644) << 16
                 zf.writestr(info, members[name])
             zf.comment = STAMP_PREFIX + json.dumps(stamp, sort_keys=True).encode()

@@ -98,8 +98,8 @@ def test_guid_follows_content(tmp_path: Path) -> None:
 def test_unit_definitions_and_units_on_every_real(built: dict[str, Path]) -> None:
     root = _md_xml(built["integrator"])
     defined = {u.get("name"): u.find("BaseUnit").attrib for u in root.find("UnitDefinitions")}
-    assert defined["1/s"] == {"s": "-1"}
-    assert defined["m"] == {"m": "1"}
+    assert defined["rad/s"] == {"s": "-1", "rad": "1"}
+    assert defined["rad"] == {"rad": "1"}
     assert defined["1"] == {}
     for sv in root.iter("ScalarVariable"):
         real = sv.find("Real")

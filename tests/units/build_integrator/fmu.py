@@ -12,10 +12,10 @@ class build_integrator(ShellSlave):
     description = "Integrator dy/dt = k*u (build tests)"
     DEFAULT_EXPERIMENT = (0.0, 2.0, 0.001)
     VARIABLES = (
-        Var("k", "parameter", "1/s", "integration gain", start=1.0),
-        Var("y0", "parameter", "m", "initial value of y", start=0.0),
-        Var("u", "input", "m", "integrand", start=0.0),
-        Var("y", "output", "m", "integral of k*u", depends_on=()),
+        Var("k", "parameter", "1", "integration gain", start=1.0),
+        Var("y0", "parameter", "rad", "initial value of y", start=0.0),
+        Var("u", "input", "rad/s", "integrand (a rate)", start=0.0),
+        Var("y", "output", "rad", "integral of k*u", depends_on=()),
         Var("n_steps", "output", "1", "steps taken (hidden model state)"),
     )
 

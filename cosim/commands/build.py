@@ -1,0 +1,86 @@
+"""``cosim build [UNIT_OR_SYSTEM ...] [--force] [--build-dir DIR]``: FMUs and SSP systems.
+
+Without names: every unit of ``fmus/`` into ``build/fmus/<unit>.fmu`` and every
+``systems/*.toml`` into ``build/ssp/<system>.ssp``.  A name is a unit of ``fmus/``, a bundled
+system (``sbw_circle`` or ``sbw_circle.ssp``), a unit folder (with an ``fmu.py``) or a system
+``.toml`` file.  Only what changed is rebuilt (``--force`` rebuilds everything named).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "build",
+        help="build the FMUs of fmus/ and the SSP systems of systems/",
+        description="Build units (fmus/<unit>) into build/fmus/<unit>.fmu with pythonfmu, completing the "
+        "model description (units, dependencies, default experiment), and system sources "
+        "(systems/<name>.toml) into build/ssp/<name>.ssp. Rebuilds only what changed.",
+    )
+    parser.add_argument("names", nargs="*", metavar="UNIT_OR_SYSTEM",
+                        help="unit or system names, unit folders or system .toml files (default: all)")
+    parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    parser.add_argument("--build-dir", type=Path, default=None, help="output root (default: <repo>/build)")
+    parser.set_defaults(func=run)
+
+
+def _classify(names: list[str]) -> tuple[list[Path], list[Path]]:
+    from ..errors import InputError
+    from ..fmu_build import discover_units, is_unit_dir
+    from ..systems import list_systems
+
+    units, systems = discover_units(), list_systems()
+    if not names:
+        return list(units.values()), list(systems.values())
+    unit_dirs: list[Path] = []
+    system_files: list[Path] = []
+    for name in names:
+        path = Path(name)
+        stem = name[:-4] if name.endswith(".ssp") else name
+        if path.is_file() and path.suffix == ".toml":
+            system_files.append(path)
+        elif path.is_dir() and is_unit_dir(path):
+            unit_dirs.append(path)
+        elif name in units:
+            unit_dirs.append(units[name])
+        elif stem in systems:
+            system_files.append(systems[stem])
+        else:
+            raise InputError(
+                f"{name}: not a unit ({', '.join(units) or 'none'}), a bundled system "
+                f"({', '.join(systems) or 'none'}), a unit folder or a system .toml file"
+            )
+    return unit_dirs, system_files
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
+    from ..systems import BUILD_DIR, build_system
+
+    build_dir = args.build_dir or BUILD_DIR
+    unit_dirs, system_files = _classify(list(args.names))
+    for unit_dir in unit_dirs:
+        started = time.perf_counter()
+        dest = fmu_path(unit_dir.name, build_dir / "fmus")
+        stamp = read_stamp(dest)
+        fresh = not args.force and bool(stamp) and stamp.get("hash") == collect_bundle(unit_dir).content_hash
+        build_unit(unit_dir, build_dir / "fmus", force=args.force)
+        state = "up to date" if fresh else f"built in {time.perf_counter() - started:.2f} s"
+        print(f"{_show(dest)}: {state}")
+    for toml in system_files:
+        started = time.perf_counter()
+        ssp, rebuilt = build_system(toml, build_dir, force=args.force)
+        state = f"built in {time.perf_counter() - started:.2f} s" if rebuilt else "up to date"
+        print(f"{_show(ssp)}: {state}")
+    return 0
+
+
+def _show(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)

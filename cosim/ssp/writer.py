@@ -1,0 +1,380 @@
+"""Write an SSP 1.0 archive from a system source (``systems/<name>.toml``, :mod:`cosim.systems`).
+
+What the archive holds::
+
+    SystemStructure.ssd
+    resources/<unit>.fmu                          one per unit (shared by its instances)
+    resources/parameters/<set>/<instance>.ssv     one per parameter set and component
+
+``SystemStructure.ssd`` (namespace prefixes ``ssd``/``ssc``/``ssv``/``osp`` exactly as libcosim's
+``ssp_parser`` expects them, which reads them literally):
+
+* one ``ssd:System`` named after the system, with ``ssd:Elements`` of
+  ``ssd:Component type="application/x-fmu-sharedlibrary" source="resources/<unit>.fmu"``;
+  each component lists every input, output and parameter of its FMU as an ``ssd:Connector``
+  (``ssc:Real unit=...`` with the FMU's unit, ``ssc:Integer``/``ssc:Boolean``/``ssc:String``);
+* ``ssd:Connections`` (vector base names expanded element-wise), with
+  ``ssc:LinearTransformation factor offset`` where the source gave ``factor``/``offset`` and
+  ``suppressUnitConversion="true"`` where asked; ends with different units must convert
+  (:func:`cosim.units.conversion`), the reader converts them;
+* ``ssd:Units`` (``ssc:Unit``/``ssc:BaseUnit`` SI exponents) for every unit a connector uses;
+* ``ssd:DefaultExperiment startTime stopTime`` with the OSP annotation
+  ``ssc:Annotation type="com.opensimulationplatform"`` / ``osp:Algorithm`` /
+  ``osp:FixedStepAlgorithm baseStepSize``; a component with ``step_multiple`` n > 1 carries
+  ``osp:StepSizeHint value = n * step_size`` in its own OSP annotation (libcosim and our
+  reader turn it into a step multiple).
+
+Parameter sets (the convention shared with the reader, ``cosim/ssp/ssd.py``, and libcosim):
+
+* parameter sets are per component: a component's ``ssd:ParameterBindings`` holds one
+  ``ssd:ParameterBinding source="resources/parameters/<set>/<instance>.ssv"`` per set, and
+  the ``ssv:ParameterSet name`` inside the file is the set's name;
+* the **first** binding is the default set, named ``default`` (the
+  ``[components.<instance>.parameters]`` of the source).  libcosim
+  (``CosimExecution.from_ssp_file``) and ``cosim run`` without ``--parameter-set`` apply it;
+* every further binding is a named set (``[parameter_sets.NAME]``), written *complete*: the
+  default values with the set's overrides applied, for every parameter that any set of that
+  component mentions.  So libcosim (which applies only the named set) and our reader (which
+  applies the first binding, then the named one) give the same values;
+* a parameter some set mentions but the default set does not gets the FMU's start value in
+  the default set.
+
+Values are typed by the FMU variable (``ssv:Real``/``Integer``/``Boolean``/``String``); a
+vector parameter can be given as a list for its base name (``q0 = [0.1, 0.2]``).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lxml import etree
+
+from .. import units as unit_table
+from ..errors import InputError
+from ..systems import DEFAULT_SET, ComponentSource, SystemSource
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+OSP_ANNOTATION = "com.opensimulationplatform"
+FMU_TYPE = "application/x-fmu-sharedlibrary"
+SSD_NAME = "SystemStructure.ssd"
+_VECTOR = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _num(value: float) -> str:
+    return repr(float(value))
+
+
+@dataclass(frozen=True)
+class FmuVariable:
+    name: str
+    type: str
+    causality: str
+    unit: str | None
+    start: Any
+
+
+class FmuInterface:
+    """The variables of one built FMU that the writer needs, in model-description order."""
+
+    def __init__(self, fmu: Path) -> None:
+        from fmpy import read_model_description
+
+        self.path = fmu
+        md = read_model_description(str(fmu))
+        self.unit_definitions = {u.name: u for u in md.unitDefinitions}
+        self.variables: dict[str, FmuVariable] = {}
+        for v in md.modelVariables:
+            unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+            self.variables[v.name] = FmuVariable(v.name, v.type, v.causality, unit, v.start)
+        self.vectors: dict[str, list[str]] = {}
+        for name in self.variables:
+            match = _VECTOR.match(name)
+            if match:
+                self.vectors.setdefault(match.group(1), []).append(name)
+        for names in self.vectors.values():
+            names.sort(key=lambda n: int(_VECTOR.match(n).group(2)))  # type: ignore[union-attr]
+
+    def expand(self, name: str) -> list[str]:
+        """A scalar name -> [name]; a vector base name -> its elements; else []."""
+        if name in self.variables:
+            return [name]
+        return list(self.vectors.get(name, []))
+
+
+class _Writer:
+    def __init__(self, source: SystemSource, fmus: Mapping[str, Path]) -> None:
+        self.source = source
+        self.path = source.path
+        missing = sorted(set(source.units) - set(fmus))
+        if missing:
+            raise InputError(f"{self.path}: no FMU given for unit(s) {', '.join(missing)}")
+        self.fmu_files = dict(fmus)
+        self.interfaces = {unit: FmuInterface(Path(fmus[unit])) for unit in source.units}
+        self.units_used: dict[str, Any] = {}
+
+    def fail(self, where: str, message: str) -> InputError:
+        return InputError(f"{self.path}: {where}: {message}")
+
+    def interface(self, instance: str) -> FmuInterface:
+        return self.interfaces[self.source.components[instance].unit]
+
+    # -- parameters ------------------------------------------------------------
+    def typed_value(self, where: str, var: FmuVariable, value: Any) -> tuple[str, str]:
+        if var.causality not in ("parameter", "input"):
+            raise self.fail(where, f"{var.name!r} is an {var.causality} of the FMU, not a parameter")
+        if var.type == "Real":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise self.fail(where, f"{var.name!r} is a Real, got {value!r}")
+            return "Real", _num(value)
+        if var.type in ("Integer", "Enumeration"):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise self.fail(where, f"{var.name!r} is an {var.type}, got {value!r}")
+            return "Integer", str(value)
+        if var.type == "Boolean":
+            if not isinstance(value, bool):
+                raise self.fail(where, f"{var.name!r} is a Boolean, got {value!r}")
+            return "Boolean", "true" if value else "false"
+        if var.type == "String":
+            if not isinstance(value, str):
+                raise self.fail(where, f"{var.name!r} is a String, got {value!r}")
+            return "String", value
+        raise self.fail(where, f"{var.name!r} has type {var.type}, which cannot be set")
+
+    def scalar_values(self, comp: ComponentSource, where: str, values: Mapping[str, Any]) -> dict[str, Any]:
+        """{name or vector base: value or list} -> {scalar name: value}, checked against the FMU."""
+        fmu = self.interface(comp.name)
+        result: dict[str, Any] = {}
+        for name, value in values.items():
+            scalars = fmu.expand(name)
+            if not scalars:
+                raise self.fail(f"{where}.{name}", f"the FMU {comp.unit}.fmu has no variable {name!r}")
+            if isinstance(value, list):
+                if len(scalars) == 1 and scalars[0] == name:
+                    raise self.fail(f"{where}.{name}", f"{name!r} is a scalar, got a list")
+                if len(value) != len(scalars):
+                    raise self.fail(f"{where}.{name}", f"{name!r} has {len(scalars)} elements, "
+                                    f"got {len(value)} values")
+                result.update(zip(scalars, value, strict=True))
+            else:
+                if scalars != [name]:
+                    raise self.fail(f"{where}.{name}", f"{name!r} is a vector of {len(scalars)}: "
+                                    "give a list or name the elements")
+                result[name] = value
+        return result
+
+    def parameter_sets(self, comp: ComponentSource) -> dict[str, dict[str, Any]]:
+        """set name -> complete {scalar: value} for this component (default first)."""
+        default = self.scalar_values(comp, f"components.{comp.name}.parameters", comp.parameters)
+        named: dict[str, dict[str, Any]] = {}
+        for set_name, overrides in self.source.parameter_sets.items():
+            mine = {var: value for (inst, var), value in overrides.items() if inst == comp.name}
+            named[set_name] = self.scalar_values(comp, f"parameter_sets.{set_name}.{comp.name}", mine)
+        mentioned = set(default).union(*named.values()) if named else set(default)
+        if not mentioned:
+            return {}
+        fmu = self.interface(comp.name)
+        order = {name: i for i, name in enumerate(fmu.variables)}
+        base = {n: default.get(n, fmu.variables[n].start) for n in sorted(mentioned, key=order.__getitem__)}
+        sets = {DEFAULT_SET: base}
+        for set_name, overrides in named.items():
+            sets[set_name] = {**base, **overrides}
+        return sets
+
+    def ssv(self, comp: ComponentSource, set_name: str, values: Mapping[str, Any]) -> bytes:
+        fmu = self.interface(comp.name)
+        root = etree.Element(_q("ssv", "ParameterSet"), nsmap={"ssv": NS["ssv"]},
+                             version="1.0", name=set_name)
+        params = etree.SubElement(root, _q("ssv", "Parameters"))
+        where = f"parameter set {set_name!r} of {comp.name}"
+        for name, value in values.items():
+            var = fmu.variables[name]
+            if value is None:
+                raise self.fail(where, f"{name!r} has no start value in the FMU and no value here")
+            if var.type == "Real" and isinstance(value, str):
+                value = float(value)  # an FMU start value
+            elif var.type in ("Integer", "Enumeration") and isinstance(value, str):
+                value = int(value)
+            elif var.type == "Boolean" and isinstance(value, str):
+                value = value.lower() in ("true", "1")
+            vtype, text = self.typed_value(f"{where}: {name}", var, value)
+            p = etree.SubElement(params, _q("ssv", "Parameter"), name=name)
+            etree.SubElement(p, _q("ssv", vtype), value=text)
+        return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+    # -- connectors, units ------------------------------------------------------
+    def use_unit(self, unit_name: str, fmu: FmuInterface) -> None:
+        if unit_name in self.units_used:
+            return
+        definition = fmu.unit_definitions.get(unit_name)
+        if definition is not None and definition.baseUnit is not None:
+            b = definition.baseUnit
+            attrs = {k: str(getattr(b, k)) for k in unit_table.BASE if getattr(b, k, 0)}
+            if getattr(b, "factor", 1.0) != 1.0:
+                attrs["factor"] = _num(b.factor)
+            if getattr(b, "offset", 0.0) != 0.0:
+                attrs["offset"] = _num(b.offset)
+        else:
+            try:
+                attrs = unit_table.parse(unit_name).base_unit_attributes()
+            except unit_table.UnitError as exc:
+                raise InputError(f"{fmu.path}: {exc}") from None
+        self.units_used[unit_name] = attrs
+
+    def connectors(self, parent: etree._Element, comp: ComponentSource) -> None:
+        fmu = self.interface(comp.name)
+        node = etree.SubElement(parent, _q("ssd", "Connectors"))
+        for var in fmu.variables.values():
+            if var.causality not in ("input", "output", "parameter"):
+                continue
+            c = etree.SubElement(node, _q("ssd", "Connector"), name=var.name, kind=var.causality)
+            vtype = "Integer" if var.type == "Enumeration" else var.type
+            t = etree.SubElement(c, _q("ssc", vtype))
+            if var.type == "Real" and var.unit:
+                t.set("unit", var.unit)
+                self.use_unit(var.unit, fmu)
+
+    # -- connections -------------------------------------------------------------
+    def connections(self, parent: etree._Element) -> None:
+        node = etree.Element(_q("ssd", "Connections"))
+        driven: dict[tuple[str, str], str] = {}
+        for conn in self.source.connections:
+            (si, sv), (ei, ev) = conn.start, conn.end
+            sfmu, efmu = self.interface(si), self.interface(ei)
+            starts, ends = sfmu.expand(sv), efmu.expand(ev)
+            if not starts:
+                raise self.fail(f"{conn.where}.from", f"{si} ({self.source.components[si].unit}.fmu) has no "
+                                f"variable {sv!r}")
+            if not ends:
+                raise self.fail(f"{conn.where}.to", f"{ei} ({self.source.components[ei].unit}.fmu) has no "
+                                f"variable {ev!r}")
+            if len(starts) != len(ends):
+                raise self.fail(conn.where, f"{si}.{sv} has {len(starts)} elements but {ei}.{ev} has "
+                                f"{len(ends)}")
+            for s, e in zip(starts, ends, strict=True):
+                svar, evar = sfmu.variables[s], efmu.variables[e]
+                label = f"{si}.{s} -> {ei}.{e}"
+                if svar.causality != "output":
+                    raise self.fail(conn.where, f"{label}: {si}.{s} is an {svar.causality}, not an output")
+                if evar.causality != "input":
+                    raise self.fail(conn.where, f"{label}: {ei}.{e} is an {evar.causality}, not an input")
+                if svar.type != evar.type:
+                    raise self.fail(conn.where, f"{label}: type {svar.type} does not match {evar.type}")
+                if (ei, e) in driven:
+                    raise self.fail(conn.where, f"{label}: {ei}.{e} is already driven by {driven[(ei, e)]}")
+                driven[(ei, e)] = f"{si}.{s}"
+                if (conn.factor is not None or conn.offset is not None) and svar.type != "Real":
+                    raise self.fail(conn.where, f"{label}: factor/offset need Real ends, not {svar.type}")
+                if svar.type == "Real" and not conn.suppress_unit_conversion:
+                    try:
+                        unit_table.conversion(svar.unit, evar.unit)
+                    except unit_table.UnitError:
+                        raise self.fail(conn.where, f"{label}: unit {svar.unit!r} does not convert to "
+                                        f"{evar.unit!r} (set suppress_unit_conversion = true to connect "
+                                        "them anyway)") from None
+                c = etree.SubElement(node, _q("ssd", "Connection"), startElement=si, startConnector=s,
+                                     endElement=ei, endConnector=e)
+                if conn.suppress_unit_conversion:
+                    c.set("suppressUnitConversion", "true")
+                if conn.factor is not None or conn.offset is not None:
+                    etree.SubElement(c, _q("ssc", "LinearTransformation"),
+                                     factor=_num(1.0 if conn.factor is None else conn.factor),
+                                     offset=_num(0.0 if conn.offset is None else conn.offset))
+        if len(node):
+            parent.append(node)
+
+    # -- the whole archive ----------------------------------------------------------
+    def ssd_and_members(self) -> dict[str, bytes]:
+        src = self.source
+        members: dict[str, bytes] = {}
+        root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS,
+                             version="1.0", name=src.name, generationTool="haptic-cosim build")
+        system = etree.SubElement(root, _q("ssd", "System"), name=src.name)
+        if src.description:
+            system.set("description", src.description)
+        elements = etree.SubElement(system, _q("ssd", "Elements"))
+        for unit in sorted(src.units):
+            members[f"resources/{unit}.fmu"] = Path(self.fmu_files[unit]).read_bytes()
+        for comp in src.components.values():
+            el = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, type=FMU_TYPE,
+                                  source=f"resources/{comp.unit}.fmu")
+            if comp.description:
+                el.set("description", comp.description)
+            self.connectors(el, comp)
+            sets = self.parameter_sets(comp)
+            if sets:
+                bindings = etree.SubElement(el, _q("ssd", "ParameterBindings"))
+                for set_name, values in sets.items():
+                    member = f"resources/parameters/{set_name}/{comp.name}.ssv"
+                    members[member] = self.ssv(comp, set_name, values)
+                    etree.SubElement(bindings, _q("ssd", "ParameterBinding"), source=member)
+            if comp.step_multiple > 1:
+                anns = etree.SubElement(el, _q("ssd", "Annotations"))
+                ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
+                hint = _num(comp.step_multiple * src.step_size)
+                etree.SubElement(ann, _q("osp", "StepSizeHint"), value=hint)
+        self.connections(system)
+        if self.units_used:
+            units = etree.SubElement(root, _q("ssd", "Units"))
+            for name in sorted(self.units_used):
+                u = etree.SubElement(units, _q("ssc", "Unit"), name=name)
+                etree.SubElement(u, _q("ssc", "BaseUnit"), self.units_used[name])
+        exp = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_num(src.start_time),
+                               stopTime=_num(src.stop_time))
+        anns = etree.SubElement(exp, _q("ssd", "Annotations"))
+        ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
+        algo = etree.SubElement(ann, _q("osp", "Algorithm"))
+        etree.SubElement(algo, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(src.step_size))
+        members[SSD_NAME] = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+        return members
+
+
+def schema_problems(ssd_bytes: bytes) -> list[str]:
+    """Validate an SSD against the SSP 1.0 schema that fmpy ships; [] when valid."""
+    import fmpy
+
+    schema_file = Path(fmpy.__file__).parent / "ssp" / "schema" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(schema_file)))
+    parser = etree.XMLParser(resolve_entities=False, no_network=True)
+    doc = etree.fromstring(ssd_bytes, parser)
+    if schema.validate(doc):
+        return []
+    return [f"line {e.line}: {e.message}" for e in schema.error_log]
+
+
+def ssp_members(source: SystemSource, fmus: Mapping[str, Path]) -> dict[str, bytes]:
+    """Every member of the SSP archive of ``source`` (FMUs given per unit name)."""
+    return _Writer(source, fmus).ssd_and_members()
+
+
+def write_ssp(
+    source: SystemSource,
+    fmus: Mapping[str, Path],
+    dest: Path | str,
+    *,
+    stamp: dict[str, Any] | None = None,
+    validate: bool = True,
+) -> Path:
+    """Write the SSP archive of ``source`` to ``dest`` (sorted members, fixed dates, atomic)."""
+    from ..fmu_build import write_deterministic_zip
+
+    members = ssp_members(source, fmus)
+    if validate:
+        problems = schema_problems(members[SSD_NAME])
+        if problems:
+            raise InputError(f"{source.path}: the SSD written does not validate: " + "; ".join(problems))
+    dest = Path(dest)
+    write_deterministic_zip(dest, members, stamp or {"system": source.name})
+    return dest

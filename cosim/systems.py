@@ -1,0 +1,304 @@
+"""System source definitions (``systems/<name>.toml``) and the SSP files built from them.
+
+A system source is a readable TOML file (format in ``systems/README`` / the project notes):
+``name``, ``description``, ``[experiment]`` (``start_time``, ``stop_time``, ``step_size``),
+``[components.<instance>]`` with ``unit`` (a folder of ``fmus/``), optional
+``step_multiple`` and ``[components.<instance>.parameters]`` (the default parameter set),
+``[[connections]]`` with ``from``/``to`` (``instance.variable``; a vector base name connects
+element-wise), optional ``factor``/``offset`` (an SSP LinearTransformation) and
+``suppress_unit_conversion``, and ``[parameter_sets.<name>]`` (overrides of the default set,
+keys ``"instance.variable"``).  An optional top-level ``unit_paths`` lists further folders
+(relative to the TOML file) that hold unit folders, e.g. test units.
+
+:func:`resolve_system` turns what a user types (``sbw_circle.ssp``, ``sbw_circle``, a path)
+into an SSP path, building ``build/ssp/<stem>.ssp`` (and its FMUs) when missing or stale.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+from .fmu_build import FMUS_DIR, build_unit, collect_bundle, discover_units, read_stamp
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+#: bundled system sources
+SYSTEMS_DIR = REPO_ROOT / "systems"
+#: generated artifacts: build/fmus/<unit>.fmu, build/ssp/<system>.ssp
+BUILD_DIR = REPO_ROOT / "build"
+
+_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "parameter_sets", "unit_paths"}
+_EXPERIMENT_KEYS = {"start_time", "stop_time", "step_size"}
+_COMPONENT_KEYS = {"unit", "step_multiple", "parameters", "description"}
+_CONNECTION_KEYS = {"from", "to", "factor", "offset", "suppress_unit_conversion"}
+#: the name of the default parameter set in the SSP (its .ssv files and ssv:ParameterSet name)
+DEFAULT_SET = "default"
+
+
+@dataclass
+class ComponentSource:
+    name: str
+    unit: str
+    unit_dir: Path
+    step_multiple: int = 1
+    parameters: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+
+
+@dataclass
+class ConnectionSource:
+    start: tuple[str, str]  # (instance, variable or vector base name)
+    end: tuple[str, str]
+    factor: float | None = None
+    offset: float | None = None
+    suppress_unit_conversion: bool = False
+    where: str = ""
+
+
+@dataclass
+class SystemSource:
+    """A parsed ``systems/<name>.toml``."""
+
+    name: str
+    path: Path
+    description: str = ""
+    start_time: float = 0.0
+    stop_time: float = 10.0
+    step_size: float = 1e-3
+    components: dict[str, ComponentSource] = field(default_factory=dict)
+    connections: list[ConnectionSource] = field(default_factory=list)
+    parameter_sets: dict[str, dict[tuple[str, str], Any]] = field(default_factory=dict)
+
+    @property
+    def units(self) -> dict[str, Path]:
+        """unit name -> unit folder, for every unit the system uses."""
+        return {c.unit: c.unit_dir for c in self.components.values()}
+
+
+def _fail(path: Path, where: str, message: str) -> InputError:
+    return InputError(f"{path}: {where}: {message}")
+
+
+def _number(path: Path, where: str, value: Any, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(path, where, f"expected a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise _fail(path, where, f"must be positive, got {value!r}")
+    return float(value)
+
+
+def _endpoint(path: Path, where: str, text: Any) -> tuple[str, str]:
+    if not isinstance(text, str) or "." not in text:
+        raise _fail(path, where, f"expected 'instance.variable', got {text!r}")
+    instance, variable = text.split(".", 1)
+    if not instance or not variable:
+        raise _fail(path, where, f"expected 'instance.variable', got {text!r}")
+    return instance, variable
+
+
+def _unit_dirs(path: Path, data: dict[str, Any]) -> list[Path]:
+    extra = data.get("unit_paths", [])
+    if not isinstance(extra, list) or not all(isinstance(p, str) for p in extra):
+        raise _fail(path, "unit_paths", "expected a list of folder names")
+    return [FMUS_DIR] + [(path.parent / p).resolve() for p in extra]
+
+
+def _find_unit(path: Path, where: str, unit: Any, search: list[Path]) -> Path:
+    if not isinstance(unit, str) or not unit.isidentifier():
+        raise _fail(path, where, f"unit must be a unit folder name, got {unit!r}")
+    for folder in search:
+        candidate = folder / unit
+        if (candidate / "fmu.py").is_file():
+            return candidate
+    known = sorted({n for folder in search if folder.is_dir() for n in discover_units(folder)})
+    raise _fail(path, where, f"no unit {unit!r} (no {unit}/fmu.py in {', '.join(map(str, search))}); "
+                f"units: {', '.join(known) or 'none'}")
+
+
+def load_system(path: Path | str) -> SystemSource:
+    """Parse and check a system source TOML; errors name the file and the key."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such system source file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        raise _fail(path, "top level", f"unknown key(s) {', '.join(sorted(unknown))}")
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise _fail(path, "name", "expected a non-empty string")
+    system = SystemSource(name=name, path=path, description=str(data.get("description", "")))
+
+    exp = data.get("experiment", {})
+    if not isinstance(exp, dict) or set(exp) - _EXPERIMENT_KEYS:
+        raise _fail(path, "[experiment]", f"expected keys among {', '.join(sorted(_EXPERIMENT_KEYS))}")
+    system.start_time = _number(path, "experiment.start_time", exp.get("start_time", 0.0))
+    system.stop_time = _number(path, "experiment.stop_time", exp.get("stop_time", 10.0))
+    system.step_size = _number(path, "experiment.step_size", exp.get("step_size", 1e-3), positive=True)
+    if system.stop_time <= system.start_time:
+        raise _fail(path, "experiment.stop_time", "must be after start_time")
+
+    search = _unit_dirs(path, data)
+    components = data.get("components", {})
+    if not isinstance(components, dict) or not components:
+        raise _fail(path, "[components]", "a system needs at least one component")
+    for inst, comp in components.items():
+        where = f"components.{inst}"
+        if not inst.isidentifier():
+            raise _fail(path, where, "instance names are identifiers (letters, digits, _)")
+        if not isinstance(comp, dict):
+            raise _fail(path, where, "expected a table")
+        if set(comp) - _COMPONENT_KEYS:
+            raise _fail(path, where, f"unknown key(s) {', '.join(sorted(set(comp) - _COMPONENT_KEYS))}")
+        if "unit" not in comp:
+            raise _fail(path, where, "missing 'unit'")
+        multiple = comp.get("step_multiple", 1)
+        if isinstance(multiple, bool) or not isinstance(multiple, int) or multiple < 1:
+            raise _fail(path, f"{where}.step_multiple", f"expected a positive integer, got {multiple!r}")
+        params = comp.get("parameters", {})
+        if not isinstance(params, dict):
+            raise _fail(path, f"{where}.parameters", "expected a table")
+        system.components[inst] = ComponentSource(
+            name=inst,
+            unit=comp["unit"],
+            unit_dir=_find_unit(path, f"{where}.unit", comp["unit"], search),
+            step_multiple=multiple,
+            parameters=dict(params),
+            description=str(comp.get("description", "")),
+        )
+
+    connections = data.get("connections", [])
+    if not isinstance(connections, list):
+        raise _fail(path, "connections", "expected [[connections]] tables")
+    for i, conn in enumerate(connections, start=1):
+        where = f"connections[{i}]"
+        if not isinstance(conn, dict) or set(conn) - _CONNECTION_KEYS or not {"from", "to"} <= set(conn):
+            raise _fail(path, where, "expected 'from', 'to' and optionally 'factor', 'offset', "
+                        "'suppress_unit_conversion'")
+        start = _endpoint(path, f"{where}.from", conn["from"])
+        end = _endpoint(path, f"{where}.to", conn["to"])
+        for inst, key in ((start[0], "from"), (end[0], "to")):
+            if inst not in system.components:
+                raise _fail(path, f"{where}.{key}", f"no component {inst!r}")
+        factor = _number(path, f"{where}.factor", conn["factor"]) if "factor" in conn else None
+        offset = _number(path, f"{where}.offset", conn["offset"]) if "offset" in conn else None
+        suppress = conn.get("suppress_unit_conversion", False)
+        if not isinstance(suppress, bool):
+            raise _fail(path, f"{where}.suppress_unit_conversion", "expected true or false")
+        system.connections.append(ConnectionSource(start, end, factor, offset, suppress, where=where))
+
+    sets = data.get("parameter_sets", {})
+    if not isinstance(sets, dict):
+        raise _fail(path, "parameter_sets", "expected [parameter_sets.NAME] tables")
+    for set_name, values in sets.items():
+        where = f"parameter_sets.{set_name}"
+        if set_name == DEFAULT_SET:
+            raise _fail(path, where, f"{DEFAULT_SET!r} is the name of the default set (the components' "
+                        "parameters); name this set differently")
+        if not set_name.replace("-", "_").isidentifier():
+            raise _fail(path, where, "set names are identifiers (letters, digits, _ and -)")
+        if not isinstance(values, dict):
+            raise _fail(path, where, "expected a table of \"instance.variable\" = value")
+        overrides: dict[tuple[str, str], Any] = {}
+        for key, value in values.items():
+            inst, var = _endpoint(path, f"{where}.{key}", key)
+            if inst not in system.components:
+                raise _fail(path, f"{where}.{key}", f"no component {inst!r}")
+            overrides[(inst, var)] = value
+        system.parameter_sets[set_name] = overrides
+    return system
+
+
+def list_systems(systems_dir: Path = SYSTEMS_DIR) -> dict[str, Path]:
+    """Bundled system sources by file stem."""
+    if not systems_dir.is_dir():
+        return {}
+    return {p.stem: p for p in sorted(systems_dir.glob("*.toml"))}
+
+
+def ssp_path(system: str, build_dir: Path = BUILD_DIR) -> Path:
+    return build_dir / "ssp" / f"{system}.ssp"
+
+
+def _writer_digest() -> str:
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for name in ("ssp/writer.py", "systems.py"):
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()
+
+
+def _expected_stamp(source: SystemSource) -> dict[str, Any]:
+    return {
+        "system": source.name,
+        "toml": hashlib.sha256(source.path.read_bytes()).hexdigest(),
+        "fmus": {unit: collect_bundle(d).content_hash for unit, d in sorted(source.units.items())},
+        "writer": _writer_digest(),
+    }
+
+
+def is_ssp_fresh(toml_path: Path, ssp: Path) -> bool:
+    """An SSP is fresh when its TOML, every FMU it bundles and the writer are unchanged."""
+    stamp = read_stamp(ssp)
+    if not stamp:
+        return False
+    return stamp == _expected_stamp(load_system(toml_path))
+
+
+def build_system(
+    toml_path: Path | str,
+    build_dir: Path | str = BUILD_DIR,
+    *,
+    force: bool = False,
+) -> tuple[Path, bool]:
+    """Build the FMUs a system needs (``build/fmus``) and its SSP (``build/ssp/<stem>.ssp``).
+
+    Returns (SSP path, whether the SSP was (re)written).
+    """
+    from .ssp.writer import write_ssp
+
+    toml_path, build_dir = Path(toml_path), Path(build_dir)
+    source = load_system(toml_path)
+    fmus = {unit: build_unit(d, build_dir / "fmus", force=force) for unit, d in sorted(source.units.items())}
+    out = ssp_path(toml_path.stem, build_dir)
+    stamp = _expected_stamp(source)
+    if not force and read_stamp(out) == stamp:
+        return out, False
+    write_ssp(source, fmus, out, stamp=stamp)
+    return out, True
+
+
+def resolve_system(
+    name_or_path: str | Path,
+    build_dir: Path | str = BUILD_DIR,
+    systems_dir: Path | str = SYSTEMS_DIR,
+) -> Path:
+    """What a user typed -> an SSP (archive or folder) path to run.
+
+    * an existing ``.toml`` file: built into ``build/ssp/<stem>.ssp`` (if stale), that path;
+    * any other existing path (``.ssp`` archive, SSP folder, ``.ssd``): returned unchanged;
+    * a bare name (``sbw_circle.ssp``, ``sbw_circle``): the bundled ``systems/<stem>.toml``,
+      built if missing or stale.
+    """
+    path = Path(name_or_path)
+    if path.exists():
+        if path.is_file() and path.suffix == ".toml":
+            return build_system(path, build_dir)[0]
+        return path
+    stem = path.name
+    for suffix in (".ssp", ".toml"):
+        if stem.endswith(suffix):
+            stem = stem[: -len(suffix)]
+    systems = list_systems(Path(systems_dir))
+    if str(path.parent) not in ("", ".") or stem not in systems:
+        known = ", ".join(f"{s}.ssp" for s in systems) or "none"
+        raise InputError(f"{name_or_path}: no such file, and not a bundled system (bundled: {known})")
+    return build_system(systems[stem], build_dir)[0]
