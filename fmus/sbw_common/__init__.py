@@ -1,0 +1,1 @@
+"""Code shared by the steer-by-wire units (lookup tables, CSV tables)."""

@@ -1,0 +1,101 @@
+"""FMI shell of the steer-by-wire reference model (equations in :mod:`.model`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..shell import ShellSlave, UnitStepError, Var
+from .model import DEFAULTS, SbwReference
+
+
+def _param(name: str, unit: str, description: str, type: str = "Real") -> Var:
+    default = DEFAULTS[name]
+    if isinstance(default, list):
+        return Var(name, "parameter", unit, description, start=tuple(default), size=len(default))
+    return Var(name, "parameter", unit, description, start=default, type=type)
+
+
+class _SteppedReference(SbwReference):
+    """The plain model, with a blow-up reported the way the shell expects."""
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        try:
+            super().step(t, dt, inputs)
+        except (FloatingPointError, ValueError, ZeroDivisionError) as exc:
+            raise UnitStepError(str(exc)) from exc
+
+
+class sbw_reference(ShellSlave):
+    description = (
+        "Reference steering system (target steering feel: hydraulic power steering), spec sbw.md "
+        "section 3, thesis eqs. 4.5-4.9 and appendix H: 7 states (theta_sw, dtheta_sw, theta_sp, "
+        "y_rack, dy_rack, theta_rw, dtheta_rw), odd piecewise-linear boost and friction tables held "
+        "beyond their last point (vector parameters), CarSim-fit aligning torque "
+        "tau_fb = mz_sign*Mz(theta_rw in mz_angle_unit). Integration: sub-steps of at most "
+        "max_substep (default 0.5 ms), each one step of the L-stable 2-stage Rosenbrock method ROS2 "
+        "(Verwer et al. 1999) with the analytic Jacobian; a sub-step that crosses a table kink is "
+        "split at the kink (found by bisection) and finished with the Jacobian of the far side. "
+        "Input hold: input_hold='extrapolate' (default) holds tau_sw over the macro step as the "
+        "linear extrapolation through its last two samples (first step: constant); 'zoh' holds it "
+        "constant; 'derivative' uses the input dtau_sw as its slope."
+    )
+
+    VARIABLES = (
+        Var("tau_sw", "input", "N.m", "driver torque on the steering wheel"),
+        Var("dtau_sw", "input", "N.m/s", "time derivative of tau_sw (read only if input_hold='derivative')"),
+        Var("theta_sw", "output", "rad", "steering wheel angle"),
+        Var("dtheta_sw", "output", "rad/s", "steering wheel angular velocity"),
+        Var("ddtheta_sw", "output", "rad/s2", "steering wheel angular acceleration",
+            depends_on=("tau_sw",)),
+        Var("theta_sp", "output", "rad", "spool valve angle"),
+        Var("dtheta_sp", "output", "rad/s", "spool valve angular velocity (column friction argument)"),
+        Var("y_rack", "output", "m", "rack displacement"),
+        Var("dy_rack", "output", "m/s", "rack velocity"),
+        Var("ddy_rack", "output", "m/s2", "rack acceleration"),
+        Var("theta_rw", "output", "rad", "road-wheel angle"),
+        Var("dtheta_rw", "output", "rad/s", "road-wheel angular velocity"),
+        Var("ddtheta_rw", "output", "rad/s2", "road-wheel angular acceleration"),
+        Var("theta_tbar", "output", "rad", "torsion bar twist theta_sp - y_rack/Rp"),
+        Var("F_boost", "output", "N", "hydraulic boost force on the rack"),
+        Var("tau_fb", "output", "N.m", "tire aligning torque resisting the road wheel (mz_sign*Mz)"),
+        Var("tau_road", "output", "N.m", "road reaction torque on the drive assembly (= -tau_fb)"),
+        Var("tau_fr_sc", "output", "N.m", "steering column dry friction torque"),
+        Var("F_fr_rack", "output", "N", "rack friction force"),
+        Var("tau_fr_kp", "output", "N.m", "kingpin friction torque"),
+        _param("Isw", "kg.m2", "steering wheel and column inertia"),
+        _param("Bsc", "N.m.s/rad", "spool valve damping"),
+        _param("Ksc", "N.m/rad", "spool valve centring stiffness"),
+        _param("KT", "N.m/rad", "torsion bar stiffness"),
+        _param("Rp", "m", "pinion radius"),
+        _param("Mrack", "kg", "rack mass"),
+        _param("Brack", "N.s/m", "rack viscous damping"),
+        _param("KL", "N.m/rad", "tie-rod / steering linkage stiffness"),
+        _param("NL", "m/rad", "rack travel per road-wheel radian"),
+        _param("Iw", "kg.m2", "road-wheel inertia about the kingpin"),
+        _param("Bw", "N.m.s/rad", "road-wheel viscous damping"),
+        _param("Iwy", "kg.m2", "wheel spin inertia (tire-spin term -Iwy*tire_spin^2*theta_rw)"),
+        _param("tire_spin", "rad/s", "tire spin speed of the tire-spin term (0: off)"),
+        _param("Tv", "N.m/rad2", "spool term +Tv*sgn(theta_sp)*theta_sp^2 on the steering wheel (0: off)"),
+        _param("boost_twist", "deg", "boost table breakpoints: torsion bar twist (first 0, increasing)"),
+        _param("boost_force", "N", "boost table values at boost_twist (first 0); odd, held beyond"),
+        _param("boost_scale", "1", "factor on every boost_force value (steering feel)"),
+        _param("sc_friction_speed", "rad/s", "column friction breakpoints: dtheta_sp (first 0)"),
+        _param("sc_friction_torque", "N.m", "column friction torque at sc_friction_speed; odd, held beyond"),
+        _param("rack_friction_speed", "m/s", "rack friction breakpoints: dy_rack (first 0)"),
+        _param("rack_friction_force", "N", "rack friction force at rack_friction_speed; odd, held beyond"),
+        _param("kp_friction_speed", "rad/s", "kingpin friction breakpoints: dtheta_rw (first 0)"),
+        _param("kp_friction_torque", "N.m", "kingpin friction torque at kp_friction_speed; odd, held beyond"),
+        _param("Mz0", "N.m", "aligning torque fit Mz3*a^3 - Mz2*a^2 - Mz1*a + Mz0: constant"),
+        _param("Mz1", "1", "aligning torque fit: linear coefficient, N.m per mz_angle_unit"),
+        _param("Mz2", "1", "aligning torque fit: quadratic coefficient, N.m per mz_angle_unit^2"),
+        _param("Mz3", "1", "aligning torque fit: cubic coefficient, N.m per mz_angle_unit^3"),
+        _param("mz_angle_unit", "1", "unit of the fit's road-wheel angle argument: 'deg' or 'rad'", "String"),
+        _param("mz_sign", "1", "tau_fb = mz_sign*Mz: -1 restoring (spec), +1 the literal thesis sign"),
+        _param("input_hold", "1", "hold of tau_sw over a macro step: 'extrapolate', 'zoh' or 'derivative'",
+               "String"),
+        _param("max_substep", "s", "largest ROS2 sub-step inside a macro step"),
+        _param("kink_bisections", "1", "bisections that locate a table kink inside a sub-step", "Integer"),
+    )
+
+    def make_model(self, params: dict[str, Any]) -> SbwReference:
+        return _SteppedReference(params)

@@ -1,0 +1,499 @@
+"""Reference model of the steer-by-wire haptic interface (spec sbw.md section 3).
+
+The target steering feel: a conventional hydraulic power steering (thesis
+eqs. 4.5-4.9, appendix H).  Seven states, all starting at 0::
+
+    theta_sw, dtheta_sw     steering wheel angle and speed
+    theta_sp                spool valve angle (first-order state)
+    y_rack, dy_rack         rack displacement and speed
+    theta_rw, dtheta_rw     road-wheel angle and speed
+
+Equations (``tau_fr_*`` friction tables, ``F_boost`` boost table, all odd)::
+
+    theta_tbar = theta_sp - y_rack/Rp
+    dtheta_sp  = dtheta_sw + (Ksc*(theta_sw - theta_sp) - KT*theta_tbar)/Bsc
+    ddtheta_sw = (tau_sw - KT*theta_tbar - tau_fr_sc(dtheta_sp) + Tv*sgn(theta_sp)*theta_sp^2)/Isw
+    ddy_rack   = (KT/Rp*theta_tbar - Brack*dy_rack - 2*KL/NL*(y_rack/NL - theta_rw)
+                  - F_fr_rack(dy_rack) + F_boost(theta_tbar))/Mrack
+    ddtheta_rw = (KL*(y_rack/NL - theta_rw) - Bw*dtheta_rw - tau_fr_kp(dtheta_rw) - tau_fb
+                  - Iwy*tire_spin^2*theta_rw)/Iw
+    tau_fb     = mz_sign*Mz(theta_rw in mz_angle_unit),  Mz(a) = Mz3*a^3 - Mz2*a^2 - Mz1*a + Mz0
+
+(``ddtheta_sw`` is the spec's equation with ``dtheta_sp`` substituted: the
+``Bsc`` and ``Ksc`` terms cancel.)
+
+Numerics.  Inside the linear zone of the column friction the model has an
+eigenvalue near -1.8e5 1/s, so the step uses an L-stable linearly implicit
+scheme: the two-stage Rosenbrock method ROS2 of Verwer, Spee, Blom and
+Hundsdorfer (SIAM J. Sci. Comput. 20, 1999; gamma = 1 + 1/sqrt(2); a
+W-method, second order for any Jacobian approximation) with the analytic
+Jacobian.  The Jacobian's sparsity (column -- rack -- wheel chain) reduces
+the 7x7 linear solve to a hand-eliminated 2x2 system, so a sub-step costs two
+right-hand-side evaluations and a few dozen float operations in plain Python
+scalars.  Each macro step is split into ``ceil(dt/max_substep)`` equal
+sub-steps (default 0.5 ms: two per 1 ms macro step).
+
+The tables are piecewise linear, and their kinks matter: a step that enters
+the column friction's linear zone with the Jacobian of the saturated side
+treats the -1.8e5 1/s eigenvalue explicitly, is pushed back out, and the
+solution misses a stick phase (errors of several 1e-3 rad).  So a sub-step
+whose stage-2 point or end lies on another linear piece of any table than
+its start is redone: the crossing is found by bisection on the step length,
+the step goes up to just before the kink and the rest of it is taken with
+the slopes of the piece beyond (see :meth:`SbwReference._kinked_substep`).
+
+Input hold.  A co-simulation unit sees ``tau_sw`` only at the macro-step
+points.  Holding it constant (``input_hold = "zoh"``) delays the input by
+half a step on average, which for the slalom case (dtau/dt up to 4 N.m/s)
+costs about 3e-4 rad of theta_sw at a 1 ms step: more than an encoder count.
+The default ``"extrapolate"`` holds the input as a first-order (linear)
+extrapolation through the last two samples (the first step after start or
+after a jump back in time holds it constant); its error is of order
+``tau'' * dt^2``.  ``"derivative"`` uses the input ``dtau_sw`` as the slope
+(the driver unit outputs its analytic derivative).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..sbw_common.tables import OddTable, read_csv_table
+
+_TABLE_DIR = Path(__file__).parent / "tables"
+_DEG = math.pi / 180.0
+#: gamma of ROS2 (L-stable choice)
+ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
+STATE_NAMES = ("theta_sw", "dtheta_sw", "theta_sp", "y_rack", "dy_rack", "theta_rw", "dtheta_rw")
+INPUT_HOLDS = ("extrapolate", "zoh", "derivative")
+
+
+def _default_table(file: str) -> tuple[list[float], list[float]]:
+    return read_csv_table(_TABLE_DIR / file)
+
+
+_BOOST = _default_table("boost.csv")
+_SC = _default_table("column_friction.csv")
+_RACK = _default_table("rack_friction.csv")
+_KP = _default_table("kingpin_friction.csv")
+
+#: every parameter with its default (spec sbw.md section 3 table; vectors are lists)
+DEFAULTS: dict[str, Any] = {
+    "Isw": 6.78e-5,
+    "Bsc": 0.356,
+    "Ksc": 33.898,
+    "KT": 75.797,
+    "Rp": 8.0e-3,
+    "Mrack": 29.412,
+    "Brack": 1.0e4,
+    "KL": 48.816e3,
+    "NL": 0.11816,
+    "Iw": 0.356,
+    "Bw": 200.0,
+    "Iwy": 0.005,
+    "tire_spin": 0.0,
+    "Tv": 0.0,
+    "boost_twist": list(_BOOST[0]),
+    "boost_force": list(_BOOST[1]),
+    "boost_scale": 1.0,
+    "sc_friction_speed": list(_SC[0]),
+    "sc_friction_torque": list(_SC[1]),
+    "rack_friction_speed": list(_RACK[0]),
+    "rack_friction_force": list(_RACK[1]),
+    "kp_friction_speed": list(_KP[0]),
+    "kp_friction_torque": list(_KP[1]),
+    "Mz0": 7e-5,
+    "Mz1": 62.467,
+    "Mz2": 0.027,
+    "Mz3": 0.3655,
+    "mz_angle_unit": "deg",
+    "mz_sign": -1.0,
+    "input_hold": "extrapolate",
+    "max_substep": 0.5e-3,
+    "kink_bisections": 12,
+}
+
+_POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep")
+_NON_NEGATIVE = ("Ksc", "KT", "Brack", "KL", "Bw", "Iwy", "boost_scale")
+
+
+class SbwReference:
+    """The reference steering system as a plain stepped model (``outputs``/``step``)."""
+
+    def __init__(self, params: dict[str, Any] | None = None) -> None:
+        p = dict(DEFAULTS)
+        if params:
+            unknown = set(params) - set(DEFAULTS)
+            if unknown:
+                raise ValueError(f"sbw_reference: unknown parameters {sorted(unknown)}")
+            p.update(params)
+        for name in _POSITIVE:
+            if not float(p[name]) > 0.0:
+                raise ValueError(f"sbw_reference: parameter {name} must be > 0, got {p[name]}")
+        for name in _NON_NEGATIVE:
+            if not float(p[name]) >= 0.0:
+                raise ValueError(f"sbw_reference: parameter {name} must be >= 0, got {p[name]}")
+        unit = str(p["mz_angle_unit"]).strip()
+        if unit not in ("deg", "rad"):
+            raise ValueError(f"sbw_reference: mz_angle_unit must be 'deg' or 'rad', got {unit!r}")
+        sign = float(p["mz_sign"])
+        if sign not in (-1.0, 1.0):
+            raise ValueError(f"sbw_reference: mz_sign must be -1 or +1, got {sign}")
+        hold = str(p["input_hold"]).strip()
+        if hold not in INPUT_HOLDS:
+            raise ValueError(f"sbw_reference: input_hold must be one of {INPUT_HOLDS}, got {hold!r}")
+        self.params = p
+        self.input_hold = hold
+        self.max_substep = float(p["max_substep"])
+
+        self.Isw = float(p["Isw"])
+        self.Bsc = float(p["Bsc"])
+        self.Ksc = float(p["Ksc"])
+        self.KT = float(p["KT"])
+        self.Rp = float(p["Rp"])
+        self.Mrack = float(p["Mrack"])
+        self.Brack = float(p["Brack"])
+        self.KL = float(p["KL"])
+        self.NL = float(p["NL"])
+        self.Iw = float(p["Iw"])
+        self.Bw = float(p["Bw"])
+        self.Tv = float(p["Tv"])
+        self.spin_stiffness = float(p["Iwy"]) * float(p["tire_spin"]) ** 2
+        self.Mz = (float(p["Mz0"]), float(p["Mz1"]), float(p["Mz2"]), float(p["Mz3"]))
+        self.mz_sign = sign
+        self.mz_per_rad = 1.0 / _DEG if unit == "deg" else 1.0
+
+        self.boost = OddTable(
+            [_DEG * float(x) for x in p["boost_twist"]], p["boost_force"], "boost table"
+        ).scaled(float(p["boost_scale"]))
+        self.sc_friction = OddTable(p["sc_friction_speed"], p["sc_friction_torque"], "column friction")
+        self.rack_friction = OddTable(p["rack_friction_speed"], p["rack_friction_force"], "rack friction")
+        self.kp_friction = OddTable(p["kp_friction_speed"], p["kp_friction_torque"], "kingpin friction")
+
+        # the state and the input history (for the extrapolating hold)
+        self.x = [0.0] * 7
+        self._last_t: float | None = None
+        self._last_tau = 0.0
+        self.substeps_taken = 0
+        self.kink_splits = 0
+        self.stage2: tuple[float, ...] = tuple(self.x)
+        self._bounds = self._piece_bounds(self.x)
+        self.kink_bisections = int(p["kink_bisections"])
+
+    # -- the equations ----------------------------------------------------------
+    def aligning_torque(self, theta_rw: float) -> tuple[float, float]:
+        """``(tau_fb, d tau_fb / d theta_rw)`` with ``theta_rw`` in rad."""
+        k = self.mz_per_rad
+        a = theta_rw * k
+        mz0, mz1, mz2, mz3 = self.Mz
+        s = self.mz_sign
+        return (
+            s * (((mz3 * a - mz2) * a - mz1) * a + mz0),
+            s * ((3.0 * mz3 * a - 2.0 * mz2) * a - mz1) * k,
+        )
+
+    def derivatives(self, x: Sequence[float], tau_sw: float) -> list[float]:
+        """Time derivative of the state ``x`` (order of :data:`STATE_NAMES`)."""
+        return list(self._rhs(*x, tau_sw)[:7])
+
+    def _rhs(
+        self, th: float, w: float, sp: float, y: float, u: float, rw: float, wrw: float, tau: float
+    ) -> tuple[float, ...]:
+        """Derivatives plus the table slopes the Jacobian needs."""
+        KT = self.KT
+        tb = sp - y / self.Rp
+        s = w + (self.Ksc * (th - sp) - KT * tb) / self.Bsc
+        fsc, a = self.sc_friction.value_and_slope(s)
+        fb, b = self.boost.value_and_slope(tb)
+        frk, c = self.rack_friction.value_and_slope(u)
+        fkp, d = self.kp_friction.value_and_slope(wrw)
+        tfb, dtfb = self.aligning_torque(rw)
+        NL = self.NL
+        twist_l = y / NL - rw
+        dw = (tau - KT * tb - fsc + self.Tv * sp * abs(sp)) / self.Isw
+        du = (KT / self.Rp * tb - self.Brack * u - 2.0 * self.KL / NL * twist_l - frk + fb) / self.Mrack
+        dwrw = (self.KL * twist_l - self.Bw * wrw - fkp - tfb - self.spin_stiffness * rw) / self.Iw
+        return w, dw, s, u, du, wrw, dwrw, a, b, c, d, dtfb, s, tb
+
+    def jacobian(self, x: Sequence[float], tau_sw: float = 0.0) -> list[list[float]]:
+        """The analytic Jacobian d(derivatives)/dx as a dense 7x7 list (for tests and tools)."""
+        th, w, sp, y, u, rw, wrw = x
+        a, b, c, d, dtfb = self._rhs(th, w, sp, y, u, rw, wrw, tau_sw)[7:12]
+        j = self._jacobian_entries(sp, a, b, c, d, dtfb)
+        J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77 = j
+        return [
+            [0, 1, 0, 0, 0, 0, 0],
+            [J21, J22, J23, J24, 0, 0, 0],
+            [J31, 1, J33, J34, 0, 0, 0],
+            [0, 0, 0, 0, 1, 0, 0],
+            [0, 0, J53, J54, J55, J56, 0],
+            [0, 0, 0, 0, 0, 0, 1],
+            [0, 0, 0, J74, 0, J76, J77],
+        ]
+
+    def _jacobian_entries(
+        self, sp: float, a: float, b: float, c: float, d: float, dtfb: float
+    ) -> tuple[float, ...]:
+        Isw, Bsc, Ksc, KT, Rp = self.Isw, self.Bsc, self.Ksc, self.KT, self.Rp
+        M, NL, KL, Iw = self.Mrack, self.NL, self.KL, self.Iw
+        J21 = -a * Ksc / (Bsc * Isw)
+        J22 = -a / Isw
+        J23 = (-KT + a * (Ksc + KT) / Bsc + 2.0 * self.Tv * abs(sp)) / Isw
+        J24 = KT / Rp * (1.0 - a / Bsc) / Isw
+        J31 = Ksc / Bsc
+        J33 = -(Ksc + KT) / Bsc
+        J34 = KT / (Rp * Bsc)
+        J53 = (KT / Rp + b) / M
+        J54 = -(KT / Rp + b) / (Rp * M) - 2.0 * KL / (NL * NL * M)
+        J55 = -(self.Brack + c) / M
+        J56 = 2.0 * KL / (NL * M)
+        J74 = KL / (NL * Iw)
+        J76 = -(KL + dtfb + self.spin_stiffness) / Iw
+        J77 = -(self.Bw + d) / Iw
+        return J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77
+
+    # -- the integrator -----------------------------------------------------------
+    def _ros2_substep(
+        self,
+        x: list[float],
+        h: float,
+        tau0: float,
+        tau1: float,
+        slopes_at: Sequence[float] | None,
+        bounds: tuple[float, ...],
+    ) -> int:
+        """One ROS2 step of size ``h`` in place; ``tau0``/``tau1`` the input at its start/end.
+
+        The Jacobian is evaluated at the start state, or with the table slopes
+        taken at ``slopes_at`` (a predicted state) when given.  Returns 0 if
+        the stage-2 point and the end lie inside ``bounds`` (the linear pieces
+        of the four tables, see :meth:`_piece_bounds`), 1 if the end left
+        them, 2 if only the stage-2 point did (kept in ``self.stage2``).
+        """
+        g = ROS2_GAMMA * h
+        gg = g * g
+        th, w, sp, y, u, rw, wrw = x
+        f1, f2, f3, f4, f5, f6, f7, a, b, c, d, dtfb = self._rhs(th, w, sp, y, u, rw, wrw, tau0)[:12]
+        if slopes_at is not None:
+            a, b, c, d, dtfb = self._slopes(slopes_at)
+            sp = slopes_at[2]
+        (J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77) = self._jacobian_entries(
+            sp, a, b, c, d, dtfb
+        )
+        # elimination of (I - g*J) k = r, J the chain-structured Jacobian (see module docstring)
+        D7 = 1.0 - g * J77 - gg * J76
+        q7 = gg * J74 / D7
+        D5 = 1.0 - g * J55 - gg * J54 - gg * J56 * q7
+        q5 = g * J53 / D5
+        A22 = 1.0 - g * J22 - gg * J21
+        B23 = -g * J23 - gg * J24 * q5
+        A32 = -g - gg * J31
+        B33 = 1.0 - g * J33 - gg * J34 * q5
+        inv_det = 1.0 / (A22 * B33 - B23 * A32)
+        gJ21, gJ24, gJ31, gJ34 = g * J21, g * J24, g * J31, g * J34
+        gJ54, gJ56, gJ74, gJ76 = g * J54, g * J56, g * J74, g * J76
+        ggJ24, ggJ34, ggJ56 = gg * J24, gg * J34, gg * J56
+
+        # stage 1
+        p7 = (f7 + gJ74 * f4 + gJ76 * f6) / D7
+        p5 = (f5 + gJ54 * f4 + gJ56 * f6 + ggJ56 * p7) / D5
+        S2 = f2 + gJ21 * f1 + gJ24 * f4 + ggJ24 * p5
+        S3 = f3 + gJ31 * f1 + gJ34 * f4 + ggJ34 * p5
+        k2 = (S2 * B33 - B23 * S3) * inv_det
+        k3 = (A22 * S3 - A32 * S2) * inv_det
+        k5 = p5 + q5 * k3
+        k7 = p7 + q7 * k5
+        k1 = f1 + g * k2
+        k4 = f4 + g * k5
+        k6 = f6 + g * k7
+
+        # stage 2
+        stage2 = (th + h * k1, w + h * k2, sp + h * k3, y + h * k4, u + h * k5, rw + h * k6, wrw + h * k7)
+        self.stage2 = stage2
+        r = self._rhs(*stage2, tau1)
+        s_lo, s_hi, tb_lo, tb_hi, u_lo, u_hi, w_lo, w_hi = bounds
+        stage2_out = not (
+            s_lo <= r[12] < s_hi and tb_lo <= r[13] < tb_hi
+            and u_lo <= stage2[4] < u_hi and w_lo <= stage2[6] < w_hi
+        )
+        r1 = r[0] - 2.0 * k1
+        r2 = r[1] - 2.0 * k2
+        r3 = r[2] - 2.0 * k3
+        r4 = r[3] - 2.0 * k4
+        r5 = r[4] - 2.0 * k5
+        r6 = r[5] - 2.0 * k6
+        r7 = r[6] - 2.0 * k7
+        p7 = (r7 + gJ74 * r4 + gJ76 * r6) / D7
+        p5 = (r5 + gJ54 * r4 + gJ56 * r6 + ggJ56 * p7) / D5
+        S2 = r2 + gJ21 * r1 + gJ24 * r4 + ggJ24 * p5
+        S3 = r3 + gJ31 * r1 + gJ34 * r4 + ggJ34 * p5
+        l2 = (S2 * B33 - B23 * S3) * inv_det
+        l3 = (A22 * S3 - A32 * S2) * inv_det
+        l5 = p5 + q5 * l3
+        l7 = p7 + q7 * l5
+        l1 = r1 + g * l2
+        l4 = r4 + g * l5
+        l6 = r6 + g * l7
+
+        h1, h2 = 1.5 * h, 0.5 * h
+        x[0] = th + h1 * k1 + h2 * l1
+        x[1] = w + h1 * k2 + h2 * l2
+        x[2] = sp + h1 * k3 + h2 * l3
+        x[3] = y + h1 * k4 + h2 * l4
+        x[4] = u + h1 * k5 + h2 * l5
+        x[5] = rw + h1 * k6 + h2 * l6
+        x[6] = wrw + h1 * k7 + h2 * l7
+        tb = x[2] - x[3] / self.Rp
+        s = x[1] + (self.Ksc * (x[0] - x[2]) - self.KT * tb) / self.Bsc
+        if not (s_lo <= s < s_hi and tb_lo <= tb < tb_hi and u_lo <= x[4] < u_hi and w_lo <= x[6] < w_hi):
+            return 1
+        return 2 if stage2_out else 0
+
+    def _slopes(self, x: Sequence[float]) -> tuple[float, float, float, float, float]:
+        th, w, sp, y, u, rw, wrw = x
+        tb = sp - y / self.Rp
+        s = w + (self.Ksc * (th - sp) - self.KT * tb) / self.Bsc
+        return (
+            self.sc_friction.value_and_slope(s)[1],
+            self.boost.value_and_slope(tb)[1],
+            self.rack_friction.value_and_slope(u)[1],
+            self.kp_friction.value_and_slope(wrw)[1],
+            self.aligning_torque(rw)[1],
+        )
+
+    def _table_arguments(self, x: Sequence[float]) -> tuple[float, float, float, float]:
+        """The arguments of the four tables: dtheta_sp, theta_tbar, dy_rack, dtheta_rw."""
+        th, w, sp, y, u, rw, wrw = x
+        tb = sp - y / self.Rp
+        return w + (self.Ksc * (th - sp) - self.KT * tb) / self.Bsc, tb, u, wrw
+
+    def _piece_bounds(self, x: Sequence[float]) -> tuple[float, ...]:
+        """The kinks around each table argument of state ``x``: the linear piece it is in."""
+        th, w, sp, y, u, rw, wrw = x
+        tb = sp - y / self.Rp
+        s = w + (self.Ksc * (th - sp) - self.KT * tb) / self.Bsc
+        return (
+            *self.sc_friction.piece_bounds(s),
+            *self.boost.piece_bounds(tb),
+            *self.rack_friction.piece_bounds(u),
+            *self.kp_friction.piece_bounds(wrw),
+        )
+
+    def _kinked_substep(
+        self,
+        x: list[float],
+        h: float,
+        tau0: float,
+        tau1: float,
+        budget: int = 3,
+        slopes_at: Sequence[float] | None = None,
+    ) -> None:
+        """A ROS2 sub-step that stops at a table kink and restarts beyond it.
+
+        Between kinks the right-hand side is smooth and ROS2 is second order.
+        A Jacobian taken on the wrong side of the stiff column-friction kink
+        is much worse than a lost order: entering the linear zone with the
+        saturated-side Jacobian treats an eigenvalue of -1.8e5 1/s explicitly
+        (a step that only *probes* the zone at its second stage is pushed
+        back out, and the solution misses the stick phase altogether).  So
+        when the stage-2 point or the end of a step lies on another linear
+        piece of any table than the start, the crossing is located by
+        bisection on the step length (``kink_bisections`` halvings), the step
+        is taken up to just before the kink, and the rest is taken with the
+        table slopes of the piece beyond it (ROS2 is a W-method: second order
+        for any Jacobian, so this choice only decides stability).  At most
+        ``budget`` kinks per sub-step; only the steps that hold a kink pay.
+
+        ``self._bounds`` holds the pieces of the current state (or of
+        ``slopes_at``) and is kept up to date.
+        """
+        bounds = self._bounds
+        start = x[:]
+        ros2 = self._ros2_substep
+        code = ros2(x, h, tau0, tau1, slopes_at, bounds)
+        if code == 0:
+            return
+        if budget <= 0:
+            self._bounds = self._piece_bounds(x)
+            return
+        self.kink_splits += 1
+        beyond: Sequence[float] = x[:] if code == 1 else self.stage2
+        lo, hi = 0.0, 1.0
+        x_lo: list[float] = start
+        dtau = tau1 - tau0
+        for _ in range(self.kink_bisections):
+            mid = 0.5 * (lo + hi)
+            trial = start[:]
+            code = ros2(trial, mid * h, tau0, tau0 + dtau * mid, slopes_at, bounds)
+            if code == 0:
+                lo, x_lo = mid, trial
+            else:
+                hi = mid
+                beyond = trial if code == 1 else self.stage2
+        x[:] = x_lo
+        self._bounds = self._piece_bounds(beyond)
+        self._kinked_substep(x, (1.0 - lo) * h, tau0 + dtau * lo, tau1, budget - 1, beyond)
+
+    def input_slope(self, t: float, inputs: dict[str, Any]) -> float:
+        """Slope [N.m/s] of the held input over the step starting at ``t``."""
+        tau = float(inputs["tau_sw"])
+        if self.input_hold == "extrapolate":
+            last_t = self._last_t
+            slope = (tau - self._last_tau) / (t - last_t) if last_t is not None and t > last_t else 0.0
+            self._last_t = t
+            self._last_tau = tau
+            return slope
+        if self.input_hold == "derivative":
+            return float(inputs.get("dtau_sw", 0.0))
+        return 0.0
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        """Advance the state from ``t`` to ``t + dt`` with the held input (see module docstring)."""
+        if not dt > 0.0:
+            if dt == 0.0:
+                return
+            raise ValueError(f"sbw_reference: step size must be >= 0, got {dt}")
+        tau0 = float(inputs["tau_sw"])
+        slope = self.input_slope(t, inputs)
+        n = max(1, math.ceil(dt / self.max_substep - 1e-9))
+        h = dt / n
+        x = self.x
+        self._bounds = self._piece_bounds(x)
+        sub = self._kinked_substep
+        for i in range(n):
+            sub(x, h, tau0 + slope * (i * h), tau0 + slope * ((i + 1) * h))
+        self.substeps_taken += n
+        for v in x:
+            if not -1e6 < v < 1e6:  # also catches NaN
+                raise FloatingPointError(f"sbw_reference: state blew up at t={t + dt}: {x}")
+
+    # -- outputs -------------------------------------------------------------------
+    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, float]:
+        tau = float(inputs.get("tau_sw", 0.0))
+        th, w, sp, y, u, rw, wrw = self.x
+        rates = self._rhs(th, w, sp, y, u, rw, wrw, tau)
+        dw, s, du, dwrw, tb = rates[1], rates[2], rates[4], rates[6], rates[13]
+        tfb = self.aligning_torque(rw)[0]
+        return {
+            "theta_sw": th,
+            "dtheta_sw": w,
+            "ddtheta_sw": dw,
+            "theta_sp": sp,
+            "dtheta_sp": s,
+            "y_rack": y,
+            "dy_rack": u,
+            "ddy_rack": du,
+            "theta_rw": rw,
+            "dtheta_rw": wrw,
+            "ddtheta_rw": dwrw,
+            "theta_tbar": tb,
+            "F_boost": self.boost(tb),
+            "tau_fb": tfb,
+            "tau_road": -tfb,
+            "tau_fr_sc": self.sc_friction(s),
+            "F_fr_rack": self.rack_friction(u),
+            "tau_fr_kp": self.kp_friction(wrw),
+        }
