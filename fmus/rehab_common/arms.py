@@ -256,6 +256,29 @@ class PlanarArm2(_Arm):
     def gravity_t(self, q: Sequence[float]) -> Vec:
         return (0.0, 0.0)
 
+    def acceleration_t(
+        self, q: Sequence[float], dq: Sequence[float], tau: Sequence[float], force: Sequence[float]
+    ) -> Vec:
+        """ddq of eq. (2.3), written out (the generic version is :meth:`_Arm.acceleration_t`)."""
+        m1, m2, l1, l2 = self.m1, self.m2, self.l1, self.l2
+        q1 = q[0]
+        s2, c2 = math.sin(q[1]), math.cos(q[1])
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
+        w1, w2 = dq[0], dq[1]
+        fx, fy = force[0], force[1]
+        # J^T F
+        jt1 = (-l1 * s1 - l2 * s12) * fx + (l1 * c1 + l2 * c12) * fy
+        jt2 = -l2 * s12 * fx + l2 * c12 * fy
+        h = m2 * l1 * l2 * s2
+        b1 = tau[0] + jt1 + h * (2.0 * w1 * w2 + w2 * w2)
+        b2 = tau[1] + jt2 - h * w1 * w1
+        m22 = m2 * l2 * l2
+        m12 = m22 + m2 * l1 * l2 * c2
+        m11 = (m1 + m2) * l1 * l1 + m22 + 2.0 * m2 * l1 * l2 * c2
+        det = m11 * m22 - m12 * m12
+        return ((m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det)
+
     def potential(self, q: Sequence[float]) -> float:
         return 0.0
 
@@ -411,6 +434,46 @@ class ElbowArm3(_Arm):
         q2, q3 = q[1], q[2]
         g3 = self.m3 * self.g * self.a3 * math.cos(q2 + q3)
         return (0.0, (self.m2 + self.m3) * self.g * self.a2 * math.cos(q2) + g3, g3)
+
+    def acceleration_t(
+        self, q: Sequence[float], dq: Sequence[float], tau: Sequence[float], force: Sequence[float]
+    ) -> Vec:
+        """ddq of eq. (2.3), written out: M is block diagonal (base joint | shoulder, elbow)."""
+        a2, a3, m2, m3, g = self.a2, self.a3, self.m2, self.m3, self.g
+        q1, q2, q3 = q[0], q[1], q[2]
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s3, c3 = math.sin(q3), math.cos(q3)
+        s23, c23 = s2 * c3 + c2 * s3, c2 * c3 - s2 * s3
+        rho = a2 * c2 + a3 * c23
+        drho2 = -(a2 * s2 + a3 * s23)
+        drho3 = -a3 * s23
+        fx, fy, fz = force[0], force[1], force[2]
+        radial = c1 * fx + s1 * fy  # force along the arm's vertical plane
+        jt1 = rho * (c1 * fy - s1 * fx)
+        jt2 = drho2 * radial + rho * fz
+        jt3 = drho3 * radial + a3 * c23 * fz
+        w1, w2, w3 = dq[0], dq[1], dq[2]
+        d11_2 = -2.0 * m2 * a2 * a2 * c2 * s2 + 2.0 * m3 * rho * drho2
+        d11_3 = 2.0 * m3 * rho * drho3
+        h = m3 * a2 * a3 * s3
+        cor1 = w1 * (d11_2 * w2 + d11_3 * w3)
+        cor2 = -0.5 * d11_2 * w1 * w1 - 2.0 * h * w3 * w2 - h * w3 * w3
+        cor3 = -0.5 * d11_3 * w1 * w1 + h * w2 * w2
+        g3 = m3 * g * a3 * c23
+        g2 = (m2 + m3) * g * a2 * c2 + g3
+        m11 = self.I1 + m2 * a2 * a2 * c2 * c2 + m3 * rho * rho
+        m22 = m2 * a2 * a2 + m3 * (a2 * a2 + a3 * a3 + 2.0 * a2 * a3 * c3)
+        m23 = m3 * (a3 * a3 + a2 * a3 * c3)
+        m33 = m3 * a3 * a3
+        b2 = tau[1] + jt2 - cor2 - g2
+        b3 = tau[2] + jt3 - cor3 - g3
+        det = m22 * m33 - m23 * m23
+        return (
+            (tau[0] + jt1 - cor1) / m11,
+            (m33 * b2 - m23 * b3) / det,
+            (m22 * b3 - m23 * b2) / det,
+        )
 
     def potential(self, q: Sequence[float]) -> float:
         q2, q3 = q[1], q[2]

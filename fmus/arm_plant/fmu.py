@@ -1,0 +1,49 @@
+"""FMU shell of the arm plant (the equations are in model.py)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..rehab_common.fmu_parameters import ARM_VARS, arm_from_parameters
+from ..shell import ShellSlave, UnitStepError, Var
+from .model import ArmPlant, ArmPlantError
+
+_Q0_2LINK = (0.20630075, 1.25443439, 0.0)  # IK(x_d(0)) of the 2-link scenario: the on_path start
+
+
+class arm_plant(ShellSlave):
+    description = (
+        "Therapy robot arm, M(q) ddq + C(q,dq) dq + G(q) = tau_q + J^T F (2-link planar or 3-link elbow "
+        "arm, parameter 'arm'); 3-vectors, the 2-link arm uses elements 1, 2"
+    )
+    VARIABLES = (
+        Var("tau_q", "input", "N.m", "joint torques from the controller", size=3),
+        Var("F", "input", "N", "force the user applies at the tip, inertial frame", size=3),
+        Var("q", "output", "rad", "joint angles", size=3),
+        Var("dq", "output", "rad/s", "joint velocities", size=3),
+        Var("x", "output", "m", "tip position (forward kinematics)", size=3),
+        Var("dx", "output", "m/s", "tip velocity J(q) dq", size=3),
+        Var("F_meas", "output", "N", "force measured at the tip (= F; in-plane part for the 2-link arm)",
+            size=3, depends_on=("F",)),
+        Var("energy", "output", "J", "total energy 1/2 dq^T M dq + V(q)"),
+        Var("work_in", "output", "J", "work done on the arm through tau_q and F since the start"),
+        *ARM_VARS,
+        Var("q0", "parameter", "rad", "initial joint angles", start=_Q0_2LINK, size=3),
+        Var("dq0", "parameter", "rad/s", "initial joint velocities", start=(0.0, 0.0, 0.0), size=3),
+        Var("max_substep", "parameter", "s", "longest RK4 sub-step inside a macro step", start=2.5e-4),
+    )
+
+    def make_model(self, params: dict[str, Any]) -> ArmPlant:
+        return _CheckedArmPlant(
+            arm_from_parameters(params), params["q0"], params["dq0"], params["max_substep"]
+        )
+
+
+class _CheckedArmPlant(ArmPlant):
+    """Turns a blow-up into the shell's step error (the master reports unit, time)."""
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        try:
+            super().step(t, dt, inputs)
+        except ArmPlantError as exc:
+            raise UnitStepError(str(exc)) from None

@@ -1,0 +1,112 @@
+"""Arm plant: M(q) ddq + C(q, dq) dq + G(q) = tau_q + J(q)^T F (spec rehab.md eq. 2.3).
+
+Inputs held constant over a macro step (zero-order hold): joint torques
+``tau_q`` and the user's force ``F`` at the tip (inertial frame).  The state
+``(q, dq)`` is integrated with classical RK4 on sub-steps no longer than
+``max_substep`` (the controller's torques spike at the planned contour's sharp
+turns, so the joint velocities change fast there).
+
+The interface is always 3-vectors (one FMU for both arms): the 2-link arm uses
+elements 1, 2, lies in the plane z = 0, ignores ``tau_q[3]`` and ``F[3]`` and
+reports 0 in element 3 of every output.  ``F_meas`` is what the force sensor
+at the tip reads: the force the user applies (its in-plane part for the
+2-link arm).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from ..rehab_common.arms import ElbowArm3, PlanarArm2
+
+SIZE = 3  # the FMU's vector size
+
+
+class ArmPlantError(RuntimeError):
+    """The arm's state went non-finite (torques far too large for the step)."""
+
+
+def _pad(values: Sequence[float]) -> list[float]:
+    out = [float(v) for v in values]
+    return out + [0.0] * (SIZE - len(out))
+
+
+class ArmPlant:
+    """The plain model behind the ``arm_plant`` FMU."""
+
+    def __init__(
+        self,
+        arm: PlanarArm2 | ElbowArm3,
+        q0: Sequence[float],
+        dq0: Sequence[float],
+        max_substep: float = 2.5e-4,
+    ) -> None:
+        if not max_substep > 0:
+            raise ValueError(f"max_substep must be > 0, got {max_substep}")
+        self.arm = arm
+        n = arm.n
+        self.q = [float(v) for v in q0[:n]]
+        self.dq = [float(v) for v in dq0[:n]]
+        if len(self.q) != n or len(self.dq) != n:
+            raise ValueError(f"{arm.name} arm needs {n} initial joint angles and velocities")
+        self.max_substep = float(max_substep)
+        self.work_in = 0.0  # integral of dq.tau + dx.F: energy put in through the ports
+
+    # -- the shell's model protocol -------------------------------------------
+    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, list[float]]:
+        arm = self.arm
+        x = arm.fk_t(self.q)
+        J = arm.jacobian_t(self.q)
+        dx = [sum(J[i][j] * self.dq[j] for j in range(arm.n)) for i in range(arm.dim)]
+        force = inputs.get("F", [0.0] * SIZE)
+        return {
+            "q": _pad(self.q),
+            "dq": _pad(self.dq),
+            "x": _pad(x),
+            "dx": _pad(dx),
+            "F_meas": _pad(force[: arm.dim]),
+            "energy": arm.energy(self.q, self.dq),
+            "work_in": self.work_in,
+        }
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        arm = self.arm
+        n = arm.n
+        tau = [float(v) for v in inputs.get("tau_q", [0.0] * SIZE)[:n]]
+        force = [float(v) for v in inputs.get("F", [0.0] * SIZE)[: arm.dim]]
+        substeps = max(1, math.ceil(dt / self.max_substep - 1e-9))
+        h = dt / substeps
+        q, dq = self.q, self.dq
+        accel = arm.acceleration_t
+        jacobian = arm.jacobian_t
+        rng = range(n)
+
+        def port_power(qq: Sequence[float], ww: Sequence[float]) -> float:
+            J = jacobian(qq)
+            dx = [sum(J[i][j] * ww[j] for j in rng) for i in range(arm.dim)]
+            return sum(ww[j] * tau[j] for j in rng) + sum(dx[i] * force[i] for i in range(arm.dim))
+
+        power = port_power(q, dq)
+        work = 0.0
+        for _ in range(substeps):
+            a1 = accel(q, dq, tau, force)
+            q2 = [q[i] + 0.5 * h * dq[i] for i in rng]
+            w2 = [dq[i] + 0.5 * h * a1[i] for i in rng]
+            a2 = accel(q2, w2, tau, force)
+            q3 = [q[i] + 0.5 * h * w2[i] for i in rng]
+            w3 = [dq[i] + 0.5 * h * a2[i] for i in rng]
+            a3 = accel(q3, w3, tau, force)
+            q4 = [q[i] + h * w3[i] for i in rng]
+            w4 = [dq[i] + h * a3[i] for i in rng]
+            a4 = accel(q4, w4, tau, force)
+            q = [q[i] + h / 6.0 * (dq[i] + 2.0 * w2[i] + 2.0 * w3[i] + w4[i]) for i in rng]
+            dq = [dq[i] + h / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]) for i in rng]
+            power_end = port_power(q, dq)
+            work += 0.5 * h * (power + power_end)  # trapezoid: a monitor, O(h^2)
+            power = power_end
+        if not all(math.isfinite(v) for v in q + dq):
+            raise ArmPlantError(f"arm state non-finite after t = {t + dt:g} (tau_q = {tau}, F = {force})")
+        self.q, self.dq = q, dq
+        self.work_in += work
