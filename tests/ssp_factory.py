@@ -56,15 +56,17 @@ def component(name: str, unit: str, connectors: list[str], bindings: str = "", e
             f'<ssd:Connectors>{"".join(connectors)}</ssd:Connectors>{bindings}{extra}</ssd:Component>')
 
 
-def connection(start: str, end: str, factor: float | None = None, offset: float | None = None) -> str:
+def connection(start: str, end: str, factor: float | None = None, offset: float | None = None,
+               suppress_units: bool = False) -> str:
     se, sc = start.split(".", 1)
     ee, ec = end.split(".", 1)
     inner = ""
     if factor is not None or offset is not None:
         inner = (f'<ssc:LinearTransformation factor="{factor if factor is not None else 1.0!r}" '
                  f'offset="{offset if offset is not None else 0.0!r}"/>')
+    suppress = ' suppressUnitConversion="true"' if suppress_units else ""
     return (f'<ssd:Connection startElement="{se}" startConnector="{sc}" endElement="{ee}" '
-            f'endConnector="{ec}">{inner}</ssd:Connection>')
+            f'endConnector="{ec}"{suppress}>{inner}</ssd:Connection>')
 
 
 def ssd(name: str, elements: list[str], connections: list[str], stop: float = 1.0, step: float = 0.01,
