@@ -76,10 +76,11 @@ class ArmPlant:
         n = arm.n
         tau = [float(v) for v in inputs.get("tau_q", [0.0] * SIZE)[:n]]
         force = [float(v) for v in inputs.get("F", [0.0] * SIZE)[: arm.dim]]
+        if not all(math.isfinite(v) for v in tau + force):
+            raise ArmPlantError(f"non-finite input at t = {t:g}: tau_q = {tau}, F = {force}")
         substeps = max(1, math.ceil(dt / self.max_substep - 1e-9))
         h = dt / substeps
         q, dq = self.q, self.dq
-        accel = arm.acceleration_t
         jacobian = arm.jacobian_t
         rng = range(n)
 
@@ -88,6 +89,22 @@ class ArmPlant:
             dx = [sum(J[i][j] * ww[j] for j in rng) for i in range(arm.dim)]
             return sum(ww[j] * tau[j] for j in rng) + sum(dx[i] * force[i] for i in range(arm.dim))
 
+        try:
+            q, dq, work = self._substeps(q, dq, tau, force, h, substeps, port_power)
+        except (ValueError, OverflowError, ZeroDivisionError) as exc:
+            raise ArmPlantError(f"arm state non-finite in the step from t = {t:g}: {exc}") from None
+        if not all(math.isfinite(v) for v in q + dq):
+            raise ArmPlantError(f"arm state non-finite after t = {t + dt:g} (tau_q = {tau}, F = {force})")
+        self.q, self.dq = q, dq
+        self.work_in += work
+
+    def _substeps(
+        self, q: list[float], dq: list[float], tau: list[float], force: list[float], h: float,
+        substeps: int, port_power: Any,
+    ) -> tuple[list[float], list[float], float]:
+        """RK4 sub-steps of (q, dq) with the inputs held; the port work by the trapezoid rule."""
+        accel = self.arm.acceleration_t
+        rng = range(self.arm.n)
         power = port_power(q, dq)
         work = 0.0
         for _ in range(substeps):
@@ -106,7 +123,4 @@ class ArmPlant:
             power_end = port_power(q, dq)
             work += 0.5 * h * (power + power_end)  # trapezoid: a monitor, O(h^2)
             power = power_end
-        if not all(math.isfinite(v) for v in q + dq):
-            raise ArmPlantError(f"arm state non-finite after t = {t + dt:g} (tau_q = {tau}, F = {force})")
-        self.q, self.dq = q, dq
-        self.work_in += work
+        return q, dq, work

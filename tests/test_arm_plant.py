@@ -1,0 +1,143 @@
+"""arm_plant: the plain model against an independent integration, its physics, and the FMU."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from fmus.arm_plant.model import ArmPlant, ArmPlantError
+from fmus.rehab_common.arms import make_arm
+
+ROOT = Path(__file__).resolve().parents[1]
+Q0 = {"2link": [0.20630075, 1.25443439, 0.0], "3link": [math.pi / 3, 5.3904, 1.9462]}
+INPUTS = {
+    "2link": {"tau_q": [1.5, -0.8, 99.0], "F": [2.0, -1.0, 99.0]},  # element 3 must be ignored
+    "3link": {"tau_q": [0.7, 30.0, 1.5], "F": [2.0, 1.0, -0.5]},
+}
+
+
+def run_model(kind: str, inputs: dict, t_end: float, dt: float = 1e-3, **kw) -> ArmPlant:
+    plant = ArmPlant(make_arm(kind), Q0[kind], [0.0, 0.0, 0.0], **kw)
+    for i in range(round(t_end / dt)):
+        plant.step(i * dt, dt, inputs)
+    return plant
+
+
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_model_matches_an_independent_tight_integration(kind):
+    """Constant inputs for 1 s: RK4 sub-steps vs DOP853 at rtol 1e-12 on M ddq = tau + J^T F - C dq - G."""
+    arm = make_arm(kind)
+    n = arm.n
+    inputs = INPUTS[kind]
+    tau, F = np.array(inputs["tau_q"][:n]), np.array(inputs["F"][: arm.dim])
+
+    def rhs(t, y):
+        q, dq = y[:n], y[n:]
+        rhs_q = tau + arm.jacobian(q).T @ F - arm.coriolis(q, dq) @ dq - arm.gravity(q)
+        ddq = np.linalg.solve(arm.mass(q), rhs_q)
+        return np.concatenate([dq, ddq])
+
+    sol = solve_ivp(rhs, (0, 1.0), np.concatenate([Q0[kind][:n], np.zeros(n)]), method="DOP853",
+                    rtol=1e-12, atol=1e-12)
+    plant = run_model(kind, inputs, 1.0)
+    assert np.allclose(plant.q, sol.y[:n, -1], atol=1e-8)
+    assert np.allclose(plant.dq, sol.y[n:, -1], atol=1e-7)
+    assert np.ptp(sol.y[:n], axis=1).max() > 0.1  # it really moved
+
+
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_free_motion_conserves_energy_and_forced_motion_balances_it(kind):
+    plant = ArmPlant(make_arm(kind), Q0[kind], [1.0, -1.5, 0.8])
+    zero = {"tau_q": [0.0] * 3, "F": [0.0] * 3}
+    e0 = plant.outputs(0.0, zero)["energy"]
+    for i in range(2000):
+        plant.step(i * 1e-3, 1e-3, zero)
+    e1 = plant.outputs(2.0, zero)["energy"]
+    kinetic0 = 0.5 * np.array([1.0, -1.5, 0.8][: plant.arm.n]) @ plant.arm.mass(Q0[kind][: plant.arm.n]) @ \
+        np.array([1.0, -1.5, 0.8][: plant.arm.n])
+    assert abs(e1 - e0) / kinetic0 < 1e-9
+    assert plant.work_in == 0.0
+    forced = run_model(kind, INPUTS[kind], 1.0)
+    out = forced.outputs(1.0, INPUTS[kind])
+    e_start = ArmPlant(make_arm(kind), Q0[kind], [0, 0, 0]).outputs(0.0, INPUTS[kind])["energy"]
+    # energy gained = work done through tau_q and F (trapezoid monitor, O(h^2))
+    assert out["energy"] - e_start == pytest.approx(forced.work_in, rel=1e-5, abs=1e-6)
+
+
+def test_2link_mode_uses_elements_1_and_2():
+    plant = run_model("2link", INPUTS["2link"], 0.2)
+    out = plant.outputs(0.2, INPUTS["2link"])
+    for name in ("q", "dq", "x", "dx", "F_meas"):
+        assert len(out[name]) == 3 and out[name][2] == 0.0
+    assert out["F_meas"] == [2.0, -1.0, 0.0]
+    assert np.allclose(out["x"][:2], plant.arm.fk(plant.q))
+    assert np.allclose(out["dx"][:2], plant.arm.jacobian(plant.q) @ plant.dq)
+    other = run_model("2link", {"tau_q": [1.5, -0.8, -5.0], "F": [2.0, -1.0, 7.0]}, 0.2)
+    assert other.q == plant.q
+
+
+def test_statics_gravity_compensation_and_force_balance():
+    """tau_q = G(q) - J^T F holds the arm still; without it the 3-link arm's elbow falls."""
+    arm = make_arm("3link")
+    q0 = np.array(Q0["3link"])
+    F = np.array([1.0, -2.0, 0.5])
+    tau = arm.gravity(q0) - arm.jacobian(q0).T @ F
+    plant = run_model("3link", {"tau_q": list(tau), "F": list(F)}, 0.5)
+    assert np.allclose(plant.q, q0, atol=1e-12) and np.allclose(plant.dq, 0.0, atol=1e-12)
+    falling = run_model("3link", {"tau_q": [0.0] * 3, "F": [0.0] * 3}, 0.3)
+    assert arm.fk(falling.q)[2] < arm.fk(q0)[2] - 0.01
+
+
+def test_substep_refinement_converges():
+    coarse = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-3)
+    fine = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-4)
+    default = run_model("2link", INPUTS["2link"], 0.5)
+    err_default = np.abs(np.subtract(default.q, fine.q)).max()
+    err_coarse = np.abs(np.subtract(coarse.q, fine.q)).max()
+    assert err_default < 1e-10
+    assert err_default < err_coarse / 10  # RK4: 4x shorter steps, ~256x smaller error
+
+
+def test_bad_values_are_named():
+    with pytest.raises(ValueError):
+        ArmPlant(make_arm("2link"), [0.1, 0.2], [0.0, 0.0], max_substep=0.0)
+    plant = ArmPlant(make_arm("2link"), [0.1, 0.2], [0.0, 0.0])
+    with pytest.raises(ArmPlantError, match="non-finite"):
+        plant.step(0.0, 1e-3, {"tau_q": [math.inf, 0.0, 0.0], "F": [0.0] * 3})
+
+
+# -- the FMU -----------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def arm_plant_fmu() -> Path:
+    fmu_build = pytest.importorskip("cosim.fmu_build")
+    return fmu_build.build_unit(ROOT / "fmus" / "arm_plant", ROOT / "build" / "fmus")
+
+
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_fmu_in_fmpy_matches_the_plain_model(kind, arm_plant_fmu):
+    from fmpy import simulate_fmu
+
+    inputs = INPUTS[kind]
+    start = {"arm": kind}
+    for i in range(3):
+        start[f"q0[{i + 1}]"] = Q0[kind][i]
+        start[f"tau_q[{i + 1}]"] = inputs["tau_q"][i]
+        start[f"F[{i + 1}]"] = inputs["F"][i]
+    names = [f"{v}[{i}]" for v in ("q", "dq", "x", "F_meas") for i in (1, 2, 3)] + ["energy", "work_in"]
+    result = simulate_fmu(str(arm_plant_fmu), start_time=0.0, stop_time=0.3, output_interval=1e-3,
+                          start_values=start, output=names)
+    assert result["time"][-1] == pytest.approx(0.3)
+    plant = run_model(kind, inputs, 0.3)
+    out = plant.outputs(0.3, inputs)
+    for i in range(3):
+        assert result[f"q[{i + 1}]"][-1] == pytest.approx(out["q"][i], abs=1e-12)
+        assert result[f"dq[{i + 1}]"][-1] == pytest.approx(out["dq"][i], abs=1e-12)
+        assert result[f"x[{i + 1}]"][-1] == pytest.approx(out["x"][i], abs=1e-12)
+        assert result[f"F_meas[{i + 1}]"][-1] == pytest.approx(out["F_meas"][i], abs=1e-12)
+    assert result["energy"][-1] == pytest.approx(out["energy"], rel=1e-12)
+    # the start of the run is the parameter q0 (initialization mode outputs)
+    assert result["q[1]"][0] == pytest.approx(Q0[kind][0])
