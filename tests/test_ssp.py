@@ -1,0 +1,203 @@
+"""The SSP reader on hand-written SSP 1.0 files: what each supported element does to a run."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ssp_factory import (
+    SSV_NS,
+    component,
+    connection,
+    connector,
+    inline_binding,
+    msd_ssd,
+    msd_ssp,
+    parameter_set,
+    ssd,
+    write_ssp,
+)
+
+from cosim.errors import InputError
+from cosim.simulation import simulate
+from cosim.ssp import load_ssp
+
+RAMP = [connector("y", "output", unit="deg"), connector("rate", "parameter", unit="deg/s"),
+        connector("label", "parameter", "String")]
+GAIN = [connector("u", "input", unit="rad"), connector("y", "output", unit="rad"),
+        connector("k", "parameter")]
+
+
+def ramp_gain(tmp: Path, conn: str, ramp_connectors: list[str] | None = None, stop: float = 0.1) -> Path:
+    text = ssd("rg", [component("ramp", "engine_ramp", ramp_connectors or RAMP),
+                      component("g", "engine_gain", GAIN)], [conn], stop=stop, step=0.01)
+    return write_ssp(tmp / "rg.ssp", text, ["engine_ramp", "engine_gain"])
+
+
+def test_archive_and_folder_give_the_same_run(tmp_path: Path) -> None:
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.5)
+    folder = tmp_path / "msd_folder"
+    with zipfile.ZipFile(ssp) as zf:
+        zf.extractall(folder)
+    a, b = simulate(ssp), simulate(folder)
+    np.testing.assert_array_equal(a["mass.x"], b["mass.x"])
+    c = simulate(folder / "SystemStructure.ssd")
+    np.testing.assert_array_equal(a["mass.x"], c["mass.x"])
+
+
+def test_default_experiment_and_osp_step(tmp_path: Path) -> None:
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.3, step=0.02)
+    with load_ssp(ssp) as system:
+        assert system.experiment.stop_time == 0.3 and system.experiment.step_size == 0.02
+        assert set(system.components) == {"mass", "spring"}
+        assert [str(c) for c in system.connections] == ["mass.x -> spring.x", "mass.v -> spring.v",
+                                                        "spring.F -> mass.F"]
+    res = simulate(ssp)
+    assert len(res) == 16 and res.time[-1] == pytest.approx(0.3)
+
+
+def test_linear_transformation(tmp_path: Path) -> None:
+    ssp = ramp_gain(tmp_path, connection("ramp.y", "g.u", factor=2.0, offset=1.0, suppress_units=True))
+    res = simulate(ssp, algorithm="jacobi")
+    # g.y = k * (2 * ramp + 1), with the ramp one step behind in Jacobi
+    np.testing.assert_allclose(res["g.y"][1:], 2.0 * (2.0 * res["ramp.y"][:-1] + 1.0), rtol=1e-14)
+
+
+def test_unit_conversion_between_connector_units(tmp_path: Path) -> None:
+    ssp = ramp_gain(tmp_path, connection("ramp.y", "g.u"))
+    with load_ssp(ssp) as system:
+        (conn,) = system.connections
+        assert conn.factor == pytest.approx(math.pi / 180) and conn.offset == 0.0
+    res = simulate(ssp)
+    np.testing.assert_allclose(res["g.y"], 2.0 * np.radians(res["ramp.y"]), rtol=1e-14)
+
+
+def test_linear_transformation_then_unit_conversion(tmp_path: Path) -> None:
+    ssp = ramp_gain(tmp_path, connection("ramp.y", "g.u", factor=2.0, offset=10.0))
+    res = simulate(ssp)
+    np.testing.assert_allclose(res["g.y"], 2.0 * np.radians(2.0 * res["ramp.y"] + 10.0), rtol=1e-14)
+
+
+def test_connector_unit_differing_from_fmu_unit_converts(tmp_path: Path) -> None:
+    # the SSD declares the ramp output in rad although the FMU variable is in deg
+    ramp = [connector("y", "output", unit="rad")]
+    ssp = ramp_gain(tmp_path, connection("ramp.y", "g.u"), ramp_connectors=ramp)
+    res = simulate(ssp)
+    np.testing.assert_allclose(res["g.y"], 2.0 * np.radians(res["ramp.y"]), rtol=1e-14)
+
+
+def test_ssd_unit_definitions_are_used(tmp_path: Path) -> None:
+    units = ('<ssd:Units><ssc:Unit name="grad"><ssc:BaseUnit rad="1" factor="0.015707963267948967"/>'
+             '</ssc:Unit></ssd:Units>')
+    ramp = [connector("y", "output", unit="grad")]
+    text = ssd("rg", [component("ramp", "engine_ramp", ramp), component("g", "engine_gain", GAIN)],
+               [connection("ramp.y", "g.u")], stop=0.1, head_extra=units)
+    ssp = write_ssp(tmp_path / "grad.ssp", text, ["engine_ramp", "engine_gain"])
+    with load_ssp(ssp) as system:
+        # FMU deg -> connector grad (x 0.9) then grad -> rad
+        assert system.connections[0].factor == pytest.approx(math.pi / 180)
+
+
+def test_inline_parameter_binding(tmp_path: Path) -> None:
+    binding = inline_binding(parameter_set("soft", {"k": 1.0, "c": 0.0}))
+    text = msd_ssd(stop=0.1, spring_bindings=binding)
+    ssp = write_ssp(tmp_path / "p.ssp", text, ["engine_mass", "engine_spring"])
+    res = simulate(ssp)
+    assert res["spring.F"][0] == pytest.approx(-1.0)
+
+
+def ssv_file(name: str, values: dict) -> str:
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + parameter_set(name, values)
+
+
+def binding_to(*sources: str, prefix: str | None = None) -> str:
+    attr = f' prefix="{prefix}"' if prefix else ""
+    rows = "".join(f'<ssd:ParameterBinding source="{s}"{attr}/>' for s in sources)
+    return f"<ssd:ParameterBindings>{rows}</ssd:ParameterBindings>"
+
+
+def test_ssv_parameter_sets_chosen_by_name(tmp_path: Path) -> None:
+    spring = binding_to("resources/spring_default.ssv", "resources/spring_stiff.ssv")
+    mass = binding_to("resources/mass_default.ssv", "resources/mass_far.ssv")
+    extra = {
+        "resources/spring_default.ssv": ssv_file("default", {"k": 2.0, "c": 0.0}),
+        "resources/spring_stiff.ssv": ssv_file("stiff", {"k": 20.0}),
+        "resources/mass_default.ssv": ssv_file("default", {"x0": 1.0}),
+        "resources/mass_far.ssv": ssv_file("far", {"x0": 3.0}),
+    }
+    ssp = write_ssp(tmp_path / "sets.ssp", msd_ssd(stop=0.05, mass_bindings=mass, spring_bindings=spring),
+                    ["engine_mass", "engine_spring"], extra)
+    with load_ssp(ssp) as system:
+        assert sorted(system.parameter_set_names) == ["default", "far", "stiff"]
+    assert simulate(ssp)["spring.F"][0] == pytest.approx(-2.0)
+    assert simulate(ssp, parameter_set="stiff")["spring.F"][0] == pytest.approx(-20.0)  # c from default
+    assert simulate(ssp, parameter_set="far")["spring.F"][0] == pytest.approx(-6.0)
+    with pytest.raises(InputError, match=r"no parameter set 'nope' \(available: default, far, stiff\)"):
+        simulate(ssp, parameter_set="nope")
+
+
+def test_system_level_binding_with_prefix_and_units(tmp_path: Path) -> None:
+    values = ('<?xml version="1.0"?>\n'
+              f'<ssv:ParameterSet version="1.0" name="sys" {SSV_NS}><ssv:Parameters>'
+              '<ssv:Parameter name="cfg.ramp.rate"><ssv:Real value="1.0" unit="rad/s"/></ssv:Parameter>'
+              '<ssv:Parameter name="cfg.ramp.label"><ssv:String value="hello, world"/></ssv:Parameter>'
+              '<ssv:Parameter name="other.g.k"><ssv:Real value="99"/></ssv:Parameter>'
+              '<ssv:Parameter name="cfg.g.k"><ssv:Real value="3"/></ssv:Parameter>'
+              '</ssv:Parameters></ssv:ParameterSet>')
+    binding = ('<ssd:ParameterBindings><ssd:ParameterBinding source="resources/sys.ssv" prefix="cfg."/>'
+               '</ssd:ParameterBindings>')
+    text = ssd("rg", [component("ramp", "engine_ramp", RAMP), component("g", "engine_gain", GAIN)],
+               [connection("ramp.y", "g.u")], stop=0.1, system_extra=binding)
+    ssp = write_ssp(tmp_path / "sys.ssp", text, ["engine_ramp", "engine_gain"], {"resources/sys.ssv": values})
+    with load_ssp(ssp) as system:
+        values_ = system.parameter_values()
+        assert values_[("ramp", "rate")] == pytest.approx(180 / math.pi)  # rad/s -> the FMU's deg/s
+        assert values_[("ramp", "label")] == "hello, world"
+        assert values_[("g", "k")] == 3.0
+    res = simulate(ssp)
+    assert res["ramp.y"][-1] == pytest.approx(0.1 * 180 / math.pi)
+
+
+def test_nested_system_is_flattened(tmp_path: Path) -> None:
+    inner = ('<ssd:System name="sub"><ssd:Connectors>'
+             + connector("a", "input", unit="rad") + connector("b", "output", unit="rad")
+             + '</ssd:Connectors><ssd:Elements>' + component("g", "engine_gain", GAIN)
+             + '</ssd:Elements><ssd:Connections>'
+             '<ssd:Connection startConnector="a" endElement="g" endConnector="u"/>'
+             '<ssd:Connection startElement="g" startConnector="y" endConnector="b"/>'
+             '</ssd:Connections></ssd:System>')
+    elements = [component("ramp", "engine_ramp", RAMP), inner, component("g2", "engine_gain", GAIN)]
+    text = ssd("nested", elements,
+               [connection("ramp.y", "sub.a"), connection("sub.b", "g2.u")], stop=0.1)
+    ssp = write_ssp(tmp_path / "nested.ssp", text, ["engine_ramp", "engine_gain"])
+    with load_ssp(ssp) as system:
+        assert set(system.components) == {"ramp", "sub.g", "g2"}
+        assert "sub.g.y -> g2.u" in [str(c) for c in system.connections]
+    res = simulate(ssp, set_values={"sub.g.k": 5.0})
+    np.testing.assert_allclose(res["g2.y"], 10.0 * np.radians(res["ramp.y"]), rtol=1e-14)
+    assert "sub.g.y" in res
+
+
+def test_osp_step_size_hint_sets_the_step_multiple(tmp_path: Path) -> None:
+    hint = ('<ssd:Annotations><ssc:Annotation type="com.opensimulationplatform">'
+            '<osp:StepSizeHint value="0.04"/></ssc:Annotation></ssd:Annotations>')
+    text = ssd("hint", [component("ramp", "engine_ramp", RAMP, extra=hint)], [], stop=0.1)
+    ssp = write_ssp(tmp_path / "hint.ssp", text, ["engine_ramp"])
+    with load_ssp(ssp) as system:
+        assert system.components["ramp"].step_multiple == 4
+    res = simulate(ssp)
+    # the ramp output moves only when its 0.04 s step has completed
+    assert list(np.round(res["ramp.y"][:9], 9)) == [0, 0, 0, 0, 3.6, 3.6, 3.6, 3.6, 7.2]
+
+
+def test_string_and_integer_variables_are_recorded(tmp_path: Path) -> None:
+    ssp = ramp_gain(tmp_path, connection("ramp.y", "g.u"))
+    res = simulate(ssp, record=["g.steps", "ramp.label", "g.y"], output=tmp_path / "r.csv",
+                   set_values={"ramp.label": "x"})
+    assert list(res["g.steps"][:3]) == [0, 1, 2]
+    text = (tmp_path / "r.csv").read_text().splitlines()
+    assert text[0] == "time,ramp.label,g.y,g.steps"
+    assert text[2].startswith("0.01,x,")
