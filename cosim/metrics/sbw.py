@@ -1,0 +1,158 @@
+"""Metrics of a steer-by-wire run: the thesis's claims (chapter 5, issue 3) as numbers.
+
+For a run of a system with the instances ``sbw_reference``, ``mrac`` and
+``sbw_plant`` (and usually ``driver``):
+
+* ``e1_max_after_1s``, ``e2_max_after_1s``: max |mrac.e_1|, |mrac.e_2| over
+  [start + 1 s, end], against 2 % of the run's peak |sbw_reference.theta_sw|
+  (``e_limit``);
+* ``estimate_drift_max``: for every estimate (``mrac.phi1_hat[1..5]``,
+  ``mrac.phi2_hat[1..10]``) its movement (max - min) over the last 2 s divided
+  by its total swing over the run; the largest of these against 5 %
+  (judged only when the run is at least 4 s long; NaN otherwise);
+* ``T1_peak``, ``T2_peak``: max |mrac.T_1|, |mrac.T_2| against the proposed
+  motors' 5 N.m and 70 N.m (tables 5.2, 5.3).
+
+``compute`` returns ``.values`` (keys above plus ``theta_sw_peak``,
+``e_limit``, ``e1_rms_after_1s``, ``e2_rms_after_1s``), ``.lines`` (one line
+per claim with PASS/FAIL, printed at the end of ``cosim run``) and
+``.violations`` (one message per failed claim).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: the thesis's claims, as limits
+ERROR_FRACTION = 0.02  # of the peak |theta_sw|
+SETTLE_AFTER = 1.0  # s after start
+DRIFT_WINDOW = 2.0  # s before the end
+DRIFT_FRACTION = 0.05  # of each estimate's total swing
+T1_LIMIT = 5.0  # N.m, NSK Megatorque feedback motor
+T2_LIMIT = 70.0  # N.m, EPS drive motor
+#: instances that make a system an SBW system
+INSTANCES = ("sbw_reference", "mrac", "sbw_plant")
+ESTIMATES = tuple(f"mrac.phi1_hat[{i}]" for i in range(1, 6)) + tuple(
+    f"mrac.phi2_hat[{i}]" for i in range(1, 11)
+)
+
+try:  # the registry's record type, if the engine's cosim.metrics defines one
+    from . import Metrics  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - depends on the registry module
+
+    @dataclass
+    class Metrics:  # type: ignore[no-redef]
+        values: dict[str, float] = field(default_factory=dict)
+        lines: list[str] = field(default_factory=list)
+        violations: list[str] = field(default_factory=list)
+
+
+def _instances(system: Any) -> set[str]:
+    components = getattr(system, "components", None)
+    if components is None:
+        return set()
+    return set(components)
+
+
+def applies(system: Any) -> bool:
+    """True for a system with the SBW instances (sbw_reference, mrac, sbw_plant)."""
+    return set(INSTANCES) <= _instances(system)
+
+
+def _column(results: Any, name: str) -> np.ndarray | None:
+    try:
+        return np.asarray(results[name], dtype=float)
+    except KeyError:
+        return None
+
+
+def estimate_drift(time: np.ndarray, values: np.ndarray, window: float = DRIFT_WINDOW) -> float:
+    """Movement of ``values`` over the last ``window`` seconds over its total swing (0 if constant)."""
+    swing = float(np.max(values) - np.min(values))
+    last = values[time >= time[-1] - window - 1e-9]
+    moved = float(np.max(last) - np.min(last))
+    if swing == 0.0:
+        return 0.0
+    return moved / swing
+
+
+def _verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def compute(results: Any, system: Any = None) -> Metrics:
+    """The claims' figures of one run (see the module docstring)."""
+    out = Metrics()
+    values: dict[str, float] = out.values
+    lines: list[str] = out.lines
+    time = np.asarray(results.time, dtype=float)
+    if time.size < 2:
+        lines.append("sbw metrics: fewer than two samples recorded")
+        return out
+    start, end = float(time[0]), float(time[-1])
+    theta_sw = _column(results, "sbw_reference.theta_sw")
+    peak = float(np.max(np.abs(theta_sw))) if theta_sw is not None else math.nan
+    e_limit = ERROR_FRACTION * peak
+    values["theta_sw_peak"] = peak
+    values["e_limit"] = e_limit
+    after = time >= start + SETTLE_AFTER - 1e-9
+    lines.append(f"SBW claims (thesis ch. 5), run {start:g} s .. {end:g} s, peak |theta_sw| = {peak:.6g} rad")
+    for key, column, label in (("e1", "mrac.e_1", "driver experience error e_1"),
+                               ("e2", "mrac.e_2", "locked error e_2")):
+        data = _column(results, column)
+        if data is None or not after.any():
+            values[f"{key}_max_after_1s"] = math.nan
+            lines.append(f"  {label}: not judged ({column} not recorded or run shorter than 1 s)")
+            continue
+        worst = float(np.max(np.abs(data[after])))
+        values[f"{key}_max_after_1s"] = worst
+        values[f"{key}_rms_after_1s"] = float(np.sqrt(np.mean(data[after] ** 2)))
+        ok = worst <= e_limit
+        where = float(time[after][int(np.argmax(np.abs(data[after])))])
+        lines.append(f"  max |{column}| after {SETTLE_AFTER:g} s = {worst:.3e} rad (at t = {where:.3f} s) "
+                     f"vs 2 % of peak |theta_sw| = {e_limit:.3e} rad: {_verdict(ok)}")
+        if not ok:
+            out.violations.append(f"{column}: max |e| after {SETTLE_AFTER:g} s = {worst:.3e} rad "
+                                  f"> {e_limit:.3e} rad at t = {where:.3f} s")
+    drifts = {}
+    if end - start >= 2 * DRIFT_WINDOW - 1e-9:
+        for name in ESTIMATES:
+            data = _column(results, name)
+            if data is not None:
+                drifts[name] = estimate_drift(time, data)
+    if drifts:
+        worst_name = max(drifts, key=drifts.__getitem__)
+        worst = drifts[worst_name]
+        values["estimate_drift_max"] = worst
+        ok = worst < DRIFT_FRACTION
+        lines.append(f"  estimates settle: largest movement over the last {DRIFT_WINDOW:g} s = "
+                     f"{100 * worst:.2f} % of its swing ({worst_name}) vs {100 * DRIFT_FRACTION:g} %: "
+                     f"{_verdict(ok)}")
+        if not ok:
+            out.violations.append(f"{worst_name} moved {100 * worst:.2f} % of its swing over the last "
+                                  f"{DRIFT_WINDOW:g} s (limit {100 * DRIFT_FRACTION:g} %)")
+    else:
+        values["estimate_drift_max"] = math.nan
+        lines.append(f"  estimates settle: not judged (needs the estimates recorded and a run of at least "
+                     f"{2 * DRIFT_WINDOW:g} s)")
+    for key, column, limit, motor in (("T1_peak", "mrac.T_1", T1_LIMIT, "feedback motor"),
+                                      ("T2_peak", "mrac.T_2", T2_LIMIT, "drive motor")):
+        data = _column(results, column)
+        if data is None:
+            values[key] = math.nan
+            lines.append(f"  peak |{column}|: not recorded")
+            continue
+        peak_t = float(np.max(np.abs(data)))
+        values[key] = peak_t
+        ok = peak_t <= limit
+        where = float(time[int(np.argmax(np.abs(data)))])
+        lines.append(f"  peak |{column}| = {peak_t:.3f} N.m (at t = {where:.3f} s) vs {motor} limit "
+                     f"{limit:g} N.m: {_verdict(ok)}")
+        if not ok:
+            out.violations.append(f"{column}: peak {peak_t:.3f} N.m exceeds the {motor}'s {limit:g} N.m "
+                                  f"at t = {where:.3f} s")
+    return out
