@@ -244,6 +244,10 @@ class ShellSlave(Fmi2Slave):
         except UnitStepError as exc:
             self.log(f"{type(self).__name__} at t={current_time}: {exc}")
             return False
+        except Exception as exc:  # noqa: BLE001 - an exception escaping to pythonfmu is fmi2Fatal,
+            # after which freeing the instance corrupts the interpreter (segfault at the next GC)
+            self.log(f"{type(self).__name__} at t={current_time}: {type(exc).__name__}: {exc}")
+            return False
         self._time = current_time + step_size
         self._outputs_stale = True
         return True
