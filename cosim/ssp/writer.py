@@ -73,6 +73,10 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
 
 
+def _a(word: str) -> str:
+    return f"an {word}" if word[:1] in "aeiou" else f"a {word}"
+
+
 def _num(value: float) -> str:
     return repr(float(value))
 
@@ -134,14 +138,14 @@ class _Writer:
     # -- parameters ------------------------------------------------------------
     def typed_value(self, where: str, var: FmuVariable, value: Any) -> tuple[str, str]:
         if var.causality not in ("parameter", "input"):
-            raise self.fail(where, f"{var.name!r} is an {var.causality} of the FMU, not a parameter")
+            raise self.fail(where, f"{var.name!r} is {_a(var.causality)} of the FMU, not a parameter")
         if var.type == "Real":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise self.fail(where, f"{var.name!r} is a Real, got {value!r}")
             return "Real", _num(value)
         if var.type in ("Integer", "Enumeration"):
             if isinstance(value, bool) or not isinstance(value, int):
-                raise self.fail(where, f"{var.name!r} is an {var.type}, got {value!r}")
+                raise self.fail(where, f"{var.name!r} is {_a(var.type)}, got {value!r}")
             return "Integer", str(value)
         if var.type == "Boolean":
             if not isinstance(value, bool):
@@ -173,7 +177,22 @@ class _Writer:
                     raise self.fail(f"{where}.{name}", f"{name!r} is a vector of {len(scalars)}: "
                                     "give a list or name the elements")
                 result[name] = value
+        for scalar, value in result.items():
+            self.typed_value(f"{where}.{scalar}", fmu.variables[scalar], value)
         return result
+
+    @staticmethod
+    def start_value(var: FmuVariable) -> Any:
+        """The FMU's start value (a string in the model description) as a Python value."""
+        if var.start is None:
+            return None
+        if var.type == "Real":
+            return float(var.start)
+        if var.type in ("Integer", "Enumeration"):
+            return int(var.start)
+        if var.type == "Boolean":
+            return str(var.start).lower() in ("true", "1")
+        return str(var.start)
 
     def parameter_sets(self, comp: ComponentSource) -> dict[str, dict[str, Any]]:
         """set name -> complete {scalar: value} for this component (default first)."""
@@ -187,7 +206,10 @@ class _Writer:
             return {}
         fmu = self.interface(comp.name)
         order = {name: i for i, name in enumerate(fmu.variables)}
-        base = {n: default.get(n, fmu.variables[n].start) for n in sorted(mentioned, key=order.__getitem__)}
+        base = {
+            n: default[n] if n in default else self.start_value(fmu.variables[n])
+            for n in sorted(mentioned, key=order.__getitem__)
+        }
         sets = {DEFAULT_SET: base}
         for set_name, overrides in named.items():
             sets[set_name] = {**base, **overrides}
@@ -203,12 +225,6 @@ class _Writer:
             var = fmu.variables[name]
             if value is None:
                 raise self.fail(where, f"{name!r} has no start value in the FMU and no value here")
-            if var.type == "Real" and isinstance(value, str):
-                value = float(value)  # an FMU start value
-            elif var.type in ("Integer", "Enumeration") and isinstance(value, str):
-                value = int(value)
-            elif var.type == "Boolean" and isinstance(value, str):
-                value = value.lower() in ("true", "1")
             vtype, text = self.typed_value(f"{where}: {name}", var, value)
             p = etree.SubElement(params, _q("ssv", "Parameter"), name=name)
             etree.SubElement(p, _q("ssv", vtype), value=text)
@@ -267,9 +283,9 @@ class _Writer:
                 svar, evar = sfmu.variables[s], efmu.variables[e]
                 label = f"{si}.{s} -> {ei}.{e}"
                 if svar.causality != "output":
-                    raise self.fail(conn.where, f"{label}: {si}.{s} is an {svar.causality}, not an output")
+                    raise self.fail(conn.where, f"{label}: {si}.{s} is {_a(svar.causality)}, not an output")
                 if evar.causality != "input":
-                    raise self.fail(conn.where, f"{label}: {ei}.{e} is an {evar.causality}, not an input")
+                    raise self.fail(conn.where, f"{label}: {ei}.{e} is {_a(evar.causality)}, not an input")
                 if svar.type != evar.type:
                     raise self.fail(conn.where, f"{label}: type {svar.type} does not match {evar.type}")
                 if (ei, e) in driven:
