@@ -14,7 +14,7 @@ binormal is ``e_z``.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from .controller import RobustController, WorkObserver, times, tracking_errors, transpose_times
@@ -87,8 +87,13 @@ class RehabController:
         s0: float = 0.0,
         max_turn: float = 0.02,
         max_ds: float = 0.01,
+        arm_measures: Callable[[Sequence[float]], tuple[float, float, float, float]] | None = None,
+        period: float = 2.0 * math.pi,
     ) -> None:
         self.arm = arm
+        #: q -> (psi1, psi2, psi3, obstacle clearance) of the ACTUAL arm (None: not evaluated)
+        self.arm_measures = arm_measures
+        self.period = float(period)
         self.n = int(arm.n)
         self.dim = int(arm.dim)
         self.contour = TableContour(table, self.dim, orthonormal=(mode == "full"))
@@ -125,6 +130,10 @@ class RehabController:
         b = frame.b if self.dim == 3 else (0.0, 0.0, 1.0)
         point = self.contour.point(gen.s)
         kinetic = gen.kinetic_energy()
+        if self.arm_measures is not None:
+            psi1, psi2, psi3, clearance = self.arm_measures(m["q"])
+        else:
+            psi1 = psi2 = psi3 = clearance = 0.0
         return {
             "s": gen.s,
             "v_d": _pad(gen.frenet_velocity(frame)),
@@ -146,6 +155,11 @@ class RehabController:
             "psi1_d": float(getattr(point, "psi1", 0.0)),
             "psi2_d": float(getattr(point, "psi2", 0.0)),
             "psi3_d": float(getattr(point, "psi3", 0.0)),
+            "psi1": psi1,
+            "psi2": psi2,
+            "psi3": psi3,
+            "clearance": clearance,
+            "lap": float(math.floor(gen.s / self.period)) if self.period > 0 else 0.0,
         }
 
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:

@@ -1,0 +1,120 @@
+"""FMU shell of the rehab controller (tier 2 generator + tier 3 controller); equations elsewhere.
+
+The planned path table travels as parameters: ``make_model`` plans it from the
+scenario parameters (``PLANNER_VARS``) at initialization, with a disk cache
+(see ``rehab_common.path_table``), or loads the CSV named by ``path_table``.
+So an SSP alone runs it, in any FMI host.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..rehab_common.fmu_parameters import (
+    ARM_VARS,
+    PLANNER_VARS,
+    arm_from_parameters,
+    scenario_from_parameters,
+)
+from ..rehab_common.path_table import PathTable, planned_table
+from ..rehab_common.planner import MeasureField, clearance
+from ..shell import ShellSlave, UnitStepError, Var
+from .model import RehabController
+
+_MEASURED = ("q", "dq")
+_ALL_IN = ("q", "dq", "F_meas")
+
+
+class rehab_controller(ShellSlave):
+    description = (
+        "Passive resistance therapy robot: tier 2 desired trajectory generator (virtual mass on the "
+        "planned path, constrained or full mode) and tier 3 robust controller; plans its path table "
+        "from its parameters; outputs the passivity observer W and the energy balance (2.21)"
+    )
+    VARIABLES = (
+        Var("q", "input", "rad", "measured joint angles (2-link: elements 1, 2)", size=3),
+        Var("dq", "input", "rad/s", "measured joint velocities", size=3),
+        Var("F_meas", "input", "N", "measured user force at the tip, inertial frame", size=3),
+        # tier 2
+        Var("s", "output", "1", "path parameter of the desired point on the planned contour"),
+        Var("lap", "output", "1", "lap of the planned contour the desired point is on (0 = first)"),
+        Var("v_d", "output", "m/s", "desired velocity in Frenet components (u, p, b)", size=3),
+        Var("x_d", "output", "m", "desired tip position", size=3),
+        Var("dx_d", "output", "m/s", "desired tip velocity", size=3),
+        Var("u", "output", "1", "unit tangent of the planned contour at s", size=3),
+        Var("p", "output", "1", "unit normal (planar: u rotated +90 deg)", size=3),
+        Var("b", "output", "1", "unit binormal (planar: e_z)", size=3),
+        Var("kappa", "output", "1/m", "curvature at s (signed in the plane)"),
+        Var("psi1_d", "output", "1", "planned contour at s: singularity measure det(J J^T)"),
+        Var("psi2_d", "output", "1", "planned contour at s: joint-limit measure"),
+        Var("psi3_d", "output", "1", "planned contour at s: obstacle measure"),
+        # tier 3
+        Var("e_1", "output", "m", "tracking error x_d - x", size=3, depends_on=("q",)),
+        Var("e_2", "output", "m/s", "filtered error de_1 + e_1", size=3, depends_on=_MEASURED),
+        Var("tau_bar", "output", "N", "task-space control force -F_meas + tau_a", size=3,
+            depends_on=_ALL_IN),
+        Var("tau_q", "output", "N.m", "joint torques J^T tau_bar", size=3, depends_on=_ALL_IN),
+        # passivity observer and the actual arm's measures
+        Var("W", "output", "J", "work of the user on the robot, int F^T dx dt (2.26)", depends_on=("q",)),
+        Var("W_d", "output", "J", "generator: int F^T dx_d dt (2.21 left side)"),
+        Var("V_d", "output", "J", "generator: kinetic energy m_d/2 |v_d|^2"),
+        Var("D_d", "output", "J", "generator: dissipated energy int v_d^T B v_d dt"),
+        Var("energy_residual", "output", "J", "W_d - (V_d - V_d(t0)) - D_d: zero up to integration error"),
+        Var("psi1", "output", "1", "actual arm: singularity measure det(J J^T) of q", depends_on=("q",)),
+        Var("psi2", "output", "1", "actual arm: joint-limit measure of q", depends_on=("q",)),
+        Var("psi3", "output", "1", "actual arm: obstacle measure of q", depends_on=("q",)),
+        Var("clearance", "output", "m",
+            "actual arm: smallest distance of a link end point to the obstacle surface (< 0: inside; "
+            "1e6 without obstacle)",
+            depends_on=("q",)),
+        # parameters
+        *ARM_VARS,
+        *PLANNER_VARS,
+        Var("mode", "parameter", "1",
+            "generator: 'constrained' (x_d on the path, thesis 2.17) or 'full' (anisotropic "
+            "mass-damper; drifts off the path under a sideways push)", start="constrained", type="String"),
+        Var("m_d", "parameter", "kg", "virtual mass of the generator", start=0.1),
+        Var("B", "parameter", "N.s/m", "damping B_u, B_p, B_b in the Frenet frame (2-link: 1, 2)",
+            start=(1.0, 1000.0, 1000.0), size=3),
+        Var("k_s", "parameter", "1", "control gain k_s of (2.36)", start=99.0),
+        Var("beta", "parameter", "1", "beta1 + beta2 of (2.36)", start=1.0),
+        Var("eps", "parameter", "m/s", "sgn(e_2) -> tanh(e_2/eps); 0 = discontinuous sign", start=1e-4),
+        Var("s0", "parameter", "1", "initial path parameter s(0)", start=0.0),
+        Var("max_turn", "parameter", "rad", "generator sub-step: largest turn of the Frenet frame",
+            start=0.02),
+        Var("max_ds", "parameter", "1", "generator sub-step: largest advance in s", start=0.01),
+    )
+
+    def make_model(self, params: dict[str, Any]) -> RehabController:
+        arm = arm_from_parameters(params)
+        scenario = scenario_from_parameters(params, arm)
+        table_file = str(params.get("path_table", "")).strip()
+        if table_file:
+            table = PathTable.from_csv(table_file)
+        else:
+            laps = max(1, int(params["plan_laps"]))
+            table = planned_table(arm, scenario, s_end=laps * scenario.contour.period,
+                                  ds=float(params["plan_ds"]))
+        field = MeasureField(arm, scenario)
+
+        def arm_measures(q: Any) -> tuple[float, float, float, float]:
+            psi1, psi2, psi3, *_ = field.measures_q(q)
+            return psi1, psi2, psi3, clearance(arm, scenario, q) if scenario.obstacles else 1e6
+
+        return _CheckedController(
+            arm, table,
+            mass=params["m_d"], damping=params["B"], k_s=params["k_s"], beta=params["beta"],
+            eps=params["eps"], mode=str(params["mode"]).strip(), s0=params["s0"],
+            max_turn=params["max_turn"], max_ds=params["max_ds"], arm_measures=arm_measures,
+            period=getattr(table, "period", scenario.contour.period),
+        )
+
+
+class _CheckedController(RehabController):
+    """A generator that cannot finish its step becomes the shell's step error."""
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        try:
+            super().step(t, dt, inputs)
+        except RuntimeError as exc:
+            raise UnitStepError(str(exc)) from None
