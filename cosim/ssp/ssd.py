@@ -147,7 +147,7 @@ class SsdReader:
 
     # -- top level --------------------------------------------------------------
     def read(self) -> System:
-        root = parse_xml(self.source.ssd)
+        root = parse_xml(self.source.ssd, label=self.ssd_label)
         if root.tag != q("ssd", "SystemStructureDescription"):
             raise InputError(f"{self.ssd_label}: root element is {describe(root)}, "
                              "expected <ssd:SystemStructureDescription> (SSP 1.0 namespace)")
@@ -419,11 +419,6 @@ class SsdReader:
             e_conn, e_is_comp = self.endpoint_connector(*edge.end)
             assert s_conn is not None and e_conn is not None
             s_comp, e_comp = comp_of(edge.start[0]), comp_of(edge.end[0])
-            f, o = factor * edge.factor, offset * edge.factor + edge.offset
-            if not edge.suppress:
-                cf, co = self.conversion(self.unit_of(s_comp, s_conn), s_comp,
-                                         self.unit_of(e_comp, e_conn), e_comp, edge.where)
-                f, o = cf * f, cf * o + co
             if e_is_comp:
                 assert e_comp is not None
                 if e_conn.kind not in _IN_KINDS:
@@ -434,15 +429,23 @@ class SsdReader:
                 if src_conn.type != e_conn.type:
                     raise InputError(f"{edge.where}: type mismatch: {'.'.join(origin)} is {src_conn.type}, "
                                      f"{e_comp.name}.{e_conn.name} is {e_conn.type}")
+                key = (e_comp.name, e_conn.name)
+                if key in targets:
+                    raise InputError(f"{edge.where}: input {e_comp.name}.{e_conn.name} is already connected "
+                                     f"({targets[key]})")
+            f, o = factor * edge.factor, offset * edge.factor + edge.offset
+            if not edge.suppress:
+                cf, co = self.conversion(self.unit_of(s_comp, s_conn), s_comp,
+                                         self.unit_of(e_comp, e_conn), e_comp, edge.where)
+                f, o = cf * f, cf * o + co
+            if e_is_comp:
+                assert e_comp is not None
+                src_conn = self.components[origin[0]].connectors[origin[1]]
                 # connector unit -> FMU variable unit at the input side
                 var = e_comp.fmu.variables.get(e_conn.name) if e_comp.fmu is not None else None
                 if e_conn.unit and var is not None and var.unit and var.unit != e_conn.unit:
                     cf, co = self.conversion(e_conn.unit, e_comp, var.unit, e_comp, edge.where)
                     f, o = cf * f, cf * o + co
-                key = (e_comp.name, e_conn.name)
-                if key in targets:
-                    raise InputError(f"{edge.where}: input {e_comp.name}.{e_conn.name} is already connected "
-                                     f"({targets[key]})")
                 targets[key] = edge.where
                 if src_conn.type != "Real" and (f != 1.0 or o != 0.0):
                     raise InputError(f"{edge.where}: a transformation needs Real connectors")
@@ -491,8 +494,7 @@ class SsdReader:
                 ssv_path = self.inside_root(b, source)
                 if not ssv_path.is_file():
                     raise self.fail(b, f"parameter values file {source!r} is missing from the SSP")
-                pset = read_ssv_file(ssv_path)
-                pset.source = f"{self.source.path}/{source}"
+                pset = read_ssv_file(ssv_path, label=f"{self.source.path}/{source}")
             else:
                 values = b.find(q("ssd", "ParameterValues"))
                 inner = values.find(q("ssv", "ParameterSet")) if values is not None else None

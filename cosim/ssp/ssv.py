@@ -111,8 +111,9 @@ def read_parameter_set(element: etree._Element, source: str) -> ParameterSet:
     return pset
 
 
-def read_ssv_file(path: Path) -> ParameterSet:
-    """Read a ``.ssv`` file."""
+def read_ssv_file(path: Path, label: str | None = None) -> ParameterSet:
+    """Read a ``.ssv`` file (``label`` names it in messages)."""
+    name = label or str(path)
     if not path.is_file():
-        raise InputError(f"{path}: parameter values file not found")
-    return read_parameter_set(parse_xml(path), str(path))
+        raise InputError(f"{name}: parameter values file not found")
+    return read_parameter_set(parse_xml(path, label=name), name)

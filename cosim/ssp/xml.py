@@ -56,16 +56,23 @@ def describe(element: etree._Element) -> str:
     return f"{label} (line {line})" if line else label
 
 
-def parse_xml(path: Path, data: bytes | None = None) -> etree._Element:
-    """Root element of the XML file ``path`` (or of ``data``), parsed safely."""
+def parse_xml(path: Path, data: bytes | None = None, label: str | None = None) -> etree._Element:
+    """Root element of the XML file ``path`` (or of ``data``), parsed safely.
+
+    ``label`` names the file in messages (e.g. ``system.ssp/SystemStructure.ssd``
+    rather than the temporary extraction path).
+    """
+    name = label or str(path)
     if data is None:
         try:
             size = path.stat().st_size
         except OSError as exc:
-            raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+            raise InputError(f"{name}: cannot read ({exc.strerror})") from None
         if size > MAX_XML_BYTES:
-            raise InputError(f"{path}: XML file too large ({size} bytes)")
+            raise InputError(f"{name}: XML file too large ({size} bytes)")
         data = path.read_bytes()
+    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
+        raise InputError(f"{name}: DOCTYPE/ENTITY declarations are not allowed in SSP files (refused)")
     parser = etree.XMLParser(
         resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
         huge_tree=False, remove_comments=True,
@@ -73,8 +80,7 @@ def parse_xml(path: Path, data: bytes | None = None) -> etree._Element:
     try:
         root = etree.fromstring(data, parser=parser, base_url=None)
     except etree.XMLSyntaxError as exc:
-        raise InputError(f"{path}: malformed XML: {exc}") from None
-    doctype = root.getroottree().docinfo.doctype
-    if doctype or b"<!ENTITY" in data or b"<!DOCTYPE" in data:
-        raise InputError(f"{path}: DOCTYPE/ENTITY declarations are not allowed in SSP files (refused)")
+        raise InputError(f"{name}: malformed XML: {exc}") from None
+    if root.getroottree().docinfo.doctype:
+        raise InputError(f"{name}: DOCTYPE declarations are not allowed in SSP files (refused)")
     return root
