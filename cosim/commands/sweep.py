@@ -1,0 +1,145 @@
+"""``cosim sweep``: parameter sweeps / Monte Carlo on dask.distributed, and ``cosim sweep plot``.
+
+::
+
+    cosim sweep SYSTEM|SWEEP.toml --vary INSTANCE.VAR=SPEC ... [--samples N] [--seed S]
+                [--workers N | --scheduler tcp://HOST:PORT | --serial] [-o results.csv] ...
+    cosim sweep plot RESULTS.csv --x PARAM [--y PARAM2] --metric NAME [-o figure.png]
+
+Exit code 0 when the sweep completed (failed runs are rows with their error in
+the status column), 1 when every run failed, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sweep",
+        help="parameter sweep / Monte Carlo of a system on dask.distributed (and 'sweep plot')",
+        description="Run a system once per design point (full-factorial grids of lists and ranges, "
+        "Monte Carlo draws of bands and distributions) on a local cluster of worker processes or an "
+        "existing Dask cluster; write one row per run (parameters, status, metrics) as runs finish; "
+        "resume from the output file. 'cosim sweep plot RESULTS.csv --x P --metric M' draws a metric.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="SPEC: 1,2,3 | START:STOP:COUNT | ±30%% (uniform band; needs --samples) | ±30%%:COUNT "
+        "(grid over the band) | uniform(A,B) | normal(MU,SIGMA) (MU may be 'nominal', SIGMA 'P%%')",
+    )
+    parser.add_argument("system", help="SSP file, bundled system name, or sweep file (.toml); or 'plot'")
+    parser.add_argument("results", nargs="?", help=argparse.SUPPRESS)  # for 'sweep plot RESULTS.csv'
+    parser.add_argument("--vary", action="append", default=[], metavar="INSTANCE.VAR=SPEC",
+                        help="a varied parameter (repeatable)")
+    parser.add_argument("--samples", type=int, default=None, help="Monte Carlo draws of the random SPECs")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the draws (default 0)")
+    engine = parser.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, default=None, help="local worker processes (default 2)")
+    engine.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help="use an existing Dask cluster")
+    engine.add_argument("--serial", action="store_true", help="run in this process, one run after another")
+    parser.add_argument("-o", "--output", type=Path, default=None,
+                        help="results CSV (sweep; default sweep_results.csv) or figure PNG (plot)")
+    parser.add_argument("--stop-time", type=float, default=None)
+    parser.add_argument("--start-time", type=float, default=None)
+    parser.add_argument("--step-size", type=float, default=None)
+    parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default=None)
+    parser.add_argument("--parameter-set", default=None)
+    parser.add_argument("--set", dest="set_values", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
+                        help="a fixed value for every run (repeatable)")
+    parser.add_argument("--metric", action="append", default=[], metavar="NAME=EXPR",
+                        help="an extra metric over result columns, e.g. 'pk=max(abs(mrac.e_1[time > 1]))'")
+    parser.add_argument("--no-system-metrics", action="store_true",
+                        help="skip the system's own end-of-run figures")
+    parser.add_argument("--trajectories", type=Path, default=None, metavar="DIR",
+                        help="also write every run's results CSV into DIR")
+    parser.add_argument("--record", action="append", default=None, metavar="PATTERN",
+                        help="columns recorded per run (fnmatch; default all)")
+    parser.add_argument("--fresh", action="store_true", help="overwrite the results file instead of resuming")
+    parser.add_argument("--retry-failed", action="store_true", help="on resume, run failed runs again")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    # plot options
+    parser.add_argument("--x", default=None, help="plot: parameter on the x axis")
+    parser.add_argument("--y", default=None, help="plot: second parameter (heat map for a grid)")
+    parser.add_argument("--title", default=None, help=argparse.SUPPRESS)
+    parser.set_defaults(func=run)
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from ..errors import InputError
+    from ..sweep.plot import plot_sweep
+
+    if not args.results or not args.x or not args.metric:
+        raise InputError("usage: cosim sweep plot RESULTS.csv --x PARAM [--y PARAM2] --metric NAME "
+                         "[-o FILE.png]")
+    if len(args.metric) != 1 or "=" in args.metric[0]:
+        raise InputError("sweep plot: --metric takes one metric column name")
+    path = plot_sweep(args.results, args.x, args.metric[0], args.y, args.output, args.title)
+    print(f"figure: {path}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.system == "plot":
+        return _plot(args)
+    from ..errors import InputError
+    from ..sweep import prepare
+    from ..sweep.expressions import parse_metric
+    from ..sweep.runner import run_sweep
+    from ..sweep.spec import split_vary
+    from ..sweep.sweep_file import is_sweep_file, load_sweep_file
+    from ..validation.case import parse_value
+
+    if args.results:
+        raise InputError(f"unexpected argument {args.results!r} (only 'sweep plot' takes a results file)")
+    options: dict = {}
+    vary: dict = {}
+    fixed: dict = {}
+    metrics: dict = {}
+    system = args.system
+    if is_sweep_file(system):
+        spec = load_sweep_file(system)
+        system, vary, fixed, metrics, options = spec.system, spec.vary, spec.fixed, spec.metrics, spec.options
+    for item in args.vary:
+        name, text = split_vary(item)
+        vary[name] = text
+    for item in args.set_values:
+        name, sep, text = item.partition("=")
+        if not sep or "." not in name:
+            raise InputError(f"--set {item!r}: expected INSTANCE.VAR=VALUE")
+        fixed[name.strip()] = parse_value(text.strip())
+    for item in args.metric:
+        expression = parse_metric(item)
+        metrics[expression.name] = expression.text
+    if not vary:
+        raise InputError("nothing to sweep: give --vary INSTANCE.VAR=SPEC (or a sweep file with [vary])")
+
+    def pick(name: str, default=None):
+        value = getattr(args, name)
+        return value if value is not None else options.get(name, default)
+
+    output = args.output or (Path(options["output"]) if "output" in options else Path("sweep_results.csv"))
+    trajectories = args.trajectories or options.get("trajectories")
+    design, settings = prepare(
+        system, vary, samples=pick("samples"), seed=pick("seed", 0), stop_time=pick("stop_time"),
+        step_size=pick("step_size"), start_time=pick("start_time"),
+        algorithm=pick("algorithm", "gauss-seidel"), parameter_set=pick("parameter_set"), fixed=fixed,
+        metrics=metrics, system_metrics=not args.no_system_metrics and options.get("system_metrics", True),
+        trajectories=trajectories, record=args.record or options.get("record"),
+    )
+    scheduler = args.scheduler
+    if scheduler is None and not args.serial and args.workers is None:
+        scheduler = options.get("scheduler")
+    workers = pick("workers", 2)
+    if workers < 1:
+        raise InputError("--workers must be at least 1")
+    where = "this process" if args.serial else (scheduler or f"a local cluster of {workers} worker processes")
+    print(f"sweep: {len(design.runs)} run(s) of {settings.system.name} over {', '.join(design.names)} "
+          f"on {where} -> {output}", file=sys.stderr)
+    summary = run_sweep(design, settings, output, workers=workers, scheduler=scheduler, serial=args.serial,
+                        fresh=args.fresh, retry_failed=args.retry_failed, progress=not args.quiet)
+    for line in summary.lines():
+        print(line)
+    return 1 if summary.ok == 0 and summary.failed else 0

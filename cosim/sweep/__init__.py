@@ -1,0 +1,135 @@
+"""``cosim sweep``: parameter sweeps and Monte Carlo studies on dask.distributed.
+
+* :mod:`.spec` parses a SPEC (list, range, ±band, uniform, normal);
+* :mod:`.design` crosses the factors (full factorial x Monte Carlo samples);
+* :mod:`.execute` is one run in a worker (simulate + metrics, errors recorded);
+* :mod:`.runner` runs the design on a LocalCluster / existing cluster / serially;
+* :mod:`.output` writes rows as they arrive and resumes from the file;
+* :mod:`.expressions` evaluates user metrics; :mod:`.plot` draws results;
+* :mod:`.sweep_file` reads TOML sweep files; :mod:`.studies` makes the README's figures.
+
+Programmatic use::
+
+    from cosim.sweep import prepare, sweep
+    summary = sweep("sbw_slalom.ssp", {"sbw_plant.I1": "±30%"}, samples=8, seed=1,
+                    stop_time=2.0, workers=2, output=Path("out.csv"))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+from .design import Design, make_design
+from .execute import RunSettings, SystemRef
+from .runner import SweepSummary, run_sweep
+from .spec import parse_spec
+
+
+def system_path(system: str | Path) -> Path:
+    """An SSP path: an existing file/folder, or a bundled system built on demand."""
+    path = Path(system)
+    if path.exists():
+        return path
+    try:
+        from ..systems import resolve_system
+    except ImportError as exc:
+        raise InputError(f"{system}: no such file, and bundled systems are unavailable ({exc})") from None
+    return Path(resolve_system(str(system)))
+
+
+class SystemParameters:
+    """Nominal values and checks of ``instance.variable`` names of one system.
+
+    The nominal value is the ``--set`` value, else the SSP's parameter set, else
+    the FMU's start value.
+    """
+
+    def __init__(self, path: Path, parameter_set: str | None, fixed: Mapping[str, Any]) -> None:
+        from ..ssp import load_ssp
+
+        self.system = load_ssp(path)
+        self.values = self.system.parameter_values(parameter_set)
+        self.fixed = fixed
+        self._variables: dict[str, dict] = {}
+
+    def variables(self, instance: str) -> dict:
+        if instance not in self._variables:
+            unit = self.system.components[instance].make_unit()
+            try:
+                self._variables[instance] = dict(unit.variables)
+            finally:
+                unit.close()
+        return self._variables[instance]
+
+    def __call__(self, name: str) -> float:
+        inst, var = self.system.split_name(name)
+        if name in self.fixed:
+            return _as_float(name, self.fixed[name])
+        if (inst, var) in self.values:
+            return _as_float(name, self.values[(inst, var)])
+        return _as_float(name, self.variables(inst)[var].start)
+
+    def check(self, name: str) -> None:
+        inst, var = self.system.split_name(name)
+        variable = self.variables(inst).get(var)
+        if variable is None:
+            raise InputError(f"{name}: component {inst!r} has no variable {var!r}")
+        if variable.causality not in ("parameter", "input"):
+            article = "an" if variable.causality[0] in "aeiou" else "a"
+            raise InputError(f"{name}: {var!r} is {article} {variable.causality}; only parameters "
+                             "(and start values of inputs) can be set")
+
+    def close(self) -> None:
+        self.system.close()
+
+
+def _as_float(name: str, value: Any) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: nominal value {value!r} is not a number: a band needs a numeric "
+                         "parameter") from None
+
+
+def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = None, seed: int = 0,
+            stop_time: float | None = None, step_size: float | None = None, start_time: float | None = None,
+            algorithm: str = "gauss-seidel", parameter_set: str | None = None,
+            fixed: Mapping[str, Any] | None = None, metrics: Mapping[str, str] | None = None,
+            system_metrics: bool = True, trajectories: str | Path | None = None,
+            record: list[str] | None = None) -> tuple[Design, RunSettings]:
+    """The design and the per-run settings of a sweep (checks names against the system)."""
+    from .expressions import Expression
+
+    path = system_path(system)
+    fixed = dict(fixed or {})
+    nominal = SystemParameters(path, parameter_set, fixed)
+    try:
+        for name in list(vary) + list(fixed):
+            nominal.check(name)
+        factors = [parse_spec(name, spec, nominal) for name, spec in vary.items()]
+    finally:
+        nominal.close()
+    for name, text in (metrics or {}).items():
+        Expression(name, text)  # parse now: a typo is an input error, not 200 failed runs
+    design = make_design(factors, samples, seed)
+    settings = RunSettings(
+        system=SystemRef.from_path(path), stop_time=stop_time, step_size=step_size, start_time=start_time,
+        algorithm=algorithm, parameter_set=parameter_set, fixed=tuple(fixed.items()),
+        expressions=tuple((metrics or {}).items()), system_metrics=system_metrics,
+        trajectories=str(trajectories) if trajectories else None, record=tuple(record) if record else None,
+    )
+    return design, settings
+
+
+def sweep(system: str | Path, vary: Mapping[str, Any], *, output: Path | None = None, workers: int = 2,
+          scheduler: str | None = None, serial: bool = False, fresh: bool = False, retry_failed: bool = False,
+          progress: bool = False, **options: Any) -> SweepSummary:
+    design, settings = prepare(system, vary, **options)
+    return run_sweep(design, settings, output, workers=workers, scheduler=scheduler, serial=serial,
+                     fresh=fresh, retry_failed=retry_failed, progress=progress)
+
+
+__all__ = ["Design", "RunSettings", "SweepSummary", "make_design", "prepare", "run_sweep", "sweep"]

@@ -1,0 +1,152 @@
+"""One run of a sweep, as a worker (or the serial path) executes it.
+
+:func:`execute_run` is what every dask task calls: it loads the system once
+per process (cached by the SSP's content digest, so the FMUs are extracted
+once per worker, not once per run), runs :func:`cosim.simulation.simulate`
+with the run's parameter values as ``set_values``, and computes the metrics:
+the system's own end-of-run figures (``cosim.metrics.evaluate``) and the
+user's expressions.  Any error becomes the run's status: a failed run never
+stops the sweep.
+
+Workers on another machine (``--scheduler``) get the SSP's bytes with the
+task (scattered once to every worker) and write them to a temporary folder;
+they need this package and its run-time dependencies installed
+(``pip install haptic-cosim``: numpy, scipy, fmpy, pythonfmu; dask/distributed),
+the same Python minor version the FMUs were built for, and nothing else.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import CosimError
+from .expressions import Expression
+from .output import Outcome
+
+
+@dataclass(frozen=True)
+class SystemRef:
+    """The system a sweep runs, as a worker finds it."""
+
+    name: str  # file name, e.g. sbw_slalom.ssp
+    digest: str  # sha256 of the SSP bytes
+    path: str | None = None  # valid where the path is visible (local cluster, shared disk)
+    data: bytes | None = field(default=None, repr=False)  # shipped to remote workers
+
+    @classmethod
+    def from_path(cls, path: Path, ship: bool = False) -> SystemRef:
+        data = path.read_bytes() if path.is_file() else None
+        digest = hashlib.sha256(data if data is not None else str(path.resolve()).encode()).hexdigest()
+        return cls(path.name, digest, str(path.resolve()), data if ship else None)
+
+    def without_data(self) -> SystemRef:
+        return SystemRef(self.name, self.digest, self.path, None)
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Everything a run needs besides its parameter values (the same for every run)."""
+
+    system: SystemRef
+    stop_time: float | None = None
+    step_size: float | None = None
+    start_time: float | None = None
+    algorithm: str = "gauss-seidel"
+    parameter_set: str | None = None
+    fixed: tuple[tuple[str, Any], ...] = ()  # --set for every run
+    expressions: tuple[tuple[str, str], ...] = ()  # (name, text)
+    system_metrics: bool = True
+    trajectories: str | None = None  # folder for one results CSV per run
+    record: tuple[str, ...] | None = None
+
+
+_SYSTEMS: dict[str, Any] = {}
+
+
+def _ssp_path(ref: SystemRef) -> Path:
+    if ref.path and Path(ref.path).exists():
+        return Path(ref.path)
+    if ref.data is None:
+        raise CosimError(f"{ref.name}: not visible on this worker ({ref.path}) and not shipped")
+    folder = Path(tempfile.gettempdir()) / f"cosim_sweep_{ref.digest[:16]}"
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / ref.name
+    if not target.exists():
+        partial = folder / f".{ref.name}.{os.getpid()}"
+        partial.write_bytes(ref.data)
+        partial.replace(target)
+    return target
+
+
+def load_system(ref: SystemRef) -> Any:
+    """The system, loaded once per process."""
+    system = _SYSTEMS.get(ref.digest)
+    if system is None:
+        from ..simulation import open_system
+
+        system, _ = open_system(_ssp_path(ref))
+        _SYSTEMS[ref.digest] = system
+    return system
+
+
+def system_metrics(system: Any, results: Any) -> dict[str, float]:
+    """The system's end-of-run figures (``cosim.metrics.evaluate``), flattened to name -> value."""
+    try:
+        from .. import metrics as registry
+    except ImportError:
+        return {}
+    evaluate = getattr(registry, "evaluate", None)
+    if evaluate is None:
+        return {}
+    found = evaluate(system, results)
+    if found is None:
+        return {}
+    items = found if isinstance(found, (list, tuple)) else [found]
+    values: dict[str, float] = {}
+    for item in items:
+        table = item if isinstance(item, dict) else getattr(item, "values", {})
+        for key, value in table.items():
+            try:
+                values[key] = float(value)
+            except (TypeError, ValueError):
+                continue
+    return values
+
+
+def execute_run(settings: RunSettings, index: int, parameters: dict[str, Any]) -> Outcome:
+    """Run one design point; never raises for a failing run (the error is the status)."""
+    from ..simulation import simulate
+
+    started = time.perf_counter()
+    trajectory = None
+    try:
+        system = load_system(settings.system)
+        values = dict(settings.fixed)
+        values.update(parameters)
+        if settings.trajectories:
+            Path(settings.trajectories).mkdir(parents=True, exist_ok=True)
+            trajectory = str(Path(settings.trajectories) / f"run_{index:05d}.csv")
+        results = simulate(system, stop_time=settings.stop_time, step_size=settings.step_size,
+                           start_time=settings.start_time, algorithm=settings.algorithm,
+                           parameter_set=settings.parameter_set, set_values=values, output=trajectory,
+                           record=list(settings.record) if settings.record else None, quiet=True)
+        metrics = system_metrics(system, results) if settings.system_metrics else {}
+        columns = {name: results[name] for name in results.names}
+        columns["time"] = results.time
+        for name, text in settings.expressions:
+            metrics[name] = Expression(name, text).evaluate(columns)
+        return Outcome(index, dict(parameters), "ok", metrics, time.perf_counter() - started, trajectory)
+    except CosimError as exc:
+        status = f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # noqa: BLE001 - any failure of a run is recorded, not raised
+        last = traceback.extract_tb(exc.__traceback__)[-1:]
+        where = f" ({Path(last[0].filename).name}:{last[0].lineno})" if last else ""
+        status = f"{type(exc).__name__}: {exc}{where}"
+    return Outcome(index, dict(parameters), status, {}, time.perf_counter() - started, trajectory)

@@ -1,0 +1,143 @@
+"""User metrics: an expression over result columns, evaluated after each run.
+
+``--metric NAME=EXPR``, e.g.::
+
+    theta_sw_peak=max(abs(sbw_reference.theta_sw))
+    e1_late=max(abs(mrac.e_1[time > 1]))
+    phi_end=last(mrac.phi1_hat[5])
+    rms_T2=rms(mrac.T_2)
+
+A dotted name is a result column (``instance.variable``); ``name[i]`` with an
+integer is the vector element column ``name[i]`` when the results have one,
+else ordinary indexing; ``time`` is the time column.  Allowed: numbers,
++ - * / ** %, comparisons (giving masks for ``column[mask]``), ``&`` ``|``, and
+the functions below.  Nothing else is evaluated (no attributes of Python
+objects, no imports), so a sweep file cannot run code.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import operator
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+
+FUNCTIONS: dict[str, Callable[..., Any]] = {
+    "max": np.max, "min": np.min, "mean": np.mean, "std": np.std, "sum": np.sum,
+    "abs": np.abs, "sqrt": np.sqrt, "exp": np.exp, "log": np.log,
+    "rms": lambda x: np.sqrt(np.mean(np.square(x))),
+    "first": lambda x: np.asarray(x)[0], "last": lambda x: np.asarray(x)[-1],
+    "peak": lambda x: np.max(np.abs(x)),
+    "span": lambda x: np.max(x) - np.min(x),
+    "argmax": lambda x: int(np.argmax(x)), "argmin": lambda x: int(np.argmin(x)),
+}
+_BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv,
+           ast.Pow: operator.pow, ast.Mod: operator.mod, ast.BitAnd: operator.and_, ast.BitOr: operator.or_}
+_COMPARE = {ast.Gt: operator.gt, ast.GtE: operator.ge, ast.Lt: operator.lt, ast.LtE: operator.le,
+            ast.Eq: operator.eq, ast.NotEq: operator.ne}
+_UNARY = {ast.USub: operator.neg, ast.UAdd: operator.pos, ast.Invert: operator.invert}
+
+
+def _dotted(node: ast.AST) -> str | None:
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute):
+        base = _dotted(node.value)
+        return f"{base}.{node.attr}" if base else None
+    return None
+
+
+class Expression:
+    """A parsed, checked metric expression."""
+
+    def __init__(self, name: str, text: str) -> None:
+        self.name, self.text = name, text
+        try:
+            self.tree = ast.parse(text.strip(), mode="eval")
+        except SyntaxError as exc:
+            raise InputError(f"metric {name}: cannot parse {text!r}: {exc.msg}") from None
+        self._check(self.tree.body)
+
+    def _check(self, node: ast.AST) -> None:
+        allowed = (ast.BinOp, ast.UnaryOp, ast.Compare, ast.Call, ast.Name, ast.Attribute, ast.Subscript,
+                   ast.Constant, ast.Load, ast.Slice) + tuple(_BINARY) + tuple(_COMPARE) + tuple(_UNARY)
+        for sub in ast.walk(node):
+            if not isinstance(sub, allowed) and not isinstance(sub, (ast.operator, ast.cmpop, ast.unaryop)):
+                raise InputError(f"metric {self.name}: {type(sub).__name__} is not allowed in {self.text!r}")
+            if isinstance(sub, ast.Call):
+                if not isinstance(sub.func, ast.Name) or sub.func.id not in FUNCTIONS or sub.keywords:
+                    raise InputError(f"metric {self.name}: only the functions {', '.join(FUNCTIONS)} "
+                                     f"may be called, in {self.text!r}")
+            if isinstance(sub, ast.Constant) and not isinstance(sub.value, (int, float)):
+                raise InputError(f"metric {self.name}: only numbers are allowed as constants")
+
+    def evaluate(self, columns: Mapping[str, np.ndarray]) -> float:
+        value = self._eval(self.tree.body, columns)
+        array = np.asarray(value, dtype=float)
+        if array.size != 1:
+            raise InputError(f"metric {self.name}: {self.text!r} gives {array.size} values, not one "
+                             "(reduce with max/min/mean/last ...)")
+        return float(array.reshape(()))
+
+    def _column(self, name: str, columns: Mapping[str, np.ndarray]) -> np.ndarray:
+        if name not in columns:
+            close = [c for c in columns if c.endswith(name.split(".")[-1])][:5]
+            hint = f" (similar: {', '.join(close)})" if close else ""
+            raise InputError(f"metric {self.name}: no result column {name!r}{hint}")
+        return np.asarray(columns[name])
+
+    def _eval(self, node: ast.AST, columns: Mapping[str, np.ndarray]) -> Any:
+        if isinstance(node, ast.Constant):
+            return node.value
+        if isinstance(node, (ast.Name, ast.Attribute)):
+            name = _dotted(node)
+            if name is None:
+                raise InputError(f"metric {self.name}: cannot read {ast.unparse(node)!r}")
+            if name == "pi":
+                return math.pi
+            return self._column(name, columns)
+        if isinstance(node, ast.Subscript):
+            base = _dotted(node.value)
+            index = node.slice
+            if (base is not None and isinstance(index, ast.Constant) and isinstance(index.value, int)
+                    and f"{base}[{index.value}]" in columns):
+                return np.asarray(columns[f"{base}[{index.value}]"])
+            target = self._eval(node.value, columns)
+            if isinstance(index, ast.Slice):
+                parts = [None if p is None else int(self._eval(p, columns))
+                         for p in (index.lower, index.upper, index.step)]
+                return np.asarray(target)[slice(*parts)]
+            key = self._eval(index, columns)
+            return np.asarray(target)[key]
+        if isinstance(node, ast.BinOp):
+            return _BINARY[type(node.op)](self._eval(node.left, columns), self._eval(node.right, columns))
+        if isinstance(node, ast.UnaryOp):
+            return _UNARY[type(node.op)](self._eval(node.operand, columns))
+        if isinstance(node, ast.Compare):
+            left = self._eval(node.left, columns)
+            result = None
+            for op, right_node in zip(node.ops, node.comparators, strict=True):
+                right = self._eval(right_node, columns)
+                part = _COMPARE[type(op)](left, right)
+                result = part if result is None else (result & part)
+                left = right
+            return result
+        if isinstance(node, ast.Call):
+            assert isinstance(node.func, ast.Name)
+            args = [self._eval(a, columns) for a in node.args]
+            return FUNCTIONS[node.func.id](*args)
+        raise InputError(f"metric {self.name}: cannot evaluate {ast.unparse(node)!r}")
+
+
+def parse_metric(item: str) -> Expression:
+    """``NAME=EXPR`` -> Expression."""
+    name, sep, text = item.partition("=")
+    name = name.strip()
+    if not sep or not name.isidentifier():
+        raise InputError(f"--metric {item!r}: expected NAME=EXPRESSION with NAME an identifier")
+    return Expression(name, text)

@@ -1,0 +1,96 @@
+"""``cosim sweep plot``: a metric against one parameter (scatter) or two (heat map / colour scatter).
+
+Two parameters that form a full grid give a heat map (mean of the metric per
+cell, each cell annotated); otherwise a scatter coloured by the metric.
+Failed runs are drawn as red crosses at their parameter values.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .output import parse_value, read_results
+
+
+def _numbers(rows: list[dict[str, str]], column: str, path: Path) -> np.ndarray:
+    values = []
+    for row in rows:
+        value = parse_value(row[column]) if row[column] != "" else math.nan
+        if isinstance(value, str):
+            raise InputError(f"{path}: column {column!r} has the non-numeric value {value!r}: cannot plot it")
+        values.append(float(value))
+    return np.array(values)
+
+
+def plot_sweep(results: str | Path, x: str, metric: str, y: str | None = None,
+               out: str | Path | None = None, title: str | None = None) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(results)
+    if not path.is_file():
+        raise InputError(f"{path}: results file not found")
+    existing = read_results(path)
+    for column in filter(None, (x, y, metric)):
+        if column not in existing.columns:
+            raise InputError(f"{path}: no column {column!r} (columns: {', '.join(existing.columns)})")
+    ok = [r for r in existing.rows if r["status"] == "ok"]
+    failed = [r for r in existing.rows if r["status"] != "ok"]
+    if not ok:
+        raise InputError(f"{path}: no successful run to plot")
+    xs, values = _numbers(ok, x, path), _numbers(ok, metric, path)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    if y is None:
+        ax.plot(xs, values, "o", ms=4, alpha=0.8, label=f"{len(ok)} runs")
+        if failed:
+            fx = _numbers(failed, x, path)
+            ax.plot(fx, np.full_like(fx, np.nanmin(values)), "x", color="red", ms=8,
+                    label=f"{len(failed)} failed")
+        ax.set_xlabel(x)
+        ax.set_ylabel(metric)
+        ax.legend(loc="best")
+        ax.grid(True, alpha=0.3)
+    else:
+        ys = _numbers(ok, y, path)
+        ux, uy = np.unique(xs), np.unique(ys)
+        pairs = set(zip(xs.tolist(), ys.tolist(), strict=True))
+        grid = len(pairs) == len(ux) * len(uy)
+        if grid and len(ux) > 1 and len(uy) > 1:
+            cells = np.full((len(uy), len(ux)), np.nan)
+            for i, yv in enumerate(uy):
+                for j, xv in enumerate(ux):
+                    mask = (xs == xv) & (ys == yv)
+                    cells[i, j] = float(np.mean(values[mask]))
+            mesh = ax.pcolormesh(_edges(ux), _edges(uy), cells, shading="flat", cmap="viridis")
+            for i, yv in enumerate(uy):
+                for j, xv in enumerate(ux):
+                    ax.text(xv, yv, f"{cells[i, j]:.3g}", ha="center", va="center", fontsize=8, color="w")
+            fig.colorbar(mesh, ax=ax, label=metric)
+        else:
+            sc = ax.scatter(xs, ys, c=values, cmap="viridis", s=25)
+            fig.colorbar(sc, ax=ax, label=metric)
+        if failed:
+            ax.plot(_numbers(failed, x, path), _numbers(failed, y, path), "x", color="red", ms=8,
+                    label=f"{len(failed)} failed")
+            ax.legend(loc="best")
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+    ax.set_title(title or f"{metric} ({path.name})")
+    fig.tight_layout()
+    target = Path(out) if out is not None else path.with_name(f"{path.stem}_{metric}.png")
+    fig.savefig(target, dpi=110)
+    plt.close(fig)
+    return target
+
+
+def _edges(centres: np.ndarray) -> np.ndarray:
+    if len(centres) == 1:
+        return np.array([centres[0] - 0.5, centres[0] + 0.5])
+    mids = (centres[1:] + centres[:-1]) / 2
+    return np.concatenate([[2 * centres[0] - mids[0]], mids, [2 * centres[-1] - mids[-1]]])

@@ -1,0 +1,197 @@
+"""Run a sweep's design on dask.distributed (or serially), writing rows as runs finish.
+
+Default engine: a :class:`distributed.LocalCluster` of ``workers`` worker
+*processes* with one thread each (every run owns a whole interpreter, Python
+FMUs need no locking, and two runs never share a GIL).  ``scheduler`` connects
+to an existing cluster instead (``tcp://HOST:PORT``); the SSP's bytes are then
+scattered to every worker once (see :mod:`cosim.sweep.execute`).  ``serial``
+runs everything in this process (debugging, and the reference the parallel
+results are checked against).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .design import Design
+from .execute import RunSettings, execute_run
+from .output import Outcome, ResultsWriter, resume_state
+
+
+@dataclass
+class SweepSummary:
+    total: int
+    skipped: int  # already in the results file (resume)
+    ok: int = 0
+    failed: int = 0
+    wall_time: float = 0.0  # whole sweep, cluster start-up included
+    cluster_time: float = 0.0  # starting/connecting the cluster
+    run_time: float = 0.0  # sum of the runs' own wall times
+    outcomes: list[Outcome] = field(default_factory=list)
+    errors: dict[str, int] = field(default_factory=dict)  # status -> count
+    output: Path | None = None
+    dropped_metrics: set[str] = field(default_factory=set)
+
+    def lines(self) -> list[str]:
+        done = self.ok + self.failed
+        lines = [f"sweep: {done} run(s) done ({self.ok} ok, {self.failed} failed)"
+                 + (f", {self.skipped} already in {self.output}" if self.output else "")]
+        if done:
+            per_run = self.run_time / done
+            lines.append(f"  wall time {self.wall_time:.1f} s (cluster start {self.cluster_time:.1f} s); "
+                         f"mean run {per_run:.2f} s; {done / max(self.wall_time, 1e-9):.2f} runs/s")
+        metrics: dict[str, list[float]] = {}
+        for outcome in self.outcomes:
+            if outcome.ok:
+                for key, value in outcome.metrics.items():
+                    metrics.setdefault(key, []).append(value)
+        for key, values in metrics.items():
+            finite = [v for v in values if math.isfinite(v)]
+            if finite:
+                lines.append(f"  {key:<24s} min {min(finite):<12.6g} mean {sum(finite) / len(finite):<12.6g} "
+                             f"max {max(finite):.6g}")
+        for status, count in sorted(self.errors.items(), key=lambda kv: -kv[1])[:5]:
+            lines.append(f"  failed x{count}: {status[:200]}")
+        if self.dropped_metrics:
+            lines.append(f"  not in the file's columns (dropped): {', '.join(sorted(self.dropped_metrics))}")
+        return lines
+
+
+class Progress:
+    """A one-line progress bar on stderr (a line per 10 % when stderr is not a terminal)."""
+
+    def __init__(self, total: int, enabled: bool = True) -> None:
+        self.total, self.enabled = total, enabled and total > 0
+        self.tty = sys.stderr.isatty()
+        self.start = time.perf_counter()
+        self.done = self.failed = 0
+        self._last_decile = -1
+
+    def update(self, outcome: Outcome) -> None:
+        self.done += 1
+        self.failed += not outcome.ok
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / self.done * (self.total - self.done)
+        text = (f"{self.done}/{self.total} runs, {self.failed} failed, {elapsed:.0f} s elapsed, "
+                f"~{eta:.0f} s left")
+        if self.tty:
+            width = 30
+            filled = int(width * self.done / self.total)
+            sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {text}  ")
+            if self.done == self.total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        else:
+            decile = int(10 * self.done / self.total)
+            if decile != self._last_decile:
+                self._last_decile = decile
+                print(f"sweep: {text}", file=sys.stderr, flush=True)
+
+
+def _serial(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], None]) -> None:
+    for run in runs:
+        on_outcome(execute_run(settings, run.index, run.parameters))
+
+
+def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], None], workers: int,
+          scheduler: str | None, summary: SweepSummary) -> None:
+    from distributed import Client, LocalCluster, as_completed
+
+    t0 = time.perf_counter()
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+        # remote workers may not see our disk: ship the SSP bytes once to every worker
+        from .execute import SystemRef
+
+        path = Path(settings.system.path or "")
+        shipped = SystemRef.from_path(path, ship=True)
+        ref_future = client.scatter(shipped, broadcast=True)
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+        client = Client(cluster)
+        ref_future = None
+    summary.cluster_time = time.perf_counter() - t0
+    try:
+        if ref_future is not None:
+            futures = [client.submit(_execute_with_ref, settings, ref_future, run.index, run.parameters,
+                                     pure=False) for run in runs]
+        else:
+            futures = [client.submit(execute_run, settings, run.index, run.parameters, pure=False)
+                       for run in runs]
+        by_future = {f.key: run for f, run in zip(futures, runs, strict=True)}
+        for future in as_completed(futures):
+            run = by_future[future.key]
+            try:
+                outcome = future.result()
+            except Exception as exc:  # noqa: BLE001 - a worker died: record the run as failed
+                outcome = Outcome(run.index, dict(run.parameters),
+                                  f"worker error: {type(exc).__name__}: {exc}")
+            on_outcome(outcome)
+            future.release()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _execute_with_ref(settings: RunSettings, ref: object, index: int, parameters: dict) -> Outcome:
+    from dataclasses import replace
+
+    return execute_run(replace(settings, system=ref), index, parameters)
+
+
+def run_sweep(design: Design, settings: RunSettings, output: Path | None = None, workers: int = 2,
+              scheduler: str | None = None, serial: bool = False, fresh: bool = False,
+              retry_failed: bool = False, progress: bool = True,
+              on_outcome: Callable[[Outcome], None] | None = None) -> SweepSummary:
+    """Run every run of ``design`` not yet in ``output``; rows are appended as runs finish."""
+    started = time.perf_counter()
+    done: set[int] = set()
+    header = None
+    if output is not None and not fresh:
+        done, header = resume_state(output, design, retry_failed)
+    todo = [run for run in design.runs if run.index not in done]
+    summary = SweepSummary(total=len(design.runs), skipped=len(done), output=output)
+    writer = ResultsWriter(output, design.names, header=header) if output is not None else None
+    bar = Progress(len(todo), enabled=progress)
+
+    def record(outcome: Outcome) -> None:
+        summary.outcomes.append(outcome)
+        summary.run_time += outcome.wall_time
+        if outcome.ok:
+            summary.ok += 1
+        else:
+            summary.failed += 1
+            summary.errors[outcome.status] = summary.errors.get(outcome.status, 0) + 1
+        if writer is not None:
+            writer.write(outcome)
+        bar.update(outcome)
+        if on_outcome is not None:
+            on_outcome(outcome)
+
+    try:
+        if todo:
+            if serial:
+                _serial(settings, todo, record)
+            else:
+                _dask(settings, todo, record, workers, scheduler, summary)
+    finally:
+        if writer is not None:
+            writer.close()
+            summary.dropped_metrics = writer.dropped_metrics
+        summary.wall_time = time.perf_counter() - started
+    return summary
+
+
+def outcomes_by_index(outcomes: Iterable[Outcome]) -> dict[int, Outcome]:
+    return {o.index: o for o in outcomes}
