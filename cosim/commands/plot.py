@@ -1,0 +1,69 @@
+"""``cosim plot RESULTS.csv -y PATTERN ... [-o FILE.png]``: time plots of a results file.
+
+Every ``-y`` pattern is one signal group; a group whose columns have different
+units is split, so each panel has one unit on its y axis.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("plot", help="plot columns of a results CSV over time",
+                              description="Time plots of a results CSV: one panel per -y pattern (and unit).")
+    p.add_argument("results", help="results CSV written by cosim run")
+    p.add_argument("-y", action="append", required=True, metavar="PATTERN",
+                   help="columns to plot (fnmatch on instance.variable; repeatable: one panel each)")
+    p.add_argument("-o", "--output", metavar="FILE.png", help="image file (default: <results stem>.png)")
+    p.add_argument("--title", help="figure title")
+    p.set_defaults(func=plot_command)
+
+
+def panels(results: Any, patterns: list[str]) -> list[tuple[str, list[str]]]:
+    """(unit, columns) per panel, in the order of the patterns."""
+    out: list[tuple[str, list[str]]] = []
+    for pattern in patterns:
+        names = results.select(pattern)
+        if not names:
+            more = " ..." if len(results.names) > 12 else ""
+            raise InputError(f"{results.csv_path}: -y {pattern!r} matches no column "
+                             f"(columns: {', '.join(results.names[:12])}{more})")
+        by_unit: dict[str, list[str]] = {}
+        for n in names:
+            by_unit.setdefault(results.units.get(n) or "1", []).append(n)
+        out.extend(by_unit.items())
+    return out
+
+
+def plot_command(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..simulation import Results
+
+    results = Results.from_csv(args.results)
+    groups = panels(results, args.y)
+    output = Path(args.output) if args.output else Path(args.results).with_suffix(".png")
+    fig, axes = plt.subplots(len(groups), 1, sharex=True, figsize=(8, 2.4 * len(groups) + 0.6), squeeze=False)
+    for ax, (unit, names) in zip(axes[:, 0], groups, strict=True):
+        for n in names:
+            ax.plot(results.time, results[n], label=n)
+        ax.set_ylabel(f"[{unit}]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+    axes[-1, 0].set_xlabel("time [s]")
+    if args.title:
+        fig.suptitle(args.title)
+    fig.tight_layout()
+    output.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(output, dpi=120)
+    plt.close(fig)
+    print(f"wrote {output}")
+    return 0
