@@ -248,12 +248,12 @@ def test_past_the_end_the_table_repeats_its_last_lap(tables):
     assert table.lookup(-1.0).r == table.lookup(0.0).r
 
 
-def test_csv_round_trip(tables, tmp_path):
-    table = tables["3link"]
+def test_csv_round_trip(tmp_path):
+    table = plan(make_arm("3link"), scenario("3link"), s_end=2 * math.pi + 0.1, ds=1e-3)
     path = table.to_csv(tmp_path / "table.csv")
     back = PathTable.from_csv(path)
     assert back.dim == 3 and back.period == table.period and back.ds == table.ds
-    for s in (0.0, 1.234, 7.0, 20.0):
+    for s in (0.0, 1.234, 6.0, 20.0):
         a, b = table.lookup(s), back.lookup(s)
         assert np.allclose(a.r, b.r, atol=1e-15) and np.allclose(a.dddr, b.dddr, rtol=1e-12)
     with open(path) as fh:

@@ -1,0 +1,212 @@
+"""``cosim plan``: tier-1 path planning (spec rehab.md section 3) -> path table CSV + PNG.
+
+Plans the contour the therapy robot will follow: the filter of eq. (2.11)
+steers the therapist's nominal contour around the obstacle, the singularity and
+the joint limits.  Writes the path table (``PathTable.to_csv``; the controller
+can load it through its ``path_table`` parameter, although it plans the same
+table itself from its parameters) and a figure: the workspace with the nominal
+contour dashed, the planned contour, the obstacles and the arm at a few
+points; and psi1, psi2, psi3 along s for both contours.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, SimulationError
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "plan",
+        help="plan the therapy robot's path (tier 1): path table CSV and a figure",
+        description="Integrate the tier-1 filter (spec rehab.md section 3) for the 2-link or 3-link arm "
+                    "and write the planned path table and a PNG (workspace view and measures).",
+    )
+    p.add_argument("--arm", choices=("2link", "3link"), default="2link", help="which arm (default 2link)")
+    p.add_argument("--contour", metavar="TEXT",
+                   help="nominal contour: 'expr; expr[; expr]' in s, 'points: x,y; x,y; ...' or "
+                        "'file: path.csv' (default: the spec's circle of the arm)")
+    p.add_argument("--x0", metavar="X,Y[,Z]",
+                   help="start of the planned contour (default: the spec's x_d(0), or the contour at s=0)")
+    p.add_argument("--obstacle", action="append", metavar="X,Y[,Z],R",
+                   help="obstacle centre and radius (repeatable; replaces the spec's obstacle)")
+    p.add_argument("--no-obstacles", action="store_true", help="plan without obstacles")
+    p.add_argument("--gamma", metavar="G1,G2,G3,G4", help="Psi = g1 exp(-g2 psi); filter gains g3, g4")
+    p.add_argument("--laps", type=int, default=2, help="laps to plan (default 2; the table repeats the last)")
+    p.add_argument("--ds", type=float, default=2.5e-4, help="planner step in s (RK4; default 2.5e-4)")
+    p.add_argument("-o", "--output", metavar="TABLE.csv", help="path table (default results/plan_<arm>.csv)")
+    p.add_argument("--png", metavar="FIG.png", help="figure (default: the table's name with .png)")
+    p.add_argument("--no-png", action="store_true", help="write no figure")
+    p.add_argument("--every", type=int, default=1, help="write every k-th node to the CSV (default 1)")
+    p.set_defaults(func=run)
+
+
+def _floats(text: str, what: str, sizes: tuple[int, ...]) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.replace(";", ",").split(","))
+    except ValueError:
+        raise InputError(f"{what} {text!r}: expected comma-separated numbers") from None
+    if len(values) not in sizes:
+        expected = " or ".join(map(str, sizes))
+        raise InputError(f"{what} {text!r}: expected {expected} numbers, got {len(values)}")
+    return values
+
+
+def build_scenario(args: argparse.Namespace) -> tuple[Any, Any]:
+    """(arm, scenario) from the command line."""
+    from fmus.rehab_common.arms import make_arm
+    from fmus.rehab_common.scenarios import ContourError, Obstacle, parse_contour, scenario
+
+    arm = make_arm(args.arm)
+    sc = scenario(args.arm)
+    dim = arm.dim
+    if args.contour:
+        try:
+            contour = parse_contour(args.contour)
+        except ContourError as exc:
+            raise InputError(f"--contour: {exc}") from None
+        if contour.dim != dim:
+            raise InputError(f"--contour is {contour.dim}-D, the {args.arm} arm works in {dim}-D")
+        sc = sc.with_changes(contour=contour, x_d0=tuple(float(v) for v in contour.point(0.0)))
+    if args.x0:
+        sc = sc.with_changes(x_d0=_floats(args.x0, "--x0", (dim,)))
+    if args.no_obstacles:
+        sc = sc.with_changes(obstacles=())
+    elif args.obstacle:
+        obstacles = []
+        for text in args.obstacle:
+            values = _floats(text, "--obstacle", (dim + 1,))
+            if values[-1] <= 0:
+                raise InputError(f"--obstacle {text!r}: the radius must be > 0")
+            obstacles.append(Obstacle(values[:-1], values[-1]))
+        sc = sc.with_changes(obstacles=tuple(obstacles))
+    if args.gamma:
+        sc = sc.with_changes(gamma=_floats(args.gamma, "--gamma", (4,)))
+    if not arm.reachable(sc.x_d0):
+        raise InputError(f"start point {sc.x_d0} is outside the {args.arm} arm's workspace")
+    return arm, sc
+
+
+def run(args: argparse.Namespace) -> int:
+    from fmus.rehab_common.planner import PlanningError, clearance, nominal_measures, plan
+
+    if args.laps < 1:
+        raise InputError(f"--laps {args.laps}: at least 1")
+    if not (0 < args.ds <= 0.01):
+        raise InputError(f"--ds {args.ds}: expected 0 < ds <= 0.01")
+    if args.every < 1:
+        raise InputError(f"--every {args.every}: at least 1")
+    arm, sc = build_scenario(args)
+    period = sc.contour.period
+    started = time.perf_counter()
+    try:
+        table = plan(arm, sc, s_end=args.laps * period, ds=args.ds)
+    except PlanningError as exc:
+        raise SimulationError(f"planning failed: {exc}") from None
+    seconds = time.perf_counter() - started
+    out = Path(args.output) if args.output else Path("results") / f"plan_{args.arm}.csv"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out, every=args.every)
+
+    frames = table.frames()
+    s_nom = np.linspace(0.0, period, 2001)
+    nominal = nominal_measures(arm, sc, s_nom)
+    step = max(1, len(table.s) // 4000)
+    clear_planned = min(clearance(arm, sc, arm.ik_t(table.r[i])) for i in range(0, len(table.s), step))
+    clear_nominal = min(clearance(arm, sc, arm.ik_t(sc.contour.point(s))) for s in s_nom)
+    i_kappa = int(np.argmax(np.abs(frames["kappa"])))
+    i_speed = int(np.argmin(frames["speed"]))
+    print(f"planned {args.laps} lap(s) of the {args.arm} contour in {seconds:.2f} s "
+          f"({len(table.s)} nodes, ds = {args.ds:g}); table: {out}")
+    names = ("psi1", "psi2", "psi3")
+    for label, rows in (("planned", table.psi), ("nominal", nominal)):
+        minima = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, rows[:, :3].min(axis=0), strict=True))
+        print(f"  min {minima}  ({label})")
+    if sc.obstacles:
+        print(f"  obstacle clearance of the link end points: planned {clear_planned:.4f} m, "
+              f"nominal {clear_nominal:.4f} m")
+    print(f"  max |kappa| {abs(frames['kappa'][i_kappa]):.4g} 1/m at s = {table.s[i_kappa]:.4f}; "
+          f"min |r'| {frames['speed'][i_speed]:.4g} at s = {table.s[i_speed]:.4f}; "
+          f"lap seam mismatch {table.periodic_mismatch:.2e} m")
+    if not args.no_png:
+        png = Path(args.png) if args.png else out.with_suffix(".png")
+        png.parent.mkdir(parents=True, exist_ok=True)
+        draw_plan(arm, sc, table, png)
+        print(f"  figure: {png}")
+    return 0
+
+
+def draw_plan(arm: Any, sc: Any, table: Any, path: Path, arm_poses: int = 8) -> Path:
+    """Workspace view + psi1..3 along s of the planned and the nominal contour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fmus.rehab_common.planner import nominal_measures
+
+    period = sc.contour.period
+    s_nominal = np.linspace(0.0, table.s_end, 4001)
+    nominal = nominal_measures(arm, sc, s_nominal)
+    rbar = np.array([sc.contour.point(s) for s in s_nominal if s <= period + 1e-3])
+    fig = plt.figure(figsize=(13, 7.5))
+    grid = fig.add_gridspec(3, 2, width_ratios=(1.2, 1.0))
+    three_d = arm.dim == 3
+    ax = fig.add_subplot(grid[:, 0], projection="3d" if three_d else None)
+    coords = (rbar[:, 0], rbar[:, 1], rbar[:, 2]) if three_d else (rbar[:, 0], rbar[:, 1])
+    ax.plot(*coords, "k--", lw=1, label="nominal contour")
+    r = table.r
+    ax.plot(*(r[:, k] for k in range(arm.dim)), "C0", lw=1.6, label="planned contour")
+    ax.plot(*(np.array(sc.x_d0)[k] for k in range(arm.dim)), "C0o", ms=5, label="x_d(0)")
+    for k, obstacle in enumerate(sc.obstacles):
+        c, R = np.array(obstacle.center), obstacle.radius
+        label = "obstacle" if k == 0 else None
+        if three_d:
+            u, v = np.meshgrid(np.linspace(0, 2 * math.pi, 25), np.linspace(0, math.pi, 13))
+            ax.plot_wireframe(c[0] + R * np.cos(u) * np.sin(v), c[1] + R * np.sin(u) * np.sin(v),
+                              c[2] + R * np.cos(v), color="C3", lw=0.4, label=label)
+        else:
+            ax.add_patch(plt.Circle(tuple(c), R, color="C3", alpha=0.25, label=label))
+    # the arm at a few points of the last lap
+    last = np.flatnonzero(table.s >= table.lap_start)
+    for j, i in enumerate(last[:: max(1, len(last) // arm_poses)][:arm_poses]):
+        q = arm.ik_t(r[i])
+        pts = [np.zeros(arm.dim)] + [np.array(p) for p in arm.link_points_t(q)]
+        pts = np.array(pts)
+        ax.plot(*(pts[:, k] for k in range(arm.dim)), "-o", color="0.45", lw=1.2, ms=3,
+                label="arm (IK of the planned contour)" if j == 0 else None)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if three_d:
+        ax.set_zlabel("z [m]")
+        ax.set_box_aspect((np.ptp(rbar[:, 0]), np.ptp(rbar[:, 1]), max(np.ptp(rbar[:, 2]), 0.5)))
+    else:
+        ax.set_aspect("equal")
+        ax.grid(True, alpha=0.3)
+    ax.set_title(f"{arm.name} arm: planned vs nominal contour")
+    ax.legend(loc="best", fontsize=8)
+    # measures: planned (first lap and beyond) and nominal, along s
+    labels = ("psi1 = det(J J^T)", "psi2 (joint limits)", "psi3 (obstacles)")
+    for k in range(3):
+        axk = fig.add_subplot(grid[k, 1])
+        axk.plot(table.s, table.psi[:, k], "C0", lw=1.2, label="planned")
+        axk.plot(s_nominal, nominal[:, k], "k--", lw=1, label="nominal")
+        axk.axhline(0.0, color="C3", lw=0.8)
+        if k > 0:  # show the sign changes near zero
+            axk.set_yscale("symlog", linthresh=1e-2)
+        axk.set_ylabel(labels[k], fontsize=9)
+        axk.grid(True, alpha=0.3)
+        if k == 0:
+            axk.legend(fontsize=8)
+    axk.set_xlabel("s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
