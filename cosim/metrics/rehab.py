@@ -1,0 +1,237 @@
+"""Metrics of a therapy-robot run: the thesis's chapter 3 claims (issue 4) as numbers.
+
+For a system with the instances ``patient``, ``rehab_controller`` and
+``arm_plant`` (``rehab_2link``, ``rehab_3link``), from the result columns:
+
+* per lap of the planned contour (``rehab_controller.lap``): max |e_1|, max |e_2|,
+  peak |tau_q| (``e1_max_lap<k>``, ``e2_max_lap<k>``, ``tau_peak_lap<k>``, k = 1, 2, ...);
+  ``e1_final``; the claim "the tracking error shrinks after the initial transient":
+  max |e_1| of the last complete lap below that of the first lap (or below 5 cm);
+* ``tau_peak`` and where it happens (time, s, joint);
+* the measures of the ACTUAL arm along the run (``rehab_controller.psi1..3``, computed by
+  the controller from the measured q): minima, and every interval where one is negative
+  (singularity crossed, joint limit passed, link end point inside the obstacle) with its
+  times: each is a violation;
+* ``clearance_min``: the smallest distance of any link end point to the obstacle surface,
+  with every interval inside the obstacle as a violation;
+* the planned contour's measures at the desired point (``psi*_d``) stay positive;
+* passivity: ``W_min`` against the constant bound of (2.45, 2.46)
+  ``c_2 = V_d(t0) + sup|F| int |de_1|_1 dt`` (``W_bound`` = -c_2), de_1 = e_2 - e_1;
+* the generator's energy balance (2.21): ``energy_residual_max`` (max |W_d - dV_d - D_d|)
+  against 1e-4 of the energy turned over (``D_d + V_d``).
+
+``.values`` keys (for sweeps): ``clearance_min``, ``tau_peak``, ``W_min``, ``W_bound``,
+``e1_final``, ``e1_max_last_lap``, ``psi1_min``, ``psi2_min``, ``psi3_min``,
+``energy_residual_max`` and the per-lap keys above.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from . import Metrics
+
+#: instances that make a system a rehab system
+INSTANCES = ("patient", "rehab_controller", "arm_plant")
+C = "rehab_controller."
+#: the energy balance must hold to this fraction of the energy turned over
+ENERGY_TOLERANCE = 1e-4
+#: "the error shrinks": last complete lap's max |e_1| below the first lap's, or below this
+E1_SMALL = 0.05  # m
+#: at most this many violation intervals listed per measure (the count is always given)
+MAX_LISTED = 12
+
+MEASURES = (
+    ("psi1", "psi1 < 0 (kinematic singularity crossed)"),
+    ("psi2", "psi2 < 0 (joint limit passed)"),
+    ("psi3", "psi3 < 0 (a link end point inside the obstacle)"),
+)
+
+
+def applies(system: Any) -> bool:
+    components = getattr(system, "components", None) or {}
+    return all(name in components for name in INSTANCES)
+
+
+def _has(results: Any, name: str) -> bool:
+    return name in results
+
+
+def _vector(results: Any, base: str, dim: int) -> np.ndarray:
+    return np.column_stack([np.asarray(results[f"{base}[{i}]"], float) for i in range(1, dim + 1)])
+
+
+def _dimension(results: Any) -> int:
+    name = f"{C}x_d[3]"
+    if _has(results, name) and np.any(np.abs(np.asarray(results[name])) > 0.0):
+        return 3
+    if _has(results, "arm_plant.q[3]") and np.any(np.abs(np.asarray(results["arm_plant.q[3]"])) > 0.0):
+        return 3
+    return 2
+
+
+def negative_intervals(time: np.ndarray, values: np.ndarray) -> list[tuple[float, float, float, float]]:
+    """Contiguous runs where ``values < 0``: (t_start, t_end, minimum, time of the minimum)."""
+    mask = values < 0.0
+    out = []
+    if not mask.any():
+        return out
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        k = start + int(np.argmin(values[start:stop]))
+        out.append((float(time[start]), float(time[stop - 1]), float(values[k]), float(time[k])))
+    return out
+
+
+def _laps(results: Any, time: np.ndarray) -> np.ndarray:
+    if _has(results, f"{C}lap"):
+        return np.asarray(results[f"{C}lap"], float).astype(int)
+    s = np.asarray(results[f"{C}s"], float)
+    return np.floor(s / (2.0 * math.pi)).astype(int)
+
+
+def compute(results: Any, system: Any = None) -> Metrics:
+    m = Metrics()
+    time = np.asarray(results.time, float)
+    if len(time) < 2:
+        m.lines.append("rehab metrics: fewer than two samples, nothing to evaluate")
+        return m
+    dim = _dimension(results)
+    e1 = np.linalg.norm(_vector(results, f"{C}e_1", dim), axis=1)
+    e2vec = _vector(results, f"{C}e_2", dim)
+    e1vec = _vector(results, f"{C}e_1", dim)
+    e2 = np.linalg.norm(e2vec, axis=1)
+    n_joints = 3 if dim == 3 else 2
+    tau = _vector(results, f"{C}tau_q", n_joints)
+    s = np.asarray(results[f"{C}s"], float)
+    laps = _laps(results, time)
+    v = m.values
+    lines = m.lines
+    lines.append(f"rehab: {dim}-D arm, {time[-1] - time[0]:.3g} s, s from {s[0]:.4g} to {s[-1]:.4g} "
+                 f"({laps.max() - laps.min() + 1} lap(s) begun)")
+
+    # -- tracking error and torques per lap ----------------------------------------------
+    complete = []
+    for lap in range(int(laps.min()), int(laps.max()) + 1):
+        sel = laps == lap
+        if not sel.any():
+            continue
+        k = lap + 1
+        t0, t1 = time[sel][0], time[sel][-1]
+        v[f"e1_max_lap{k}"] = float(e1[sel].max())
+        v[f"e2_max_lap{k}"] = float(e2[sel].max())
+        v[f"tau_peak_lap{k}"] = float(np.abs(tau[sel]).max())
+        is_complete = lap < laps.max()
+        if is_complete:
+            complete.append(k)
+        lines.append(f"  lap {k}{'' if is_complete else ' (partial)'} t = {t0:.3f}..{t1:.3f} s: "
+                     f"max |e_1| = {v[f'e1_max_lap{k}']:.4g} m, max |e_2| = {v[f'e2_max_lap{k}']:.4g} m/s, "
+                     f"peak |tau_q| = {v[f'tau_peak_lap{k}']:.4g} N.m")
+    v["e1_final"] = float(e1[-1])
+    v["e1_max"] = float(e1.max())
+    lines.append(f"  |e_1| at the end: {v['e1_final']:.4g} m")
+    if len(complete) >= 2:
+        first, last = complete[0], complete[-1]
+        v["e1_max_last_lap"] = v[f"e1_max_lap{last}"]
+        shrinks = v[f"e1_max_lap{last}"] <= max(v[f"e1_max_lap{first}"], E1_SMALL)
+        lines.append(f"  [{'PASS' if shrinks else 'FAIL'}] tracking error after the transient: max |e_1| "
+                     f"lap {last} {v[f'e1_max_lap{last}']:.4g} m vs lap {first} "
+                     f"{v[f'e1_max_lap{first}']:.4g} m (or < {E1_SMALL} m)")
+        if not shrinks:
+            m.violations.append(f"tracking error grew: max |e_1| lap {last} {v[f'e1_max_lap{last}']:.4g} m "
+                                f"> lap {first} {v[f'e1_max_lap{first}']:.4g} m")
+    k_peak = np.unravel_index(int(np.argmax(np.abs(tau))), tau.shape)
+    v["tau_peak"] = float(abs(tau[k_peak]))
+    v["tau_peak_time"] = float(time[k_peak[0]])
+    v["tau_peak_s"] = float(s[k_peak[0]])
+    lines.append(f"  peak |tau_q| = {v['tau_peak']:.4g} N.m (joint {k_peak[1] + 1}) at t = "
+                 f"{v['tau_peak_time']:.4f} s, s = {v['tau_peak_s']:.4f} (lap {int(laps[k_peak[0]]) + 1})")
+    if _has(results, f"{C}kappa"):
+        kappa = np.abs(np.asarray(results[f"{C}kappa"], float))
+        v["kappa_max"] = float(kappa.max())
+        lines.append(f"  largest |kappa| of the planned contour passed: {v['kappa_max']:.4g} 1/m at "
+                     f"t = {time[int(np.argmax(kappa))]:.4f} s")
+
+    # -- measures of the actual arm and of the planned point -----------------------------------
+    for name, meaning in MEASURES:
+        col = f"{C}{name}"
+        if not _has(results, col):
+            continue
+        values = np.asarray(results[col], float)
+        k = int(np.argmin(values))
+        v[f"{name}_min"] = float(values[k])
+        intervals = negative_intervals(time, values)
+        status = "PASS" if not intervals else f"FAIL ({len(intervals)} interval(s))"
+        lines.append(f"  [{status}] actual arm {name} min = {values[k]:.4g} at t = {time[k]:.4f} s")
+        for t_a, t_b, low, t_low in intervals[:MAX_LISTED]:
+            text = (f"{meaning}: t = {t_a:.4f}..{t_b:.4f} s (min {low:.4g} at t = {t_low:.4f} s, "
+                    f"s = {s[np.searchsorted(time, t_low)]:.4f})")
+            m.violations.append(text)
+            lines.append(f"      {text}")
+        if len(intervals) > MAX_LISTED:
+            lines.append(f"      ... {len(intervals) - MAX_LISTED} more")
+        planned = f"{C}{name}_d"
+        if _has(results, planned):
+            pd = np.asarray(results[planned], float)
+            v[f"{name}_d_min"] = float(pd.min())
+            ok = pd.min() > 0.0
+            lines.append(f"  [{'PASS' if ok else 'FAIL'}] planned contour {name} min = {pd.min():.4g} "
+                         f"along the run")
+            if not ok:
+                m.violations.append(f"planned contour {name} < 0 at t = {time[int(np.argmin(pd))]:.4f} s")
+    if _has(results, f"{C}clearance"):
+        clear = np.asarray(results[f"{C}clearance"], float)
+        k = int(np.argmin(clear))
+        v["clearance_min"] = float(clear[k])
+        intervals = negative_intervals(time, clear)
+        status = "PASS" if not intervals else f"FAIL ({len(intervals)} interval(s))"
+        lines.append(f"  [{status}] obstacle clearance of the link end points: min {clear[k]:.4g} m at "
+                     f"t = {time[k]:.4f} s")
+        for t_a, t_b, low, t_low in intervals[:MAX_LISTED]:
+            text = (f"link end point inside the obstacle: t = {t_a:.4f}..{t_b:.4f} s "
+                    f"(deepest {-low:.4g} m at t = {t_low:.4f} s)")
+            m.violations.append(text)
+            lines.append(f"      {text}")
+
+    # -- passivity and the energy balance ----------------------------------------------------
+    work = np.asarray(results[f"{C}W"], float)
+    force_base = "arm_plant.F_meas" if _has(results, "arm_plant.F_meas[1]") else "patient.F"
+    force = np.linalg.norm(_vector(results, force_base, dim), axis=1)
+    de1 = np.abs(e2vec - e1vec).sum(axis=1)
+    integral = float(np.sum(0.5 * (de1[1:] + de1[:-1]) * np.diff(time)))
+    v0 = float(np.asarray(results[f"{C}V_d"], float)[0]) if _has(results, f"{C}V_d") else 0.0
+    bound = -(v0 + float(force.max()) * integral)
+    k = int(np.argmin(work))
+    v["W_min"] = float(work[k])
+    v["W_bound"] = bound
+    v["W_final"] = float(work[-1])
+    ok = work[k] >= bound
+    lines.append(f"  [{'PASS' if ok else 'FAIL'}] passivity: W min = {work[k]:.4g} J at t = "
+                 f"{time[k]:.4f} s >= -c_2 = {bound:.4g} J (c_2 = V_d(0) + sup|F| int |de_1|_1 dt); "
+                 f"W(end) = {work[-1]:.4g} J")
+    if not ok:
+        m.violations.append(f"passivity bound broken: W = {work[k]:.4g} J < {bound:.4g} J "
+                            f"at t = {time[k]:.4f} s")
+    if _has(results, f"{C}energy_residual"):
+        residual = np.abs(np.asarray(results[f"{C}energy_residual"], float))
+        turnover = float(np.asarray(results[f"{C}D_d"], float)[-1]) + float(
+            np.asarray(results[f"{C}V_d"], float).max())
+        v["energy_residual_max"] = float(residual.max())
+        limit = ENERGY_TOLERANCE * max(turnover, 1e-12)
+        ok = residual.max() <= limit
+        lines.append(f"  [{'PASS' if ok else 'FAIL'}] generator energy balance (2.21): "
+                     f"max |W_d - dV_d - D_d| = {residual.max():.3g} J (limit {limit:.3g} J; W_d(end) = "
+                     f"{float(np.asarray(results[f'{C}W_d'])[-1]):.4g} J)")
+        if not ok:
+            m.violations.append(f"energy balance (2.21) off by {residual.max():.3g} J > {limit:.3g} J")
+        w_d = np.asarray(results[f"{C}W_d"], float)
+        v["W_d_min"] = float(w_d.min())
+        ok = w_d.min() >= -v0 - limit
+        lines.append(f"  [{'PASS' if ok else 'FAIL'}] generator passivity (2.22): min W_d = "
+                     f"{w_d.min():.4g} J >= -V_d(0) = {-v0:.4g} J")
+        if not ok:
+            m.violations.append(f"generator passivity (2.22) broken: W_d = {w_d.min():.4g} J < {-v0:.4g} J")
+    return m
