@@ -3,10 +3,12 @@
 Staging.  Every FMU gets the part of the ``fmus`` package it needs, under a package
 name of its own, so that many Python FMUs can share one interpreter:
 
-* the bundle holds the top-level modules of ``fmus/`` (``shell.py`` ...), every shared
-  sub-package (a folder without ``fmu.py``, e.g. ``sbw_common``), the unit's own folder,
-  and any other unit folder the unit imports relatively (``from ..other_unit.model``);
-  data files go along, ``__pycache__`` and ``tests`` folders do not;
+* the bundle holds the top-level modules of ``fmus/`` (``shell.py`` ...), the unit's own
+  folder, and every shared package (``sbw_common``) or other unit folder the unit imports,
+  found transitively from its relative imports (``from ..sbw_common.tables import X``), so a
+  change in code a unit does not use does not rebuild it.  Data files go along,
+  ``__pycache__`` and ``tests`` folders do not.  Code a unit reaches only dynamically
+  (``importlib``) is not seen: import shared code with a relative ``from`` import;
 * a unit folder outside ``fmus/`` (test units, ``tests/units/<name>``) is bundled as a
   sub-package of that copy, so its ``from ..shell import ShellSlave`` resolves;
 * the bundle is staged as package ``_hc_<unit>_<hash8>``, where ``hash8`` comes from the
@@ -143,20 +145,32 @@ def collect_bundle(unit_dir: Path, fmus_dir: Path = FMUS_DIR) -> Bundle:
     if not unit.isidentifier():
         raise BuildError(f"{unit_dir}: unit name {unit!r} is not a Python identifier")
     inside = unit_dir.parent == fmus_dir
-    siblings = discover_units(fmus_dir)
-    if not inside and unit in siblings:
+    if not inside and unit in discover_units(fmus_dir):
         raise BuildError(f"{unit_dir}: a unit named {unit!r} already exists in {fmus_dir}")
 
+    # folders a relative import can reach: units and shared packages of fmus/ (and, for a unit
+    # outside fmus/, its sibling unit folders, staged next to it)
+    reachable: dict[str, Path] = {}
+    for path in sorted(fmus_dir.iterdir()):
+        if path.is_dir() and path.name not in _SKIP_DIRS and not path.name.startswith("."):
+            if is_unit_dir(path) or (path / "__init__.py").is_file():
+                reachable[path.name] = path
+    if not inside:
+        for name, path in discover_units(unit_dir.parent).items():
+            reachable.setdefault(name, path)
+
+    # top-level modules (shell.py ...) always; then the unit and, transitively, every unit
+    # or shared package it imports relatively (``from ..sbw_common.tables import X``)
     files: dict[str, Path] = {}
     for path in sorted(fmus_dir.iterdir()):
         if path.is_file() and path.suffix not in _SKIP_SUFFIXES and not path.name.startswith("."):
             files[path.name] = path
-        elif path.is_dir() and path.name not in _SKIP_DIRS and not path.name.startswith("."):
-            if not is_unit_dir(path) and (path / "__init__.py").is_file():
-                files.update(_package_files(path, f"{path.name}/"))
-
-    # the unit, plus any sibling unit it (transitively) imports relatively
-    wanted = [unit_dir]
+    wanted = [unit_dir] + [
+        reachable[t]
+        for py in sorted(p for p in fmus_dir.glob("*.py"))
+        for t in _relative_import_targets(py, ["fmus"])
+        if t in reachable
+    ]
     seen: set[str] = set()
     while wanted:
         folder = wanted.pop()
@@ -169,8 +183,8 @@ def collect_bundle(unit_dir: Path, fmus_dir: Path = FMUS_DIR) -> Bundle:
                 continue
             parts = ["fmus", folder.name, *py.relative_to(folder).parent.parts]
             for target in _relative_import_targets(py, parts):
-                if target in siblings and target not in seen:
-                    wanted.append(siblings[target])
+                if target in reachable and target not in seen:
+                    wanted.append(reachable[target])
     if f"{unit}/__init__.py" not in files:
         files[f"{unit}/__init__.py"] = Path(os.devnull)
 

@@ -265,3 +265,34 @@ def test_bad_units_are_rejected_with_clear_errors(tmp_path: Path) -> None:
     with pytest.raises(BuildError, match="no class named 'wrong_class'"):
         build_unit(wrong_class, tmp_path / "out")
     assert not (tmp_path / "out" / "bad_dep.fmu").exists()
+
+
+def test_bundle_follows_relative_imports_transitively(tmp_path: Path) -> None:
+    fmus = tmp_path / "fmus"
+    fmus.mkdir()
+    (fmus / "__init__.py").write_text("")
+    (fmus / "shell.py").write_text("X = 1\n")
+    for package, body in {
+        "shared_a": "from ..shared_c.core import C  # noqa\n",
+        "shared_b": "",
+        "shared_c": "",
+    }.items():
+        (fmus / package).mkdir()
+        (fmus / package / "__init__.py").write_text(body)
+    (fmus / "shared_c" / "core.py").write_text("C = 3\n")
+    (fmus / "shared_c" / "table.csv").write_text("a,b\n1,2\n")
+    _write_unit(fmus / "unit_x", "from ..shell import X\nfrom .. import shared_a  # noqa\n")
+    _write_unit(fmus / "unit_y", "from ..unit_x.fmu import X  # noqa\n")
+
+    files = collect_bundle(fmus / "unit_x", fmus).files
+    assert sorted(files) == [
+        "__init__.py", "shared_a/__init__.py", "shared_c/__init__.py", "shared_c/core.py",
+        "shared_c/table.csv", "shell.py", "unit_x/__init__.py", "unit_x/fmu.py",
+    ]
+    assert "unit_x/fmu.py" in collect_bundle(fmus / "unit_y", fmus).files, "a unit it imports"
+
+    before = collect_bundle(fmus / "unit_x", fmus).content_hash
+    (fmus / "shared_b" / "__init__.py").write_text("B = 2\n")
+    assert collect_bundle(fmus / "unit_x", fmus).content_hash == before, "unused code does not rebuild"
+    (fmus / "shared_c" / "table.csv").write_text("a,b\n1,3\n")
+    assert collect_bundle(fmus / "unit_x", fmus).content_hash != before, "used data rebuilds"
