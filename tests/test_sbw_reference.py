@@ -1,0 +1,356 @@
+"""SBW reference model (spec sbw.md section 3): balance, tables, Jacobian, Radau agreement, feel, FMU.
+
+Tolerances and where they come from:
+* static equilibrium: 1e-7 relative after 150 s at 10 ms steps (the slowest mode near rest decays
+  at 0.3..1 1/s; a Rosenbrock step leaves an equilibrium exactly in place, so the step size does
+  not matter there);
+* Radau agreement (the issue's acceptance): theta_sw, y_rack, theta_rw within 0.5 % of their
+  peak, theta_sw within one encoder count 2*pi/72000 rad, both driver cases, 1 ms macro step,
+  the FMU's default sub-stepping; the reference is scipy Radau (rtol 1e-9, atol 1e-12) driven by
+  the continuous tau_sw(t), the model sees tau_sw only at the 1 ms grid;
+* Jacobian vs central differences: 1e-6 relative; the structured ROS2 solve vs a dense numpy
+  ROS2 step: 1e-12 relative.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from fmus.driver.model import Driver
+from fmus.sbw_common.tables import OddTable, TableError, read_csv_table
+from fmus.sbw_reference.model import DEFAULTS, ROS2_GAMMA, STATE_NAMES, SbwReference
+
+ENCODER_COUNT = 2.0 * math.pi / 72000.0
+DEG = math.pi / 180.0
+ROOT = Path(__file__).resolve().parent.parent
+
+
+# -- helpers ------------------------------------------------------------------------
+def run_model(model: SbwReference, tau, stop: float, dt: float = 1e-3) -> np.ndarray:
+    """States at t = 0, dt, ..., stop with tau_sw sampled at the macro-step grid (as a master does)."""
+    n = int(round(stop / dt))
+    out = np.empty((n + 1, 7))
+    out[0] = model.x
+    for k in range(n):
+        t = k * dt
+        model.step(t, dt, {"tau_sw": tau(t)})
+        out[k + 1] = model.x
+    return out
+
+
+def static_balance(tau: float, params: dict | None = None) -> dict[str, float]:
+    """Hand-derived rest state for a constant driver torque (all speeds 0, so every friction is 0).
+
+    ddtheta_sw = 0          ->  theta_tbar = tau/KT
+    dtheta_sp  = 0          ->  theta_sw - theta_sp = KT*theta_tbar/Ksc = tau/Ksc
+    ddy_rack   = 0          ->  2*KL/NL*(y/NL - theta_rw) = KT/Rp*theta_tbar + F_boost(theta_tbar)
+    ddtheta_rw = 0          ->  KL*(y/NL - theta_rw) = tau_fb(theta_rw)
+    so tau_fb(theta_rw) = NL/2*(tau/Rp + F_boost(tau/KT)), solved for theta_rw with the default
+    (restoring) sign and the fit in degrees; tau_fb(a) = -(Mz3*d^3 - Mz2*d^2 - Mz1*d + Mz0), d in deg.
+    """
+    p = dict(DEFAULTS)
+    p.update(params or {})
+    KT, Ksc, Rp, KL, NL = p["KT"], p["Ksc"], p["Rp"], p["KL"], p["NL"]
+    tb = tau / KT
+    twist_deg = abs(tb) / DEG
+    boost = float(np.interp(twist_deg, p["boost_twist"], p["boost_force"])) * p["boost_scale"]
+    boost = math.copysign(boost, tb)
+    rack_force = tau / Rp + boost
+    wheel_torque = NL / 2.0 * rack_force
+
+    def tau_fb(theta: float) -> float:
+        d = theta / DEG
+        return -(p["Mz3"] * d**3 - p["Mz2"] * d**2 - p["Mz1"] * d + p["Mz0"])
+
+    theta_rw = brentq(lambda a: tau_fb(a) - wheel_torque, -7.0 * DEG, 7.0 * DEG, xtol=1e-15)
+    y = NL * (theta_rw + wheel_torque / KL)
+    theta_sp = tb + y / Rp
+    return {"theta_sw": theta_sp + tau / Ksc, "theta_sp": theta_sp, "y_rack": y, "theta_rw": theta_rw,
+            "theta_tbar": tb}
+
+
+# -- static equilibrium -------------------------------------------------------------------
+@pytest.mark.parametrize("tau", [0.9, -0.9, 0.3, 2.0])
+def test_static_equilibrium_matches_hand_balance(tau: float) -> None:
+    model = SbwReference({"max_substep": 1e-2})
+    states = run_model(model, lambda t: tau, 150.0, dt=1e-2)
+    want = static_balance(tau)
+    out = model.outputs(150.0, {"tau_sw": tau})
+    for name in ("theta_sw", "theta_sp", "y_rack", "theta_rw", "theta_tbar"):
+        assert out[name] == pytest.approx(want[name], rel=1e-7), name
+    # at rest: speeds and frictions vanish, the aligning torque balances the linkage
+    for name in ("dtheta_sw", "dy_rack", "dtheta_rw", "tau_fr_sc", "F_fr_rack", "tau_fr_kp"):
+        assert abs(out[name]) < 1e-7, name
+    assert out["tau_road"] == pytest.approx(-out["tau_fb"])
+    assert np.all(np.isfinite(states))
+
+
+def test_equilibrium_is_odd_apart_from_the_fit_offset() -> None:
+    """With the fit's even terms off (Mz0 = Mz2 = 0) the model is odd: tau -> -tau mirrors the state."""
+    params = {"Mz0": 0.0, "Mz2": 0.0, "max_substep": 1e-3}
+    a = run_model(SbwReference(params), lambda t: 0.9 * (1 - math.exp(-3 * t)), 3.0)
+    b = run_model(SbwReference(params), lambda t: -0.9 * (1 - math.exp(-3 * t)), 3.0)
+    np.testing.assert_allclose(a, -b, rtol=0, atol=1e-12 * np.abs(a).max())
+
+
+# -- tables ---------------------------------------------------------------------------------
+def test_default_tables_are_the_spec_tables() -> None:
+    assert DEFAULTS["boost_twist"] == [0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0]
+    assert DEFAULTS["boost_force"] == [0, 25, 100, 600, 1400, 2500, 4800, 7000, 8000]
+    m = SbwReference()
+    assert m.sc_friction(0.05) == pytest.approx(0.6) and m.sc_friction(0.025) == pytest.approx(0.3)
+    assert m.rack_friction(0.005) == pytest.approx(240.484)
+    assert m.rack_friction(0.0025) == pytest.approx(120.242)
+    assert m.kp_friction(0.01) == pytest.approx(0.5) and m.kp_friction(0.005) == pytest.approx(0.25)
+    # held beyond the last point
+    assert m.sc_friction(10.0) == pytest.approx(0.6) and m.rack_friction(-3.0) == pytest.approx(-240.484)
+    assert m.boost(10 * DEG) == pytest.approx(8000.0) and m.boost(-6 * DEG) == pytest.approx(-8000.0)
+    # linear between points: 1.25 deg lies halfway between 600 N and 1400 N
+    assert m.boost(1.25 * DEG) == pytest.approx(1000.0)
+    assert m.boost(-0.375 * DEG) == pytest.approx(-62.5)
+    # the CSV files the defaults come from hold the same numbers
+    assert read_csv_table(ROOT / "fmus/sbw_reference/tables/boost.csv")[1] == DEFAULTS["boost_force"]
+
+
+@given(st.floats(min_value=-20.0, max_value=20.0, allow_nan=False))
+def test_boost_table_is_odd_and_monotone(v: float) -> None:
+    m = SbwReference()
+    twist = v * DEG
+    assert m.boost(-twist) == -m.boost(twist)
+    value, slope = m.boost.value_and_slope(twist)
+    assert value == m.boost(twist) and slope >= 0.0
+    assert m.boost(twist + 0.01 * DEG) >= m.boost(twist)
+
+
+def test_table_slope_and_pieces() -> None:
+    t = OddTable([0.0, 1.0, 2.0], [0.0, 2.0, 3.0])
+    assert t.value_and_slope(0.5) == (1.0, 2.0)
+    assert t.value_and_slope(-1.5) == (-2.5, 1.0)
+    assert t.value_and_slope(5.0) == (3.0, 0.0)
+    assert t.piece_bounds(0.3) == (-1.0, 1.0)  # the piece through 0 is one straight piece
+    assert t.piece_bounds(1.5) == (1.0, 2.0)
+    assert t.piece_bounds(-7.0) == (-math.inf, -2.0)
+
+
+@pytest.mark.parametrize(
+    ("x", "y"),
+    [([0.1, 1.0], [0.0, 1.0]), ([0.0, 1.0], [0.5, 1.0]), ([0.0, 1.0, 1.0], [0, 1, 2]), ([0.0], [0.0]),
+     ([0.0, 1.0], [0.0]), ([0.0, float("nan")], [0.0, 1.0])],
+)
+def test_bad_tables_are_rejected(x: list, y: list) -> None:
+    with pytest.raises(TableError):
+        OddTable(x, y)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{"mz_angle_unit": "grad"}, {"mz_sign": 0.5}, {"Isw": 0.0}, {"input_hold": "cubic"},
+     {"boost_twist": [0.0, 0.5, 0.4, 1, 1.5, 2, 3, 4, 5]}, {"no_such_parameter": 1.0}],
+)
+def test_bad_parameters_are_rejected(params: dict) -> None:
+    with pytest.raises(ValueError):
+        SbwReference(params)
+
+
+# -- aligning torque -------------------------------------------------------------------------
+def test_aligning_torque_fit_units_and_sign() -> None:
+    m = SbwReference()
+    theta = 5.0 * DEG
+    d = 5.0
+    mz = 0.3655 * d**3 - 0.027 * d**2 - 62.467 * d + 7e-5
+    tau_fb, slope = m.aligning_torque(theta)
+    assert tau_fb == pytest.approx(-mz)
+    assert slope > 0.0  # restoring: resists the road wheel
+    # the fit peaks near 7.6 deg (about 316 N.m)
+    angles = np.linspace(0, 12, 2401) * DEG
+    values = [m.aligning_torque(a)[0] for a in angles]
+    assert angles[int(np.argmax(values))] / DEG == pytest.approx(7.6, abs=0.1)
+    assert max(values) == pytest.approx(316.0, rel=0.01)
+    literal = SbwReference({"mz_sign": 1.0, "mz_angle_unit": "rad"})
+    assert literal.aligning_torque(theta)[0] == pytest.approx(
+        0.3655 * theta**3 - 0.027 * theta**2 - 62.467 * theta + 7e-5)
+    assert literal.aligning_torque(theta)[1] < 0.0
+
+
+# -- Jacobian and the structured solve -----------------------------------------------------------
+STATES = [
+    [0.01, 0.02, 0.008, 5e-5, 1e-3, 4e-4, 2e-3],  # column friction in its linear zone
+    [0.1, 0.4, 0.09, 6e-4, 3e-3, 5e-3, 8e-3],  # saturated column friction, boost in a steep piece
+    [-0.05, -0.3, -0.04, -3e-4, -0.01, -2e-3, -0.03],  # every friction saturated
+]
+
+
+@pytest.mark.parametrize("x", STATES)
+def test_analytic_jacobian_matches_finite_differences(x: list[float]) -> None:
+    m = SbwReference({"Tv": 0.3, "tire_spin": 20.0})
+    J = np.array(m.jacobian(x, 0.4))
+    for j in range(7):
+        h = 1e-9 * max(1e-3, abs(x[j]))
+        xp, xm = list(x), list(x)
+        xp[j] += h
+        xm[j] -= h
+        column = (np.array(m.derivatives(xp, 0.4)) - np.array(m.derivatives(xm, 0.4))) / (2 * h)
+        np.testing.assert_allclose(J[:, j], column, rtol=1e-6, atol=1e-6 * np.abs(J).max(),
+                                   err_msg=f"d/d{STATE_NAMES[j]}")
+
+
+@pytest.mark.parametrize("x", STATES)
+def test_structured_ros2_step_equals_dense_ros2(x: list[float]) -> None:
+    """The hand-eliminated solve is the ROS2 formula with a dense numpy solve."""
+    m = SbwReference({"Tv": 0.3, "tire_spin": 20.0})
+    h, tau0, tau1 = 2e-4, 0.4, 0.45
+    J = np.array(m.jacobian(x, tau0))
+    W = np.eye(7) - ROS2_GAMMA * h * J
+    f0 = np.array(m.derivatives(x, tau0))
+    k1 = np.linalg.solve(W, f0)
+    f1 = np.array(m.derivatives(list(np.array(x) + h * k1), tau1))
+    k2 = np.linalg.solve(W, f1 - 2 * k1)
+    want = np.array(x) + 1.5 * h * k1 + 0.5 * h * k2
+    got = list(x)
+    m._ros2_substep(got, h, tau0, tau1, None, (-math.inf, math.inf) * 4)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
+# -- agreement with a tight Radau solution -------------------------------------------------------
+CASES = {"slalom": Driver({"profile": "slalom"}), "circle": Driver({"profile": "circle"})}
+
+
+@pytest.fixture(scope="module")
+def radau_solutions() -> dict[str, np.ndarray]:
+    grid = np.arange(0, 10001) * 1e-3
+    solutions = {}
+    for case, driver in CASES.items():
+        m = SbwReference()
+        sol = solve_ivp(
+            lambda t, x, d=driver, m=m: m.derivatives(x, d.value(t)[0]),
+            (0.0, 10.0), [0.0] * 7, method="Radau", rtol=1e-9, atol=1e-12, t_eval=grid,
+            jac=lambda t, x, d=driver, m=m: m.jacobian(x, d.value(t)[0]), max_step=0.01,
+        )
+        assert sol.success
+        solutions[case] = sol.y.T
+    return solutions
+
+
+def _errors(states: np.ndarray, ref: np.ndarray) -> dict[str, tuple[float, float]]:
+    out = {}
+    for name in ("theta_sw", "y_rack", "theta_rw"):
+        i = STATE_NAMES.index(name)
+        out[name] = (float(np.max(np.abs(states[:, i] - ref[:, i]))), float(np.max(np.abs(ref[:, i]))))
+    return out
+
+
+@pytest.mark.parametrize("case", ["slalom", "circle"])
+def test_agrees_with_radau_at_1ms_macro_step(case: str, radau_solutions: dict[str, np.ndarray]) -> None:
+    driver = CASES[case]
+    states = run_model(SbwReference(), lambda t: driver.value(t)[0], 10.0)
+    errors = _errors(states, radau_solutions[case])
+    for name, (err, peak) in errors.items():
+        assert peak > 0.0
+        assert err <= 0.005 * peak, f"{case} {name}: error {err:.3g} vs 0.5 % of peak {peak:.3g}"
+    assert errors["theta_sw"][0] <= ENCODER_COUNT, f"{case}: theta_sw error {errors['theta_sw'][0]:.3g} rad"
+
+
+def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.ndarray]) -> None:
+    """Why the input is extrapolated: holding tau_sw constant delays it by half a step.
+
+    For the slalom the zero-order hold uses most of the encoder-count budget (about 0.9 count),
+    the linear extrapolation a fraction of it.
+    """
+    driver = CASES["slalom"]
+    ref = radau_solutions["slalom"]
+    zoh = run_model(SbwReference({"input_hold": "zoh"}), lambda t: driver.value(t)[0], 10.0)
+    extrapolated = run_model(SbwReference(), lambda t: driver.value(t)[0], 10.0)
+    assert _errors(zoh, ref)["theta_sw"][0] > 2.0 * _errors(extrapolated, ref)["theta_sw"][0]
+    # with the driver's exact derivative as the slope, the hold is as good as the extrapolation
+    m = SbwReference({"input_hold": "derivative"})
+    states = np.empty((10001, 7))
+    states[0] = m.x
+    for k in range(10000):
+        tau, dtau = driver.value(k * 1e-3)
+        m.step(k * 1e-3, 1e-3, {"tau_sw": tau, "dtau_sw": dtau})
+        states[k + 1] = m.x
+    assert _errors(states, radau_solutions["slalom"])["theta_sw"][0] <= ENCODER_COUNT
+
+
+def test_stable_and_accurate_with_one_substep_in_the_stiff_zone() -> None:
+    """A small constant torque from rest keeps the column friction in its linear zone (eigenvalue
+    ~ -1.8e5 1/s) the whole time; one ROS2 step per 1 ms (h*lambda ~ 180) stays stable and within
+    1e-3 of Radau."""
+    tau = 0.05
+    m = SbwReference({"max_substep": 1e-3})
+    states = run_model(m, lambda t: tau, 2.0)
+    ref = SbwReference()
+    sol = solve_ivp(lambda t, x: ref.derivatives(x, tau), (0.0, 2.0), [0.0] * 7, method="Radau",
+                    rtol=1e-9, atol=1e-12, jac=lambda t, x: ref.jacobian(x, tau), t_eval=[0.5, 1.0, 2.0])
+    assert np.all(np.isfinite(states))
+    th, w, sp, y = states[:, 0], states[:, 1], states[:, 2], states[:, 3]
+    tbar = sp - y / DEFAULTS["Rp"]
+    spool_speed = w + (DEFAULTS["Ksc"] * (th - sp) - DEFAULTS["KT"] * tbar) / DEFAULTS["Bsc"]
+    assert np.max(np.abs(spool_speed)) < 0.05  # the column friction never left its linear zone
+    for k, t in enumerate((0.5, 1.0, 2.0)):
+        row = states[int(round(t * 1000))]
+        for i in (0, 3, 5):
+            assert row[i] == pytest.approx(sol.y[i, k], rel=1e-3), (t, STATE_NAMES[i])
+
+
+# -- steering feel --------------------------------------------------------------------------------------
+def test_boost_and_column_stiffness_change_the_feel_as_physics_says() -> None:
+    """More boost: the same torque turns the wheels further (lighter steering); a stiffer column less."""
+    tau = 0.9
+
+    def rest_angle(params: dict) -> float:
+        m = SbwReference({**params, "max_substep": 1e-2})
+        run_model(m, lambda t: tau, 150.0, dt=1e-2)
+        return m.x[0]
+
+    base = rest_angle({})
+    more_boost = rest_angle({"boost_scale": 1.5})
+    stiff_column = rest_angle({"Ksc": 2 * DEFAULTS["Ksc"]})
+    assert more_boost > base * 1.2 and stiff_column < base
+    assert more_boost == pytest.approx(static_balance(tau, {"boost_scale": 1.5})["theta_sw"], rel=1e-6)
+    stiff_balance = static_balance(tau, {"Ksc": 2 * DEFAULTS["Ksc"]})
+    assert stiff_column == pytest.approx(stiff_balance["theta_sw"], rel=1e-6)
+    # the column stiffness enters as tau/Ksc exactly
+    assert base - stiff_column == pytest.approx(tau / DEFAULTS["Ksc"] - tau / (2 * DEFAULTS["Ksc"]), rel=1e-6)
+
+
+# -- the FMU ----------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def reference_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from cosim.fmu_build import build_unit
+
+    return build_unit(ROOT / "fmus" / "sbw_reference", tmp_path_factory.mktemp("fmus"))
+
+
+def test_fmu_equals_plain_model(reference_fmu: Path) -> None:
+    from fmpy import read_model_description, simulate_fmu
+
+    md = read_model_description(str(reference_fmu))
+    names = {v.name: v for v in md.modelVariables}
+    for name in ("theta_sw", "y_rack", "theta_rw", "tau_fb", "tau_road", "Mz1", "mz_angle_unit",
+                 "boost_force[9]", "sc_friction_speed[2]"):
+        assert name in names, name
+    assert names["mz_angle_unit"].type == "String"
+    assert names["theta_sw"].unit == "rad" and names["tau_fb"].unit == "N.m"
+    ddtheta = [o for o in md.outputs if o.variable.name == "ddtheta_sw"][0]
+    assert [d.name for d in ddtheta.dependencies] == ["tau_sw"]
+
+    driver = CASES["slalom"]
+    t = np.arange(0, 1001) * 1e-3
+    signal = np.array([(ti, driver.value(ti)[0]) for ti in t], dtype=[("time", float), ("tau_sw", float)])
+    params = {"boost_scale": 1.3, "boost_force[9]": 9000.0, "Mz1": 60.0}
+    res = simulate_fmu(str(reference_fmu), stop_time=1.0, step_size=1e-3, output_interval=1e-3,
+                       input=signal, start_values=params, output=["theta_sw", "y_rack", "tau_road"])
+    plain_params = {"boost_scale": 1.3, "Mz1": 60.0,
+                    "boost_force": DEFAULTS["boost_force"][:-1] + [9000.0]}
+    states = run_model(SbwReference(plain_params), lambda ti: driver.value(ti)[0], 1.0)
+    np.testing.assert_allclose(res["theta_sw"], states[: len(res), 0], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(res["y_rack"], states[: len(res), 3], rtol=0, atol=1e-16)
