@@ -33,6 +33,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import uuid
 import zipfile
 from collections.abc import Iterable, Sequence
@@ -55,6 +56,8 @@ ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 #: bump when the staging/patching changes in a way that must rebuild every FMU
 BUILDER_REVISION = "3"
 _GUID_NAMESPACE = uuid.UUID("5b0e7f5c-6a0b-4c59-9a53-1f0d8e4c2a11")
+#: building imports the staged unit and edits sys.path / sys.modules: one build at a time
+_BUILD_LOCK = threading.RLock()
 _SKIP_DIRS = {"__pycache__", "tests", ".pytest_cache", ".ruff_cache"}
 _SKIP_SUFFIXES = {".pyc", ".pyo", ".fmu", ".ssp"}
 
@@ -324,10 +327,16 @@ def build_unit(
 
     Skips the build when the FMU there already carries the current content hash (unless
     ``force``).  Returns the FMU path.  Raises :class:`BuildError` on any problem.
+    Thread-safe (builds are serialised); processes may build into the same folder (the FMU is
+    replaced atomically).
     """
+    with _BUILD_LOCK:
+        return _build_unit(Path(unit_dir), Path(out_dir), Path(fmus_dir), force=force, validate=validate)
+
+
+def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, validate: bool) -> Path:
     from pythonfmu.builder import FmuBuilder
 
-    unit_dir, out_dir, fmus_dir = Path(unit_dir), Path(out_dir), Path(fmus_dir)
     bundle = collect_bundle(unit_dir, fmus_dir)
     dest = fmu_path(bundle.unit, out_dir)
     stamp = read_stamp(dest)

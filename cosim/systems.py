@@ -1,6 +1,6 @@
 """System source definitions (``systems/<name>.toml``) and the SSP files built from them.
 
-A system source is a readable TOML file (format in ``systems/README`` / the project notes):
+A system source is a readable TOML file:
 ``name``, ``description``, ``[experiment]`` (``start_time``, ``stop_time``, ``step_size``),
 ``[components.<instance>]`` with ``unit`` (a folder of ``fmus/``), optional
 ``step_multiple`` and ``[components.<instance>.parameters]`` (the default parameter set),
