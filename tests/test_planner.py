@@ -311,3 +311,36 @@ def test_planning_a_table_contour_and_leaving_the_workspace(tmp_path):
     )
     with pytest.raises(PlanningError):
         plan(arm, far, s_end=7.0, ds=1e-3)
+
+
+def test_fmu_parameters_reproduce_the_spec_scenarios():
+    """The shared FMU parameters (defaults / scenario_parameter_values) give the spec's scenarios."""
+    from fmus.rehab_common.fmu_parameters import (
+        ARM_VARS,
+        PLANNER_VARS,
+        arm_from_parameters,
+        scenario_from_parameters,
+        scenario_parameter_values,
+    )
+
+    defaults = {v.name: (list(v.start) if v.size else v.start) for v in ARM_VARS + PLANNER_VARS}
+    arm2 = arm_from_parameters(defaults)
+    assert repr(arm2) == repr(make_arm("2link"))
+    assert scenario_from_parameters(defaults, arm2).planning_key() == scenario("2link").planning_key()
+    three = dict(defaults, arm="3link")
+    for scalar, value in scenario_parameter_values(scenario("3link")).items():
+        name, index = scalar.rstrip("]").split("[") if "[" in scalar else (scalar, None)
+        if index is None:
+            three[name] = value
+        else:
+            three[name] = list(three[name])
+            three[name][int(index) - 1] = value
+    arm3 = arm_from_parameters(three)
+    assert repr(arm3) == repr(make_arm("3link"))
+    assert scenario_from_parameters(three, arm3).planning_key() == scenario("3link").planning_key()
+    with pytest.raises(ValueError):
+        arm_from_parameters(dict(defaults, arm="4link"))
+    with pytest.raises(ValueError):  # a 3-D contour for the planar arm
+        scenario_from_parameters(dict(defaults, contour="cos(s); sin(s); 1"), arm2)
+    no_obstacle = scenario_from_parameters(dict(defaults, obstacle_radius=0.0), arm2)
+    assert no_obstacle.obstacles == ()

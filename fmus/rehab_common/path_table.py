@@ -50,8 +50,8 @@ import numpy as np
 
 Vec = tuple[float, ...]
 
-#: where cached tables go unless $HAPTIC_COSIM_CACHE says otherwise
-DEFAULT_CACHE = Path.home() / ".cache" / "haptic-cosim" / "paths"
+#: where cached tables go (under the home directory) unless $HAPTIC_COSIM_CACHE says otherwise
+DEFAULT_CACHE_SUBDIR = Path(".cache") / "haptic-cosim" / "paths"
 
 
 @dataclass(frozen=True)
@@ -286,8 +286,15 @@ def planning_key(arm, scenario, s_end: float | None, ds: float) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
-def cache_dir() -> Path:
-    return Path(os.environ.get("HAPTIC_COSIM_CACHE") or DEFAULT_CACHE)
+def cache_dir() -> Path | None:
+    """The table cache folder, or None when there is none (no $HAPTIC_COSIM_CACHE, no home)."""
+    configured = os.environ.get("HAPTIC_COSIM_CACHE")
+    if configured:
+        return Path(configured)
+    try:
+        return Path.home() / DEFAULT_CACHE_SUBDIR
+    except (RuntimeError, KeyError, OSError):  # an FMU host with no home directory
+        return None
 
 
 def planned_table(arm, scenario, s_end: float | None = None, ds: float | None = None,
@@ -296,15 +303,15 @@ def planned_table(arm, scenario, s_end: float | None = None, ds: float | None = 
     from .planner import DEFAULT_DS, plan  # lazy: planner imports this module
 
     ds = DEFAULT_DS if ds is None else float(ds)
-    key = planning_key(arm, scenario, s_end, ds)
-    path = cache_dir() / f"{arm.name}_{key}.npz"
-    if use_cache and path.is_file():
+    folder = cache_dir() if use_cache else None
+    path = folder / f"{arm.name}_{planning_key(arm, scenario, s_end, ds)}.npz" if folder else None
+    if path is not None and path.is_file():
         try:
             return PathTable.load_npz(path)
         except (OSError, ValueError, KeyError):
             pass  # unreadable cache entry: plan again
     table = plan(arm, scenario, s_end=s_end, ds=ds)
-    if use_cache:
+    if path is not None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
