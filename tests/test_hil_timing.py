@@ -1,0 +1,97 @@
+"""Velocity estimation from counts and the real-time loop clock."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.matrix import RAD_PER_COUNT, rad_to_counts
+from hil.realtime import RealTimeClock, try_realtime_scheduling
+from hil.velocity import EncoderVelocity
+
+
+def test_velocity_of_a_constant_speed_within_quantisation() -> None:
+    h, speed = 1e-3, 1.3  # rad/s
+    est = EncoderVelocity(h, cutoff_hz=50.0)
+    for k in range(400):
+        est.update(rad_to_counts(speed * k * h))
+    # one count per cycle is 0.087 rad/s; the 50 Hz filter averages over ~3 cycles
+    assert est.velocity == pytest.approx(speed, abs=0.3 * RAD_PER_COUNT / h)
+    assert est.angle == pytest.approx(speed * 399 * h, abs=RAD_PER_COUNT / 2)
+
+
+def test_stated_delay_matches_a_sine_response() -> None:
+    h, w = 1e-3, 2 * math.pi * 5.0  # 5 Hz, well below the cutoff
+    est = EncoderVelocity(h, cutoff_hz=100.0, rad_per_count=1e-9)  # quantisation negligible
+    t = np.arange(4000) * h
+    v = np.array([est.update(round(math.sin(w * tk) / 1e-9))[1] for tk in t])
+    late = t > 1.0
+    # the estimate equals the true velocity `delay` seconds back (first order in w*delay)
+    delayed = w * np.cos(w * (t - est.delay))
+    assert np.max(np.abs(v[late] - delayed[late])) < 0.01 * w
+    assert np.max(np.abs(v[late] - w * np.cos(w * t[late]))) > 0.04 * w  # and not zero delay
+    assert est.delay == pytest.approx(0.5e-3 + 1 / (2 * math.pi * 100.0))
+
+
+def test_lost_frame_uses_elapsed_cycles() -> None:
+    est = EncoderVelocity(1e-3, cutoff_hz=1e6)  # practically no filtering
+    est.update(0)
+    est.update(200, cycles=2)
+    assert est.velocity == pytest.approx(100 * RAD_PER_COUNT / 1e-3, rel=1e-3)
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def idle(self, timeout: float) -> None:
+        self.now += timeout if timeout > 0 else 1e-6
+
+
+def test_absolute_deadlines_do_not_drift() -> None:
+    fake = FakeClock()
+    clock = RealTimeClock(1e-3, clock=fake)
+    clock.start()
+    for k in range(1, 1001):
+        fake.now += 0.4e-3  # work
+        assert clock.wait(fake.idle) == 0
+        assert fake.now == pytest.approx(k * 1e-3, abs=2e-6)
+    stats = clock.stats()
+    assert stats.overruns == 0 and stats.median == pytest.approx(1e-3, abs=2e-6)
+
+
+def test_overrun_skips_missed_deadlines_without_catch_up() -> None:
+    fake = FakeClock()
+    clock = RealTimeClock(1e-3, clock=fake)
+    clock.start()
+    clock.wait(fake.idle)  # at 1 ms
+    fake.now += 3.5e-3  # a long cycle: deadlines at 2, 3, 4 ms missed
+    assert clock.wait(fake.idle) == 2
+    assert clock.overruns == 3
+    wake = []
+    for _ in range(3):
+        clock.wait(fake.idle)
+        wake.append(fake.now)
+    # next cycles run at 5, 6, 7 ms: one period apart, no burst
+    assert np.allclose(np.diff([4.5e-3, *wake]), [0.5e-3, 1e-3, 1e-3], atol=2e-6)
+
+
+def test_real_clock_at_1khz() -> None:
+    clock = RealTimeClock(1e-3)
+    clock.start()
+    for _ in range(300):
+        clock.wait()
+    stats = clock.stats()
+    assert stats.cycles == 300
+    assert abs(stats.median - 1e-3) < 0.1e-3
+    assert any("p99" in line for line in stats.lines())
+
+
+def test_realtime_scheduling_reports_instead_of_failing() -> None:
+    lines = try_realtime_scheduling(sched_fifo=True, priority=10, lock_memory=True)
+    assert len(lines) == 2 and "SCHED_FIFO" in lines[0] and "mlockall" in lines[1]
