@@ -7,7 +7,8 @@ A system source is a readable TOML file:
 ``[[connections]]`` with ``from``/``to`` (``instance.variable``; a vector base name connects
 element-wise), optional ``factor``/``offset`` (an SSP LinearTransformation) and
 ``suppress_unit_conversion``, and ``[parameter_sets.<name>]`` (overrides of the default set,
-keys ``"instance.variable"``).  An optional top-level ``unit_paths`` lists further folders
+keys ``"instance.variable"``); the default set is named ``default`` unless
+``default_parameter_set = "NAME"`` says otherwise.  An optional top-level ``unit_paths`` lists further folders
 (relative to the TOML file) that hold unit folders, e.g. test units.
 
 :func:`resolve_system` turns what a user types (``sbw_circle.ssp``, ``sbw_circle``, a path)
@@ -32,11 +33,13 @@ SYSTEMS_DIR = REPO_ROOT / "systems"
 #: generated artifacts: build/fmus/<unit>.fmu, build/ssp/<system>.ssp
 BUILD_DIR = REPO_ROOT / "build"
 
-_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "parameter_sets", "unit_paths"}
+_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "parameter_sets", "unit_paths",
+             "default_parameter_set"}
 _EXPERIMENT_KEYS = {"start_time", "stop_time", "step_size"}
 _COMPONENT_KEYS = {"unit", "step_multiple", "parameters", "description"}
 _CONNECTION_KEYS = {"from", "to", "factor", "offset", "suppress_unit_conversion"}
-#: the name of the default parameter set in the SSP (its .ssv files and ssv:ParameterSet name)
+#: the name of the default parameter set in the SSP (its .ssv files and ssv:ParameterSet name),
+#: unless the source names it with ``default_parameter_set = "..."``
 DEFAULT_SET = "default"
 
 
@@ -73,6 +76,7 @@ class SystemSource:
     components: dict[str, ComponentSource] = field(default_factory=dict)
     connections: list[ConnectionSource] = field(default_factory=list)
     parameter_sets: dict[str, dict[tuple[str, str], Any]] = field(default_factory=dict)
+    default_set: str = DEFAULT_SET
 
     @property
     def units(self) -> dict[str, Path]:
@@ -136,6 +140,10 @@ def load_system(path: Path | str) -> SystemSource:
     if not isinstance(name, str) or not name:
         raise _fail(path, "name", "expected a non-empty string")
     system = SystemSource(name=name, path=path, description=str(data.get("description", "")))
+    default_set = data.get("default_parameter_set", DEFAULT_SET)
+    if not isinstance(default_set, str) or not default_set.replace("-", "_").isidentifier():
+        raise _fail(path, "default_parameter_set", "expected a set name (letters, digits, _ and -)")
+    system.default_set = default_set
 
     exp = data.get("experiment", {})
     if not isinstance(exp, dict) or set(exp) - _EXPERIMENT_KEYS:
@@ -200,8 +208,8 @@ def load_system(path: Path | str) -> SystemSource:
         raise _fail(path, "parameter_sets", "expected [parameter_sets.NAME] tables")
     for set_name, values in sets.items():
         where = f"parameter_sets.{set_name}"
-        if set_name == DEFAULT_SET:
-            raise _fail(path, where, f"{DEFAULT_SET!r} is the name of the default set (the components' "
+        if set_name == system.default_set:
+            raise _fail(path, where, f"{set_name!r} is the name of the default set (the components' "
                         "parameters); name this set differently")
         if not set_name.replace("-", "_").isidentifier():
             raise _fail(path, where, "set names are identifiers (letters, digits, _ and -)")

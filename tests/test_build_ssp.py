@@ -275,3 +275,16 @@ def test_load_system_reads_the_source(tmp_path: Path) -> None:
     assert system.parameter_sets == {"fast": fast}
     with pytest.raises(InputError, match="no such system source file"):
         load_system(tmp_path / "missing.toml")
+
+
+def test_default_set_can_be_named(tmp_path: Path) -> None:
+    toml = _bad(tmp_path, 'name = "build_chain" => name = "build_chain"\ndefault_parameter_set = "on_path"')
+    ssp, _ = build_system(toml, tmp_path / "build")
+    members = _members(ssp)
+    assert _ssv_values(members["resources/parameters/on_path/gain.ssv"])[0] == "on_path"
+    assert "resources/parameters/default/gain.ssv" not in members
+    first = _ssd(ssp).find(f".//{{{NS['ssd']}}}ParameterBinding")
+    assert first.get("source") == "resources/parameters/on_path/ramp.ssv"
+    clash = _bad(tmp_path / "clash", 'name = "build_chain" => default_parameter_set = "fast"')
+    with pytest.raises(InputError, match="'fast' is the name of the default set"):
+        load_system(clash)

@@ -29,8 +29,8 @@ Parameter sets (the convention shared with the reader, ``cosim/ssp/ssd.py``, and
 * parameter sets are per component: a component's ``ssd:ParameterBindings`` holds one
   ``ssd:ParameterBinding source="resources/parameters/<set>/<instance>.ssv"`` per set, and
   the ``ssv:ParameterSet name`` inside the file is the set's name;
-* the **first** binding is the default set, named ``default`` (the
-  ``[components.<instance>.parameters]`` of the source).  libcosim
+* the **first** binding is the default set, named ``default`` or what the source's
+  ``default_parameter_set`` says (the ``[components.<instance>.parameters]`` of the source).  libcosim
   (``CosimExecution.from_ssp_file``) and ``cosim run`` without ``--parameter-set`` apply it;
 * every further binding is a named set (``[parameter_sets.NAME]``), written *complete*: the
   default values with the set's overrides applied, for every parameter that any set of that
@@ -55,7 +55,7 @@ from lxml import etree
 
 from .. import units as unit_table
 from ..errors import InputError
-from ..systems import DEFAULT_SET, ComponentSource, SystemSource
+from ..systems import ComponentSource, SystemSource
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -210,7 +210,7 @@ class _Writer:
             n: default[n] if n in default else self.start_value(fmu.variables[n])
             for n in sorted(mentioned, key=order.__getitem__)
         }
-        sets = {DEFAULT_SET: base}
+        sets = {self.source.default_set: base}
         for set_name, overrides in named.items():
             sets[set_name] = {**base, **overrides}
         return sets
