@@ -132,11 +132,12 @@ class MemoryRecorder:
 class ProgressBar:
     """A one-line progress bar on stderr, shown once a run has taken ``delay`` seconds."""
 
-    def __init__(self, start: float, stop: float, stream: TextIO | None = None, delay: float = 2.0,
+    def __init__(self, start: float, stop: float, stream: TextIO | None = None, delay: float | None = None,
                  enabled: bool | None = None) -> None:
         self.stream = stream or sys.stderr
         self.start_time, self.stop_time = start, stop
-        self.delay = delay
+        # COSIM_PROGRESS_DELAY overrides the 2 s before the bar appears (tests, impatient users)
+        self.delay = delay if delay is not None else float(os.environ.get("COSIM_PROGRESS_DELAY", "2.0"))
         self.enabled = self.stream.isatty() if enabled is None else enabled
         self._wall0 = time.perf_counter()
         self._last = 0.0

@@ -114,25 +114,45 @@ def open_system(system: str | Path | System) -> tuple[System, bool]:
     raise InputError(f"{system}: no such file or folder")
 
 
+class _Interrupt:
+    """Set by SIGINT/SIGTERM; the master loop checks it between macro steps.
+
+    Raising from the handler itself could land inside a Python FMU's code (all
+    Python FMUs share this interpreter) and turn a Ctrl-C into an FMU error; so
+    the first signal only sets the flag, a second one raises at once.
+    """
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+
 @contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM raises KeyboardInterrupt (so results are flushed); main thread only."""
+def _interrupt_flag() -> Iterator[_Interrupt]:
+    """Install SIGINT/SIGTERM handlers setting the flag (main thread only)."""
+    flag = _Interrupt()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield flag
         return
 
     def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt("SIGTERM")
+        if flag.signal is not None:
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+        flag.signal = signum
 
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, handler)
+        except ValueError:
+            pass
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:
-        yield
-        return
-    try:
-        yield
+        yield flag
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _steps_between(start: float, stop: float, step: float) -> int:
@@ -233,7 +253,7 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     all_real = all(units[i].variables[v].type == "Real" for i, v in master.recorded)
     stats = master.stats
     try:
-        with _sigterm_as_interrupt():
+        with _interrupt_flag() as interrupted:
             try:
                 master.initialize(start, stop, values)
                 for obs in observers:
@@ -251,6 +271,8 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 step_fn = master.step
                 update = progress.update
                 for i in range(n_steps):
+                    if interrupted:
+                        raise KeyboardInterrupt(signal.Signals(interrupted.signal or 2).name)
                     t = step_fn()
                     current = row(master.values)
                     for s in sample:

@@ -1,0 +1,188 @@
+"""``cosim run`` / ``inspect`` / ``plot`` end to end, as a user calls them (separate processes)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ssp_factory import ROOT, component, connector, msd_ssp, ssd, write_ssp
+
+from cosim.cli import main
+
+
+def cosim(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "cosim", *argv], capture_output=True, text=True, cwd=ROOT,
+                          timeout=timeout)
+
+
+def slow_ssp(tmp: Path, stop: float = 200.0) -> Path:
+    """A long run of tiny steps: a few seconds of wall time, for interruption tests."""
+    return msd_ssp(tmp / "long.ssp", stop=stop, step=0.001)
+
+
+def test_run_writes_csv_units_and_summary(tmp_path: Path) -> None:
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=1.0, step=0.01)
+    out = tmp_path / "res" / "msd.csv"
+    proc = cosim("run", str(ssp), "-o", str(out), "--set", "spring.k=9", "--algorithm", "jacobi")
+    assert proc.returncode == 0, proc.stderr
+    for label in ("steps: 100", "simulated time: 1 s", "wall time:", "real-time factor:", f"results: {out}"):
+        assert label in proc.stdout
+    assert proc.stderr == ""  # no progress bar when stderr is not a terminal
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    assert data.dtype.names == ("time", "massx", "massv", "springF") or len(data.dtype.names) == 4
+    header = out.read_text().splitlines()[0]
+    assert header == "time,mass.x,mass.v,spring.F"
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert table.shape == (101, 4)
+    assert table[0, 3] == pytest.approx(-9.0)  # --set reached the spring before initialization
+    units = json.loads((out.parent / "msd.units.json").read_text())
+    assert units == {"time": "s", "mass.x": "m", "mass.v": "m/s", "spring.F": "N"}
+
+
+def test_run_quiet_record_and_output_interval(tmp_path: Path) -> None:
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=1.0, step=0.01)
+    out = tmp_path / "o.csv"
+    proc = cosim("run", str(ssp), "-o", str(out), "--record", "mass.x", "--output-interval", "0.25",
+                 "--stop-time", "2", "--quiet")
+    assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == ""
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(table[:, 0], [0, 0.25, 0.5, 0.75, 1, 1.25, 1.5, 1.75, 2.0])
+
+
+def test_simulation_failure_exit_1_keeps_completed_rows(tmp_path: Path) -> None:
+    ramp = component("ramp", "engine_ramp", [connector("y", "output", unit="deg")])
+    text = ssd("nan", [ramp], [], stop=1.0)
+    ssp = write_ssp(tmp_path / "nan.ssp", text, ["engine_ramp"])
+    out = tmp_path / "nan.csv"
+    proc = cosim("run", str(ssp), "-o", str(out), "--set", "ramp.blow_up_at=0.5")
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == "cosim run: error: unit 'ramp': output 'y' = nan at t=0.5"
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert table.shape == (50, 2) and table[-1, 0] == pytest.approx(0.49)
+
+
+def wait_for_rows(path: Path, rows: int, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and path.read_bytes().count(b"\n") > rows:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{path} never reached {rows} rows")
+
+
+def assert_valid_csv(path: Path) -> np.ndarray:
+    text = path.read_text()
+    assert text.endswith("\n")  # complete rows only
+    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    assert table.shape[1] == 4 and not np.isnan(table).any()
+    np.testing.assert_allclose(np.diff(table[:, 0]), 0.001, rtol=1e-6)  # no row missing in between
+    return table
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=["kill", "term", "int"])
+def test_interrupted_run_leaves_a_valid_csv(tmp_path: Path, sig: signal.Signals) -> None:
+    ssp = slow_ssp(tmp_path)
+    out = tmp_path / "long.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(ssp), "-o", str(out), "-q"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_rows(out, 500)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    table = assert_valid_csv(out)
+    assert 500 <= len(table) < 200_001
+    if sig == signal.SIGKILL:
+        assert proc.returncode == -signal.SIGKILL
+    else:
+        assert proc.returncode == 130 and "interrupted" in err
+
+
+def test_inspect_system_and_fmu(tmp_path: Path) -> None:
+    ssp = msd_ssp(tmp_path / "msd.ssp")
+    proc = cosim("inspect", str(ssp))
+    assert proc.returncode == 0
+    for text in ("system msd", "mass: engine_mass.fmu", "spring.F -> mass.F", "stiffness", "N.s/m"):
+        assert text in proc.stdout
+    from ssp_factory import fmu
+
+    proc = cosim("inspect", str(fmu("engine_gain")))
+    assert proc.returncode == 0
+    assert "y <- u" in proc.stdout and "steps <- (states only)" in proc.stdout
+    assert cosim("inspect", str(tmp_path / "none.fmu")).returncode == 2
+
+
+def test_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.5)
+    out = tmp_path / "r.csv"
+    assert main(["run", str(ssp), "-o", str(out), "-q"]) == 0
+    png = tmp_path / "r.png"
+    assert main(["plot", str(out), "-y", "mass.*", "-y", "spring.F", "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from cosim.commands.plot import panels
+    from cosim.simulation import Results
+
+    groups = panels(Results.from_csv(out), ["mass.*", "spring.F"])
+    assert groups == [("m", ["mass.x"]), ("m/s", ["mass.v"]), ("N", ["spring.F"])]
+    capsys.readouterr()
+    assert main(["plot", str(out), "-y", "nothing*"]) == 2
+    assert "matches no column" in capsys.readouterr().err
+
+
+def test_results_from_csv_round_trip(tmp_path: Path) -> None:
+    from cosim.simulation import Results, simulate
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.5)
+    res = simulate(ssp, output=tmp_path / "a.csv")
+    back = Results.from_csv(tmp_path / "a.csv")
+    np.testing.assert_array_equal(back.time, res.time)
+    np.testing.assert_array_equal(back["spring.F"], res["spring.F"])  # repr round-trips bit for bit
+    assert back.units["mass.v"] == "m/s"
+
+
+def test_bare_system_name_resolves_a_bundled_system(tmp_path: Path) -> None:
+    sources = sorted((ROOT / "systems").glob("*.toml"))
+    if not sources:
+        pytest.skip("no bundled systems yet")
+    name = sources[0].stem + ".ssp"
+    out = tmp_path / "bundled.csv"
+    proc = cosim("run", name, "--stop-time", "0.01", "-o", str(out), "-q", "--no-metrics", timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_text().startswith("time,")
+    proc = cosim("run", "no_such_system.ssp", "-q")
+    assert proc.returncode == 2 and "no_such_system" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_progress_bar_on_a_terminal(tmp_path: Path) -> None:
+    import pty
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=2.0, step=0.01)
+    master_fd, slave_fd = pty.openpty()
+    env = dict(os.environ, COSIM_PROGRESS_DELAY="0")
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(ssp), "-o", str(tmp_path / "p.csv"),
+                             "--real-time", "4"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=slave_fd,
+                            env=env)
+    os.close(slave_fd)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master_fd, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=60)
+    os.close(master_fd)
+    text = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0
+    assert "real time" in text and "%" in text and "\r[" in text
