@@ -42,9 +42,8 @@ import hashlib
 import json
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -54,8 +53,7 @@ Vec = tuple[float, ...]
 DEFAULT_CACHE_SUBDIR = Path(".cache") / "haptic-cosim" / "paths"
 
 
-@dataclass(frozen=True)
-class PathPoint:
+class PathPoint(NamedTuple):
     """Everything the table knows at one s (vectors as float tuples of the table's dim)."""
 
     s: float
@@ -183,15 +181,27 @@ class PathTable:
         d0, d1 = self._dr[i], self._dr[i + 1]
         a0, a1 = self._ddr[i], self._ddr[i + 1]
         j0, j1 = self._dddr[i], self._dddr[i + 1]
-        rng = range(self.dim)
-        r = tuple(h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng)
-        dr = tuple(h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng)
-        ddr = tuple(h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng)
-        dddr = tuple(j0[k] + t * (j1[k] - j0[k]) for k in rng)
+        if self.dim == 2:
+            r = (h00 * r0[0] + h10 * d0[0] + h01 * r1[0] + h11 * d1[0],
+                 h00 * r0[1] + h10 * d0[1] + h01 * r1[1] + h11 * d1[1])
+            dr = (h00 * d0[0] + h10 * a0[0] + h01 * d1[0] + h11 * a1[0],
+                  h00 * d0[1] + h10 * a0[1] + h01 * d1[1] + h11 * a1[1])
+            ddr = (h00 * a0[0] + h10 * j0[0] + h01 * a1[0] + h11 * j1[0],
+                   h00 * a0[1] + h10 * j0[1] + h01 * a1[1] + h11 * j1[1])
+            dddr = (j0[0] + t * (j1[0] - j0[0]), j0[1] + t * (j1[1] - j0[1]))
+        else:
+            rng = range(3)
+            r = tuple([h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng])
+            dr = tuple([h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng])
+            ddr = tuple([h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng])
+            dddr = tuple([j0[k] + t * (j1[k] - j0[k]) for k in rng])
         u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
         m0, m1 = self._psi[i], self._psi[i + 1]
-        psi = [m0[k] + t * (m1[k] - m0[k]) for k in range(4)]
-        return PathPoint(s_run, r, dr, ddr, dddr, u, p, b, kappa, tau, speed, psi[0], psi[1], psi[2], psi[3])
+        return PathPoint(
+            s_run, r, dr, ddr, dddr, u, p, b, kappa, tau, speed,
+            m0[0] + t * (m1[0] - m0[0]), m0[1] + t * (m1[1] - m0[1]),
+            m0[2] + t * (m1[2] - m0[2]), m0[3] + t * (m1[3] - m0[3]),
+        )
 
     # -- whole-table views ----------------------------------------------------------
     def frames(self) -> dict[str, np.ndarray]:
