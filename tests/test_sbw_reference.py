@@ -258,6 +258,14 @@ def test_agrees_with_radau_at_1ms_macro_step(case: str, radau_solutions: dict[st
     assert errors["theta_sw"][0] <= ENCODER_COUNT, f"{case}: theta_sw error {errors['theta_sw'][0]:.3g} rad"
 
 
+def test_kink_handling_is_what_keeps_the_slalom_accurate(radau_solutions: dict[str, np.ndarray]) -> None:
+    """Plain ROS2 sub-steps miss a stick phase of the column friction in the slalom (the step that
+    probes the stiff linear zone with the saturated-side Jacobian is pushed back out)."""
+    driver = CASES["slalom"]
+    plain = run_model(SbwReference({"kink_bisections": 0}), lambda t: driver.value(t)[0], 10.0)
+    assert _errors(plain, radau_solutions["slalom"])["theta_sw"][0] > 10 * ENCODER_COUNT
+
+
 def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.ndarray]) -> None:
     """Why the input is extrapolated: holding tau_sw constant delays it by half a step.
 

@@ -94,7 +94,8 @@ class sbw_reference(ShellSlave):
         _param("input_hold", "1", "hold of tau_sw over a macro step: 'extrapolate', 'zoh' or 'derivative'",
                "String"),
         _param("max_substep", "s", "largest ROS2 sub-step inside a macro step"),
-        _param("kink_bisections", "1", "bisections that locate a table kink inside a sub-step", "Integer"),
+        _param("kink_bisections", "1", "bisections locating a table kink in a sub-step (0: off)",
+               "Integer"),
     )
 
     def make_model(self, params: dict[str, Any]) -> SbwReference:

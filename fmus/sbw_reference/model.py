@@ -406,6 +406,7 @@ class SbwReference:
         table slopes of the piece beyond it (ROS2 is a W-method: second order
         for any Jacobian, so this choice only decides stability).  At most
         ``budget`` kinks per sub-step; only the steps that hold a kink pay.
+        ``kink_bisections = 0`` switches this off (plain ROS2 sub-steps).
 
         ``self._bounds`` holds the pieces of the current state (or of
         ``slopes_at``) and is kept up to date.
@@ -416,7 +417,7 @@ class SbwReference:
         code = ros2(x, h, tau0, tau1, slopes_at, bounds)
         if code == 0:
             return
-        if budget <= 0:
+        if budget <= 0 or self.kink_bisections <= 0:  # kink handling exhausted or switched off
             self._bounds = self._piece_bounds(x)
             return
         self.kink_splits += 1

@@ -1,0 +1,150 @@
+"""Median ``fmi2DoStep`` time of each steer-by-wire FMU, measured through the built FMUs (FMPy).
+
+Runs the SBW chain driver -> sbw_reference -> mrac <-> sbw_plant by hand at a fixed macro step
+(Gauss-Seidel order; every input is fed from the latest output of the same name, except the
+plant's ``tau_road`` which comes from ``sbw_reference.tau_road``) and times each unit's
+``doStep`` call alone (``time.perf_counter_ns`` around it; setting inputs and reading outputs
+are not counted).  Every unit that exists in ``fmus/`` is (re)built first with
+:func:`cosim.fmu_build.build_unit` (a no-op when its FMU is up to date); a unit without an FMU
+is skipped.
+
+The goal for ``sbw_reference`` is a median under 100 us per 1 ms step (it must run in real time
+beside the MRAC on the rig).
+
+    python benchmarks/sbw_step_time.py [--case slalom|circle] [--stop 10] [--step 1e-3]
+                                       [--fmus build/fmus] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+UNITS = ("driver", "sbw_reference", "mrac", "sbw_plant")
+GOAL_US = {"sbw_reference": 100.0}
+
+
+def _load(fmu: Path, instance: str, start_values: dict[str, object]):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu))
+    unzip = extract(str(fmu))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=instance)
+    slave.instantiate()
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+    outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    for name, value in start_values.items():
+        if isinstance(value, str):
+            slave.setString([refs[name]], [value])
+        else:
+            slave.setReal([refs[name]], [float(value)])
+    slave.exitInitializationMode()
+    return slave, refs, inputs, outputs, unzip
+
+
+def measure(fmu_dir: Path, case: str = "slalom", stop: float = 10.0, step: float = 1e-3,
+            build: bool = True) -> dict[str, dict[str, float]]:
+    """Per unit: median, 90th percentile and max doStep time [us] and the number of steps."""
+    fmus: dict[str, Path] = {}
+    for unit in UNITS:
+        path = fmu_dir / f"{unit}.fmu"
+        if build and (ROOT / "fmus" / unit / "fmu.py").exists():
+            from cosim.fmu_build import build_unit
+
+            path = build_unit(ROOT / "fmus" / unit, fmu_dir)  # a no-op when up to date
+        if path.exists():
+            fmus[unit] = path
+    if "sbw_reference" not in fmus:
+        raise SystemExit(f"no sbw_reference.fmu in {fmu_dir} and it could not be built")
+
+    loaded = {}
+    for unit, path in fmus.items():
+        start = {"profile": case} if unit == "driver" else {}
+        loaded[unit] = _load(path, unit, start)
+    latest: dict[str, float] = {}
+    source_of = {("sbw_plant", "tau_road"): "sbw_reference.tau_road"}
+    times: dict[str, list[int]] = {unit: [] for unit in loaded}
+    n = int(round(stop / step))
+    t = 0.0
+    for k in range(n):
+        t = k * step
+        for unit, (slave, refs, inputs, outputs, _) in loaded.items():
+            values, vrs = [], []
+            for name in inputs:
+                key = source_of.get((unit, name), name)
+                if key in latest:
+                    vrs.append(refs[name])
+                    values.append(latest[key])
+            if vrs:
+                slave.setReal(vrs, values)
+            out = slave.getReal([refs[o] for o in outputs])
+            for name, value in zip(outputs, out, strict=True):
+                latest[name] = value
+                latest[f"{unit}.{name}"] = value
+            start_ns = time.perf_counter_ns()
+            slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
+            times[unit].append(time.perf_counter_ns() - start_ns)
+    result = {}
+    for unit, (slave, _, _, _, unzip) in loaded.items():
+        slave.terminate()
+        slave.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
+        samples = sorted(times[unit])
+        result[unit] = {
+            "median_us": statistics.median(samples) / 1e3,
+            "p90_us": samples[int(0.9 * (len(samples) - 1))] / 1e3,
+            "max_us": samples[-1] / 1e3,
+            "steps": len(samples),
+        }
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--case", choices=("slalom", "circle"), default="slalom")
+    parser.add_argument("--stop", type=float, default=10.0, help="simulated time [s]")
+    parser.add_argument("--step", type=float, default=1e-3, help="macro step [s]")
+    parser.add_argument("--fmus", type=Path, default=None,
+                        help="folder with the built FMUs (default: build/fmus; a temporary one with --fresh)")
+    parser.add_argument("--fresh", action="store_true", help="build every unit into a temporary folder")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    args = parser.parse_args(argv)
+    tmp = None
+    if args.fresh:
+        tmp = tempfile.TemporaryDirectory(prefix="sbw_bench_")
+        fmu_dir = Path(tmp.name)
+    else:
+        fmu_dir = args.fmus or ROOT / "build" / "fmus"
+        fmu_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        result = measure(fmu_dir, args.case, args.stop, args.step)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    print(f"doStep time per {args.step * 1e3:g} ms macro step, case {args.case}, {args.stop:g} s simulated")
+    print(f"{'unit':<15}{'median us':>11}{'p90 us':>9}{'max us':>10}  goal")
+    for unit, r in result.items():
+        goal = GOAL_US.get(unit)
+        verdict = ""
+        if goal is not None:
+            verdict = f"< {goal:g} us: " + ("met" if r["median_us"] < goal else "MISSED")
+        print(f"{unit:<15}{r['median_us']:>11.1f}{r['p90_us']:>9.1f}{r['max_us']:>10.1f}  {verdict}")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
