@@ -21,11 +21,11 @@ class mrac(ShellSlave):
         "d(phi_hat)/dt = Gamma*Y^T*r with diagonal Gamma, all estimates starting at phi1_hat_0/phi2_hat_0 "
         "(default 0). Sampled at the macro step: reads the measurements, outputs T (direct feedthrough), "
         "holds it over the step and advances the estimates by one explicit Euler step; sgn is the plain "
-        "sign of the measured velocity. Default gains from cosim/tuning/sbw_gains.py: k_1*h/I1 = 0.26 "
-        "at h = 1 ms (well below 1), mu_i*h = 0.1, Gamma per entry scaled to the regressor's size in the "
-        "thesis cases, then refined by coordinate search on both cases against the claims (e_1, e_2 "
-        "after 1 s within 2 % of peak |theta_sw|, estimates settled over the last 2 s, |T_1| <= 5 N.m, "
-        "|T_2| <= 70 N.m); the sgn(dtheta_2) entry's gain is kept small."
+        "sign of the measured velocity. Default gains from cosim/tuning/sbw_gains.py: k_i = 0.26*I_i/h "
+        "(k_1 = 3, k_2 = 61 N.m.s/rad: the sampled pole 1 - k*h/I well inside the unit circle at h = 1 ms), "
+        "mu_i = 0.15/h = 150 1/s (error poles at damping 0.66); Gamma_i = c_i*k/mean(Y_i^2) (the regressor's "
+        "mean square in the thesis case that excites it most), c = 1 1/s, 0.01 for K1, I1 and the "
+        "sgn(dtheta_2) entry (kept small: a negative Tsc2 estimate makes the drive stick)."
     )
 
     VARIABLES = (

@@ -1,0 +1,216 @@
+"""How the default MRAC gains were chosen (offline; reproduces ``fmus/mrac/model.py:DEFAULT_GAINS``).
+
+Run ``python -m cosim.tuning.sbw_gains`` (about 10 s): it closes the SBW loop
+with the plain models (driver -> sbw_reference -> mrac <-> sbw_plant, the
+order and sampling of a Gauss-Seidel master at the 1 ms macro step), derives
+the gains below and prints the thesis claims for both cases.
+
+1. Feedback gains from the sampling limit.  With T held over the step h, the
+   filtered-error loop ``I*dr/dt = -k*r`` is a discrete pole at ``1 - k*h/I``;
+   we take ``k_i*h/I_i = 0.26`` (well below 1): k_1 = 3 N.m.s/rad on
+   I1 = 1.16e-2, k_2 = 60 N.m.s/rad on I2 = 0.235.  ``mu_i*h = 0.15``
+   (mu = 150 1/s) puts the PD poles of the error at damping ratio 0.66, and the
+   disturbance stiffness k*mu (450 and 9000 N.m/rad) already keeps e_1, e_2 of
+   the slalom within the 2 % claim without adaptation.
+2. Adaptation gains by regressor size (Jacobi scaling): a probe run with the PD
+   part only gives the mean square of every regressor entry in each case;
+   ``Gamma_i = c_i * k / max_case(mean(Y_i^2))`` gives every entry the same
+   nominal adaptation rate c_i [1/s] in the case that excites it most, so
+   the sampled adaptation stays stable in both (tau_road is 10 times larger in
+   the circle than in the slalom).  c = 1 1/s, except 0.01 for the entries the
+   thesis cases cannot identify or that destabilise: K1 (theta_1 is nearly
+   collinear with tau_sw and ddtheta_sw along both profiles), I1
+   (ddtheta_sw of the reference is spiky at the column-friction transitions,
+   which a 1 ms hold turns into impulses: even the true I1 worsens e_1), and
+   sgn(dtheta_2) (the spec: a negative Tsc2 estimate makes the drive stick).
+
+What this reaches (printed by the script; the claims of issue 3): e_1 and e_2
+after 1 s within about half the 2 % limit in both cases, |T_1| and |T_2| far
+inside 5 and 70 N.m.  The estimate-settling claim (< 5 % of the swing over the
+last 2 s) is NOT met by every estimate: in the circle the reference creeps
+(dtheta_sw ~ 1.6e-3 rad/s at 10 s, inside the tanh friction zone v_eps =
+1e-3 of the plant), so the plant's effective friction keeps changing and the
+adaptation follows it; in the slalom the estimates oscillate with the
+1.26 s period of the profile by 10-30 % of their swing, whatever the scale of
+Gamma (smaller gains drift, larger ones oscillate more).  See
+``/work/notes/readme_sbw.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: macro step of the SSP systems and the rig's loop period [s]
+STEP = 1e-3
+#: k*h/I and mu*h (see the docstring)
+K_STEP_RATIO = 0.26
+MU_STEP = 0.15
+#: nominal adaptation rates c_i [1/s] per entry of Gamma_1 (5) and Gamma_2 (10)
+RATE_1 = (1.0, 0.01, 1.0, 1.0, 0.01)
+RATE_2 = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.01, 1.0, 1.0)
+CASES = ("slalom", "circle")
+
+
+@dataclass
+class LoopRun:
+    """Sampled signals of one closed-loop run (one row per macro step)."""
+
+    time: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+
+def closed_loop(
+    profile: str | Callable[[float], float] = "circle",
+    gains: dict[str, Any] | None = None,
+    plant: dict[str, Any] | None = None,
+    reference: dict[str, Any] | None = None,
+    stop_time: float = 10.0,
+    step: float = STEP,
+    record_regressors: bool = False,
+) -> LoopRun:
+    """Run driver -> sbw_reference -> mrac <-> sbw_plant with the plain models.
+
+    The order per macro step is the Gauss-Seidel order of the master: driver
+    outputs, reference outputs (``ddtheta_sw`` with the new tau_sw), plant
+    outputs (states), controller outputs, then every unit steps with those
+    values held.  ``profile`` is a driver profile name or a function tau_sw(t).
+    """
+    from fmus.driver.model import Driver
+    from fmus.mrac.model import Mrac
+    from fmus.sbw_plant.model import SbwPlant
+    from fmus.sbw_reference.model import SbwReference
+
+    driver = Driver({"profile": profile}) if isinstance(profile, str) else None
+    ref = SbwReference(dict(reference or {}))
+    ctl = Mrac(dict(gains or {}))
+    plt = SbwPlant(dict(plant or {}))
+    n = int(round(stop_time / step))
+    names = ("tau_sw", "theta_sw", "dtheta_sw", "ddtheta_sw", "tau_road", "theta_1", "dtheta_1", "theta_2",
+             "dtheta_2", "T_1", "T_2", "e_1", "e_2", "r_1", "r_2")
+    out = {name: np.empty(n + 1) for name in names}
+    out["phi1_hat"] = np.empty((n + 1, 5))
+    out["phi2_hat"] = np.empty((n + 1, 10))
+    if record_regressors:
+        out["Y_1"] = np.empty((n + 1, 5))
+        out["Y_2"] = np.empty((n + 1, 10))
+    for k in range(n + 1):
+        t = k * step
+        if driver is not None:
+            d_out = driver.outputs(t, {})
+            tau_sw, dtau_sw = d_out["tau_sw"], d_out.get("dtau_sw", 0.0)
+        else:
+            tau_sw, dtau_sw = float(profile(t)), 0.0  # type: ignore[operator]
+        r_in = {"tau_sw": tau_sw, "dtau_sw": dtau_sw}
+        r_out = ref.outputs(t, r_in)
+        p_in = {"tau_sw": tau_sw, "tau_road": r_out["tau_road"]}
+        p_out = plt.outputs(t, p_in)
+        c_in = {"theta_sw": r_out["theta_sw"], "dtheta_sw": r_out["dtheta_sw"],
+                "ddtheta_sw": r_out["ddtheta_sw"], **p_out}
+        c_out = ctl.outputs(t, c_in)
+        row = {**c_in, **c_out, "tau_sw": tau_sw, "tau_road": r_out["tau_road"]}
+        for name in names:
+            out[name][k] = row[name]
+        out["phi1_hat"][k] = c_out["phi1_hat"]
+        out["phi2_hat"][k] = c_out["phi2_hat"]
+        if record_regressors:
+            values = ctl.evaluate(c_in)
+            out["Y_1"][k] = values["Y_1"]
+            out["Y_2"][k] = values["Y_2"]
+        if k == n:
+            break
+        if driver is not None:
+            driver.step(t, step, {})
+        ref.step(t, step, r_in)
+        ctl.step(t, step, c_in)
+        plt.step(t, step, {**p_in, "T_1": c_out["T_1"], "T_2": c_out["T_2"]})
+    return LoopRun(np.arange(n + 1) * step, out)
+
+
+def claims(run: LoopRun) -> dict[str, float]:
+    """The issue-3 figures of a run, each as a fraction of its limit (< 1 passes)."""
+    from cosim.metrics import sbw as m
+
+    t = run.time
+    peak = float(np.max(np.abs(run["theta_sw"])))
+    after = t >= t[0] + m.SETTLE_AFTER - 1e-9
+    estimates = np.hstack([run["phi1_hat"], run["phi2_hat"]])
+    drifts = [m.estimate_drift(t, estimates[:, i]) for i in range(estimates.shape[1])]
+    return {
+        "e1": float(np.max(np.abs(run["e_1"][after]))) / (m.ERROR_FRACTION * peak),
+        "e2": float(np.max(np.abs(run["e_2"][after]))) / (m.ERROR_FRACTION * peak),
+        "drift": max(drifts) / m.DRIFT_FRACTION,
+        "drift_worst": float(int(np.argmax(drifts))),
+        "T1": float(np.max(np.abs(run["T_1"]))) / m.T1_LIMIT,
+        "T2": float(np.max(np.abs(run["T_2"]))) / m.T2_LIMIT,
+    }
+
+
+def feedback_gains(I1: float = 1.16e-2, I2: float = 0.235, step: float = STEP) -> dict[str, float]:
+    """Step 1: k_i = 0.26*I_i/h, mu_i = 0.15/h (rounded to 2 significant digits)."""
+    def round2(x: float) -> float:
+        return float(f"{x:.2g}")
+
+    mu = round2(MU_STEP / step)
+    return {"k_1": round2(K_STEP_RATIO * I1 / step), "k_2": round2(K_STEP_RATIO * I2 / step),
+            "mu_1": mu, "mu_2": mu}
+
+
+def adaptation_gains(pd: dict[str, float], stop_time: float = 10.0) -> dict[str, list[float]]:
+    """Step 2: Gamma_i = c_i*k/max_case(mean Y_i^2) from probe runs with the PD part only."""
+    mean_sq_1 = np.zeros(5)
+    mean_sq_2 = np.zeros(10)
+    probe = dict(pd, Gamma_1=[0.0] * 5, Gamma_2=[0.0] * 10)
+    for case in CASES:
+        run = closed_loop(case, probe, stop_time=stop_time, record_regressors=True)
+        mean_sq_1 = np.maximum(mean_sq_1, np.mean(run["Y_1"] ** 2, axis=0))
+        mean_sq_2 = np.maximum(mean_sq_2, np.mean(run["Y_2"] ** 2, axis=0))
+
+    def round3(x: float) -> float:
+        return float(f"{x:.3g}")
+
+    gamma_1 = [round3(c * pd["k_1"] / s) for c, s in zip(RATE_1, mean_sq_1, strict=True)]
+    gamma_2 = [round3(c * pd["k_2"] / s) for c, s in zip(RATE_2, mean_sq_2, strict=True)]
+    return {"Gamma_1": gamma_1, "Gamma_2": gamma_2}
+
+
+def tune(stop_time: float = 10.0) -> dict[str, Any]:
+    pd = feedback_gains()
+    return {**pd, **adaptation_gains(pd, stop_time)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check-only", action="store_true", help="evaluate the current DEFAULT_GAINS")
+    args = parser.parse_args(argv)
+    from fmus.mrac.model import DEFAULT_GAINS
+
+    gains = dict(DEFAULT_GAINS) if args.check_only else tune()
+    if not args.check_only:
+        print("gains:")
+        for key, value in gains.items():
+            print(f"  {key} = {value}")
+        same = all(np.allclose(np.atleast_1d(gains[k]), np.atleast_1d(DEFAULT_GAINS[k]), rtol=1e-9)
+                   for k in gains)
+        print("equal to fmus/mrac/model.py DEFAULT_GAINS:", same)
+    for case in CASES:
+        result = claims(closed_loop(case, gains))
+        text = ", ".join(f"{k} {v:.3f}" for k, v in result.items() if k != "drift_worst")
+        worst = int(result["drift_worst"])
+        print(f"{case}: fraction of each limit: {text} (worst estimate: entry {worst + 1} of 15)"
+              f"{'' if max(v for k, v in result.items() if k != 'drift_worst') < 1 else '  [a claim fails]'}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
+__all__ = ["closed_loop", "claims", "feedback_gains", "adaptation_gains", "tune", "LoopRun"]
