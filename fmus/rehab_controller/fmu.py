@@ -83,6 +83,8 @@ class rehab_controller(ShellSlave):
         Var("max_turn", "parameter", "rad", "generator sub-step: largest turn of the Frenet frame",
             start=0.02),
         Var("max_ds", "parameter", "1", "generator sub-step: largest advance in s", start=0.01),
+        Var("max_stretch", "parameter", "1",
+            "generator sub-step: largest relative change of |r_d'(s)|", start=0.01),
     )
 
     def make_model(self, params: dict[str, Any]) -> RehabController:
@@ -105,7 +107,8 @@ class rehab_controller(ShellSlave):
             arm, table,
             mass=params["m_d"], damping=params["B"], k_s=params["k_s"], beta=params["beta"],
             eps=params["eps"], mode=str(params["mode"]).strip(), s0=params["s0"],
-            max_turn=params["max_turn"], max_ds=params["max_ds"], arm_measures=arm_measures,
+            max_turn=params["max_turn"], max_ds=params["max_ds"], max_stretch=params["max_stretch"],
+            arm_measures=arm_measures,
             period=getattr(table, "period", scenario.contour.period),
         )
 

@@ -21,12 +21,17 @@ Two modes (parameter ``mode``):
 Integration (both modes).  The macro step's force is held constant (the
 co-simulation hands it over once per step).  The step is cut into sub-steps
 whose length limits the turn of the Frenet frame (``max_turn`` rad per
-sub-step: the 2-link contour turns 167 degrees within 3 mm) and the advance in
-``s`` (``max_ds``).  Within a sub-step the frame is frozen at its predicted
-midpoint and the linear mass-damper is solved *exactly* (exponential), so
-the stiff normal damping (``B_p/m_d = 1e4 1/s``) is unconditionally stable at
-any step.  ``full`` integrates the *inertial* velocity ``w = Gamma v_d``: the
-frame's rotation (the ``v_d1 K v_d`` term) then costs nothing and is exact.
+sub-step: the 2-link contour turns 167 degrees within 3 mm), the advance in
+``s`` (``max_ds``) and the relative change of ``|r_d'(s)|`` (``max_stretch``).
+Within a sub-step the frame, the force's Frenet components and the rates are
+frozen at the predicted midpoint and the linear equations are solved
+*exactly*, so the stiff normal damping (``B_p/m_d = 1e4 1/s``) is stable and
+accurate at any step: ``constrained`` by the scalar exponential,
+``full`` by the matrix exponential of ``dv/dt = (F - B v)/m_d - v_d1 K v``
+(damping and frame rotation together: freezing the frame alone would kill the
+normal velocity the turn creates at every sub-step, a spurious loss of order
+the sub-step).  ``full`` carries the inertial velocity ``Gamma v_d`` across
+sub-steps.
 
 Energy balance (2.21): ``W_d = V_d - V_d(t0) + D_d`` with
 ``W_d = int F_bar^T dx_d dt``, ``V_d = m_d/2 |v_d|^2``,
@@ -61,6 +66,7 @@ class ContourFrame:
     b: tuple[float, ...]
     kappa: float  # signed curvature in the plane, 1/m
     tau: float = 0.0  # torsion, 1/m
+    dspeed: float = 0.0  # d|r_d'|/ds = u . r_d''
 
 
 class Contour(Protocol):
@@ -114,7 +120,8 @@ class TrajectoryGenerator:
         v0: float = 0.0,
         max_turn: float = 0.02,
         max_ds: float = 0.01,
-        max_substeps: int = 20000,
+        max_stretch: float = 0.01,
+        max_substeps: int = 100000,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"generator mode must be one of {MODES}, got {mode!r}")
@@ -131,6 +138,7 @@ class TrajectoryGenerator:
         self.mode = mode
         self.max_turn = float(max_turn)
         self.max_ds = float(max_ds)
+        self.max_stretch = float(max_stretch)
         self.max_substeps = int(max_substeps)
         self.s = float(s0)
         frame = contour.frame(self.s)
@@ -174,14 +182,19 @@ class TrajectoryGenerator:
 
     # -- integration ---------------------------------------------------------------
     def _substep_length(self, frame: ContourFrame, speed_est: float, remaining: float) -> float:
-        """Sub-step so that the frame turns at most max_turn and s advances at most max_ds."""
+        """Sub-step so that the frame turns at most ``max_turn``, s advances at most ``max_ds``
+        and ``|r_d'(s)|`` changes by at most the fraction ``max_stretch`` (it falls to 0.006 at
+        the 2-link contour's sharp turns, where ds/dt = v_d1/|r_d'| soars)."""
         h = remaining
         if speed_est > 0.0:
             turn_rate = abs(frame.kappa) * speed_est  # rad/s of u
             if turn_rate > 0.0:
                 h = min(h, self.max_turn / turn_rate)
             if frame.speed > 0.0:
-                h = min(h, self.max_ds * frame.speed / speed_est)
+                ds = self.max_ds
+                if frame.dspeed != 0.0:
+                    ds = min(ds, self.max_stretch * frame.speed / abs(frame.dspeed))
+                h = min(h, ds * frame.speed / speed_est)
         return h
 
     def step(self, dt: float, force: Sequence[float]) -> None:

@@ -51,8 +51,10 @@ class TableContour:
         if self.orthonormal:
             u, p, b = _orthonormal(u, p, b)
         speed = float(getattr(pt, "speed", 0.0)) or math.sqrt(sum(float(x) ** 2 for x in pt.dr))
+        dspeed = sum(float(a) * float(c) for a, c in zip(u, pt.ddr, strict=False)) if speed > 0 else 0.0
         return ContourFrame(r=tuple(float(x) for x in pt.r), speed=speed, u=u, p=p, b=b,
-                            kappa=float(pt.kappa), tau=float(getattr(pt, "tau", 0.0) or 0.0))
+                            kappa=float(pt.kappa), tau=float(getattr(pt, "tau", 0.0) or 0.0),
+                            dspeed=dspeed)
 
 
 def _orthonormal(
@@ -87,6 +89,7 @@ class RehabController:
         s0: float = 0.0,
         max_turn: float = 0.02,
         max_ds: float = 0.01,
+        max_stretch: float = 0.01,
         arm_measures: Callable[[Sequence[float]], tuple[float, float, float, float]] | None = None,
         period: float = 2.0 * math.pi,
     ) -> None:
@@ -98,7 +101,7 @@ class RehabController:
         self.dim = int(arm.dim)
         self.contour = TableContour(table, self.dim, orthonormal=(mode == "full"))
         self.generator = TrajectoryGenerator(self.contour, mass, damping, mode=mode, s0=s0,
-                                             max_turn=max_turn, max_ds=max_ds)
+                                             max_turn=max_turn, max_ds=max_ds, max_stretch=max_stretch)
         self.control = RobustController(self.dim, k_s, beta, eps)
         self.observer = WorkObserver()
         # the arms' plain-tuple methods are much faster than their numpy API
