@@ -296,3 +296,57 @@ def test_bundle_follows_relative_imports_transitively(tmp_path: Path) -> None:
     assert collect_bundle(fmus / "unit_x", fmus).content_hash == before, "unused code does not rebuild"
     (fmus / "shared_c" / "table.csv").write_text("a,b\n1,3\n")
     assert collect_bundle(fmus / "unit_x", fmus).content_hash != before, "used data rebuilds"
+
+
+_KINDS_SHELL = '''
+from ..shell import ShellSlave, Var
+
+
+class Kinds:
+    def __init__(self, params):
+        self.params = params
+
+    def outputs(self, t, inputs):
+        return {"count": int(inputs["n"]) + 1, "ok": bool(self.params["flag"]),
+                "pose": [inputs["x"], 2.0 * inputs["x"]], "energy": 0.5 * inputs["x"] ** 2}
+
+    def step(self, t, dt, inputs):
+        pass
+
+
+class kinds(ShellSlave):
+    description = "every kind of variable the shell offers"
+    VARIABLES = (
+        Var("flag", "parameter", description="a Boolean parameter", start=True, type="Boolean"),
+        Var("gain", "parameter", "N.m/rad", "a tunable parameter", start=1.5, variability="tunable"),
+        Var("n", "input", description="an Integer input", start=0, type="Integer"),
+        Var("x", "input", "m", "a Real input", start=0.0),
+        Var("count", "output", description="an Integer output", type="Integer", depends_on=("n",)),
+        Var("ok", "output", description="a Boolean output", type="Boolean"),
+        Var("pose", "output", ("m", "deg"), "per-element units", size=2, depends_on=("x",)),
+        Var("energy", "local", "J", "a local"),
+    )
+
+    def make_model(self, params):
+        return Kinds(params)
+'''
+
+
+def test_every_variable_kind_validates(tmp_path: Path) -> None:
+    unit = _write_unit(tmp_path / "kinds", _KINDS_SHELL)
+    fmu = build_unit(unit, tmp_path / "out")  # build_unit runs fmpy's validation
+    md = read_model_description(str(fmu))
+    v = {x.name: x for x in md.modelVariables}
+    assert (v["flag"].type, v["flag"].start, v["flag"].variability) == ("Boolean", "true", "fixed")
+    assert v["gain"].variability == "tunable" and v["gain"].unit == "N.m/rad"
+    assert (v["count"].type, v["count"].variability) == ("Integer", "discrete")
+    assert (v["pose[1]"].unit, v["pose[2]"].unit) == ("m", "deg")
+    assert v["energy"].causality == "local" and v["energy"].unit == "J"
+    units = {u.name: u.baseUnit for u in md.unitDefinitions}
+    assert units["deg"].rad == 1 and units["deg"].factor == pytest.approx(3.141592653589793 / 180)
+    stiffness = units["N.m/rad"]
+    assert (stiffness.kg, stiffness.m, stiffness.s, stiffness.rad) == (1, 2, -2, -1)
+    deps = {o.variable.name: [d.name for d in o.dependencies] for o in md.outputs}
+    assert deps == {"count": ["n"], "ok": [], "pose[1]": ["x"], "pose[2]": ["x"]}
+    res = simulate_fmu(str(fmu), start_values={"x": 3.0, "n": 4}, stop_time=0.01, output=["count", "pose[2]"])
+    assert res["count"][-1] == 5 and res["pose[2]"][-1] == 6.0
