@@ -290,7 +290,8 @@ def test_contours_from_expressions_and_tables():
         p = np.array(table.point(s))
         assert np.hypot(p[0], p[1]) == pytest.approx(1.0, abs=1e-5) and p[2] == pytest.approx(1.0)
         assert np.linalg.norm(table.tangent(s)) == pytest.approx(1.0, abs=1e-3)
-    for bad in ("cos(s); __import__('os')", "cos(s", "cos(s); sin(s); s; s", "points: 1,2; 3,4"):
+    for bad in ("cos(s); __import__('os')", "cos(s", "cos(s); sin(s); s; s", "points: 1,2; 3,4",
+                "cos(s); [c.__class__ for c in (1,)][0]"):
         with pytest.raises(ContourError):
             parse_contour(bad)
 

@@ -90,9 +90,13 @@ class ExpressionContour:
             code = compile(text, "<contour>", "eval")
         except SyntaxError as exc:
             raise ContourError(f"contour expression {text!r}: {exc.msg}") from None
-        for name in code.co_names:
-            if name != "s" and name not in _MATH_NAMES:
-                raise ContourError(f"contour expression {text!r}: unknown name {name!r}")
+        stack = [code]
+        while stack:  # nested code (lambdas, comprehensions) too: only s and math names
+            current = stack.pop()
+            stack.extend(c for c in current.co_consts if hasattr(c, "co_names"))
+            for name in current.co_names + current.co_varnames + current.co_freevars:
+                if name != "s" and name not in _MATH_NAMES:
+                    raise ContourError(f"contour expression {text!r}: unknown name {name!r}")
 
     def point(self, s: float) -> Vec:
         return self._point(s)
