@@ -1,0 +1,123 @@
+"""sbw_plant: free decay against closed forms, friction models, sub-step convergence, the FMU."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmus.sbw_plant.model import PlantParameters, SbwPlant
+
+H = 1e-3
+
+
+def underdamped(t: float, I: float, B: float, K: float, theta0: float, omega0: float) -> float:
+    wn = math.sqrt(K / I)
+    zeta = B / (2.0 * math.sqrt(K * I))
+    wd = wn * math.sqrt(1.0 - zeta * zeta)
+    sine = (zeta * wn * theta0 + omega0) / wd
+    return math.exp(-zeta * wn * t) * (theta0 * math.cos(wd * t) + sine * math.sin(wd * t))
+
+
+def test_free_decay_matches_closed_form_without_friction() -> None:
+    # drive assembly (table 5.1: I2, B2, K2 give zeta = 0.62) and a feedback assembly without spring
+    plant = SbwPlant(dict(Tsc1=0.0, Tsc2=0.0, theta_1_0=0.1, dtheta_1_0=1.0, theta_2_0=0.3, dtheta_2_0=-0.5))
+    p = plant.params
+    worst_1 = worst_2 = 0.0
+    for k in range(5000):
+        plant.step(k * H, H, {})
+        t = (k + 1) * H
+        # K1 = 0: theta_1 = theta0 + omega0*I1/B1*(1 - exp(-B1 t/I1))
+        exact_1 = 0.1 + 1.0 * p.I1 / p.B1 * (1.0 - math.exp(-p.B1 * t / p.I1))
+        exact_2 = underdamped(t, p.I2, p.B2, p.K2, 0.3, -0.5)
+        worst_1 = max(worst_1, abs(plant.feedback.theta - exact_1))
+        worst_2 = max(worst_2, abs(plant.drive.theta - exact_2))
+    # TR-BDF2 at 0.1 ms sub-steps is second order: errors ~ (h*lambda)^2 relative, far below 1e-6 rad
+    assert worst_1 < 1e-7
+    assert worst_2 < 1e-7
+    assert abs(plant.drive.theta) < 0.3 * math.exp(-0.5 * p.B2 / p.I2 * 5.0) * 3  # it really decayed
+
+
+def test_constant_torque_reaches_the_friction_balance_velocity() -> None:
+    # B1*v + Tsc1*tanh(v/v_eps) = alpha1*tau_sw + T_1 at steady state (K1 = 0)
+    plant = SbwPlant()
+    u = 0.1 * 0.5 + 0.2  # alpha1*tau_sw + T_1
+    for k in range(3000):
+        plant.step(k * H, H, {"tau_sw": 0.5, "T_1": 0.2})
+    p = plant.params
+    v = plant.feedback.omega
+    assert p.B1 * v + p.Tsc1 * math.tanh(v / p.v_eps) == pytest.approx(u, rel=1e-6)
+    assert v == pytest.approx((u - p.Tsc1) / p.B1, rel=1e-4)  # tanh saturated
+
+
+def test_sign_friction_sticks_below_and_slips_above_the_coulomb_level() -> None:
+    stuck = SbwPlant(dict(friction="sign"))
+    for k in range(200):
+        stuck.step(k * H, H, {"T_1": 0.099, "T_2": 0.49})  # below Tsc1 = 0.1, Tsc2 = 0.5 (K2*theta=0 at rest)
+    assert stuck.feedback.omega == 0.0 and stuck.feedback.theta == 0.0
+    assert stuck.drive.omega == 0.0 and stuck.drive.theta == 0.0
+    slipping = SbwPlant(dict(friction="sign"))
+    slipping.step(0.0, H, {"T_1": 0.15})
+    # sliding from rest: I1*domega/dt = T_1 - Tsc1 - B1*omega, so omega = (T_1 - Tsc1)/B1*(1 - exp(-B1 t/I1))
+    exact = (0.15 - 0.1) / 0.19 * (1.0 - math.exp(-0.19 * H / 1.16e-2))
+    assert slipping.feedback.omega == pytest.approx(exact, rel=1e-6)
+
+
+def test_tanh_friction_is_the_stiff_case_and_substeps_converge() -> None:
+    def run(max_substep: float) -> np.ndarray:
+        plant = SbwPlant(dict(max_substep=max_substep))
+        rows = []
+        for k in range(1500):
+            t = k * H
+            plant.step(t, H, {"T_1": 0.12 * math.sin(4 * t), "T_2": 1.5 * math.sin(3 * t), "tau_sw": 0.05})
+            rows.append((plant.feedback.theta, plant.feedback.omega, plant.drive.theta, plant.drive.omega))
+        return np.array(rows)
+
+    coarse = run(1e-3)  # one sub-step per macro step: L-stable, so no blow-up at h*Tsc/(I*v_eps) = 8.6
+    default = run(1e-4)
+    fine = run(2e-6)
+    assert np.all(np.isfinite(coarse))
+    scale = np.max(np.abs(fine), axis=0)
+    err_default = np.max(np.abs(default - fine), axis=0) / scale
+    err_coarse = np.max(np.abs(coarse - fine), axis=0) / scale
+    assert np.all(err_default < 2e-3), err_default
+    assert np.all(err_default <= err_coarse + 1e-12)
+
+
+def test_measurements_feed_through_and_road_torque_from_the_drive_angle() -> None:
+    plant = SbwPlant()
+    out = plant.outputs(0.0, {"tau_sw": 0.7, "tau_road": -3.0})
+    assert out["tau_sw_meas"] == 0.7 and out["tau_road_meas"] == -3.0
+    own = SbwPlant(dict(tau_road_source="drive_angle", theta_2_0=0.5))
+    p = own.params
+    x = math.degrees(0.5 * p.drive_to_road_wheel)
+    mz = p.Mz3 * x**3 - p.Mz2 * x**2 - p.Mz1 * x + p.Mz0
+    out = own.outputs(0.0, {"tau_road": 99.0})
+    assert out["tau_road_meas"] == pytest.approx(mz)  # -mz_sign*Mz with mz_sign = -1: restoring
+    assert out["tau_road_meas"] < 0.0
+
+
+@pytest.mark.parametrize("bad", [dict(I1=0.0), dict(friction="coulomb"), dict(v_eps=-1.0), dict(Tsc2=-0.1),
+                                 dict(tau_road_source="road"), dict(mz_angle_unit="grad")])
+def test_bad_parameters_are_rejected(bad: dict) -> None:
+    with pytest.raises(ValueError, match="sbw_plant"):
+        SbwPlant(PlantParameters.from_mapping(bad))
+
+
+def test_fmu_equals_the_plain_model(tmp_path: Path) -> None:
+    fmpy = pytest.importorskip("fmpy")
+    from cosim.fmu_build import build_unit
+
+    fmu = build_unit(Path(__file__).resolve().parent.parent / "fmus" / "sbw_plant", tmp_path)
+    result = fmpy.simulate_fmu(str(fmu), stop_time=0.5, step_size=H, output_interval=H,
+                               start_values={"T_1": 0.3, "T_2": 2.0, "tau_sw": 0.4, "Tsc2": 0.3})
+    plant = SbwPlant(dict(Tsc2=0.3))
+    inputs = {"T_1": 0.3, "T_2": 2.0, "tau_sw": 0.4}
+    expected = [plant.outputs(0.0, inputs)["theta_2"]]
+    for k in range(500):
+        plant.step(k * H, H, inputs)
+        expected.append(plant.drive.theta)
+    assert np.allclose(result["theta_2"], expected, rtol=0, atol=1e-12)
+    assert result["tau_sw_meas"][-1] == 0.4
