@@ -279,3 +279,46 @@ def test_time_series_replay_matches_a_closed_form_and_fails_when_off(tmp_path):
     assert not result.passed
     assert result.signals[0].max_abs > 1e-3
     assert 0 < result.signals[0].worst_at <= 5000.0  # in the data's time unit (ms)
+
+
+# -- a unit inside an SSP ---------------------------------------------------------------------------
+def test_a_component_of_an_ssp_validates_with_the_system_parameters(tmp_path):
+    import ssp_factory
+
+    spring = ssp_factory.inline_binding(ssp_factory.parameter_set("p", {"k": 5.0}))
+    ssp = ssp_factory.write_ssp(tmp_path / "msd.ssp", ssp_factory.msd_ssd(spring_bindings=spring),
+                                ["engine_mass", "engine_spring"])
+    t = np.linspace(0.0, 3.0, 61)
+    x, v = np.sin(t), np.cos(t)
+    force = -5.0 * x - 0.4 * v  # F = -k x - c v with the SSP's k = 5 (the FMU's own default is 4)
+    rows = zip(t, x * 100.0, v, force, strict=True)
+    _write(tmp_path, "t,x_cm,v,F\n" + "".join(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(d)!r}\n"
+                                               for a, b, c, d in rows), "spring.csv")
+    case = _write(tmp_path, f"""
+kind = "time_series"
+data = "spring.csv"
+[unit]
+ssp = "{ssp}"
+instance = "spring"
+[time]
+column = "t"
+[[inputs]]
+column = "x_cm"
+variable = "x"
+unit = "cm"
+[[inputs]]
+column = "v"
+variable = "v"
+[[outputs]]
+column = "F"
+variable = "F"
+[outputs.limits]
+max_abs = 1e-12
+""", "spring.toml")
+    result = validate(case)
+    assert result.passed, summary(result)
+    assert result.parameters == {"k": 5.0}
+    assert not validate(case, {"k": 4.0}).passed
+    bad = _write(tmp_path, case.read_text().replace('instance = "spring"', 'instance = "damper"'), "bad.toml")
+    with pytest.raises(InputError, match="has no component 'damper'"):
+        validate(bad)

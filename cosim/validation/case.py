@@ -37,8 +37,14 @@ A case file, every path relative to the case file's folder::
     input_start = 0.0
     input_min = -20.0                  # bounds the sweep never leaves
     input_max = 20.0
-    mode = "target_x"                  # aim at x values over the data range (secant continuation)
-                                       # or "input_levels" with input_levels = [...] / {start, stop, count}
+    mode = "ramp"                      # input at a slow constant rate: up to the top of the data's
+                                       # x range, down to the bottom, back (input_rate, sample_interval,
+                                       # max_time); or staircases: "target_x" aims settled points at x
+                                       # values over the data range (secant continuation), "input_levels"
+                                       # holds given levels: input_levels = [...] / {start, stop, count}
+    input_rate = 0.5                   # ramp: input units per second
+    sample_interval = 0.01             # ramp: s between compared samples
+    max_time = 600.0                   # ramp: simulated-time limit
     points = 31                        # x targets over the data range
     margin = 0.98                      # fraction of the data's x range targeted
     probe = 0.1                        # first input increment
@@ -114,6 +120,9 @@ class SweepSettings:
     settle_time: float = 0.3
     step_size: float = 1e-3
     interpolation: str = "linear"  # of the data curve between its points: linear | cubic
+    input_rate: float = 1.0  # ramp mode: input units per second
+    sample_interval: float = 0.01  # ramp mode: s between compared samples
+    max_time: float = 600.0  # ramp mode: simulated time limit
 
 
 @dataclass
@@ -253,7 +262,7 @@ def load_case(name_or_path: str | Path) -> Case:
         name=root.get("name", str, path.stem),
         path=path,
         kind=kind,
-        data=base / root.get("data", str, required=True),
+        data=(base / root.get("data", str, required=True)).resolve(),
         unit=source,
         description=root.get("description", str, ""),
     )
@@ -288,7 +297,7 @@ def load_case(name_or_path: str | Path) -> Case:
         s = SweepSettings(input=sweep.get("input", str, required=True), x=_signal(x_table, with_limits=False))
         s.input_unit = sweep.get("input_unit", str)
         for key in ("input_start", "input_min", "input_max", "margin", "probe", "ramp_time",
-                    "settle_time", "step_size"):
+                    "settle_time", "step_size", "input_rate", "sample_interval", "max_time"):
             setattr(s, key, sweep.get(key, float, getattr(s, key)))
         s.points = sweep.get("points", int, s.points)
         s.mode = sweep.get("mode", str, s.mode)
@@ -297,8 +306,11 @@ def load_case(name_or_path: str | Path) -> Case:
             raise InputError(f"{path}: sweep.interpolation = {s.interpolation!r}: "
                              "must be 'linear' or 'cubic'")
         levels = sweep.get("input_levels", (list, dict))
-        if s.mode not in ("target_x", "input_levels"):
-            raise InputError(f"{path}: sweep.mode = {s.mode!r}: must be 'target_x' or 'input_levels'")
+        if s.mode not in ("target_x", "input_levels", "ramp"):
+            raise InputError(f"{path}: sweep.mode = {s.mode!r}: must be 'ramp', 'target_x' or 'input_levels'")
+        if s.mode == "ramp" and (s.input_rate == 0 or s.sample_interval <= 0 or s.max_time <= 0):
+            raise InputError(f"{path}: sweep.mode = 'ramp' needs input_rate != 0, sample_interval > 0, "
+                             "max_time > 0")
         if s.mode == "input_levels":
             s.input_levels = _levels(path, levels)
         if not s.input_min <= s.input_start <= s.input_max:

@@ -8,11 +8,17 @@ variable names and units, so they work on any FMU with the right variables.
 row, then stepped from one time stamp of the data to the next, with the
 inputs held at the sample of the interval's start (``zoh``) or interpolated
 linearly at every sub-step (``linear``; sub-steps no longer than ``step_size``).
-The outputs are read at every time stamp.
+The outputs are read at every time stamp, after that time stamp's input sample
+is set (an output with direct feedthrough sees the input of its own instant).
 
-*Quasi-static sweep* (characteristic): the input is ramped to a new level over
-``ramp_time`` and held for ``settle_time``; the outputs x and y are sampled at
-the end of the hold.  In ``target_x`` mode the next level is predicted from
+*Quasi-static sweep* (characteristic).  In ``ramp`` mode the input moves at a
+slow constant rate (``input_rate``) up until x reaches the top of the data's x
+range, down until it reaches the bottom, and back to its start; x and y are
+sampled every ``sample_interval`` (the right mode for a model with slow modes:
+the rate sets the quasi-static error, a relation that holds at every instant
+is exact at any rate).  In the staircase modes the input is ramped to a new
+level over ``ramp_time`` and held for ``settle_time``; the outputs x and y are
+sampled at the end of the hold.  In ``target_x`` mode the next level is predicted from
 the last two settled points (secant continuation) so that x lands near evenly
 spaced targets over the data's x range: first up to the top of the range, then
 down to the bottom (the down branch retraces the up branch, so hysteresis shows
@@ -106,6 +112,8 @@ def replay(unit: Unit, time: np.ndarray, inputs: dict[str, np.ndarray], outputs:
                 else:
                     write([float(c[k]) for c in columns])
             unit.step(t, h)
+        if write is not None:  # the sample at t1, so outputs with direct feedthrough see it
+            write([float(c[k + 1]) for c in columns])
         result[k + 1] = _finite(unit, outputs, read(), t1)
     return {name: result[:, i] for i, name in enumerate(outputs)}
 
@@ -171,6 +179,50 @@ class QuasiStaticSweep:
         self.settle_at(self.u, "start")
         for level in self.s.input_levels:
             self.settle_at(min(max(level, self.s.input_min), self.s.input_max), "levels")
+        return self.run
+
+    def ramp(self, x_low: float, x_high: float) -> SweepRun:
+        """Ramp the input at ``input_rate`` up until x reaches the top of the range, down until it
+        reaches the bottom, then back to the start; sample every ``sample_interval``."""
+        s, h = self.s, self.h
+        shrink = (1.0 - s.margin) / 2.0 * (x_high - x_low)
+        every = max(1, round(s.sample_interval / h))
+        limit = max(1, round(s.max_time / h))
+        du = abs(s.input_rate) * h
+        first = self.settle_at(self.u, "start")
+        x = first.x
+        legs = (("up", 1.0, x_high - shrink), ("down", -1.0, x_low + shrink), ("back", 0.0, 0.0))
+        k_total = 0
+        for branch, direction, goal in legs:
+            if branch == "back":
+                direction = 1.0 if self.u < s.input_start else -1.0
+            sign = direction if s.input_rate > 0 else -direction
+            k = 0
+            while k_total < limit:
+                if branch == "back":
+                    if (self.u - s.input_start) * direction >= 0:
+                        break
+                elif direction * (x - goal) >= 0:
+                    break
+                u_next = min(max(self.u + sign * du, s.input_min), s.input_max)
+                if u_next == self.u:
+                    self.run.notes.append(f"{branch} branch: input bound {self.u:.6g} reached at x = {x:.6g}")
+                    break
+                self.u = u_next
+                self.write([self.u * self.factor])
+                self.unit.step(self.t, h)
+                self.t += h
+                k += 1
+                k_total += 1
+                values = self.read()
+                x = float(values[0])
+                if k % every == 0:
+                    values = _finite(self.unit, [self.x_name, *self.y_names], values, self.t)
+                    self.run.points.append(SweepPoint(self.u, values[0], values[1:], self.t, 0.0, branch))
+            if k_total >= limit:
+                self.run.notes.append(f"sweep stopped after max_time = {s.max_time:g} s")
+                break
+        self.run.steps += k_total
         return self.run
 
     def targets(self, x_low: float, x_high: float) -> SweepRun:
@@ -261,4 +313,6 @@ def sweep_case(unit: Unit, case: Case, parameters: dict[str, Any], x_range: tupl
     driver = QuasiStaticSweep(unit, s, s.x.variable, y_names, parameters, factor, where=str(case.path))
     if s.mode == "input_levels":
         return driver.levels()
+    if s.mode == "ramp":
+        return driver.ramp(*x_range)
     return driver.targets(*x_range)

@@ -80,5 +80,5 @@ def check_limits(metrics: SignalMetrics, limits: dict[str, float], where: str = 
         ok = value <= bound if upper else value >= bound
         if not ok or math.isnan(value):
             relation = ">" if upper else "<"
-            metrics.failures.append(f"{key} = {value:.6g} {relation} limit {bound:.6g}")
+            metrics.failures.append(f"{key} = {value:.6g} {relation} limit {bound!r}")
     return metrics

@@ -17,7 +17,7 @@ def signal_lines(m: SignalMetrics, abscissa_label: str) -> list[str]:
     verdict = "PASS" if m.passed else "FAIL"
     lines = [
         f"  {m.name} [{m.unit}]: {verdict}  ({m.points} points)",
-        f"    RMSE {_fmt(m.rmse)}  NRMSE {_fmt(m.nrmse)}  max|err| {_fmt(m.max_abs)}  R^2 {_fmt(m.r2)}",
+        f"    RMSE {_fmt(m.rmse)}  NRMSE {_fmt(m.nrmse)}  max|err| {_fmt(m.max_abs)}  R^2 {m.r2:.10g}",
     ]
     where = f"{abscissa_label.split(' [')[0]} = {_fmt(m.worst_at)}"
     unit = abscissa_label.partition("[")[2].rstrip("]")
@@ -27,7 +27,7 @@ def signal_lines(m: SignalMetrics, abscissa_label: str) -> list[str]:
         where += f" (input {_fmt(m.worst_input)})"
     lines.append(f"    worst point at {where}: model {_fmt(m.worst_model)}, data {_fmt(m.worst_data)}")
     if m.limits:
-        lines.append("    limits: " + ", ".join(f"{k} {'>=' if k == 'r2' else '<='} {_fmt(v)}"
+        lines.append("    limits: " + ", ".join(f"{k} {'>=' if k == 'r2' else '<='} {v!r}"
                                                 for k, v in m.limits.items()))
     lines += [f"    violated: {f}" for f in m.failures]
     return lines
@@ -65,7 +65,7 @@ def write_plots(result: ValidationResult, out_dir: Path) -> list[Path]:
         if trace.data_curve is not None:
             top.plot(trace.data_curve[0], trace.data_curve[1], "-", color="0.3", lw=1.5, label="data")
             top.plot(trace.abscissa, trace.model, "o", ms=3.5, mfc="none", color="C0",
-                     label="model (settled)")
+                     label="model")
             bottom.plot(trace.abscissa, trace.model - trace.data, "o", ms=3, color="C3")
         else:
             top.plot(trace.abscissa, trace.data, "-", color="0.3", lw=1.5, label="data")

@@ -153,11 +153,13 @@ def _characteristic(unit: Unit, case: Case, data: DataSet, parameters: dict[str,
     inside = (xs >= x_low) & (xs <= x_high)
     dropped = int(np.count_nonzero(~inside))
     if dropped:
-        result.notes.append(f"{dropped} of {len(xs)} settled points lie outside the data's x range "
-                            "(not compared)")
-    drift = max((p.drift for p in run.points), default=0.0)
-    result.notes.append(f"{len(xs)} settled points; largest x drift over the last 10 % of a hold: {drift:.3g}"
-                        f" {x_unit or ''}".rstrip())
+        result.notes.append(f"{dropped} of {len(xs)} points lie outside the data's x range (not compared)")
+    if s.mode == "ramp":
+        result.notes.append(f"{len(xs)} points sampled along the ramp ({s.input_rate:g} input units/s)")
+    else:
+        drift = max((p.drift for p in run.points), default=0.0)
+        result.notes.append(f"{len(xs)} settled points; largest x drift over the last 10 % of a hold: "
+                            f"{drift:.3g} {x_unit or ''}".rstrip())
     if np.count_nonzero(inside) < 2:
         result.failures.append(f"the sweep produced {np.count_nonzero(inside)} point(s) "
                                "inside the data's x range")

@@ -37,20 +37,73 @@ def open_case_unit(case: Case) -> tuple[Unit, dict[str, Any]]:
 
 
 def _ssp_component(case: Case) -> tuple[Unit, dict[str, Any]]:
-    """A component of an SSP system: its FMU, with the chosen parameter set's values."""
-    from ..fmu_unit import FmuUnit
+    """A component of an SSP system: its FMU, with the chosen parameter set's values for it."""
+    from ..simulation import open_system
 
     source = case.unit
     assert source.ssp is not None
-    try:
-        from ..simulation import load_system
-    except ImportError as exc:  # pragma: no cover - depends on the engine version
-        raise InputError(f"{case.path}: [unit] ssp needs the engine's SSP reader ({exc})") from None
-    system = load_system(source.ssp, parameter_set=source.parameter_set)
+    ssp = Path(source.ssp)
+    if not ssp.is_absolute() and (case.path.parent / ssp).exists():
+        ssp = case.path.parent / ssp
+    system, owned = open_system(ssp if ssp.exists() else source.ssp)
     component = system.components.get(source.instance)
     if component is None:
         names = ", ".join(system.components) or "none"
+        if owned:
+            system.close()
         raise InputError(f"{case.path}: system {source.ssp!r} has no component {source.instance!r} "
                          f"(components: {names})")
-    parameters = dict(component.parameters)
-    return FmuUnit(source.instance, component.fmu_path), parameters
+    parameters = {var: value for (inst, var), value in system.parameter_values(source.parameter_set).items()
+                  if inst == source.instance}
+    unit = _SystemBoundUnit(component.make_unit(), system if owned else None)
+    return unit, parameters
+
+
+class _SystemBoundUnit(Unit):
+    """A unit that keeps its system's extraction folder alive until it is closed."""
+
+    def __init__(self, unit: Unit, system: Any) -> None:
+        self._unit, self._system = unit, system
+        self.name = unit.name
+        self.real_time = unit.real_time
+
+    @property
+    def variables(self) -> dict:
+        return self._unit.variables
+
+    @property
+    def output_dependencies(self) -> dict[str, list[str]] | None:
+        return self._unit.output_dependencies
+
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        self._unit.setup(start_time, stop_time)
+
+    def enter_initialization(self) -> None:
+        self._unit.enter_initialization()
+
+    def exit_initialization(self) -> None:
+        self._unit.exit_initialization()
+
+    def step(self, time: float, step_size: float) -> None:
+        self._unit.step(time, step_size)
+
+    def terminate(self) -> None:
+        self._unit.terminate()
+
+    def close(self) -> None:
+        self._unit.close()
+        if self._system is not None:
+            self._system.close()
+            self._system = None
+
+    def get(self, names: Any) -> list[Any]:
+        return self._unit.get(names)
+
+    def set(self, values: dict[str, Any]) -> None:
+        self._unit.set(values)
+
+    def reader(self, names: Any) -> Any:
+        return self._unit.reader(names)
+
+    def writer(self, names: Any) -> Any:
+        return self._unit.writer(names)
