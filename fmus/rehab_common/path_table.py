@@ -43,9 +43,13 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+
+if TYPE_CHECKING:  # planner imports this module: types only
+    from .arms import ElbowArm3, PlanarArm2
+    from .scenarios import Scenario
 
 Vec = tuple[float, ...]
 
@@ -290,7 +294,7 @@ def _source_fingerprint() -> str:
     return digest.hexdigest()
 
 
-def planning_key(arm, scenario, s_end: float | None, ds: float) -> str:
+def planning_key(arm: PlanarArm2 | ElbowArm3, scenario: Scenario, s_end: float | None, ds: float) -> str:
     """Hash of every planning input and of the planner's code."""
     text = repr((repr(arm), scenario.planning_key(), s_end, ds, _source_fingerprint()))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
@@ -307,8 +311,10 @@ def cache_dir() -> Path | None:
         return None
 
 
-def planned_table(arm, scenario, s_end: float | None = None, ds: float | None = None,
-                  use_cache: bool = True) -> PathTable:
+def planned_table(
+    arm: PlanarArm2 | ElbowArm3, scenario: Scenario, s_end: float | None = None, ds: float | None = None,
+    use_cache: bool = True,
+) -> PathTable:
     """The planned table for this arm and scenario: from the disk cache, or planned now."""
     from .planner import DEFAULT_DS, plan  # lazy: planner imports this module
 

@@ -39,6 +39,7 @@ from .path_table import PathTable
 from .scenarios import Scenario
 
 Vec = tuple[float, ...]
+Arm = PlanarArm2 | ElbowArm3
 TWO_PI = 2.0 * math.pi
 #: largest exponent -gamma2*psi1*psi2*psi3 evaluated (exp(50) ~ 5e21, far beyond any planned point)
 EXPONENT_CAP = 50.0
@@ -65,7 +66,7 @@ def _product_with_gradient(
 class MeasureField:
     """psi1, psi2, psi3, Psi and grad Psi of one arm in one scenario."""
 
-    def __init__(self, arm: PlanarArm2 | ElbowArm3, scenario: Scenario) -> None:
+    def __init__(self, arm: Arm, scenario: Scenario) -> None:
         if arm.dim != scenario.dim:
             raise ValueError(f"arm {arm.name} works in {arm.dim}-D, the contour is {scenario.dim}-D")
         self.arm = arm
@@ -287,24 +288,24 @@ class MeasureField:
         return np.array(self.evaluate(r)[4])
 
 
-def measures(arm, scenario: Scenario, r: Sequence[float]) -> tuple[float, float, float, float]:
+def measures(arm: Arm, scenario: Scenario, r: Sequence[float]) -> tuple[float, float, float, float]:
     """psi1, psi2, psi3, Psi at the Cartesian point r."""
     return MeasureField(arm, scenario).measures(r)
 
 
-def grad_Psi(arm, scenario: Scenario, r: Sequence[float]) -> np.ndarray:
+def grad_Psi(arm: Arm, scenario: Scenario, r: Sequence[float]) -> np.ndarray:
     """grad Psi with respect to the Cartesian point r."""
     return MeasureField(arm, scenario).grad_Psi(r)
 
 
-def nominal_measures(arm, scenario: Scenario, s: Sequence[float]) -> np.ndarray:
+def nominal_measures(arm: Arm, scenario: Scenario, s: Sequence[float]) -> np.ndarray:
     """Rows (psi1, psi2, psi3, Psi) of the nominal contour rbar_d at the given s."""
     field = MeasureField(arm, scenario)
     return np.array([field.measures(scenario.contour.point(float(si))) for si in s])
 
 
 def plan(
-    arm: PlanarArm2 | ElbowArm3,
+    arm: Arm,
     scenario: Scenario,
     s_end: float | None = None,
     ds: float = DEFAULT_DS,
@@ -402,7 +403,7 @@ def plan(
     )
 
 
-def clearance(arm, scenario: Scenario, q: Sequence[float]) -> float:
+def clearance(arm: Arm, scenario: Scenario, q: Sequence[float]) -> float:
     """Smallest distance of any link end point to any obstacle surface (negative: inside)."""
     best = math.inf
     for point in arm.link_points_t(q):
