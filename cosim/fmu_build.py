@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .libpython_link import LinkError, link_fmu_members
+from .libpython_link import LinkError, link_fmu_members, link_signature
 from .model_description import ModelDescriptionError, patch_model_description
 
 log = logging.getLogger(__name__)
@@ -194,6 +194,7 @@ def collect_bundle(unit_dir: Path, fmus_dir: Path = FMUS_DIR) -> Bundle:
     digest = hashlib.sha256()
     digest.update(f"builder {BUILDER_REVISION} pythonfmu {_pythonfmu_version()}\n".encode())
     digest.update(_builder_source_digest())
+    digest.update(link_signature().encode())
     for arcname in sorted(files):
         digest.update(arcname.encode() + b"\0")
         digest.update(hashlib.sha256(files[arcname].read_bytes()).digest())
@@ -210,7 +211,7 @@ def _builder_source_digest() -> bytes:
     """The builder's own sources: a change in the patcher rebuilds every FMU."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for name in ("fmu_build.py", "model_description.py", "units.py"):
+    for name in ("fmu_build.py", "model_description.py", "libpython_link.py", "units.py"):
         digest.update((here / name).read_bytes())
     return digest.digest()
 

@@ -34,6 +34,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import warnings
 from pathlib import Path
 
 SHIM_NAME = "libhc_pyinit.so"
@@ -132,6 +133,19 @@ def build_shim() -> bytes | None:
     return data
 
 
+def link_signature() -> str:
+    """What the linked binary depends on: part of every FMU's content hash.
+
+    The shim names this interpreter and the RUNPATH names its libpython, so an FMU built by
+    another interpreter, or before a compiler / patchelf was installed, is rebuilt.
+    """
+    lib = libpython()
+    return "|".join(
+        (sys.executable, str(lib[1]) if lib else "-", "cc" if c_compiler() else "-",
+         "patchelf" if patchelf_tool() else "-")
+    )
+
+
 def link_binary(binary: bytes, with_shim: bool) -> bytes:
     """Add DT_NEEDED (shim, libpython) and RUNPATH ($ORIGIN, libpython's dir) to ``binary``."""
     lib = libpython()
@@ -165,13 +179,21 @@ def link_fmu_members(members: dict[str, bytes]) -> str:
     if not binaries:
         return "no linux64 binary"
     if libpython() is None:
-        return "this Python has no shared libpython: binary left as pythonfmu made it"
+        return _degraded("this Python has no shared libpython: the FMU binary is left as pythonfmu made it "
+                         "(a non-Python FMI host must preload a libpython)")
     if patchelf_tool() is None:
-        return "patchelf not found (pip install patchelf): binary left as pythonfmu made it"
+        return _degraded("patchelf not found (pip install patchelf): the FMU binary is left as pythonfmu "
+                         "made it (a non-Python FMI host must preload libpython)")
     shim = build_shim()
     for name in binaries:
         members[name] = link_binary(members[name], with_shim=shim is not None)
     if shim is not None:
         members[f"binaries/linux64/{SHIM_NAME}"] = shim
         return "linked libpython and the interpreter shim"
-    return "linked libpython (no C compiler: no interpreter shim)"
+    return _degraded("no C compiler (cc): FMUs are linked to libpython but get no interpreter shim, so a "
+                     "non-Python FMI host must set PYTHONHOME and make libpython global (LD_PRELOAD)")
+
+
+def _degraded(note: str) -> str:
+    warnings.warn(note, RuntimeWarning, stacklevel=3)
+    return note

@@ -350,3 +350,23 @@ def test_every_variable_kind_validates(tmp_path: Path) -> None:
     assert deps == {"count": ["n"], "ok": [], "pose[1]": ["x"], "pose[2]": ["x"]}
     res = simulate_fmu(str(fmu), start_values={"x": 3.0, "n": 4}, stop_time=0.01, output=["count", "pose[2]"])
     assert res["count"][-1] == 5 and res["pose[2]"][-1] == 6.0
+
+
+def test_fmu_without_compiler_has_no_shim_and_is_rebuilt_once_one_exists(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cosim import libpython_link
+
+    if libpython_link.c_compiler() is None or libpython_link.libpython() is None:
+        pytest.skip("needs a C compiler and a shared libpython")
+    with monkeypatch.context() as patch:
+        patch.setattr(libpython_link, "c_compiler", lambda: None)
+        with pytest.warns(RuntimeWarning, match="no C compiler"):
+            fmu = build_unit(GAIN, tmp_path)
+        names = zipfile.ZipFile(fmu).namelist()
+        assert "binaries/linux64/libhc_pyinit.so" not in names
+        assert "binaries/linux64/build_gain.so" in names
+        stamp = read_stamp(fmu)
+    fmu = build_unit(GAIN, tmp_path)
+    assert read_stamp(fmu) != stamp, "the link signature is part of the content hash"
+    assert "binaries/linux64/libhc_pyinit.so" in zipfile.ZipFile(fmu).namelist()
