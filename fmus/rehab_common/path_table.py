@@ -38,6 +38,7 @@ skipped silently.  A table written by ``cosim plan -o table.csv`` loads with
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -286,12 +287,18 @@ class PathTable:
                        json.loads(str(z["meta"])))
 
 
+@functools.cache
 def _source_fingerprint() -> str:
     here = Path(__file__).parent
     digest = hashlib.sha256()
     for name in ("arms.py", "planner.py", "path_table.py", "scenarios.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
+
+
+# read once at import: FMUs sharing one interpreter (our master and libcosim in one process) reuse
+# this module after the first FMU's extraction folder, where its files live, was deleted
+_source_fingerprint()
 
 
 def planning_key(arm: PlanarArm2 | ElbowArm3, scenario: Scenario, s_end: float | None, ds: float) -> str:
