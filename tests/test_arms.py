@@ -190,3 +190,15 @@ def test_unreachable_point_and_bad_parameters():
     with pytest.raises(ValueError):
         PlanarArm2(l1=0.0)
     assert make_arm("3link", a3=0.7).a3 == 0.7
+
+
+@pytest.mark.parametrize("kind", ARMS)
+def test_written_out_acceleration_equals_the_matrix_form(kind):
+    """The plant's fast ddq equals M^-1 (tau + J^T F - C dq - G) from the matrices."""
+    arm = make_arm(kind)
+    for q in random_q(arm):
+        dq, tau, F = RNG.normal(size=arm.n), RNG.normal(size=arm.n), RNG.normal(size=arm.dim)
+        expected = np.linalg.solve(
+            arm.mass(q), tau + arm.jacobian(q).T @ F - arm.coriolis(q, dq) @ dq - arm.gravity(q)
+        )
+        assert np.allclose(arm.acceleration(q, dq, tau, F), expected, rtol=1e-10, atol=1e-10)
