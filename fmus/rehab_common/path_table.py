@@ -289,10 +289,14 @@ class PathTable:
 
 @functools.cache
 def _source_fingerprint() -> str:
+    """Hash of the planner's sources; "" when they cannot be read (then nothing is cached)."""
     here = Path(__file__).parent
     digest = hashlib.sha256()
-    for name in ("arms.py", "planner.py", "path_table.py", "scenarios.py"):
-        digest.update((here / name).read_bytes())
+    try:
+        for name in ("arms.py", "planner.py", "path_table.py", "scenarios.py"):
+            digest.update((here / name).read_bytes())
+    except OSError:
+        return ""
     return digest.hexdigest()
 
 
@@ -326,7 +330,7 @@ def planned_table(
     from .planner import DEFAULT_DS, plan  # lazy: planner imports this module
 
     ds = DEFAULT_DS if ds is None else float(ds)
-    folder = cache_dir() if use_cache else None
+    folder = cache_dir() if use_cache and _source_fingerprint() else None
     path = folder / f"{arm.name}_{planning_key(arm, scenario, s_end, ds)}.npz" if folder else None
     if path is not None and path.is_file():
         try:
