@@ -345,3 +345,13 @@ def test_fmu_parameters_reproduce_the_spec_scenarios():
         scenario_from_parameters(dict(defaults, contour="cos(s); sin(s); 1"), arm2)
     no_obstacle = scenario_from_parameters(dict(defaults, obstacle_radius=0.0), arm2)
     assert no_obstacle.obstacles == ()
+
+
+def test_deepcopy_of_a_model_shares_the_read_only_table():
+    """FMU get/set state deep-copies the model: the (large, read-only) table must not be copied."""
+    import copy
+
+    table = plan(make_arm("2link"), scenario("2link"), s_end=2 * math.pi + 0.01, ds=1e-3)
+    holder = {"table": table, "s": 1.0}
+    clone = copy.deepcopy(holder)
+    assert clone["table"] is table and clone is not holder

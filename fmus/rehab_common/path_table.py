@@ -147,6 +147,10 @@ class PathTable:
         end = np.array(self.lookup(self.s_end).r)
         self.periodic_mismatch = float(np.linalg.norm(end - np.array(self.lookup(self.lap_start).r)))
 
+    def __deepcopy__(self, memo: dict) -> PathTable:
+        """A table is read-only after construction: FMU state copies share it."""
+        return self
+
     # -- construction -----------------------------------------------------------
     @classmethod
     def from_samples(
