@@ -355,3 +355,7 @@ def test_deepcopy_of_a_model_shares_the_read_only_table():
     holder = {"table": table, "s": 1.0}
     clone = copy.deepcopy(holder)
     assert clone["table"] is table and clone is not holder
+    import pickle
+
+    back = pickle.loads(pickle.dumps(holder))["table"]
+    assert back is not table and back.lookup(3.3) == table.lookup(3.3)

@@ -151,6 +151,10 @@ class PathTable:
         """A table is read-only after construction: FMU state copies share it."""
         return self
 
+    def __reduce__(self) -> tuple[Any, tuple]:
+        """Pickle the arrays only (the lookup lists are rebuilt): compact serialized FMU states."""
+        return (PathTable, (self.ds, self.r, self.dr, self.ddr, self.dddr, self.psi, self.period, self.meta))
+
     # -- construction -----------------------------------------------------------
     @classmethod
     def from_samples(
