@@ -35,6 +35,7 @@ import sys
 import tempfile
 import threading
 import uuid
+import warnings
 import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -306,6 +307,44 @@ def _variables_of(bundle: Bundle, unit_dir: Path) -> tuple[Any, tuple[Any, ...]]
     return cls, variables
 
 
+def fmu_state_options(cls: Any, resources: Path) -> dict[str, bool]:
+    """``canGetAndSetFMUstate`` / ``canSerializeFMUstate`` for a unit class: declared only if true.
+
+    A class may opt out with ``CAN_GET_AND_SET_FMU_STATE = False`` or
+    ``CAN_SERIALIZE_FMU_STATE = False``.  Otherwise a probe instance (default parameters, one
+    step of the default experiment with the inputs at their start values) must get its state,
+    and pickle and unpickle it; what fails is declared false, with a warning naming the cause.
+    """
+    can_get_set = bool(getattr(cls, "CAN_GET_AND_SET_FMU_STATE", True))
+    can_serialize = can_get_set and bool(getattr(cls, "CAN_SERIALIZE_FMU_STATE", True))
+    if can_get_set:
+        step = float((getattr(cls, "DEFAULT_EXPERIMENT", None) or (0.0, 1.0, 1e-3))[2])
+        stage = "instantiate"
+        try:
+            probe = cls(instance_name="state_probe", resources=str(resources))
+            stage = "initialize"
+            probe.setup_experiment(0.0, None, None)
+            probe.enter_initialization_mode()
+            probe.exit_initialization_mode()
+            stage = "step"
+            probe.do_step(0.0, step)
+            stage = "get the FMU state"
+            state = probe._get_fmu_state()
+            probe._set_fmu_state(state)
+            if can_serialize:
+                stage = "serialize the FMU state"
+                probe._fmu_state_from_bytes(probe._fmu_state_to_bytes(state))
+        except Exception as exc:  # whatever the unit's code raises
+            if stage == "serialize the FMU state":
+                can_serialize = False
+            else:
+                can_get_set = can_serialize = False
+            warnings.warn(f"unit {cls.__name__}: cannot {stage} ({exc!r}); declaring "
+                          f"canGetAndSetFMUstate={str(can_get_set).lower()}, "
+                          f"canSerializeFMUstate={str(can_serialize).lower()}", RuntimeWarning, stacklevel=3)
+    return {"canGetAndSetFMUstate": can_get_set, "canSerializeFMUstate": can_serialize}
+
+
 def fmu_path(unit: str, out_dir: Path) -> Path:
     return Path(out_dir) / f"{unit}.fmu"
 
@@ -353,18 +392,18 @@ def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, v
         try:
             sys.path.insert(0, str(stage_dir))
             cls, variables = _variables_of(bundle, unit_dir)
+            state_options = fmu_state_options(cls, package_dir)
             try:
                 raw_fmu = FmuBuilder.build_FMU(
                     entry,
                     dest=raw_dir,
                     project_files=[package_dir],
-                    canGetAndSetFMUstate=True,
-                    canSerializeFMUstate=True,
+                    **state_options,
                 )
             except Exception as exc:  # pythonfmu raises anything the unit's import raises
                 raise BuildError(f"{unit_dir}: pythonfmu could not build the unit: {exc!r}") from exc
             sys.path[:] = saved_path
-            members = _finish_members(Path(raw_fmu), bundle, cls, variables)
+            members = _finish_members(Path(raw_fmu), bundle, cls, variables, state_options)
         finally:
             sys.path[:] = saved_path
             _forget_modules((bundle.package, bundle.entry_module))
@@ -378,7 +417,9 @@ def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, v
     return dest
 
 
-def _finish_members(raw_fmu: Path, bundle: Bundle, cls: Any, variables: tuple[Any, ...]) -> dict[str, bytes]:
+def _finish_members(
+    raw_fmu: Path, bundle: Bundle, cls: Any, variables: tuple[Any, ...], state_options: dict[str, bool]
+) -> dict[str, bytes]:
     with zipfile.ZipFile(raw_fmu) as zf:
         members = {info.filename: zf.read(info) for info in zf.infolist() if not info.is_dir()}
     members = {
@@ -396,7 +437,7 @@ def _finish_members(raw_fmu: Path, bundle: Bundle, cls: Any, variables: tuple[An
             default_experiment=tuple(experiment) if experiment else None,
             description=getattr(cls, "description", None),
             generation_tool=f"PythonFMU {_pythonfmu_version()} + haptic-cosim build {BUILDER_REVISION}",
-            cosimulation_options={"canGetAndSetFMUstate": True, "canSerializeFMUstate": True},
+            cosimulation_options=state_options,
         )
     except ModelDescriptionError as exc:
         raise BuildError(f"unit {bundle.unit}: {exc}") from None

@@ -370,3 +370,40 @@ def test_fmu_without_compiler_has_no_shim_and_is_rebuilt_once_one_exists(
     fmu = build_unit(GAIN, tmp_path)
     assert read_stamp(fmu) != stamp, "the link signature is part of the content hash"
     assert "binaries/linux64/libhc_pyinit.so" in zipfile.ZipFile(fmu).namelist()
+
+
+_STATE_SHELL = '''
+from ..shell import ShellSlave, Var
+
+
+class Model:
+    def __init__(self):
+        self.scale = lambda x: 2.0 * x  # a closure: deep-copies, but does not pickle
+        self.y = 0.0
+
+    def outputs(self, t, inputs):
+        return {{"y": self.y}}
+
+    def step(self, t, dt, inputs):
+        self.y += self.scale(dt)
+
+
+class {name}(ShellSlave):
+    description = "state probe"
+{extra}
+    VARIABLES = (Var("y", "output", "1", "out"),)
+
+    def make_model(self, params):
+        return Model()
+'''
+
+
+def test_state_capabilities_declared_only_when_they_work(tmp_path: Path) -> None:
+    probe = _write_unit(tmp_path / "closure_state", _STATE_SHELL.format(name="closure_state", extra=""))
+    with pytest.warns(RuntimeWarning, match="cannot serialize the FMU state"):
+        md = read_model_description(str(build_unit(probe, tmp_path / "out")))
+    assert md.coSimulation.canGetAndSetFMUstate and not md.coSimulation.canSerializeFMUstate
+    opt_out = _write_unit(tmp_path / "no_state", _STATE_SHELL.format(
+        name="no_state", extra="    CAN_GET_AND_SET_FMU_STATE = False"))
+    md = read_model_description(str(build_unit(opt_out, tmp_path / "out")))
+    assert not md.coSimulation.canGetAndSetFMUstate and not md.coSimulation.canSerializeFMUstate
