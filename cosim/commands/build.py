@@ -9,7 +9,9 @@ system (``sbw_circle`` or ``sbw_circle.ssp``), a unit folder (with an ``fmu.py``
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+import warnings
 from pathlib import Path
 
 
@@ -58,6 +60,16 @@ def _classify(names: list[str]) -> tuple[list[Path], list[Path]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        try:
+            return _build(args)
+        finally:
+            for w in caught:
+                print(f"cosim build: warning: {w.message}", file=sys.stderr)
+
+
+def _build(args: argparse.Namespace) -> int:
     from ..fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
     from ..systems import BUILD_DIR, build_system
 
