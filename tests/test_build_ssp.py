@@ -13,7 +13,7 @@ from lxml import etree
 from cosim.errors import InputError
 from cosim.fmu_build import read_stamp
 from cosim.ssp.writer import NS, SSD_NAME, schema_problems
-from cosim.systems import build_system, is_ssp_fresh, load_system, resolve_system
+from cosim.systems import build_system, is_ssp_fresh, list_systems, load_system, resolve_system
 
 HERE = Path(__file__).parent
 CHAIN = HERE / "systems" / "build_chain.toml"
@@ -288,3 +288,16 @@ def test_default_set_can_be_named(tmp_path: Path) -> None:
     clash = _bad(tmp_path / "clash", 'name = "build_chain" => default_parameter_set = "fast"')
     with pytest.raises(InputError, match="'fast' is the name of the default set"):
         load_system(clash)
+
+
+@pytest.mark.parametrize("system", sorted(list_systems()))
+def test_bundled_system_builds_to_a_valid_ssp(system: str) -> None:
+    ssp, _ = build_system(list_systems()[system])  # build/ssp/<system>.ssp, shared with other tests
+    members = _members(ssp)
+    assert schema_problems(members[SSD_NAME]) == []
+    ssv_schema = etree.XMLSchema(etree.parse(str(SSV_SCHEMA)))
+    for name in (n for n in members if n.endswith(".ssv")):
+        assert ssv_schema.validate(etree.fromstring(members[name])), (name, ssv_schema.error_log)
+    source = load_system(list_systems()[system])
+    assert {f"resources/{u}.fmu" for u in source.units} <= set(members)
+    assert is_ssp_fresh(list_systems()[system], ssp)
