@@ -1,0 +1,209 @@
+"""MRAC: regressors and control law against the spec, and the thesis's Lyapunov argument checked numerically.
+
+The Lyapunov function of the thesis (eq. 4.26)::
+
+    V = 1/2*I1*r_1^2 + 1/2*I2*r_2^2
+        + 1/2*phi1_tilde^T Gamma_1^-1 phi1_tilde + 1/2*phi2_tilde^T Gamma_2^-1 phi2_tilde
+
+with phi_tilde = phi - phi_hat, has dV/dt = -k_1*r_1^2 - k_2*r_2^2 <= 0 (eq. 4.28) in continuous time.
+
+Discretisation bound.  The test plant is eqs. (4.1), (4.2) with the plain sign friction (the regressor is
+then exact) advanced by forward Euler at the controller's sample step h, the reference by forward Euler of
+a prescribed acceleration, and the MRAC advances its estimates by forward Euler (as in the unit).  Then
+r and phi_tilde move by exactly h times their continuous derivatives, and because V is quadratic
+
+    V_{k+1} - V_k = -h*(k_1*r_1^2 + k_2*r_2^2) + h^2*Q_k,
+    Q_k = 1/2*(I1*dr_1^2 + I2*dr_2^2 + sum Gamma_1*(Y_1*r_1)^2 + sum Gamma_2*(Y_2*r_2)^2),
+
+with dr_i = (Y_i.phi_tilde_i - k_i*r_i)/I_i.  So V may rise in a step by at most h^2*Q_k (the stated
+bound), and over a run by at most sum(h^2*Q_k).  A wrong regressor entry or sign breaks the identity.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.metrics.sbw import estimate_drift
+from fmus.mrac.model import Mrac, sgn, true_parameters
+
+PLANT = dict(I1=1.16e-2, B1=0.19, K1=0.0, Tsc1=0.1, alpha1=0.1,
+             I2=0.235, B2=0.6, K2=1.0, Tsc2=0.5, alpha2=1.0)
+GAINS = dict(k_1=3.0, k_2=60.0, mu_1=50.0, mu_2=50.0, Gamma_1=[100.0, 100.0, 10.0, 10.0, 1.0],
+             Gamma_2=[100.0, 100.0, 10.0, 10.0, 20.0, 100.0, 100.0, 10.0, 10.0, 10.0])
+
+
+#: the reference steering-wheel angle sum A*(1 - cos(w*t)): bounded, several frequencies
+REFERENCE_TERMS = ((0.1, 2.0), (0.05, 5.3), (0.08, 0.9))
+
+
+def reference_acceleration(t: float) -> float:
+    return sum(a * w * w * math.cos(w * t) for a, w in REFERENCE_TERMS)
+
+
+def driver_torque(t: float) -> float:
+    return 0.5 * math.sin(1.7 * t)
+
+
+def road_torque(theta_2: float) -> float:
+    return -2.0 * theta_2
+
+
+def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0) -> dict[str, np.ndarray]:
+    """The loop of the module docstring; returns V, the bound terms and the signals per sample.
+
+    ``friction_sign = -1`` flips the feedback assembly's friction in the plant only (the regressor is
+    then wrong), to show the check can fail."""
+    p = PLANT
+    ctl = Mrac(dict(GAINS))
+    phi1, phi2 = true_parameters(**p)
+    g1, g2 = GAINS["Gamma_1"], GAINS["Gamma_2"]
+    th_sw = om_sw = th1 = om1 = th2 = om2 = 0.0
+    n = int(round(stop_time / h))
+    rows = {k: np.empty(n + 1) for k in ("V", "Vdot_h", "Q", "e_1", "e_2")}
+    est = np.empty((n + 1, 15))
+    for k in range(n + 1):
+        t = k * h
+        a_sw = reference_acceleration(t)
+        tau_sw = driver_torque(t)
+        tau_road = road_torque(th2)
+        inputs = dict(theta_sw=th_sw, dtheta_sw=om_sw, ddtheta_sw=a_sw, theta_1=th1, dtheta_1=om1,
+                      theta_2=th2, dtheta_2=om2, tau_sw_meas=tau_sw, tau_road_meas=tau_road)
+        v = ctl.evaluate(inputs)
+        r1, r2 = v["r_1"], v["r_2"]
+        f1 = [a - b for a, b in zip(phi1, ctl.phi1_hat, strict=True)]
+        f2 = [a - b for a, b in zip(phi2, ctl.phi2_hat, strict=True)]
+        rows["V"][k] = (0.5 * p["I1"] * r1 * r1 + 0.5 * p["I2"] * r2 * r2
+                        + 0.5 * sum(x * x / g for x, g in zip(f1, g1, strict=True))
+                        + 0.5 * sum(x * x / g for x, g in zip(f2, g2, strict=True)))
+        dr1 = (sum(y * x for y, x in zip(v["Y_1"], f1, strict=True)) - GAINS["k_1"] * r1) / p["I1"]
+        dr2 = (sum(y * x for y, x in zip(v["Y_2"], f2, strict=True)) - GAINS["k_2"] * r2) / p["I2"]
+        rows["Q"][k] = 0.5 * (p["I1"] * dr1 * dr1 + p["I2"] * dr2 * dr2
+                              + sum(g * (y * r1) ** 2 for g, y in zip(g1, v["Y_1"], strict=True))
+                              + sum(g * (y * r2) ** 2 for g, y in zip(g2, v["Y_2"], strict=True)))
+        rows["Vdot_h"][k] = -h * (GAINS["k_1"] * r1 * r1 + GAINS["k_2"] * r2 * r2)
+        rows["e_1"][k], rows["e_2"][k] = v["e_1"], v["e_2"]
+        est[k] = list(ctl.phi1_hat) + list(ctl.phi2_hat)
+        if k == n:
+            break
+        # plant (4.1), (4.2) with plain sign friction, forward Euler at h with T held
+        friction_1 = friction_sign * p["Tsc1"] * sgn(om1)
+        acc1 = (p["alpha1"] * tau_sw + v["T_1"] - p["B1"] * om1 - p["K1"] * th1 - friction_1) / p["I1"]
+        friction_2 = p["Tsc2"] * sgn(om2)
+        acc2 = (p["alpha2"] * tau_road + v["T_2"] - p["B2"] * om2 - p["K2"] * th2 - friction_2) / p["I2"]
+        ctl.step(t, h, inputs)
+        th_sw, om_sw = th_sw + h * om_sw, om_sw + h * a_sw
+        th1, om1 = th1 + h * om1, om1 + h * acc1
+        th2, om2 = th2 + h * om2, om2 + h * acc2
+    rows["estimates"] = est
+    rows["time"] = np.arange(n + 1) * h
+    return rows
+
+
+@pytest.fixture(scope="module")
+def fine_run() -> dict[str, np.ndarray]:
+    return exact_regressor_run(h=1e-4, stop_time=20.0)
+
+
+def test_lyapunov_function_rises_at_most_by_the_discretisation_bound(fine_run: dict[str, np.ndarray]) -> None:
+    V, Q, Vdot_h = fine_run["V"], fine_run["Q"], fine_run["Vdot_h"]
+    h = 1e-4
+    dV = np.diff(V)
+    # per step: V_{k+1} - V_k = -h*(k1 r1^2 + k2 r2^2) + h^2 Q_k exactly (up to rounding of V)
+    rounding = 1e-12 * V[:-1]
+    assert np.all(dV <= h * h * Q[:-1] + rounding)
+    assert np.allclose(dV, Vdot_h[:-1] + h * h * Q[:-1], rtol=0, atol=1e-11 * V[0])
+    # over the run: V(t) <= V(0) + sum of the per-step bounds, and that bound is small (O(h))
+    cumulative_bound = np.concatenate([[0.0], np.cumsum(h * h * Q[:-1])])
+    assert np.all(V <= V[0] + cumulative_bound + 1e-12 * V[0])
+    assert cumulative_bound[-1] < 1e-3 * V[0]
+    # and it does decrease: the dissipation sum(h*k*r^2) dominates the discretisation terms tenfold
+    dissipated = -np.sum(Vdot_h[:-1])
+    assert dissipated > 10.0 * cumulative_bound[-1]
+    assert V[-1] < V[0] - 0.9 * dissipated
+
+
+def test_errors_converge_and_estimates_settle(fine_run: dict[str, np.ndarray]) -> None:
+    """Measured (20 s, h = 0.1 ms): e_1 falls 12x from its early peak, e_2 2x; 8 of the 15 estimates move
+    less than 5 % of their swing over the last 2 s, 14 less than 8 %; the slowest (phi2_hat[4], of the
+    (I2/I1)*alpha1 entry, which tau_sw excites only through theta_1 - theta_2) about 18 %: three sines are
+    not persistently exciting for 15 parameters, so the estimates settle slowly, not to the true values."""
+    t = fine_run["time"]
+    early = (t > 0.5) & (t < 3.0)
+    late = t > 15.0
+    e_1, e_2 = np.abs(fine_run["e_1"]), np.abs(fine_run["e_2"])
+    assert e_1[late].max() < 0.1 * e_1[early].max()
+    assert e_2[late].max() < 0.5 * e_2[early].max()
+    est = fine_run["estimates"]
+    drifts = np.array([estimate_drift(t, est[:, i], window=2.0) for i in range(15)])
+    assert np.sum(drifts < 0.05) >= 8, np.round(drifts, 3)
+    assert np.sum(drifts < 0.08) >= 14, np.round(drifts, 3)
+    assert drifts.max() < 0.25, np.round(drifts, 3)
+
+
+def test_discrete_identity_breaks_with_a_wrong_regressor_sign() -> None:
+    # the same check fails when the plant disagrees with the regressor (friction of the other sign)
+    h = 1e-4
+
+    def identity_error(friction_sign: float) -> float:
+        run = exact_regressor_run(h=h, stop_time=0.5, friction_sign=friction_sign)
+        return float(np.max(np.abs(np.diff(run["V"]) - run["Vdot_h"][:-1] - h * h * run["Q"][:-1])))
+
+    assert identity_error(-1.0) > 1e4 * identity_error(1.0)
+
+
+def test_control_law_and_regressors_by_hand() -> None:
+    gains = dict(k_1=2.0, k_2=30.0, mu_1=5.0, mu_2=7.0, phi1_hat_0=[1, 2, 3, 4, 5],
+                 phi2_hat_0=[1, 2, 3, 4, 5, 6, 7, 8, 9, 10])
+    ctl = Mrac(gains)
+    x = dict(theta_sw=0.3, dtheta_sw=0.2, ddtheta_sw=-1.0, theta_1=0.1, dtheta_1=-0.4, theta_2=0.05,
+             dtheta_2=0.0, tau_sw_meas=0.7, tau_road_meas=-2.0)
+    v = ctl.evaluate(x)
+    e1, de1 = 0.3 - 0.1, 0.2 + 0.4
+    e2, de2 = 0.1 - 0.05, -0.4 - 0.0
+    r1, r2 = de1 + 5 * e1, de2 + 7 * e2
+    Y1 = [-0.4, 0.1, -1.0, -0.7, -1.0 + 5 * de1]
+    T1 = 2 * r1 + sum(a * b for a, b in zip(Y1, [1, 2, 3, 4, 5], strict=True))
+    Y2 = [0.4, -0.1, 1.0, 0.7, T1, 0.0, 0.05, 0.0, 2.0, 7 * de2]  # sgn(0) = 0
+    T2 = 30 * r2 + sum(a * b for a, b in zip(Y2, range(1, 11), strict=True))
+    assert v["e_1"] == pytest.approx(e1) and v["e_2"] == pytest.approx(e2)
+    assert v["r_1"] == pytest.approx(r1) and v["r_2"] == pytest.approx(r2)
+    assert list(v["Y_1"]) == pytest.approx(Y1) and list(v["Y_2"]) == pytest.approx(Y2)
+    assert v["T_1"] == pytest.approx(T1) and v["T_2"] == pytest.approx(T2)
+    # one sample-and-hold step of the adaptation law: phi_hat += h*Gamma*Y*r (Gamma = defaults)
+    before1, before2 = list(ctl.phi1_hat), list(ctl.phi2_hat)
+    ctl.step(0.0, 1e-3, x)
+    g = ctl.gains
+    step1 = [b + 1e-3 * gi * y * r1 for b, gi, y in zip(before1, g.Gamma_1, Y1, strict=True)]
+    step2 = [b + 1e-3 * gi * y * r2 for b, gi, y in zip(before2, g.Gamma_2, Y2, strict=True)]
+    assert ctl.phi1_hat == pytest.approx(step1)
+    assert ctl.phi2_hat == pytest.approx(step2)
+    assert ctl.outputs(0.0, x)["phi1_hat"] == pytest.approx(ctl.phi1_hat)
+
+
+@pytest.mark.parametrize("bad", [dict(k_1=0.0), dict(mu_2=-1.0), dict(Gamma_1=[1.0] * 4),
+                                 dict(Gamma_2=[-1.0] + [1.0] * 9)])
+def test_bad_gains_are_rejected(bad: dict) -> None:
+    with pytest.raises(ValueError, match="mrac"):
+        Mrac(bad)
+
+
+def test_fmu_equals_the_plain_model(tmp_path: Path) -> None:
+    fmpy = pytest.importorskip("fmpy")
+    from cosim.fmu_build import build_unit
+
+    fmu = build_unit(Path(__file__).resolve().parent.parent / "fmus" / "mrac", tmp_path)
+    x = dict(theta_sw=0.2, dtheta_sw=0.1, ddtheta_sw=0.5, theta_1=0.15, dtheta_1=0.05, theta_2=0.1,
+             dtheta_2=-0.02, tau_sw_meas=0.6, tau_road_meas=-5.0)
+    result = fmpy.simulate_fmu(str(fmu), stop_time=0.01, step_size=1e-3, output_interval=1e-3, start_values=x)
+    ctl = Mrac()
+    expected = []
+    for k in range(11):
+        expected.append(ctl.outputs(k * 1e-3, x)["T_2"])
+        ctl.step(k * 1e-3, 1e-3, x)
+    assert np.allclose(result["T_2"], expected, rtol=1e-12, atol=1e-12)
+    assert result["phi2_hat[9]"][-1] == pytest.approx(ctl.phi2_hat[8] - 1e-3 * ctl.gains.Gamma_2[8] * 5.0 *
+                                                       ctl.evaluate(x)["r_2"], rel=1e-9)
