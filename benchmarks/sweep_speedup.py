@@ -1,0 +1,77 @@
+"""Sweep speed-up with 2 dask workers against 1, and the per-run overhead of the sweep machinery.
+
+    python benchmarks/sweep_speedup.py [--runs 16] [--stop-time 2] [--system sbw_slalom.ssp]
+
+Measures, for the same Monte Carlo design (``sbw_plant.I1=±30%``):
+
+* direct: ``simulate()`` + metrics in this process, system loaded once (no sweep code);
+* serial sweep: ``run_sweep(serial=True)`` (design, worker function, CSV rows, progress);
+* LocalCluster with 1 and with 2 worker processes (cluster start-up reported apart).
+
+Speed-up = run phase with 1 worker / run phase with 2 (start-up excluded; also shown
+with it).  Per-run overhead = (sweep run phase - direct total) / runs.  The load
+average is printed: on a machine shared with other jobs the speed-up is bounded
+by the free cores, not by the sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from cosim.simulation import simulate
+from cosim.sweep import prepare
+from cosim.sweep.execute import load_system, system_metrics
+from cosim.sweep.runner import run_sweep
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=16)
+    parser.add_argument("--stop-time", type=float, default=2.0)
+    parser.add_argument("--system", default="sbw_slalom.ssp")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+
+    design, settings = prepare(args.system, {"sbw_plant.I1": "±30%"}, samples=args.runs, seed=args.seed,
+                               stop_time=args.stop_time)
+    print(f"{args.runs} runs of {settings.system.name}, {args.stop_time:g} s simulated each; "
+          f"cores {os.cpu_count()}, load average {os.getloadavg()[0]:.2f}")
+
+    system = load_system(settings.system)
+    simulate(system, stop_time=0.01)  # warm-up: FMUs extracted, modules imported
+    t0 = time.perf_counter()
+    for run in design.runs:
+        res = simulate(system, stop_time=args.stop_time, set_values=run.parameters)
+        system_metrics(system, res)
+    direct = time.perf_counter() - t0
+    print(f"direct simulate+metrics : {direct:7.2f} s  ({direct / args.runs:.3f} s per run)")
+
+    timings = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, kw in (("serial", {"serial": True}), ("1 worker", {"workers": 1}),
+                          ("2 workers", {"workers": 2})):
+            out = Path(tmp) / f"{label.replace(' ', '_')}.csv"
+            summary = run_sweep(design, settings, out, fresh=True, progress=False, **kw)
+            assert summary.ok == args.runs, summary.lines()
+            phase = summary.wall_time - summary.cluster_time
+            timings[label] = (summary.wall_time, summary.cluster_time, phase)
+            print(f"{label:<24s}: {summary.wall_time:7.2f} s  (cluster start {summary.cluster_time:5.2f} s, "
+                  f"runs {phase:6.2f} s, {phase / args.runs:.3f} s per run)")
+            print(f"{'':<24s}  load average now {os.getloadavg()[0]:.2f}")
+
+    one, two = timings["1 worker"], timings["2 workers"]
+    print(f"speed-up 2 workers vs 1 : {one[2] / two[2]:.2f}x run phase (goal >= 1.7x), "
+          f"{one[0] / two[0]:.2f}x including cluster start")
+    serial_overhead = (timings["serial"][2] - direct) / args.runs
+    dask_overhead = (one[2] - direct) / args.runs
+    print(f"per-run overhead        : {1e3 * serial_overhead:6.1f} ms serial sweep machinery, "
+          f"{1e3 * dask_overhead:6.1f} ms through a 1-worker LocalCluster (incl. the worker's first load), "
+          f"vs {1e3 * direct / args.runs:.0f} ms per run")
+
+
+if __name__ == "__main__":
+    main()
