@@ -106,9 +106,11 @@ def test_every_unit_runs_in_c_host_like_in_fmpy(unit: str, host: Path, fmu_dir: 
     fmu = build_unit(discover_units()[unit], fmu_dir)
     md = read_model_description(str(fmu))
     gets = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+    sets = {name: 0.05 * (i + 1) for i, name in enumerate(inputs)}  # held: states move
     step = float(md.defaultExperiment.stepSize) if md.defaultExperiment else 1e-3
-    rows = _run_host(host, fmu, tmp_path, step, 20, {}, gets)
-    expected = _run_fmpy(fmu, step, 20, {}, gets)
+    rows = _run_host(host, fmu, tmp_path, step, 20, sets, gets)
+    expected = _run_fmpy(fmu, step, 20, sets, gets)
     assert len(rows) == len(expected) == 21
     for got, want in zip(rows, expected, strict=True):
         assert got == pytest.approx(want, rel=1e-12, abs=1e-15)
