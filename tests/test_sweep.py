@@ -259,3 +259,56 @@ x_end = "last(mass.x)"
     assert len(rows) == 6
     ks = sorted({float(r["spring.k"]) for r in rows.values()})
     assert len(ks) == 3 and all(3.2 <= k <= 4.8 for k in ks)
+
+
+def test_an_existing_cluster_via_scheduler_address(msd_ssp, tmp_path, capsys):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        out = tmp_path / "remote.csv"
+        code = main(["sweep", str(msd_ssp), "--vary", "spring.k=3,4,5", "--metric", "x_end=last(mass.x)",
+                     "--scheduler", cluster.scheduler_address, "--quiet", "-o", str(out)])
+        assert code == 0
+    rows = _rows(out)
+    assert sorted(rows) == [0, 1, 2] and all(r["status"] == "ok" for r in rows.values())
+
+
+def test_shipped_ssp_bytes_are_used_where_the_path_is_not_visible(msd_ssp, tmp_path):
+    from dataclasses import replace
+
+    from cosim.sweep.execute import SystemRef
+
+    shipped = SystemRef.from_path(msd_ssp, ship=True)
+    remote = SystemRef(shipped.name, shipped.digest, str(tmp_path / "elsewhere" / "msd.ssp"), shipped.data)
+    design, settings = prepare(msd_ssp, {"spring.k": [3.0]}, metrics=METRICS)
+    here = execute_run(settings, 0, design.runs[0].parameters)
+    there = execute_run(replace(settings, system=remote), 0, design.runs[0].parameters)
+    assert there.ok and there.metrics == here.metrics
+
+
+def test_a_killed_sweep_resumes_from_its_file(msd_ssp, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed.csv"
+    cmd = [sys.executable, "-m", "cosim", "sweep", str(msd_ssp), "--vary", "spring.k=2:6:120",
+           "--metric", "x_end=last(mass.x)", "--serial", "--quiet", "-o", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and (not out.exists() or out.read_text().count("\n") < 6):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    before = len(read_results(out).rows)
+    assert 5 <= before < 120
+    resumed = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"{before} already in" in resumed.stdout
+    rows = _rows(out)
+    assert sorted(rows) == list(range(120))
+    with out.open() as f:
+        assert sum(1 for _ in f) == 121  # every run exactly once

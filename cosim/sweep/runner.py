@@ -117,7 +117,7 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
         ref_future = client.scatter(shipped, broadcast=True)
     else:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(cluster)
         ref_future = None
     summary.cluster_time = time.perf_counter() - t0
