@@ -17,6 +17,7 @@ the same Python minor version the FMUs were built for, and nothing else.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
 import tempfile
@@ -68,6 +69,17 @@ class RunSettings:
 
 
 _SYSTEMS: dict[str, Any] = {}
+
+
+@atexit.register
+def close_systems() -> None:
+    """Remove the extraction folders of the cached systems when the process ends."""
+    while _SYSTEMS:
+        _, system = _SYSTEMS.popitem()
+        try:
+            system.close()
+        except Exception:  # noqa: BLE001 - best effort at exit
+            pass
 
 
 def _ssp_path(ref: SystemRef) -> Path:

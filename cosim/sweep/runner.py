@@ -122,6 +122,9 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
         ref_future = None
     summary.cluster_time = time.perf_counter() - t0
     try:
+        from .worker_plugin import CloseSystems
+
+        client.register_plugin(CloseSystems())
         if ref_future is not None:
             futures = [client.submit(_execute_with_ref, settings, ref_future, run.index, run.parameters,
                                      pure=False) for run in runs]
