@@ -312,3 +312,15 @@ def test_a_killed_sweep_resumes_from_its_file(msd_ssp, tmp_path):
     assert sorted(rows) == list(range(120))
     with out.open() as f:
         assert sum(1 for _ in f) == 121  # every run exactly once
+
+
+def test_trajectories_are_kept_one_file_per_run(msd_ssp, tmp_path):
+    from cosim.simulation import Results
+
+    folder = tmp_path / "runs"
+    design, settings = prepare(msd_ssp, {"spring.k": [3.0, 5.0]}, metrics=METRICS, trajectories=folder)
+    summary = run_sweep(design, settings, tmp_path / "t.csv", serial=True, progress=False)
+    assert summary.ok == 2
+    for outcome in summary.outcomes:
+        res = Results.from_csv(outcome.trajectory)
+        assert len(res.time) == 201 and res["mass.x"][-1] == outcome.metrics["x_end"]

@@ -322,3 +322,16 @@ max_abs = 1e-12
     bad = _write(tmp_path, case.read_text().replace('instance = "spring"', 'instance = "damper"'), "bad.toml")
     with pytest.raises(InputError, match="has no component 'damper'"):
         validate(bad)
+
+
+def test_ramp_mode_covers_the_range_and_judges_the_relation(tmp_path):
+    extra = 'mode = "ramp"\ninput_rate = 5.0\nsample_interval = 0.01\ninterpolation = "cubic"'
+    case = _wheel_case(tmp_path, _curve_text(), extra_sweep=extra)
+    result = validate(case, unit=AligningWheel("wheel"))
+    assert result.passed, summary(result)
+    xs = result.traces["tau_road"].abscissa
+    assert xs.min() < -7.3 and xs.max() > 7.3
+    branches = result.signals[0].points
+    assert branches > 100
+    failed = validate(case, {"Mz1": 1.2 * THESIS["Mz1"]}, unit=AligningWheel("wheel"))
+    assert not failed.passed and abs(failed.signals[0].worst_at) > 7.0
