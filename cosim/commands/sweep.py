@@ -26,8 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "existing Dask cluster; write one row per run (parameters, status, metrics) as runs finish; "
         "resume from the output file. 'cosim sweep plot RESULTS.csv --x P --metric M' draws a metric.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="SPEC: 1,2,3 | START:STOP:COUNT | ±30%% (uniform band; needs --samples) | ±30%%:COUNT "
-        "(grid over the band) | uniform(A,B) | normal(MU,SIGMA) (MU may be 'nominal', SIGMA 'P%%')",
+        epilog="SPEC: 1,2,3 | START:STOP:COUNT | ±30% (uniform band; needs --samples) | ±30%:COUNT "
+        "(grid over the band) | uniform(A,B) | normal(MU,SIGMA) (MU may be 'nominal', SIGMA 'P%')",
     )
     parser.add_argument("system", help="SSP file, bundled system name, or sweep file (.toml); or 'plot'")
     parser.add_argument("results", nargs="?", help=argparse.SUPPRESS)  # for 'sweep plot RESULTS.csv'
