@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-UNITS = ("driver", "sbw_reference", "mrac", "sbw_plant")
+UNITS = ("driver", "sbw_reference", "sbw_plant", "mrac")
 GOAL_US = {"sbw_reference": 100.0}
 
 
@@ -94,7 +94,10 @@ def measure(fmu_dir: Path, case: str = "slalom", stop: float = 10.0, step: float
                 latest[name] = value
                 latest[f"{unit}.{name}"] = value
             start_ns = time.perf_counter_ns()
-            slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
+            try:
+                slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
+            except Exception as exc:
+                raise SystemExit(f"{unit}: doStep at t={t:g} s failed: {exc}") from exc
             times[unit].append(time.perf_counter_ns() - start_ns)
     result = {}
     for unit, (slave, _, _, _, unzip) in loaded.items():

@@ -258,12 +258,37 @@ def test_agrees_with_radau_at_1ms_macro_step(case: str, radau_solutions: dict[st
     assert errors["theta_sw"][0] <= ENCODER_COUNT, f"{case}: theta_sw error {errors['theta_sw'][0]:.3g} rad"
 
 
-def test_kink_handling_is_what_keeps_the_slalom_accurate(radau_solutions: dict[str, np.ndarray]) -> None:
-    """Plain ROS2 sub-steps miss a stick phase of the column friction in the slalom (the step that
-    probes the stiff linear zone with the saturated-side Jacobian is pushed back out)."""
+def test_gauss_seidel_samples_need_the_interpolating_hold(radau_solutions: dict[str, np.ndarray]) -> None:
+    """A Gauss-Seidel master that steps the driver first hands the reference tau_sw(t + dt) at the
+    start of the step from t: 'interpolate' then is a true first-order hold (within the encoder
+    count), while 'extrapolate' would lead the input by one step."""
     driver = CASES["slalom"]
-    plain = run_model(SbwReference({"kink_bisections": 0}), lambda t: driver.value(t)[0], 10.0)
+    ref = radau_solutions["slalom"]
+
+    def gauss_seidel_run(hold: str) -> np.ndarray:
+        m = SbwReference({"input_hold": hold})
+        states = np.empty((10001, 7))
+        states[0] = m.x
+        for k in range(10000):
+            m.step(k * 1e-3, 1e-3, {"tau_sw": driver.value((k + 1) * 1e-3)[0]})
+            states[k + 1] = m.x
+        return states
+
+    assert _errors(gauss_seidel_run("interpolate"), ref)["theta_sw"][0] <= 0.5 * ENCODER_COUNT
+    assert _errors(gauss_seidel_run("extrapolate"), ref)["theta_sw"][0] > ENCODER_COUNT
+
+
+def test_kink_handling_is_what_keeps_the_slalom_accurate(radau_solutions: dict[str, np.ndarray]) -> None:
+    """Fixed ROS2 sub-steps without the kink handling miss a stick phase of the column friction in
+    the slalom (the step that probes the stiff linear zone with the saturated-side Jacobian is
+    pushed back out); with it, the same fixed sub-steps are accurate.  (Error control alone would
+    also get there, but at 14x the rejected steps.)"""
+    driver = CASES["slalom"]
+    fixed = {"tolerance": 0.0, "max_substep": 5e-4}
+    plain = run_model(SbwReference({**fixed, "kink_bisections": 0}), lambda t: driver.value(t)[0], 10.0)
     assert _errors(plain, radau_solutions["slalom"])["theta_sw"][0] > 10 * ENCODER_COUNT
+    kinked = run_model(SbwReference(fixed), lambda t: driver.value(t)[0], 10.0)
+    assert _errors(kinked, radau_solutions["slalom"])["theta_sw"][0] < 0.5 * ENCODER_COUNT
 
 
 def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.ndarray]) -> None:
@@ -288,12 +313,35 @@ def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.n
     assert _errors(states, radau_solutions["slalom"])["theta_sw"][0] <= ENCODER_COUNT
 
 
+@pytest.mark.parametrize("jump_ratio", [None, math.inf])
+def test_step_input_is_held_not_overshot(jump_ratio: float | None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 1 N.m step at a grid point: the extrapolating hold must see the jump and hold it
+    (without the jump guard, jump_ratio = inf, it ramps the torque to 2 N.m over the next step)."""
+    import fmus.sbw_reference.model as reference_module
+
+    if jump_ratio is not None:
+        monkeypatch.setattr(reference_module, "JUMP_RATIO", jump_ratio)
+    driver = Driver({"profile": "step", "step_time": 0.1, "step_amplitude": 1.0})
+    states = run_model(SbwReference(), lambda t: driver.value(t)[0], 0.6)
+    ref = SbwReference()
+    before = solve_ivp(lambda t, x: ref.derivatives(x, 0.0), (0.0, 0.1), [0.0] * 7, method="Radau",
+                       rtol=1e-10, atol=1e-13, jac=lambda t, x: ref.jacobian(x, 0.0))
+    after = solve_ivp(lambda t, x: ref.derivatives(x, 1.0), (0.1, 0.6), before.y[:, -1], method="Radau",
+                      rtol=1e-10, atol=1e-13, jac=lambda t, x: ref.jacobian(x, 1.0),
+                      t_eval=np.arange(101, 601) * 1e-3)
+    error = np.max(np.abs(states[101:, 0] - after.y[0]))
+    if jump_ratio is None:
+        assert error < 0.5 * ENCODER_COUNT
+    else:
+        assert error > ENCODER_COUNT
+
+
 def test_stable_and_accurate_with_one_substep_in_the_stiff_zone() -> None:
     """A small constant torque from rest keeps the column friction in its linear zone (eigenvalue
-    ~ -1.8e5 1/s) the whole time; one ROS2 step per 1 ms (h*lambda ~ 180) stays stable and within
-    1e-3 of Radau."""
+    ~ -1.8e5 1/s) the whole time; one fixed ROS2 step per 1 ms (h*lambda ~ 180) stays stable and
+    within 1e-3 of Radau."""
     tau = 0.05
-    m = SbwReference({"max_substep": 1e-3})
+    m = SbwReference({"max_substep": 1e-3, "tolerance": 0.0})
     states = run_model(m, lambda t: tau, 2.0)
     ref = SbwReference()
     sol = solve_ivp(lambda t, x: ref.derivatives(x, tau), (0.0, 2.0), [0.0] * 7, method="Radau",

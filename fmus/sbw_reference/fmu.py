@@ -31,13 +31,18 @@ class sbw_reference(ShellSlave):
         "section 3, thesis eqs. 4.5-4.9 and appendix H: 7 states (theta_sw, dtheta_sw, theta_sp, "
         "y_rack, dy_rack, theta_rw, dtheta_rw), odd piecewise-linear boost and friction tables held "
         "beyond their last point (vector parameters), CarSim-fit aligning torque "
-        "tau_fb = mz_sign*Mz(theta_rw in mz_angle_unit). Integration: sub-steps of at most "
-        "max_substep (default 0.5 ms), each one step of the L-stable 2-stage Rosenbrock method ROS2 "
-        "(Verwer et al. 1999) with the analytic Jacobian; a sub-step that crosses a table kink is "
-        "split at the kink (found by bisection) and finished with the Jacobian of the far side. "
-        "Input hold: input_hold='extrapolate' (default) holds tau_sw over the macro step as the "
-        "linear extrapolation through its last two samples (first step: constant); 'zoh' holds it "
-        "constant; 'derivative' uses the input dtau_sw as its slope."
+        "tau_fb = mz_sign*Mz(theta_rw in mz_angle_unit). Integration: sub-steps of the L-stable "
+        "2-stage Rosenbrock method ROS2 (Verwer et al. 1999) with the analytic Jacobian, sized by "
+        "error control (embedded first-order estimate, tolerance default 1e-6 rad, at most "
+        "max_substep = 1 ms; tolerance = 0: fixed ceil(dt/max_substep) sub-steps); a sub-step that "
+        "crosses a table kink is split at the kink (found by bisection) and finished with the "
+        "Jacobian of the far side. "
+        "Input hold (input_hold): 'extrapolate' (default; samples at the step start, FMI semantics as "
+        "in FMPy/libcosim) holds tau_sw as the line through its last two samples (constant on the "
+        "first two steps and where an increment looks like a jump, e.g. a step input); "
+        "'interpolate' (samples at the step end, as a Gauss-Seidel master that steps the driver "
+        "first delivers them) interpolates linearly from the previous sample; 'derivative' uses the "
+        "input dtau_sw as the slope; 'zoh' holds it constant."
     )
 
     VARIABLES = (
@@ -91,9 +96,10 @@ class sbw_reference(ShellSlave):
         _param("Mz3", "1", "aligning torque fit: cubic coefficient, N.m per mz_angle_unit^3"),
         _param("mz_angle_unit", "1", "unit of the fit's road-wheel angle argument: 'deg' or 'rad'", "String"),
         _param("mz_sign", "1", "tau_fb = mz_sign*Mz: -1 restoring (spec), +1 the literal thesis sign"),
-        _param("input_hold", "1", "hold of tau_sw over a macro step: 'extrapolate', 'zoh' or 'derivative'",
+        _param("input_hold", "1", "tau_sw hold: 'extrapolate', 'interpolate', 'derivative' or 'zoh'",
                "String"),
         _param("max_substep", "s", "largest ROS2 sub-step inside a macro step"),
+        _param("tolerance", "rad", "local error tolerance of the sub-steps on angles (0: fixed sub-steps)"),
         _param("kink_bisections", "1", "bisections locating a table kink in a sub-step (0: off)",
                "Integer"),
     )

@@ -30,8 +30,17 @@ W-method, second order for any Jacobian approximation) with the analytic
 Jacobian.  The Jacobian's sparsity (column -- rack -- wheel chain) reduces
 the 7x7 linear solve to a hand-eliminated 2x2 system, so a sub-step costs two
 right-hand-side evaluations and a few dozen float operations in plain Python
-scalars.  Each macro step is split into ``ceil(dt/max_substep)`` equal
-sub-steps (default 0.5 ms: two per 1 ms macro step).
+scalars.
+
+Step size.  With ``tolerance`` > 0 (default 1e-6 rad) the sub-steps are chosen
+by error control: the embedded first-order solution ``x + h*k1`` estimates the
+local error, scaled per state (``tolerance`` on the angles; rack and road wheel
+scaled by the kinematics, speeds by 1000 1/s); a sub-step above the tolerance
+is redone smaller, and no sub-step is longer than ``max_substep`` (default
+1 ms).  In the smooth thesis cases that is one or two sub-steps per 1 ms; a
+step input, which rings the ~1 kHz column mode, gets many for a few ms.  With
+``tolerance = 0`` every macro step is split into ``ceil(dt/max_substep)``
+equal sub-steps instead (fixed cost, e.g. for a hard real-time budget).
 
 The tables are piecewise linear, and their kinks matter: a step that enters
 the column friction's linear zone with the Jacobian of the saturated side
@@ -44,13 +53,24 @@ the slopes of the piece beyond (see :meth:`SbwReference._kinked_substep`).
 
 Input hold.  A co-simulation unit sees ``tau_sw`` only at the macro-step
 points.  Holding it constant (``input_hold = "zoh"``) delays the input by
-half a step on average, which for the slalom case (dtau/dt up to 4 N.m/s)
-costs about 3e-4 rad of theta_sw at a 1 ms step: more than an encoder count.
-The default ``"extrapolate"`` holds the input as a first-order (linear)
-extrapolation through the last two samples (the first step after start or
-after a jump back in time holds it constant); its error is of order
-``tau'' * dt^2``.  ``"derivative"`` uses the input ``dtau_sw`` as the slope
-(the driver unit outputs its analytic derivative).
+half a step on average: for the slalom at a 1 ms step that costs about 0.9
+encoder counts of theta_sw.  Which point a sample belongs to depends on the
+master: FMI semantics (FMPy, libcosim, a Jacobi master) deliver the value at
+the step's start; a Gauss-Seidel master that steps the driver first (``cosim
+run``'s default) delivers the driver's value at the step's *end*.
+
+* ``"extrapolate"`` (default, start-of-step samples): the line through the
+  last two samples; error of order ``tau'' * dt^2``.  The first two steps, a
+  step after a jump back in time and a step whose newest increment looks like
+  a jump (slope more than ``JUMP_RATIO`` times the previous one: a step
+  input, a table kink) hold the sample constant, so a step is not overshot.
+* ``"interpolate"`` (end-of-step samples, Gauss-Seidel): the line from the
+  previous sample to this one, a true first-order hold.
+* ``"derivative"``: the sample with the input ``dtau_sw`` as its slope (the
+  driver unit outputs its exact derivative); start-of-step samples.
+
+Using ``extrapolate`` under a Gauss-Seidel master (or ``interpolate`` under a
+Jacobi one) shifts the input by one macro step.
 """
 
 from __future__ import annotations
@@ -68,7 +88,9 @@ _DEG = math.pi / 180.0
 ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 STATE_NAMES = ("theta_sw", "dtheta_sw", "theta_sp", "y_rack", "dy_rack", "theta_rw", "dtheta_rw")
-INPUT_HOLDS = ("extrapolate", "zoh", "derivative")
+INPUT_HOLDS = ("extrapolate", "interpolate", "derivative", "zoh")
+#: an input increment whose slope exceeds this many times the previous one is a jump, not a trend
+JUMP_RATIO = 4.0
 
 
 def _default_table(file: str) -> tuple[list[float], list[float]]:
@@ -112,8 +134,9 @@ DEFAULTS: dict[str, Any] = {
     "mz_angle_unit": "deg",
     "mz_sign": -1.0,
     "input_hold": "extrapolate",
-    "max_substep": 0.5e-3,
+    "max_substep": 1e-3,
     "kink_bisections": 12,
+    "tolerance": 1e-6,
 }
 
 _POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep")
@@ -177,11 +200,23 @@ class SbwReference:
         self.x = [0.0] * 7
         self._last_t: float | None = None
         self._last_tau = 0.0
+        self._last_slope: float | None = None
         self.substeps_taken = 0
         self.kink_splits = 0
         self.stage2: tuple[float, ...] = tuple(self.x)
         self._bounds = self._piece_bounds(self.x)
         self.kink_bisections = int(p["kink_bisections"])
+        self.tolerance = float(p["tolerance"])
+        tol = self.tolerance
+        #: error scale per state: tolerance on the angles, mapped to the rack and the road wheel by
+        #: the kinematics (y ~ Rp*theta, theta_rw ~ y/NL) and to the speeds by 1000 1/s (the column mode)
+        self._error_scale = (
+            tol, 1e3 * tol, tol, self.Rp * tol, 1e3 * self.Rp * tol, self.Rp / self.NL * tol,
+            1e3 * self.Rp / self.NL * tol,
+        )
+        self._error = 0.0
+        self._h_next = self.max_substep
+        self.rejected_steps = 0
 
     # -- the equations ----------------------------------------------------------
     def aligning_torque(self, theta_rw: float) -> tuple[float, float]:
@@ -346,6 +381,15 @@ class SbwReference:
         x[4] = u + h1 * k5 + h2 * l5
         x[5] = rw + h1 * k6 + h2 * l6
         x[6] = wrw + h1 * k7 + h2 * l7
+        if self.tolerance > 0.0:
+            # local error of the embedded linearly implicit Euler solution x + h*k1, per state scale
+            a = self._error_scale
+            e = 0.5 * h * max(
+                abs(k1 + l1) / a[0], abs(k2 + l2) / a[1], abs(k3 + l3) / a[2], abs(k4 + l4) / a[3],
+                abs(k5 + l5) / a[4], abs(k6 + l6) / a[5], abs(k7 + l7) / a[6],
+            )
+            if e > self._error:
+                self._error = e
         tb = x[2] - x[3] / self.Rp
         s = x[1] + (self.Ksc * (x[0] - x[2]) - self.KT * tb) / self.Bsc
         if not (s_lo <= s < s_hi and tb_lo <= tb < tb_hi and u_lo <= x[4] < u_hi and w_lo <= x[6] < w_hi):
@@ -438,18 +482,71 @@ class SbwReference:
         self._bounds = self._piece_bounds(beyond)
         self._kinked_substep(x, (1.0 - lo) * h, tau0 + dtau * lo, tau1, budget - 1, beyond)
 
-    def input_slope(self, t: float, inputs: dict[str, Any]) -> float:
-        """Slope [N.m/s] of the held input over the step starting at ``t``."""
+    def held_input(self, t: float, dt: float, inputs: dict[str, Any]) -> tuple[float, float]:
+        """``(tau at t, slope)``: the input over the step from ``t`` to ``t + dt`` as a line.
+
+        ``extrapolate`` (the sample belongs to the step's start, FMI semantics as in FMPy and
+        libcosim): the line through the last two samples, unless the newest increment looks like
+        a jump (its slope more than :data:`JUMP_RATIO` times the one before, as at a step or a
+        table kink), then constant for this step, so a step input is held, not overshot.
+        ``interpolate`` (the sample belongs to the step's end, as a Gauss-Seidel master delivers
+        an upstream unit's output): the line from the previous sample to this one.
+        ``derivative``: the sample and the input ``dtau_sw`` as its slope.  ``zoh``: constant.
+        The first step (and a step after a jump back in time) holds the sample constant.
+        """
         tau = float(inputs["tau_sw"])
-        if self.input_hold == "extrapolate":
-            last_t = self._last_t
-            slope = (tau - self._last_tau) / (t - last_t) if last_t is not None and t > last_t else 0.0
-            self._last_t = t
-            self._last_tau = tau
-            return slope
-        if self.input_hold == "derivative":
-            return float(inputs.get("dtau_sw", 0.0))
-        return 0.0
+        hold = self.input_hold
+        if hold == "zoh":
+            return tau, 0.0
+        if hold == "derivative":
+            return tau, float(inputs.get("dtau_sw", 0.0))
+        last_t, last_tau = self._last_t, self._last_tau
+        self._last_t, self._last_tau = t, tau
+        if last_t is None or not t > last_t:
+            self._last_slope = None
+            return tau, 0.0
+        if hold == "interpolate":
+            return last_tau, (tau - last_tau) / dt
+        slope = (tau - last_tau) / (t - last_t)
+        previous = self._last_slope
+        self._last_slope = slope
+        if previous is None or abs(slope) > JUMP_RATIO * abs(previous) + 1e-9:
+            return tau, 0.0
+        return tau, slope
+
+    def _adaptive_steps(self, x: list[float], dt: float, tau0: float, slope: float) -> None:
+        """Sub-steps with error control: the embedded first-order solution ``x + h*k1`` of ROS2
+        estimates the local error (scaled per state, see ``tolerance``); a step above 1 is
+        redone with a smaller ``h``, the next one grows by at most 5x, never beyond ``max_substep``.
+        """
+        done = 0.0
+        h = min(self._h_next, self.max_substep, dt)
+        h_min = 1e-9 * dt
+        sub = self._kinked_substep
+        while done < dt:
+            left = dt - done
+            if h >= left or left - h < 0.01 * h:
+                h = left
+            start = x[:]
+            bounds = self._bounds
+            self._error = 0.0
+            sub(x, h, tau0 + slope * done, tau0 + slope * (done + h))
+            error = self._error
+            factor = 0.9 * error ** -0.5 if error > 0.0 else 5.0
+            if error > 1.0 and h > h_min:
+                x[:] = start
+                self._bounds = bounds
+                h *= max(0.1, factor)
+                self.rejected_steps += 1
+                continue
+            done += h
+            self.substeps_taken += 1
+            h_new = h * min(5.0, factor)
+            if h < left:  # not cut short by the end of the macro step
+                self._h_next = min(h_new, self.max_substep)
+            else:
+                self._h_next = min(max(h_new, self._h_next), self.max_substep)
+            h = self._h_next
 
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
         """Advance the state from ``t`` to ``t + dt`` with the held input (see module docstring)."""
@@ -457,16 +554,18 @@ class SbwReference:
             if dt == 0.0:
                 return
             raise ValueError(f"sbw_reference: step size must be >= 0, got {dt}")
-        tau0 = float(inputs["tau_sw"])
-        slope = self.input_slope(t, inputs)
-        n = max(1, math.ceil(dt / self.max_substep - 1e-9))
-        h = dt / n
+        tau0, slope = self.held_input(t, dt, inputs)
         x = self.x
         self._bounds = self._piece_bounds(x)
         sub = self._kinked_substep
-        for i in range(n):
-            sub(x, h, tau0 + slope * (i * h), tau0 + slope * ((i + 1) * h))
-        self.substeps_taken += n
+        if self.tolerance <= 0.0:
+            n = max(1, math.ceil(dt / self.max_substep - 1e-9))
+            h = dt / n
+            for i in range(n):
+                sub(x, h, tau0 + slope * (i * h), tau0 + slope * ((i + 1) * h))
+            self.substeps_taken += n
+        else:
+            self._adaptive_steps(x, dt, tau0, slope)
         for v in x:
             if not -1e6 < v < 1e6:  # also catches NaN
                 raise FloatingPointError(f"sbw_reference: state blew up at t={t + dt}: {x}")
