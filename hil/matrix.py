@@ -1,7 +1,7 @@
 """The rig's CAN matrix: ``sbw_rig.dbc`` read with cantools, plus AUTOSAR E2E.
 
 Every frame of the matrix starts with an AUTOSAR E2E *profile 2* header: the
-CRC-8 (SAE-J1850 0x2F polynomial, cantools' ``compute_profile2_crc``) over
+CRC-8 (CRC8H2F, polynomial 0x2F, as cantools' ``compute_profile2_crc``) over
 bytes 1.. of the payload plus a data ID in byte 0, and a 4-bit alive counter
 in the low nibble of byte 1.  Profile 2 picks the data ID from a list of 16 by
 the counter value; a DBC file cannot carry that list (it is an ARXML
@@ -66,8 +66,47 @@ def e2e_data_id(frame: str, counter: int) -> int:
     return (E2E_DATA_ID_BASE[frame] + (counter % COUNTER_MODULUS)) & 0xFF
 
 
+def _crc8h2f_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8H2F = _crc8h2f_table()
+
+
+def crc8h2f(data: bytes | bytearray) -> int:
+    """AUTOSAR CRC8H2F (polynomial 0x2F, init 0xFF, final XOR 0xFF), table driven.
+
+    The same CRC as ``crccheck.crc.Crc8Autosar`` that cantools' profile 2
+    helper uses (a test checks they agree), at a fraction of the cost: the
+    HIL loop computes several per millisecond.
+    """
+    crc = 0xFF
+    table = _CRC8H2F
+    for byte in data:
+        crc = table[crc ^ byte]
+    return crc ^ 0xFF
+
+
 def e2e_crc(frame: str, payload: bytes | bytearray) -> int:
-    """The profile 2 CRC of ``payload`` (byte 0 ignored: it holds the CRC)."""
+    """The profile 2 CRC of ``payload`` (byte 0 ignored: it holds the CRC).
+
+    Equal to ``cantools.autosar.end_to_end.compute_profile2_crc(payload,
+    e2e_data_id(frame, counter))``: CRC8H2F over bytes 1.. and the data ID.
+    """
+    counter = payload[1] & 0x0F
+    data = bytearray(payload[1:])
+    data.append(e2e_data_id(frame, counter))
+    return crc8h2f(data)
+
+
+def e2e_crc_cantools(frame: str, payload: bytes | bytearray) -> int:
+    """The same CRC computed by cantools (the reference implementation)."""
     counter = payload[1] & 0x0F
     crc = compute_profile2_crc(bytes(payload), e2e_data_id(frame, counter))
     assert crc is not None  # payload has at least 2 bytes

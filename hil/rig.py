@@ -1,0 +1,200 @@
+"""Rig configuration (TOML) and ``units_for``: what ``cosim run --rig`` calls.
+
+A rig configuration names the SSP instances the rig replaces, the python-can
+bus, the DBC file, the control cycle, the safety limits and timeouts, and
+(for a virtual rig) the emulator.  Example (``hil/configs/emulated.toml``)::
+
+    name = "emulated"
+    replaces = ["sbw_plant", "driver"]
+    cycle_time = 1e-3               # s
+    dbc = "sbw_rig.dbc"             # relative to the config file, else to hil/
+    log_format = "blf"              # CAN log beside the results: blf | asc
+    on_fault = "stop"               # stop: end the run (exit 1) | continue: stay in the safe state
+    startup_timeout = 2.0           # s to wait for the first state frames
+    [bus]                           # can.Bus(**bus)
+    interface = "virtual"
+    channel = "sbw_rig"
+    [limits]                        # hil.safety.SafetyLimits fields
+    t1_limit = 5.0
+    [velocity]
+    cutoff_hz = 200.0               # encoder velocity low-pass
+    torque_filter_hz = 20.0         # driver torque low-pass before the reference (0: raw)
+    [realtime]
+    spin_margin = 3e-4
+    sched_fifo = false
+    mlockall = false
+    disable_gc = true               # no garbage collection while the loop runs
+    [emulator]                      # absent on a real rig
+    mode = "in-process"             # in-process (same bus object space) | process (loopback hub)
+    road_load = "bus"               # bus | drive_angle
+    watchdog_timeout = 0.05
+    faults = [ {kind = "bad_crc", start = 1500} ]   # optional injections (sync index)
+
+``units_for(config, system)`` returns ``{instance: unit}`` for
+:func:`cosim.simulation.simulate`'s ``replace_units``; CONFIG is a path or the
+name of a bundled configuration (``emulated``, ``crossprocess``,
+``socketcan``).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from cosim.errors import InputError
+
+from .safety import SafetyLimits
+
+CONFIG_DIR = Path(__file__).with_name("configs")
+HIL_DIR = Path(__file__).parent
+REPLACEABLE = ("sbw_plant", "driver")
+
+
+@dataclass
+class RigConfig:
+    name: str
+    path: Path | None = None
+    replaces: tuple[str, ...] = REPLACEABLE
+    cycle_time: float = 1e-3
+    dbc: Path = HIL_DIR / "sbw_rig.dbc"
+    log_format: str = "blf"
+    on_fault: str = "stop"
+    auto_arm: bool = True
+    startup_timeout: float = 2.0
+    bus: dict[str, Any] = field(default_factory=lambda: {"interface": "virtual", "channel": "sbw_rig"})
+    limits: SafetyLimits = field(default_factory=SafetyLimits)
+    velocity_cutoff_hz: float = 200.0
+    torque_filter_hz: float = 20.0
+    spin_margin: float = 3e-4
+    sched_fifo: bool = False
+    mlockall: bool = False
+    disable_gc: bool = True
+    emulator: dict[str, Any] | None = None
+    description: str = ""
+
+    @property
+    def where(self) -> str:
+        return str(self.path) if self.path else f"rig configuration {self.name!r}"
+
+
+def bundled_configs() -> list[str]:
+    return sorted(p.stem for p in CONFIG_DIR.glob("*.toml"))
+
+
+def resolve_config_path(config: str | Path) -> Path:
+    """A configuration file path, or the bundled configuration of that name."""
+    path = Path(config)
+    if path.is_file():
+        return path
+    bundled = CONFIG_DIR / f"{path.stem if path.suffix == '.toml' else config}.toml"
+    if bundled.is_file() and path.parent == Path("."):
+        return bundled
+    raise InputError(f"rig configuration {config!r}: no such file and no bundled configuration of that name "
+                     f"(bundled: {', '.join(bundled_configs())})")
+
+
+def _expect(table: dict, key: str, kinds: tuple[type, ...], where: str, default: Any) -> Any:
+    if key not in table:
+        return default
+    value = table[key]
+    if isinstance(value, bool) and bool not in kinds:
+        raise InputError(f"{where}: '{key}' must be {kinds[0].__name__}, got {value!r}")
+    if not isinstance(value, kinds):
+        raise InputError(f"{where}: '{key}' must be {kinds[0].__name__}, got {value!r}")
+    return value
+
+
+def load_config(config: str | Path | RigConfig) -> RigConfig:
+    """Read and check a rig configuration (see the module docstring)."""
+    if isinstance(config, RigConfig):
+        return config
+    path = resolve_config_path(config)
+    where = str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{where}: not valid TOML: {exc}") from None
+    known = {"name", "description", "replaces", "cycle_time", "dbc", "log_format", "on_fault", "auto_arm",
+             "startup_timeout", "bus", "limits", "velocity", "realtime", "emulator"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise InputError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    replaces = tuple(_expect(data, "replaces", (list,), where, list(REPLACEABLE)))
+    bad = [r for r in replaces if r not in REPLACEABLE]
+    if bad or "sbw_plant" not in replaces:
+        raise InputError(f"{where}: 'replaces' must include sbw_plant and may include driver; got {replaces}")
+    cycle = float(_expect(data, "cycle_time", (float, int), where, 1e-3))
+    if not 1e-4 <= cycle <= 0.1:
+        raise InputError(f"{where}: cycle_time {cycle} s is outside 0.1 ms .. 100 ms")
+    dbc_name = _expect(data, "dbc", (str,), where, "sbw_rig.dbc")
+    dbc = Path(dbc_name)
+    if not dbc.is_absolute():
+        dbc = (path.parent / dbc) if (path.parent / dbc).is_file() else HIL_DIR / dbc
+    if not dbc.is_file():
+        raise InputError(f"{where}: DBC file {dbc_name!r} not found")
+    log_format = _expect(data, "log_format", (str,), where, "blf").lower()
+    if log_format not in ("blf", "asc"):
+        raise InputError(f"{where}: log_format must be 'blf' or 'asc', got {log_format!r}")
+    on_fault = _expect(data, "on_fault", (str,), where, "stop")
+    if on_fault not in ("stop", "continue"):
+        raise InputError(f"{where}: on_fault must be 'stop' or 'continue', got {on_fault!r}")
+    bus = dict(_expect(data, "bus", (dict,), where, {}))
+    if "interface" not in bus:
+        raise InputError(f"{where}: [bus] needs 'interface'")
+    limits_table = dict(_expect(data, "limits", (dict,), where, {}))
+    limit_names = {f.name for f in fields(SafetyLimits)}
+    unknown = sorted(set(limits_table) - limit_names)
+    if unknown:
+        raise InputError(f"{where}: unknown [limits] {', '.join(unknown)} "
+                         f"(known: {', '.join(sorted(limit_names))})")
+    limits_table.setdefault("cycle_time", cycle)
+    try:
+        limits = SafetyLimits(**limits_table)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: [limits]: {exc}") from None
+    velocity = dict(_expect(data, "velocity", (dict,), where, {}))
+    realtime = dict(_expect(data, "realtime", (dict,), where, {}))
+    emulator = _expect(data, "emulator", (dict,), where, None)
+    if emulator is not None:
+        mode = emulator.get("mode", "in-process")
+        if mode not in ("in-process", "process"):
+            raise InputError(f"{where}: [emulator] mode must be 'in-process' or 'process', got {mode!r}")
+        if mode == "in-process" and bus.get("interface") != "virtual":
+            raise InputError(f"{where}: an in-process emulator needs [bus] interface = 'virtual'")
+        if mode == "process" and bus.get("interface") != "socketcand":
+            raise InputError(f"{where}: an emulator process needs [bus] interface = 'socketcand' "
+                             "(the loopback hub)")
+    return RigConfig(
+        name=str(data.get("name", path.stem)), path=path, replaces=replaces, cycle_time=cycle, dbc=dbc,
+        log_format=log_format, on_fault=on_fault, auto_arm=bool(data.get("auto_arm", True)),
+        startup_timeout=float(data.get("startup_timeout", 2.0)), bus=bus, limits=limits,
+        velocity_cutoff_hz=float(velocity.get("cutoff_hz", 200.0)),
+        torque_filter_hz=float(velocity.get("torque_filter_hz", 20.0)),
+        spin_margin=float(realtime.get("spin_margin", 3e-4)),
+        sched_fifo=bool(realtime.get("sched_fifo", False)), mlockall=bool(realtime.get("mlockall", False)),
+        disable_gc=bool(realtime.get("disable_gc", True)),
+        emulator=dict(emulator) if emulator is not None else None,
+        description=str(data.get("description", "")),
+    )
+
+
+def units_for(config: str | Path | RigConfig, system: Any, results_path: str | Path | None = None,
+              verbose: bool = True) -> dict[str, Any]:
+    """``{instance: unit}`` replacing the configured instances of ``system`` by the rig.
+
+    With ``results_path`` (the run's CSV) the CAN traffic is logged beside it,
+    same stem, ``.blf`` or ``.asc`` as configured.
+    """
+    from .unit import RigSession
+
+    cfg = load_config(config)
+    components = getattr(system, "components", None)
+    if components is not None:
+        missing = [name for name in cfg.replaces if name not in components]
+        if missing:
+            raise InputError(f"{cfg.where}: the system has no instance {', '.join(missing)} to replace "
+                             f"(instances: {', '.join(components)})")
+    session = RigSession(cfg, results_path, verbose)
+    return session.units()

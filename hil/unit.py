@@ -1,0 +1,605 @@
+"""The HIL master units: the rig, seen by the co-simulation master as units.
+
+One :class:`RigSession` owns the bus, the safety monitor, the loop clock, the
+CAN log and (for a virtual rig) the emulator.  It hands out two
+:class:`cosim.component.Unit` objects with the variables of the instances
+they replace:
+
+* ``sbw_plant`` (:class:`RigPlantUnit`): inputs ``T_1``, ``T_2`` (the
+  controller's requests: clamped, rate limited and sent by the safety layer),
+  ``tau_sw`` (ignored: the person applies it), ``tau_road`` (sent as the
+  bench road-load setpoint; ignored in the vehicle); outputs the measured
+  ``theta_1``, ``dtheta_1``, ``theta_2``, ``dtheta_2`` (angles from encoder
+  counts, velocities by :class:`hil.velocity.EncoderVelocity`),
+  ``tau_sw_meas``, ``tau_road_meas``, plus what went on the bus (``T_1_bus``,
+  ``T_2_bus``) and the latched ``safety_fault`` code.  No output has direct
+  feedthrough: everything comes from the last state frames.
+* ``driver`` (:class:`RigDriverUnit`): ``tau_sw`` is the torque sensor
+  reading through a first-order low-pass (``torque_filter_hz``, default
+  20 Hz; 0 = raw), ``dtau_sw`` the filter's exact slope, so the reference
+  model sees a smooth torque: a raw 0.1 N.m sensor step kicks the
+  reference's stiff steering column (ddtheta_sw of several hundred rad/s2)
+  and the feedback motor, rate limited, cannot follow.  The plant unit's
+  ``tau_sw_meas`` (the controller's regressor) stays the raw reading.  The
+  driver's parameters (the profile) go to the emulator's person at the wheel.
+
+One control cycle happens in ``sbw_plant.step`` (the master steps the plant
+after the reference and before the controller):
+
+1. frames that arrived late are taken in; the safety monitor turns the
+   controller's last requests into the command (zero and disabled in the safe
+   state) and the cycle's frames go out with live alive counters and CRCs:
+   ``FB_MOTOR_CMD``, ``DRIVE_MOTOR_CMD``, ``RIG_CONTROL`` (arm + sync);
+2. the loop clock waits for the cycle's absolute deadline, receiving and
+   checking state frames while it waits (:class:`hil.realtime.RealTimeClock`);
+   a fault detected on a frame puts zero-torque, disabled command frames on
+   the bus at once;
+3. the freshness watchdog runs; the outputs are the measurements of the
+   cycle's end.
+
+Commands go out only from this loop (no periodic sending by the driver or
+kernel, which would keep a torque on the bus if the process hung).  On
+``close`` (end of run, exception, Ctrl-C) zero-torque disabled frames are
+sent for three cycles.
+"""
+
+from __future__ import annotations
+
+import atexit
+import gc
+import json
+import math
+import subprocess
+import sys
+import threading
+import time
+import weakref
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import can
+
+from cosim.component import Unit, Variable
+from cosim.errors import SimulationError
+
+from .bus import TrafficLog, open_bus
+from .matrix import RIG_FRAMES, CanMatrix
+from .realtime import RealTimeClock, try_realtime_scheduling
+from .rig import RigConfig
+from .safety import Command, Fault, SafetyMonitor, clamp_torque
+from .velocity import EncoderVelocity
+
+PLANT_OUTPUTS = (
+    ("theta_1", "rad", "steering-wheel angle from the SW_STATE encoder counts"),
+    ("dtheta_1", "rad/s", "steering-wheel velocity: encoder difference + low-pass (see hil.velocity)"),
+    ("theta_2", "rad", "drive-assembly angle from the RACK_STATE encoder counts"),
+    ("dtheta_2", "rad/s", "drive-assembly velocity: encoder difference + low-pass"),
+    ("tau_sw_meas", "N.m", "steering-wheel torque sensor (0.1 N.m steps)"),
+    ("tau_road_meas", "N.m", "rack torque sensor (1 N.m steps)"),
+    ("T_1_bus", "N.m", "feedback motor torque put on the bus (after the safety layer)"),
+    ("T_2_bus", "N.m", "drive motor torque put on the bus (after the safety layer)"),
+    ("safety_fault", "1", "latched safety fault code (hil.safety.Fault), 0 when none"),
+)
+PLANT_INPUTS = (
+    ("T_1", "N.m", "feedback motor torque request"),
+    ("T_2", "N.m", "drive motor torque request"),
+    ("tau_sw", "N.m", "driver torque (ignored: the person at the wheel applies it)"),
+    ("tau_road", "N.m", "road torque: the road-load setpoint of a bench (ignored in the vehicle)"),
+)
+
+
+def _plant_parameters() -> list[tuple[str, str, Any]]:
+    from dataclasses import fields
+
+    from fmus.sbw_plant.model import PlantParameters
+
+    out = []
+    for f in fields(PlantParameters):
+        value = f.default
+        kind = "String" if isinstance(value, str) else "Real"
+        out.append((f.name, kind, value))
+    return out
+
+
+def _driver_parameters() -> list[tuple[str, str, Any]]:
+    from fmus.driver.model import DEFAULTS
+
+    out: list[tuple[str, str, Any]] = []
+    for name, value in DEFAULTS.items():
+        if isinstance(value, list):
+            out.extend((f"{name}[{i + 1}]", "Real", v) for i, v in enumerate(value))
+        elif isinstance(value, str):
+            out.append((name, "String", value))
+        elif isinstance(value, int) and not isinstance(value, bool):
+            out.append((name, "Integer", value))
+        else:
+            out.append((name, "Real", float(value)))
+    return out
+
+
+def _collect(values: dict[str, Any]) -> dict[str, Any]:
+    """``{"q[2]": x}`` style scalars back into base names with lists."""
+    out: dict[str, Any] = {}
+    vectors: dict[str, dict[int, Any]] = {}
+    for name, value in values.items():
+        if name.endswith("]") and "[" in name:
+            base, _, index = name[:-1].partition("[")
+            vectors.setdefault(base, {})[int(index)] = value
+        else:
+            out[name] = value
+    for base, items in vectors.items():
+        out[base] = [items[i] for i in sorted(items)]
+    return out
+
+
+class RigSession:
+    """The rig behind the units (see the module docstring)."""
+
+    def __init__(self, config: RigConfig, results_path: str | Path | None = None,
+                 verbose: bool = True) -> None:
+        self.config = config
+        self.verbose = verbose
+        self.matrix = CanMatrix(config.dbc)
+        self.monitor = SafetyMonitor(config.limits)
+        h = config.cycle_time
+        self.encoder_1 = EncoderVelocity(h, config.velocity_cutoff_hz)
+        self.encoder_2 = EncoderVelocity(h, config.velocity_cutoff_hz)
+        self.clock = RealTimeClock(h, config.spin_margin)
+        self.log_path: Path | None = None
+        if results_path is not None:
+            self.log_path = Path(results_path).with_suffix(f".{config.log_format}")
+        self.bus: can.BusABC | None = None
+        self.log: TrafficLog | None = None
+        self.emulator: Any = None
+        self._process: subprocess.Popen | None = None
+        self.bus_channel: str | None = None
+        self.cycle = 0
+        self.requests = {"T_1": 0.0, "T_2": 0.0, "tau_road": 0.0}
+        self.plant_parameters: dict[str, Any] = {}
+        self.driver_parameters: dict[str, Any] = {}
+        self.measured = {"theta_1": 0.0, "dtheta_1": 0.0, "theta_2": 0.0, "dtheta_2": 0.0,
+                         "tau_sw": 0.0, "tau_road": 0.0}
+        self.last_command = Command(0.0, 0.0, False, Fault.NONE)
+        self._counters = {name: 0 for name in ("RIG_CONTROL", "FB_MOTOR_CMD", "DRIVE_MOTOR_CMD")}
+        self._last_counter: dict[str, int] = {}
+        self._open = False
+        self._closed = False
+        self._armed_once = False
+        self._units: dict[str, Unit] = {}
+        self._switch_interval: float | None = None
+        self._poll_emulator: Any = None
+        self._gc_disabled = False
+        self._torque_filtered: float | None = None
+        self._torque_filter_cycle = -1
+        self.scheduling: list[str] = []
+        self.frames_received = 0
+        self.late_frames = 0
+        atexit.register(_close_at_exit, weakref.ref(self))
+
+    # -- units ------------------------------------------------------------------
+    def units(self) -> dict[str, Unit]:
+        if not self._units:
+            self._units["sbw_plant"] = RigPlantUnit(self)
+            if "driver" in self.config.replaces:
+                self._units["driver"] = RigDriverUnit(self)
+        return dict(self._units)
+
+    # -- bring-up -----------------------------------------------------------------
+    def open(self) -> None:
+        """Open the bus (start the emulator), wait for the rig's first state frames."""
+        if self._open:
+            return
+        self._open = True
+        cfg = self.config
+        settings = dict(cfg.bus)
+        emulator = cfg.emulator
+        self._collect_unit_parameters()
+        if emulator is not None and emulator.get("mode", "in-process") == "process":
+            settings.update(self._spawn_emulator(emulator, settings))
+        elif emulator is not None:
+            settings["channel"] = f"{settings.get('channel', 'sbw_rig')}-{id(self):x}"
+        self.bus_channel = settings.get("channel")
+        self.bus = open_bus(settings, cfg.where)
+        if emulator is not None and emulator.get("mode", "in-process") == "in-process":
+            self._start_in_process_emulator(emulator, settings)
+        if self.log_path is not None:
+            self.log = TrafficLog(self.log_path)
+        self.scheduling = try_realtime_scheduling(cfg.sched_fifo, lock_memory=cfg.mlockall)
+        if self.verbose:
+            bitrate = float(settings.get("bitrate", 1_000_000))
+            for line in self.matrix.bus_load(bitrate, cfg.cycle_time).lines():
+                print(line)
+            for line in self.scheduling:
+                print(f"rig: {line}")
+        self._bring_up()
+
+    def _collect_unit_parameters(self) -> None:
+        """The replaced instances' parameter values, for the emulated plant and person."""
+        for unit, target in ((self._units.get("sbw_plant"), self.plant_parameters),
+                             (self._units.get("driver"), self.driver_parameters)):
+            if unit is None:
+                continue
+            params = {n: unit.values[n] for n, v in unit.variables.items() if v.causality == "parameter"}
+            target.update(_collect(params))
+
+    def _start_in_process_emulator(self, options: dict[str, Any], settings: dict[str, Any]) -> None:
+        from .emulator import RigEmulator
+
+        rig_bus = can.Bus(interface="virtual", channel=settings["channel"])
+        self.emulator = RigEmulator(
+            rig_bus, self.config.cycle_time, self.plant_parameters, self.driver_parameters,
+            road_load=options.get("road_load", "bus"),
+            watchdog_timeout=float(options.get("watchdog_timeout", 0.05)), matrix=self.matrix,
+        )
+        for spec in options.get("faults", []):
+            self.emulator.inject(**spec)
+        if options.get("threaded", False):
+            # the emulator thread must get the interpreter within a fraction of a cycle
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch_interval, self.config.cycle_time / 10))
+            self.emulator.start()
+        else:
+            self._poll_emulator = self.emulator.poll
+
+    def _spawn_emulator(self, options: dict[str, Any], settings: dict[str, Any]) -> dict[str, Any]:
+        cmd = [sys.executable, "-m", "hil.emulator", "--port", str(int(options.get("port", 0))),
+               "--channel", str(settings.get("channel", "can0")),
+               "--cycle-time", repr(self.config.cycle_time),
+               "--plant", json.dumps(self.plant_parameters), "--driver", json.dumps(self.driver_parameters),
+               "--road-load", str(options.get("road_load", "bus")),
+               "--faults", json.dumps(options.get("faults", []))]
+        root = Path(__file__).resolve().parent.parent
+        self._process = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                         cwd=root)
+        line = ""
+        deadline = time.monotonic() + 30.0
+        assert self._process.stdout is not None
+        while time.monotonic() < deadline:
+            line = self._process.stdout.readline()
+            if line.startswith("HUB ") or not line:
+                break
+        if not line.startswith("HUB "):
+            self._stop_process()
+            raise SimulationError(f"{self.config.where}: the emulator process did not start (got {line!r})")
+        _, host, port = line.split()
+        return {"host": host, "port": int(port), "tcp_tune": True}
+
+    def _bring_up(self) -> None:
+        """Disarmed syncs until both state frames arrived (the rig answers)."""
+        self.clock.start()
+        deadline = time.perf_counter() + self.config.startup_timeout
+        seen: set[str] = set()
+        self._seen = seen
+        while time.perf_counter() < deadline:
+            self._send_cycle(Command(0.0, 0.0, False, self.monitor.fault))
+            self.clock.wait(self._idle)
+            self.cycle += 1
+            if {"SW_STATE", "RACK_STATE"} <= seen:
+                return
+        missing = sorted({"SW_STATE", "RACK_STATE"} - seen)
+        self.close()
+        raise SimulationError(f"{self.config.where}: the rig did not answer within "
+                              f"{self.config.startup_timeout} s (no {', '.join(missing)} frames on "
+                              f"{self.config.bus.get('interface')}:{self.bus_channel})")
+
+    def arm(self) -> bool:
+        """Explicit (re-)arm of the safety layer; False while the e-stop is pressed."""
+        ok = self.monitor.arm(self.cycle)
+        if ok:
+            self._armed_once = True
+        return ok
+
+    # -- the control cycle ---------------------------------------------------------
+    def step(self, time_: float, step_size: float) -> None:
+        if self._closed:
+            raise SimulationError("sbw_plant (rig): the rig session is closed")
+        h = self.config.cycle_time
+        if abs(step_size - h) > 1e-9 * h:
+            raise SimulationError(f"sbw_plant (rig): step size {step_size} s differs from the rig cycle "
+                                  f"{h} s (run with --step-size {h})")
+        if not self._open:
+            self.open()
+        if not self._stepping:
+            self._stepping = True
+            if self.config.disable_gc and gc.isenabled():
+                # a full collection can stall the loop for tens of ms: collect now, then keep
+                # the collector off while the loop runs (turned back on in close())
+                gc.collect()
+                gc.freeze()
+                gc.disable()
+                self._gc_disabled = True
+            self.clock.start()  # the first cycle's deadline is one period from now
+        self._drain()
+        cmd = self.monitor.command(self.requests["T_1"], self.requests["T_2"], self.cycle)
+        self._send_cycle(cmd)
+        self.clock.wait(self._idle)
+        self.monitor.check_freshness(self.cycle)
+        if self.monitor.safe_state and self.last_command.enable:
+            self._send_safe_commands()
+        self.cycle += 1
+        if self.monitor.fault != Fault.NONE and self.config.on_fault == "stop":
+            record = self.monitor.history[0] if self.monitor.history else None
+            detail = f": {record.detail}" if record else ""
+            raise SimulationError(f"sbw_plant (rig) at t={time_ + step_size:.6g} s: safety fault "
+                                  f"{self.monitor.fault.name}{detail}; torque zeroed, motors disabled")
+
+    _stepping = False
+
+    def _send(self, name: str, signals: dict[str, Any]) -> None:
+        assert self.bus is not None
+        counter = self._counters[name]
+        self._counters[name] = (counter + 1) % 16
+        msg = self.matrix.encode(name, signals, counter)
+        msg.timestamp = time.time()
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError) as exc:
+            self.monitor.on_send_failed(str(exc), self.cycle)
+            return
+        if self.log is not None:
+            self.log.sent(msg)
+
+    def _send_cycle(self, cmd: Command) -> None:
+        self.last_command = cmd
+        self._send("FB_MOTOR_CMD", {"T_1": cmd.t1, "ENABLE": int(cmd.enable)})
+        self._send("DRIVE_MOTOR_CMD", {"T_2": cmd.t2, "ENABLE": int(cmd.enable)})
+        fault = self.monitor.fault
+        road = self.requests["tau_road"]
+        road = clamp_torque(road, self.config.limits.t2_limit) if math.isfinite(road) else 0.0
+        self._send("RIG_CONTROL", {"ARMED": int(self.monitor.armed and fault == Fault.NONE),
+                                   "ESTOP_REQUEST": int(fault == Fault.E_STOP), "ROAD_LOAD": road,
+                                   "MASTER_FAULT": int(fault)})
+        if self._poll_emulator is not None:
+            self._poll_emulator()
+
+    def _send_safe_commands(self) -> None:
+        """Zero torque, disabled, right now (the rig's drives act on them on receipt)."""
+        cmd = self.monitor.safe_command()
+        self.last_command = cmd
+        self._send("FB_MOTOR_CMD", {"T_1": 0.0, "ENABLE": 0})
+        self._send("DRIVE_MOTOR_CMD", {"T_2": 0.0, "ENABLE": 0})
+        if self._poll_emulator is not None:
+            self._poll_emulator()
+
+    # -- receiving -------------------------------------------------------------
+    def _idle(self, timeout: float) -> None:
+        assert self.bus is not None
+        try:
+            msg = self.bus.recv(timeout=timeout if timeout > 0 else 0.0)
+        except (can.CanError, OSError) as exc:
+            self.monitor.on_send_failed(f"receive failed: {exc}", self.cycle)
+            time.sleep(max(0.0, timeout))
+            return
+        while msg is not None:
+            self._handle(msg)
+            msg = self.bus.recv(timeout=0.0)
+
+    def _drain(self) -> None:
+        assert self.bus is not None
+        msg = self.bus.recv(timeout=0.0)
+        while msg is not None:
+            self.late_frames += 1
+            self._handle(msg)
+            msg = self.bus.recv(timeout=0.0)
+
+    def _handle(self, msg: can.Message) -> None:
+        if self.log is not None:
+            self.log.received(msg)
+        monitor = self.monitor
+        was_safe = monitor.safe_state
+        if msg.is_error_frame:
+            monitor.on_error_frame(msg.arbitration_id & 0x1FFFFFFF, self.cycle)
+        else:
+            frame = self.matrix.decode(msg)
+            if frame is None or frame.name not in RIG_FRAMES:
+                return
+            self.frames_received += 1
+            getattr(self, "_seen", set()).add(frame.name)
+            previous = self._last_counter.get(frame.name)
+            if monitor.on_frame(frame.name, frame.counter, frame.crc_ok, frame.signals, self.cycle):
+                cycles = 1 if previous is None else max(1, (frame.counter - previous) % 16)
+                self._last_counter[frame.name] = frame.counter
+                self._measure(frame.name, frame.signals, cycles)
+        if monitor.safe_state and not was_safe:
+            self._send_safe_commands()
+
+    def _measure(self, name: str, signals: dict[str, Any], cycles: int) -> None:
+        m = self.measured
+        if name == "SW_STATE":
+            m["theta_1"], m["dtheta_1"] = self.encoder_1.update(int(signals["ENCODER_COUNTS"]), cycles)
+            m["tau_sw"] = float(signals["TAU_SW"])
+        elif name == "RACK_STATE":
+            m["theta_2"], m["dtheta_2"] = self.encoder_2.update(int(signals["ENCODER_COUNTS"]), cycles)
+            m["tau_road"] = float(signals["TAU_ROAD"])
+
+    def driver_torque(self) -> tuple[float, float]:
+        """(tau_sw, dtau_sw) for the reference: the sensor through the driver low-pass."""
+        raw = self.measured["tau_sw"]
+        fc = self.config.torque_filter_hz
+        if fc <= 0.0:
+            return raw, 0.0
+        tau = 1.0 / (2.0 * math.pi * fc)
+        if self._torque_filter_cycle != self.cycle:
+            if self._torque_filtered is None:
+                self._torque_filtered = raw
+            else:
+                h = self.config.cycle_time * max(1, self.cycle - self._torque_filter_cycle)
+                a = h / (tau + h)
+                self._torque_filtered += a * (raw - self._torque_filtered)
+            self._torque_filter_cycle = self.cycle
+        y = self._torque_filtered
+        return y, (raw - y) / tau
+
+    # -- shutdown -------------------------------------------------------------------
+    def report_lines(self) -> list[str]:
+        lines = self.clock.stats().lines() if self._stepping else []
+        fault = self.monitor.fault
+        lines.append(f"rig safety: {'no fault' if fault == Fault.NONE else 'latched ' + fault.name}"
+                     + "".join(f"; cycle {r.cycle}: {r.fault.name} ({r.detail})"
+                               for r in self.monitor.history[:5] if r.fault != Fault.SHUTDOWN))
+        if self.log is not None:
+            lines.append(f"CAN log: {self.log.path} ({self.log.frames} frames)")
+        return lines
+
+    def close(self) -> None:
+        """Zero torque and disable for three cycles, then release everything (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.bus is not None:
+                self.monitor.disarm("end of run")
+                for _ in range(3):
+                    self._send_cycle(self.monitor.safe_command())
+                    self.clock.wait(self._idle)
+        except Exception:  # noqa: BLE001 - shutting down: keep releasing
+            pass
+        finally:
+            if self.emulator is not None:
+                self._poll_emulator = None
+                self.emulator.stop()
+                self.emulator.bus.shutdown()
+            if self.bus is not None:
+                self.bus.shutdown()
+            self._stop_process()
+            if self.log is not None:
+                self.log.close()
+            if self._switch_interval is not None:
+                sys.setswitchinterval(self._switch_interval)
+            if self._gc_disabled:
+                gc.enable()
+                gc.unfreeze()
+                self._gc_disabled = False
+
+    def _stop_process(self) -> None:
+        proc = self._process
+        if proc is None:
+            return
+        self._process = None
+        try:
+            if proc.stdin:
+                proc.stdin.close()
+            proc.wait(timeout=3.0)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            proc.wait(timeout=3.0)
+        if proc.stdout:
+            proc.stdout.close()
+
+
+def _close_at_exit(ref: weakref.ref) -> None:
+    session = ref()
+    if session is not None:
+        session.close()
+
+
+class _RigUnit(Unit):
+    real_time = True
+
+    def __init__(self, session: RigSession, name: str, specs: Sequence[tuple[str, str, str, str, Any, str]]):
+        self.session = session
+        self.name = name
+        self._variables: dict[str, Variable] = {}
+        for vr, (vname, vtype, causality, unit, start, description) in enumerate(specs):
+            variability = "fixed" if causality == "parameter" else ("continuous" if vtype == "Real"
+                                                                     else "discrete")
+            self._variables[vname] = Variable(vname, vr, vtype, causality, variability, unit, start,
+                                              description, "calculated" if causality == "output" else None)
+        self.values: dict[str, Any] = {n: v.start for n, v in self._variables.items()}
+        self._lock = threading.Lock()
+
+    @property
+    def variables(self) -> dict[str, Variable]:
+        return self._variables
+
+    @property
+    def output_dependencies(self) -> dict[str, list[str]]:
+        return {name: [] for name, v in self._variables.items() if v.causality == "output"}
+
+    def enter_initialization(self) -> None:
+        self.session.open()
+        self.refresh()
+
+    def exit_initialization(self) -> None:
+        if self.session.config.auto_arm and not self.session._armed_once:
+            if not self.session.arm():
+                raise SimulationError(f"{self.name} (rig): cannot arm: the e-stop is pressed")
+        self.refresh()
+
+    def refresh(self) -> None:  # pragma: no cover - overridden
+        pass
+
+    def get(self, names: Sequence[str]) -> list[Any]:
+        values = self.values
+        return [values[n] for n in names]
+
+    def terminate(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.session.close()
+
+
+class RigPlantUnit(_RigUnit):
+    """``sbw_plant`` replaced by the rig (see the module docstring)."""
+
+    def __init__(self, session: RigSession) -> None:
+        specs = [(n, "Real", "input", u, 0.0, d) for n, u, d in PLANT_INPUTS]
+        specs += [(n, "Real", "output", u, 0.0, d) for n, u, d in PLANT_OUTPUTS]
+        specs += [(n, kind, "parameter", "1", value, "passed to the emulated plant (ignored by a real rig)")
+                  for n, kind, value in _plant_parameters()]
+        super().__init__(session, "sbw_plant", specs)
+
+    def set(self, values: dict[str, Any]) -> None:
+        session = self.session
+        for name, value in values.items():
+            var = self._variables[name]
+            self.values[name] = value
+            if var.causality == "input":
+                if name in ("T_1", "T_2", "tau_road"):
+                    session.requests[name] = float(value)
+
+    def refresh(self) -> None:
+        s = self.session
+        m = s.measured
+        v = self.values
+        v["theta_1"], v["dtheta_1"] = m["theta_1"], m["dtheta_1"]
+        v["theta_2"], v["dtheta_2"] = m["theta_2"], m["dtheta_2"]
+        v["tau_sw_meas"], v["tau_road_meas"] = m["tau_sw"], m["tau_road"]
+        v["T_1_bus"], v["T_2_bus"] = s.last_command.t1, s.last_command.t2
+        v["safety_fault"] = float(int(s.monitor.fault))
+
+    def step(self, time: float, step_size: float) -> None:
+        try:
+            self.session.step(time, step_size)
+        finally:
+            self.refresh()
+
+    def terminate(self) -> None:
+        if self.session.verbose:
+            for line in self.session.report_lines():
+                print(line)
+
+
+class RigDriverUnit(_RigUnit):
+    """``driver`` replaced by the torque sensor at the real wheel."""
+
+    def __init__(self, session: RigSession) -> None:
+        specs = [("tau_sw", "Real", "output", "N.m", 0.0, "steering-wheel torque sensor reading (SW_STATE)"),
+                 ("dtau_sw", "Real", "output", "N.m/s", 0.0, "0: the sensor reading is held over the step")]
+        specs += [(n, kind, "parameter", "1", value, "the emulated person's profile (ignored by a real rig)")
+                  for n, kind, value in _driver_parameters()]
+        super().__init__(session, "driver", specs)
+
+    def set(self, values: dict[str, Any]) -> None:
+        for name in values:
+            if name not in self._variables:
+                raise KeyError(name)
+        self.values.update(values)
+
+    def refresh(self) -> None:
+        self.values["tau_sw"], self.values["dtau_sw"] = self.session.driver_torque()
+
+    def step(self, time: float, step_size: float) -> None:
+        self.refresh()  # the sensor value of the last state frame
