@@ -215,8 +215,10 @@ def compute(results: Any, system: Any = None) -> Metrics:
     if not ok:
         m.violations.append(f"passivity bound broken: W = {work[k]:.4g} J < {bound:.4g} J "
                             f"at t = {time[k]:.4f} s")
-    if _has(results, f"{C}energy_residual"):
-        residual = np.abs(np.asarray(results[f"{C}energy_residual"], float))
+    if all(_has(results, f"{C}{name}") for name in ("W_d", "V_d", "D_d")):
+        kinetic = np.asarray(results[f"{C}V_d"], float)
+        residual = np.abs(np.asarray(results[f"{C}W_d"], float) - (kinetic - kinetic[0])
+                          - np.asarray(results[f"{C}D_d"], float))
         turnover = float(np.asarray(results[f"{C}D_d"], float)[-1]) + float(
             np.asarray(results[f"{C}V_d"], float).max())
         v["energy_residual_max"] = float(residual.max())

@@ -58,8 +58,8 @@ class rehab_controller(ShellSlave):
         Var("W", "output", "J", "work of the user on the robot, int F^T dx dt (2.26)", depends_on=("q",)),
         Var("W_d", "output", "J", "generator: int F^T dx_d dt (2.21 left side)"),
         Var("V_d", "output", "J", "generator: kinetic energy m_d/2 |v_d|^2"),
-        Var("D_d", "output", "J", "generator: dissipated energy int v_d^T B v_d dt"),
-        Var("energy_residual", "output", "J", "W_d - (V_d - V_d(t0)) - D_d: zero up to integration error"),
+        Var("D_d", "output", "J", "generator: dissipated energy int v_d^T B v_d dt "
+            "(the residual W_d - (V_d - V_d(t0)) - D_d of (2.21) is zero up to integration error)"),
         Var("psi1", "output", "1", "actual arm: singularity measure det(J J^T) of q", depends_on=("q",)),
         Var("psi2", "output", "1", "actual arm: joint-limit measure of q", depends_on=("q",)),
         Var("psi3", "output", "1", "actual arm: obstacle measure of q", depends_on=("q",)),

@@ -24,6 +24,15 @@ from .generator import ContourFrame, TrajectoryGenerator
 SIZE = 3
 
 
+#: components of the unit vectors u, p, b below this are round-off of an exact zero (the 3-link
+#: contour is planar: b[1] = 0), reported as 0 so that hosts agree on them bit for bit
+UNIT_NOISE = 1e-10
+
+
+def _unit(values: Sequence[float]) -> list[float]:
+    return [0.0 if abs(v) < UNIT_NOISE else v for v in _pad(values)]
+
+
 def _pad(values: Sequence[float], size: int = SIZE) -> list[float]:
     out = [float(v) for v in values[:size]]
     return out + [0.0] * (size - len(out))
@@ -142,9 +151,9 @@ class RehabController:
             "v_d": _pad(gen.frenet_velocity(frame)),
             "x_d": _pad(m["x_d"]),
             "dx_d": _pad(m["dx_d"]),
-            "u": _pad(frame.u),
-            "p": _pad(frame.p),
-            "b": _pad(b),
+            "u": _unit(frame.u),
+            "p": _unit(frame.p),
+            "b": _unit(b),
             "kappa": frame.kappa,
             "e_1": _pad(m["e1"]),
             "e_2": _pad(m["e2"]),
