@@ -13,6 +13,7 @@ output names the variable too.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import math
 import shutil
@@ -27,13 +28,45 @@ from .errors import InputError, SimulationError
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
+_EXTRACTED: dict[tuple[str, int, int], str] = {}
+_EXTRACT_ROOT: list[str] = []
+
+
+def _extracted(path: Path) -> str:
+    """The folder ``path`` is extracted to, once per process and FMU file version.
+
+    Every Python FMU imports its bundled package by name into the one shared
+    interpreter, and the module stays in ``sys.modules`` (with its
+    ``__file__`` pointing into the first extraction) after the FMU instance is
+    freed.  Deleting that folder would break a later run of the same FMU in
+    the same process (its data files vanish), so extractions are kept until
+    the process exits, and reused.
+    """
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    found = _EXTRACTED.get(key)
+    if found is not None and Path(found).is_dir():
+        return found
+    from fmpy import extract
+
+    if not _EXTRACT_ROOT:
+        _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="cosim_fmus_"))
+        atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
+    try:
+        folder = extract(str(path), unzipdir=tempfile.mkdtemp(prefix=path.stem + "_", dir=_EXTRACT_ROOT[0]))
+    except Exception as exc:
+        raise InputError(f"{path}: cannot extract FMU: {exc}") from exc
+    _EXTRACTED[key] = folder
+    return folder
+
+
 class FmuFile:
     """One FMU archive: its model description and its extracted folder."""
 
-    def __init__(self, path: str | Path, unzip_root: str | Path | None = None) -> None:
+    def __init__(self, path: str | Path) -> None:
         import zipfile
 
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
 
         self.path = Path(path)
         if not self.path.exists():
@@ -49,17 +82,10 @@ class FmuFile:
             raise InputError(f"{self.path}: FMI version {md.fmiVersion} is not supported (FMI 2.0 only)")
         if md.coSimulation is None:
             raise InputError(f"{self.path}: the FMU does not support co-simulation")
-        self._own_dir = unzip_root is None
         if self.path.is_dir():
             self.unzip_dir = str(self.path)
-            self._own_dir = False
         else:
-            root = tempfile.mkdtemp(prefix="cosim_fmu_") if unzip_root is None else str(unzip_root)
-            try:
-                self.unzip_dir = extract(str(self.path), unzipdir=tempfile.mkdtemp(dir=root))
-            except Exception as exc:
-                raise InputError(f"{self.path}: cannot extract FMU: {exc}") from exc
-            self._root = root
+            self.unzip_dir = _extracted(self.path)
         self.variables: dict[str, Variable] = {}
         for sv in md.modelVariables:
             unit = sv.unit
@@ -93,8 +119,7 @@ class FmuFile:
         return self.model_description.coSimulation.modelIdentifier
 
     def cleanup(self) -> None:
-        if self._own_dir:
-            shutil.rmtree(getattr(self, "_root", ""), ignore_errors=True)
+        """Nothing to do: extractions live as long as the process (see :func:`_extracted`)."""
 
 
 def _typed_start(vtype: str, start: Any) -> Any:

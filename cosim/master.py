@@ -102,6 +102,14 @@ def pattern_matches(pattern: str, name: str) -> bool:
     return base != name and fnmatchcase(base, escaped)
 
 
+def _whole_nanoseconds(start: float, step: float) -> tuple[int, int] | None:
+    """(start, step) in integer nanoseconds if both are whole nanoseconds, else None."""
+    s_ns, h_ns = round(start * 1e9), round(step * 1e9)
+    if h_ns > 0 and abs(start * 1e9 - s_ns) < 1e-3 and abs(step * 1e9 - h_ns) < 1e-6 * max(1, h_ns):
+        return s_ns, h_ns
+    return None
+
+
 def _lcm(a: int, b: int) -> int:
     return a * b // math.gcd(a, b)
 
@@ -158,6 +166,7 @@ class Master:
         self.record_patterns = list(record) if record else None
         self._build_tables()
         self.stats = RunStats()
+        self._ns: tuple[int, int] | None = None
 
     # -- checks -----------------------------------------------------------------
     def variable(self, instance: str, name: str, where: str = "") -> Variable:
@@ -358,6 +367,7 @@ class Master:
         """Set up every unit, apply ``values`` (parameters, start values) and initialize."""
         t_wall = _time.perf_counter()
         self.start_time = float(start_time)
+        self._ns = _whole_nanoseconds(self.start_time, self.step_size)
         self.time = self.start_time
         self.counter = 0
         by_unit: dict[str, dict[str, Any]] = {}
@@ -401,9 +411,8 @@ class Master:
 
     def step(self) -> float:
         """One macro step; returns the new time."""
-        h = self.step_size
         k = self.counter
-        t = self.start_time + k * h
+        t = self.time_at(k)
         perf = _time.perf_counter
         unit_time = self.stats.unit_time
         values = self.values
@@ -416,7 +425,7 @@ class Master:
                 t0 = perf()
                 for writer, gather, _period in plan.writers:
                     writer(gather(values))
-                plan.unit.step(t, h * m)
+                plan.unit.step(t, self.step_of(m))
                 if m == 1:
                     for reader, a, b in plan.readers:
                         values[a:b] = reader()
@@ -432,7 +441,7 @@ class Master:
                 m = plan.multiple
                 if k % m == 0:
                     t0 = perf()
-                    plan.unit.step(t, h * m)
+                    plan.unit.step(t, self.step_of(m))
                     unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
             k += 1
             for name in self.order:
@@ -450,10 +459,27 @@ class Master:
                         writer(gather(values))
                 unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
         self.counter = k
-        self.time = self.start_time + k * h
+        self.time = self.time_at(k)
         self.stats.steps = k
         self.stats.end_time = self.time
         return self.time
+
+    def time_at(self, counter: int) -> float:
+        """Time of macro step ``counter``.
+
+        In integer nanoseconds when start and step are whole nanoseconds, as
+        libcosim counts time: ``(t0_ns + k * h_ns) / 1e9`` is exact, does not
+        drift, and hands the units the very same doubles libcosim does.
+        """
+        if self._ns is not None:
+            return (self._ns[0] + counter * self._ns[1]) / 1e9
+        return self.start_time + counter * self.step_size
+
+    def step_of(self, multiple: int) -> float:
+        """Communication step size of a unit with step multiple ``multiple``."""
+        if self._ns is not None:
+            return (multiple * self._ns[1]) / 1e9
+        return multiple * self.step_size
 
     def _slow_finishing(self, counter: int) -> list[_UnitPlan]:
         return [p for n, p in self.plans.items() if p.multiple > 1 and counter % p.multiple == 0]

@@ -2,7 +2,8 @@
 
 Results CSV: a header ``time,instance.variable,...`` (vector elements as
 ``name[i]``), then one row per recorded macro step, numbers written with
-``repr`` (shortest round-trip form, so a re-read value is bit-identical).
+``%.17g`` (17 significant digits round-trip every double, so a re-read value
+is bit-identical), Booleans as 1/0, Strings quoted only where needed.
 Units per column go to a sidecar ``<stem>.units.json`` ({column: unit}), so
 the CSV stays plain for numpy, pandas and spreadsheets.
 
@@ -56,10 +57,16 @@ class CsvWriter:
         self.rows = 0
         self._last_time: float | None = None
 
-    def start(self, columns: list[str], units: dict[str, str | None], real: bool = True) -> None:
+    def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
+        """Write the header; ``types`` (FMI type per column) picks the fast all-numeric path."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        self._all_real = real
+        # Real and Integer columns format with repr; only Boolean/String columns need _format
+        self._special = [i for i, t in enumerate(types or []) if t in ("Boolean", "String")]
+        self._all_real = not self._special
+        # "%.17g" round-trips every double (re-read values are bit-identical) and formats
+        # about twice as fast as repr(); one format string for the whole row
+        self._row_format = ",".join(["%.17g"] * (len(columns) + 1)) + "\n"
         os.write(self._fd, (",".join(["time", *columns]) + "\n").encode())
         sidecar = {"time": "s", **{c: (units.get(c) or "") for c in columns}}
         units_path(self.path).write_text(json.dumps(sidecar, indent=1) + "\n")
@@ -74,9 +81,12 @@ class CsvWriter:
             return
         self._last_time = t
         if self._all_real:
-            line = repr(t) + ("," + ",".join(map(repr, values)) if values else "") + "\n"
+            line = self._row_format % (t, *values)
         else:
-            line = repr(t) + ("," + ",".join(map(_format, values)) if values else "") + "\n"
+            row = list(values)
+            for i in self._special:
+                row[i] = _format(row[i])
+            line = repr(t) + "," + ",".join(map(str, row)) + "\n"
         self._buffer.append(line)
         self.rows += 1
         now = time.perf_counter()
@@ -111,7 +121,7 @@ class MemoryRecorder:
         self.columns: list[str] = []
         self.units: dict[str, str | None] = {}
 
-    def start(self, columns: list[str], units: dict[str, str | None], real: bool = True) -> None:
+    def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
         self.columns = list(columns)
         self.units = dict(units)
 

@@ -250,14 +250,15 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     pacer = Pacer(factor) if factor else None
     n_steps = _steps_between(start, stop, step)
     progress = ProgressBar(start, start + n_steps * step, enabled=None if not quiet else False)
-    all_real = all(units[i].variables[v].type == "Real" for i, v in master.recorded)
+    column_types = [units[i].variables[v].type for i, v in master.recorded]
+    all_real = all(t == "Real" for t in column_types)
     stats = master.stats
     try:
         with _interrupt_flag() as interrupted:
             try:
                 master.initialize(start, stop, values)
                 for obs in observers:
-                    obs.start(master.columns, master.column_units, all_real)
+                    obs.start(master.columns, master.column_units, column_types)
                 row = master.row
                 t = master.time
                 sample = [obs.sample for obs in observers]

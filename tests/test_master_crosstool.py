@@ -29,6 +29,7 @@ from ssp_factory import (
     write_ssp,
 )
 
+from cosim.libcosim_run import run_libcosim
 from cosim.simulation import simulate
 from cosim.system import Component, Experiment, System
 
@@ -37,40 +38,13 @@ libcosim = pytest.importorskip("libcosimpy")
 SYSTEM_SOURCES = sorted((ROOT / "systems").glob("*.toml"))
 #: simulated time per bundled system in the cross-tool check (keep CI short)
 CROSS_STOP = 1.0
-
-
-def run_libcosim(ssp: Path, stop: float) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Times and values of every Real output of every slave, as libcosim computes them."""
-    from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-
-    log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_ssp_file(str(ssp))
-    observer = CosimObserver.create_time_series()
-    execution.add_observer(observer)
-    observed = []
-    for info in execution.slave_infos():
-        name = info.name.decode()
-        for var in execution.slave_variables(info.index):
-            is_output = var.causality == CosimVariableCausality.OUTPUT.value
-            if is_output and var.type == CosimVariableType.REAL.value:
-                observer.start_time_series(info.index, var.reference, CosimVariableType.REAL)
-                observed.append((f"{name}.{var.name.decode()}", info.index, var.reference))
-    execution.simulate_until(int(round(stop * 1e9)))
-    times, values = {}, {}
-    for qualified, index, ref in observed:
-        t, _, x = observer.time_series_real_samples(index, ref, 0, 1_000_000)
-        times[qualified] = np.asarray(t, dtype=float) * 1e-9
-        values[qualified] = np.asarray(x, dtype=float)
-    del execution
-    return times, values
+#: absolute differences below this are floating-point roundoff, not disagreement
+ROUNDOFF = 1e-12
 
 
 def assert_same_trajectories(ssp: Path, stop: float, **simulate_kw) -> int:
     ours = simulate(ssp, algorithm="jacobi", stop_time=stop, **simulate_kw)
-    times, values = run_libcosim(ssp, stop)
+    times, values, _ = run_libcosim(ssp, stop)
     assert values, "libcosim observed no Real outputs"
     compared = 0
     for name, x in values.items():
@@ -79,8 +53,10 @@ def assert_same_trajectories(ssp: Path, stop: float, **simulate_kw) -> int:
         index = np.searchsorted(ours.time, times[name] - 1e-12)
         assert np.allclose(ours.time[index], times[name], rtol=0, atol=1e-9), name
         mine = ours[name][index]
-        scale = max(1e-12, float(np.max(np.abs(x))))
-        np.testing.assert_allclose(mine, x, rtol=1e-9, atol=1e-9 * scale, err_msg=name)
+        # 1e-9 relative to the signal's scale; below 1e-12 absolute is roundoff (numpy kernels in
+        # libcosim's worker threads and in our main thread may round differently)
+        scale = float(np.max(np.abs(x)))
+        np.testing.assert_allclose(mine, x, rtol=1e-9, atol=max(1e-9 * scale, ROUNDOFF), err_msg=name)
         compared += len(x)
     return compared
 

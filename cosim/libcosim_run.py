@@ -1,0 +1,78 @@
+"""Run an SSP with libcosim (libcosimpy) in a child process: the cross-tool reference.
+
+libcosim aborts the whole process on some model errors (``terminate called
+after throwing``), and every Python FMU shares the interpreter it is loaded
+into; so the reference run happens in a fresh ``python -m cosim.libcosim_run``
+process that records every Real output with a time-series observer and hands
+back an ``.npz`` file (``time:<name>`` and ``value:<name>`` arrays, plus
+``wall``: seconds of load + run).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SimulationError
+
+
+def _record(ssp: str, stop: float, out: str) -> None:
+    from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.ERROR)
+    t0 = time.perf_counter()
+    execution = CosimExecution.from_ssp_file(ssp)
+    observer = CosimObserver.create_time_series()
+    execution.add_observer(observer)
+    observed = []
+    for info in execution.slave_infos():
+        name = info.name.decode()
+        for var in execution.slave_variables(info.index):
+            is_output = var.causality == CosimVariableCausality.OUTPUT.value
+            if is_output and var.type == CosimVariableType.REAL.value:
+                observer.start_time_series(info.index, var.reference, CosimVariableType.REAL)
+                observed.append((f"{name}.{var.name.decode()}", info.index, var.reference))
+    execution.simulate_until(int(round(stop * 1e9)))
+    wall = time.perf_counter() - t0
+    arrays: dict[str, np.ndarray] = {"wall": np.array(wall)}
+    chunk = 50_000
+    for qualified, index, ref in observed:
+        times: list[float] = []
+        values: list[float] = []
+        while True:  # in chunks: the call allocates its buffers at the requested size
+            t, _, x = observer.time_series_real_samples(index, ref, len(times), chunk)
+            times += t
+            values += x
+            if len(t) < chunk:
+                break
+        arrays[f"time:{qualified}"] = np.asarray(times, dtype=float) * 1e-9
+        arrays[f"value:{qualified}"] = np.asarray(values, dtype=float)
+    np.savez(out, **arrays)
+
+
+def run_libcosim(ssp: str | Path, stop: float, timeout: float = 600.0) -> tuple[dict[str, np.ndarray],
+                                                                            dict[str, np.ndarray], float]:
+    """(times, values, wall seconds) per Real output ``instance.variable``, from libcosim."""
+    with tempfile.TemporaryDirectory(prefix="cosim_libcosim_") as tmp:
+        out = Path(tmp) / "run.npz"
+        command = [sys.executable, "-m", "cosim.libcosim_run", str(ssp), repr(float(stop)), str(out)]
+        proc = subprocess.run(command, capture_output=True, text=True, timeout=timeout, cwd=tmp)
+        if proc.returncode != 0 or not out.exists():
+            tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-5:])
+            raise SimulationError(f"libcosim failed on {ssp} (exit {proc.returncode}): {tail}")
+        data = np.load(out)
+        times = {k[5:]: data[k] for k in data.files if k.startswith("time:")}
+        values = {k[6:]: data[k] for k in data.files if k.startswith("value:")}
+        return times, values, float(data["wall"])
+
+
+if __name__ == "__main__":
+    _record(sys.argv[1], float(sys.argv[2]), sys.argv[3])
