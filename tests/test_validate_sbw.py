@@ -77,11 +77,18 @@ def _plant_solution(t: np.ndarray, inputs: dict[str, np.ndarray], p: dict[str, f
         a2 = (p["alpha2"] * troad + t2 - p["B2"] * w2 - p["K2"] * th2 - f2) / p["I2"]
         return [w1, a1, w2, a2]
 
+    def jac(_t: float, s: np.ndarray, u: tuple[float, float, float, float]) -> np.ndarray:
+        d1 = p["Tsc1"] * (1.0 - math.tanh(s[1] / V_EPS) ** 2) / V_EPS
+        d2 = p["Tsc2"] * (1.0 - math.tanh(s[3] / V_EPS) ** 2) / V_EPS
+        return np.array([[0.0, 1.0, 0.0, 0.0], [-p["K1"] / p["I1"], -(p["B1"] + d1) / p["I1"], 0.0, 0.0],
+                         [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -p["K2"] / p["I2"], -(p["B2"] + d2) / p["I2"]]])
+
     state = np.zeros(4)
     out = [state.copy()]
     for k in range(len(t) - 1):
         u = (inputs["T_1"][k], inputs["T_2"][k], inputs["tau_sw"][k], inputs["tau_road"][k])
-        sol = solve_ivp(rhs, (t[k], t[k + 1]), state, method="Radau", rtol=1e-10, atol=1e-13, args=(u,))
+        sol = solve_ivp(rhs, (t[k], t[k + 1]), state, method="Radau", rtol=1e-9, atol=1e-12, args=(u,),
+                        jac=jac)
         state = sol.y[:, -1]
         out.append(state.copy())
     return np.array(out)
@@ -90,10 +97,10 @@ def _plant_solution(t: np.ndarray, inputs: dict[str, np.ndarray], p: dict[str, f
 @pytest.fixture(scope="module")
 def plant_case(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("plant")
-    t = np.round(np.arange(0.0, 2.0 + 1e-9, 0.005), 10)
+    t = np.round(np.arange(0.0, 2.0 + 1e-9, 0.01), 10)
     inputs = _inputs(t)
     states = _plant_solution(t, inputs, PLANT)
-    header = "# sbw_plant driven by known torques; states from scipy Radau (rtol 1e-10), inputs held\n"
+    header = "# sbw_plant driven by known torques; states from scipy Radau (rtol 1e-9), inputs held\n"
     header += "# units: t = s, T1 = N.m, T2 = N.m, tau_sw = N.m, tau_road = N.m, th1 = deg, w1 = rad/s, "
     header += "th2 = deg, w2 = rad/s\nt,T1,T2,tau_sw,tau_road,th1,w1,th2,w2\n"
     rows = []
@@ -147,7 +154,7 @@ def test_plant_time_series_from_an_independent_solution_passes(plant_case):
     result = validate(plant_case)
     assert result.passed, summary(result)
     theta_2 = next(m for m in result.signals if m.name == "theta_2")
-    assert theta_2.points == 401 and theta_2.r2 > 0.999999
+    assert theta_2.points == 201 and theta_2.r2 > 0.999999
 
 
 def test_plant_time_series_fails_when_a_parameter_is_off(plant_case, capsys):

@@ -50,12 +50,18 @@ class MassSpringDamper(PythonUnit):
         ("k", "Real", "parameter", "N/m", 4.0),
     )
 
+    _transitions: dict[tuple[float, ...], object] = {}
+
     def advance(self, time: float, step_size: float) -> None:
         import numpy as np
         from scipy.linalg import expm
 
         v = self.values
-        m = v["m"]
-        a = np.array([[0.0, 1.0, 0.0], [-v["k"] / m, -v["c"] / m, v["F"] / m], [0.0, 0.0, 0.0]])
-        state = expm(a * step_size) @ np.array([v["x"], v["v"], 1.0])
+        key = (step_size, v["m"], v["c"], v["k"], v["F"])
+        phi = self._transitions.get(key)
+        if phi is None:
+            m = v["m"]
+            a = np.array([[0.0, 1.0, 0.0], [-v["k"] / m, -v["c"] / m, v["F"] / m], [0.0, 0.0, 0.0]])
+            phi = self._transitions[key] = expm(a * step_size)
+        state = phi @ np.array([v["x"], v["v"], 1.0])
         v["x"], v["v"] = float(state[0]), float(state[1])
