@@ -78,10 +78,12 @@ def closed_loop(
 ) -> LoopRun:
     """Run driver -> sbw_reference -> mrac <-> sbw_plant with the plain models.
 
-    The order per macro step is the Gauss-Seidel order of the master: driver
-    outputs, reference outputs (``ddtheta_sw`` with the new tau_sw), plant
-    outputs (states), controller outputs, then every unit steps with those
-    values held.  ``profile`` is a driver profile name or a function tau_sw(t).
+    Exactly the Gauss-Seidel master of :mod:`cosim.master` on the SSP systems: the units step in the
+    order driver, sbw_reference, sbw_plant, mrac, each with its inputs written from the freshest
+    values right before it steps.  So over [t, t+h] the reference sees tau_sw(t+h), the plant the
+    torques T computed at t (held), and the controller then reads the measurements at t+h, advances
+    its estimates with them and outputs T(t+h).  ``profile`` is a driver profile name or a function
+    tau_sw(t).
     """
     from fmus.driver.model import Driver
     from fmus.mrac.model import Mrac
@@ -89,7 +91,8 @@ def closed_loop(
     from fmus.sbw_reference.model import SbwReference
 
     driver = Driver({"profile": profile}) if isinstance(profile, str) else None
-    ref = SbwReference(dict(reference or {}))
+    # as in systems/sbw_*.toml: the reference gets tau_sw(t+h), so it interpolates from the last sample
+    ref = SbwReference({"input_hold": "interpolate", **dict(reference or {})})
     ctl = Mrac(dict(gains or {}))
     plt = SbwPlant(dict(plant or {}))
     n = int(round(stop_time / step))
@@ -101,21 +104,25 @@ def closed_loop(
     if record_regressors:
         out["Y_1"] = np.empty((n + 1, 5))
         out["Y_2"] = np.empty((n + 1, 10))
-    for k in range(n + 1):
-        t = k * step
+
+    def driver_torque(t: float) -> dict[str, float]:
         if driver is not None:
             d_out = driver.outputs(t, {})
-            tau_sw, dtau_sw = d_out["tau_sw"], d_out.get("dtau_sw", 0.0)
-        else:
-            tau_sw, dtau_sw = float(profile(t)), 0.0  # type: ignore[operator]
-        r_in = {"tau_sw": tau_sw, "dtau_sw": dtau_sw}
-        r_out = ref.outputs(t, r_in)
-        p_in = {"tau_sw": tau_sw, "tau_road": r_out["tau_road"]}
+            return {"tau_sw": d_out["tau_sw"], "dtau_sw": d_out.get("dtau_sw", 0.0)}
+        return {"tau_sw": float(profile(t)), "dtau_sw": 0.0}  # type: ignore[operator]
+
+    r_in = driver_torque(0.0)
+    r_out = ref.outputs(0.0, r_in)
+    p_in = {"tau_sw": r_in["tau_sw"], "tau_road": r_out["tau_road"], "T_1": 0.0, "T_2": 0.0}
+    for k in range(n + 1):
+        t = k * step
         p_out = plt.outputs(t, p_in)
         c_in = {"theta_sw": r_out["theta_sw"], "dtheta_sw": r_out["dtheta_sw"],
                 "ddtheta_sw": r_out["ddtheta_sw"], **p_out}
+        if k > 0:
+            ctl.step(t - step, step, c_in)
         c_out = ctl.outputs(t, c_in)
-        row = {**c_in, **c_out, "tau_sw": tau_sw, "tau_road": r_out["tau_road"]}
+        row = {**c_in, **c_out, "tau_sw": r_in["tau_sw"], "tau_road": r_out["tau_road"]}
         for name in names:
             out[name][k] = row[name]
         out["phi1_hat"][k] = c_out["phi1_hat"]
@@ -128,9 +135,12 @@ def closed_loop(
             break
         if driver is not None:
             driver.step(t, step, {})
+        r_in = driver_torque(t + step)
         ref.step(t, step, r_in)
-        ctl.step(t, step, c_in)
-        plt.step(t, step, {**p_in, "T_1": c_out["T_1"], "T_2": c_out["T_2"]})
+        r_out = ref.outputs(t + step, r_in)
+        p_in = {"tau_sw": r_in["tau_sw"], "tau_road": r_out["tau_road"],
+                "T_1": c_out["T_1"], "T_2": c_out["T_2"]}
+        plt.step(t, step, p_in)
     return LoopRun(np.arange(n + 1) * step, out)
 
 

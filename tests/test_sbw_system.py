@@ -1,0 +1,131 @@
+"""The SBW systems end to end: the thesis's claims on sbw_circle.ssp / sbw_slalom.ssp, and steering feel.
+
+Claims (issue 3) with their tolerances: over [1 s, 10 s] max |e_1|, |e_2| <= 2 % of the run's peak
+|theta_sw| (measured with the default gains: about 57 % and 53 % of that limit in the slalom, under 10 %
+in the circle); peak |T_1| <= 5 N.m and |T_2| <= 70 N.m (measured 0.2 and 22.8 N.m).  The settling
+claim (every estimate moves < 5 % of its swing over the last 2 s) does NOT hold with these gains: it is
+an xfail(strict) test that records the measured figure, so it turns into a failure the day it passes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.metrics import sbw as claims
+
+CASES = ("sbw_circle", "sbw_slalom")
+
+
+@pytest.fixture(scope="module")
+def runs() -> dict:
+    from cosim.simulation import simulate
+    from cosim.systems import resolve_system
+
+    out = {}
+    for name in CASES:
+        path = resolve_system(name)
+        out[name] = simulate(str(path), quiet=True)
+    return out
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_tracking_and_torque_claims_hold(runs: dict, name: str) -> None:
+    res = runs[name]
+    m = claims.compute(res)
+    v = m.values
+    assert res.time[-1] == pytest.approx(10.0) and np.diff(res.time) == pytest.approx(1e-3)
+    assert v["theta_sw_peak"] > 0.01  # a real steering manoeuvre
+    assert v["e1_max_after_1s"] <= v["e_limit"], m.lines
+    assert v["e2_max_after_1s"] <= v["e_limit"], m.lines
+    assert v["T1_peak"] <= claims.T1_LIMIT
+    assert v["T2_peak"] <= claims.T2_LIMIT
+    # the plant does follow: theta_2 ends within the error limit of theta_sw
+    assert abs(res["sbw_plant.theta_2"][-1] - res["sbw_reference.theta_sw"][-1]) <= v["e_limit"]
+    printed = "\n".join(m.lines)
+    assert printed.count("PASS") >= 4 and "e_1" in printed and "70 N.m" in printed
+
+
+@pytest.mark.parametrize("name", CASES)
+@pytest.mark.xfail(strict=True, reason="measured: the worst estimate moves 20-40 % of its swing over the "
+                   "last 2 s (circle: K1 entry, reference creep inside the plant's tanh friction zone; "
+                   "slalom: estimates oscillate with the profile's period)")
+def test_estimates_settle(runs: dict, name: str) -> None:
+    v = claims.compute(runs[name]).values
+    assert v["estimate_drift_max"] < claims.DRIFT_FRACTION
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_ssp_run_equals_the_plain_model_loop(runs: dict, name: str) -> None:
+    # the SSP's wiring and the master's Gauss-Seidel order give exactly the loop of the plain models
+    from cosim.tuning.sbw_gains import closed_loop
+
+    plain = closed_loop(name.removeprefix("sbw_"), stop_time=2.0)
+    res = runs[name]
+    n = len(plain.time)
+    for column, key in (("mrac.e_1", "e_1"), ("mrac.T_2", "T_2"), ("sbw_plant.theta_2", "theta_2"),
+                        ("mrac.phi2_hat[9]", None)):
+        expected = plain[key] if key else plain["phi2_hat"][:, 8]
+        assert np.allclose(res[column][:n], expected, rtol=1e-9, atol=1e-12), column
+
+
+def test_driver_torque_profiles_of_the_two_cases(runs: dict) -> None:
+    t = runs["sbw_circle"].time
+    assert np.allclose(runs["sbw_circle"]["driver.tau_sw"], 0.9 * (1 - np.exp(-3 * t)), atol=1e-12)
+    assert np.allclose(runs["sbw_slalom"]["driver.tau_sw"], 0.8 * np.sin(5 * t) * (1 - np.exp(-3 * t)),
+                       atol=1e-12)
+
+
+def frictionless_static_theta_sw(tau: float, boost_scale: float = 1.0, Ksc: float = 33.898) -> float:
+    """Steering-wheel angle at rest for a constant tau_sw without friction (spec section 3, by hand).
+
+    At rest KT*theta_tbar = tau; the rack force F = KT/Rp*theta_tbar + F_boost(theta_tbar) balances the
+    linkage, 2*KL/NL*(y/NL - theta_rw) = F; the wheel KL*(y/NL - theta_rw) = tau_fb = -Mz(theta_rw);
+    theta_sp = theta_tbar + y/Rp and theta_sw - theta_sp = KT*theta_tbar/Ksc = tau/Ksc.
+    """
+    from scipy.optimize import brentq
+
+    KT, Rp, KL, NL = 75.797, 8e-3, 48.816e3, 0.11816
+    twist = tau / KT
+    boost = boost_scale * np.interp(math.degrees(twist), [0, 0.25, 0.5, 1, 1.5, 2, 3, 4, 5],
+                                    [0, 25, 100, 600, 1400, 2500, 4800, 7000, 8000])
+    force = KT / Rp * twist + boost
+
+    def mz(theta: float) -> float:
+        d = math.degrees(theta)
+        return 0.3655 * d**3 - 0.027 * d**2 - 62.467 * d + 7e-5
+
+    theta_rw = brentq(lambda th: force * NL / 2 + mz(th), 0.0, 0.1)
+    y = NL * (theta_rw + force * NL / (2 * KL))
+    return twist + y / Rp + tau / Ksc
+
+
+def test_steering_feel_changes_theta_sw_as_physics_says_and_the_plant_follows() -> None:
+    from cosim.tuning.sbw_gains import closed_loop
+
+    settings = {"default": {}, "high_boost": {"boost_scale": 1.5}, "stiff_column": {"Ksc": 2 * 33.898}}
+    final = {}
+    for label, ref in settings.items():
+        run = closed_loop("circle", reference=ref)
+        after = run.time >= 1.0
+        limit = claims.ERROR_FRACTION * float(np.max(np.abs(run["theta_sw"])))
+        # the MRAC makes the plant follow each target
+        assert np.max(np.abs(run["e_1"][after])) <= limit, label
+        assert np.max(np.abs(run["e_2"][after])) <= limit, label
+        final[label] = (run["theta_sw"][-1], run["theta_2"][-1])
+    tau = 0.9 * (1 - math.exp(-30.0))
+    static = {"default": frictionless_static_theta_sw(tau),
+              "high_boost": frictionless_static_theta_sw(tau, 1.5),
+              "stiff_column": frictionless_static_theta_sw(tau, Ksc=2 * 33.898)}
+    for label, (theta_sw, theta_2) in final.items():
+        # friction holds the wheel slightly short of the frictionless balance (it still creeps at 10 s)
+        assert 0.9 * static[label] < theta_sw <= static[label], label
+        assert theta_2 == pytest.approx(theta_sw, abs=1e-3), label
+    # more boost: the rack needs less twist per road-wheel angle, so more steering angle for the same torque
+    assert final["high_boost"][0] > 1.15 * final["default"][0]
+    # stiffer column: the column twist tau/Ksc halves (the rest of the balance is unchanged)
+    column_twist_change = tau / 33.898 - tau / 67.796
+    assert final["default"][0] - final["stiff_column"][0] == pytest.approx(column_twist_change, rel=0.05)
+    assert final["default"][1] - final["stiff_column"][1] == pytest.approx(column_twist_change, rel=0.05)
