@@ -1,10 +1,14 @@
 """Median ``fmi2DoStep`` time of each steer-by-wire FMU, measured through the built FMUs (FMPy).
 
-Runs the SBW chain driver -> sbw_reference -> mrac <-> sbw_plant by hand at a fixed macro step
-(Gauss-Seidel order; every input is fed from the latest output of the same name, except the
-plant's ``tau_road`` which comes from ``sbw_reference.tau_road``) and times each unit's
-``doStep`` call alone (``time.perf_counter_ns`` around it; setting inputs and reading outputs
-are not counted).  Every unit that exists in ``fmus/`` is (re)built first with
+Runs the SBW chain driver -> sbw_reference -> mrac <-> sbw_plant by hand at a fixed macro step,
+as ``cosim run``'s Gauss-Seidel master does (order driver, sbw_reference, sbw_plant, mrac; each
+unit's inputs written from the freshest outputs right before it steps, its outputs read right
+after; every input fed from the output of the same name, the plant's ``tau_road`` from
+``sbw_reference.tau_road``; the reference with ``input_hold = interpolate`` as in the systems),
+and times each unit's ``doStep`` call alone (``time.perf_counter_ns`` around it; setting inputs
+and reading outputs, where the shell evaluates the outputs, are not counted).
+
+Every unit that exists in ``fmus/`` is (re)built first with
 :func:`cosim.fmu_build.build_unit` (a no-op when its FMU is up to date); a unit without an FMU
 is skipped.
 
@@ -71,16 +75,28 @@ def measure(fmu_dir: Path, case: str = "slalom", stop: float = 10.0, step: float
 
     loaded = {}
     for unit, path in fmus.items():
-        start = {"profile": case} if unit == "driver" else {}
+        start: dict[str, object] = {}
+        if unit == "driver":
+            start = {"profile": case}
+        elif unit == "sbw_reference":
+            start = {"input_hold": "interpolate"}  # Gauss-Seidel: end-of-step samples, as the systems
         loaded[unit] = _load(path, unit, start)
     latest: dict[str, float] = {}
     source_of = {("sbw_plant", "tau_road"): "sbw_reference.tau_road"}
+
+    def read(unit: str) -> None:
+        slave, refs, _, outputs, _ = loaded[unit]
+        for name, value in zip(outputs, slave.getReal([refs[o] for o in outputs]), strict=True):
+            latest[name] = value
+            latest[f"{unit}.{name}"] = value
+
+    for unit in loaded:
+        read(unit)
     times: dict[str, list[int]] = {unit: [] for unit in loaded}
     n = int(round(stop / step))
-    t = 0.0
     for k in range(n):
         t = k * step
-        for unit, (slave, refs, inputs, outputs, _) in loaded.items():
+        for unit, (slave, refs, inputs, _, _) in loaded.items():
             values, vrs = [], []
             for name in inputs:
                 key = source_of.get((unit, name), name)
@@ -89,16 +105,13 @@ def measure(fmu_dir: Path, case: str = "slalom", stop: float = 10.0, step: float
                     values.append(latest[key])
             if vrs:
                 slave.setReal(vrs, values)
-            out = slave.getReal([refs[o] for o in outputs])
-            for name, value in zip(outputs, out, strict=True):
-                latest[name] = value
-                latest[f"{unit}.{name}"] = value
             start_ns = time.perf_counter_ns()
             try:
                 slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
             except Exception as exc:
                 raise SystemExit(f"{unit}: doStep at t={t:g} s failed: {exc}") from exc
             times[unit].append(time.perf_counter_ns() - start_ns)
+            read(unit)
     result = {}
     for unit, (slave, _, _, _, unzip) in loaded.items():
         slave.terminate()
