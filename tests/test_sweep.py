@@ -324,3 +324,18 @@ def test_trajectories_are_kept_one_file_per_run(msd_ssp, tmp_path):
     for outcome in summary.outcomes:
         res = Results.from_csv(outcome.trajectory)
         assert len(res.time) == 201 and res["mass.x"][-1] == outcome.metrics["x_end"]
+
+
+def test_resuming_with_other_settings_warns(msd_ssp, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "prov.csv"
+    design, settings = prepare(msd_ssp, {"spring.k": [3.0, 4.0]}, metrics=METRICS)
+    run_sweep(design, settings, out, serial=True, progress=False)
+    info = json.loads((tmp_path / "prov.csv.sweep.json").read_text())
+    assert info["vary"] == {"spring.k": "[3.0, 4.0]"} and len(info["system_sha256"]) == 64
+    capsys.readouterr()
+    design, settings = prepare(msd_ssp, {"spring.k": [3.0, 4.0]}, metrics=METRICS, stop_time=1.0)
+    summary = run_sweep(design, settings, out, serial=True, progress=False)
+    assert summary.skipped == 2
+    assert "stop_time None -> 1.0" in capsys.readouterr().err

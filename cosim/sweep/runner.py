@@ -11,6 +11,7 @@ results are checked against).
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import sys
@@ -163,6 +164,9 @@ def run_sweep(design: Design, settings: RunSettings, output: Path | None = None,
     header = None
     if output is not None and not fresh:
         done, header = resume_state(output, design, retry_failed)
+        _check_provenance(output, settings, bool(done))
+    if output is not None:
+        _write_provenance(output, design, settings)
     todo = [run for run in design.runs if run.index not in done]
     summary = SweepSummary(total=len(design.runs), skipped=len(done), output=output)
     writer = ResultsWriter(output, design.names, header=header) if output is not None else None
@@ -194,6 +198,51 @@ def run_sweep(design: Design, settings: RunSettings, output: Path | None = None,
             summary.dropped_metrics = writer.dropped_metrics
         summary.wall_time = time.perf_counter() - started
     return summary
+
+
+def provenance_path(output: Path) -> Path:
+    """``<output>.sweep.json``: what the rows of ``output`` were computed from."""
+    return output.with_name(output.name + ".sweep.json")
+
+
+def _write_provenance(output: Path, design: Design, settings: RunSettings) -> None:
+    info = {
+        "system": settings.system.name,
+        "system_sha256": settings.system.digest,
+        "seed": design.seed,
+        "samples": design.samples,
+        "vary": {f.name: f.text for f in design.factors},
+        "fixed": {k: v for k, v in settings.fixed},
+        "metrics": dict(settings.expressions),
+        "stop_time": settings.stop_time,
+        "step_size": settings.step_size,
+        "algorithm": settings.algorithm,
+        "parameter_set": settings.parameter_set,
+    }
+    output.parent.mkdir(parents=True, exist_ok=True)
+    provenance_path(output).write_text(json.dumps(info, indent=1, default=str) + "\n")
+
+
+def _check_provenance(output: Path, settings: RunSettings, resuming: bool) -> None:
+    """Warn when resumed rows were computed from another build of the system or other settings."""
+    path = provenance_path(output)
+    if not resuming or not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    changes = []
+    if old.get("system_sha256") != settings.system.digest:
+        changes.append(f"the system {settings.system.name} changed (other SSP content)")
+    for key in ("stop_time", "step_size", "algorithm", "parameter_set"):
+        if old.get(key) != getattr(settings, key):
+            changes.append(f"{key} {old.get(key)!r} -> {getattr(settings, key)!r}")
+    if old.get("metrics", {}) != dict(settings.expressions):
+        changes.append("the --metric expressions changed")
+    if changes:
+        print(f"sweep: warning: resuming {output}, but since its rows were computed " + "; ".join(changes)
+              + " (use --fresh to start over)", file=sys.stderr)
 
 
 def outcomes_by_index(outcomes: Iterable[Outcome]) -> dict[int, Outcome]:
