@@ -410,3 +410,38 @@ def test_fmu_equals_plain_model(reference_fmu: Path) -> None:
     states = run_model(SbwReference(plain_params), lambda ti: driver.value(ti)[0], 1.0)
     np.testing.assert_allclose(res["theta_sw"], states[: len(res), 0], rtol=0, atol=1e-14)
     np.testing.assert_allclose(res["y_rack"], states[: len(res), 3], rtol=0, atol=1e-16)
+
+
+def test_fmu_state_restores_the_input_history_and_step_size(reference_fmu: Path) -> None:
+    """get/set FMU state brings back the hidden state too (last input sample, next sub-step size):
+    replaying the same steps after a restore gives bit-identical outputs."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(reference_fmu))
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = extract(str(reference_fmu))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier="sbw_reference", instanceName="ref")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    driver = CASES["slalom"]
+
+    def advance(k0: int, n: int) -> list[float]:
+        out = []
+        for k in range(k0, k0 + n):
+            slave.setReal([refs["tau_sw"]], [driver.value(k * 1e-3)[0]])
+            slave.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+            out.extend(slave.getReal([refs["theta_sw"], refs["dtheta_sw"], refs["y_rack"]]))
+        return out
+
+    advance(0, 900)  # into the first stick phase of the column friction
+    state = slave.getFMUstate()
+    first = advance(900, 100)
+    slave.setFMUstate(state)
+    second = advance(900, 100)
+    slave.freeFMUstate(state)
+    slave.terminate()
+    slave.freeInstance()
+    assert first == second
