@@ -97,12 +97,7 @@ class rehab_controller(ShellSlave):
             laps = max(1, int(params["plan_laps"]))
             table = planned_table(arm, scenario, s_end=laps * scenario.contour.period,
                                   ds=float(params["plan_ds"]))
-        field = MeasureField(arm, scenario)
-
-        def arm_measures(q: Any) -> tuple[float, float, float, float]:
-            psi1, psi2, psi3, *_ = field.measures_q(q)
-            return psi1, psi2, psi3, clearance(arm, scenario, q) if scenario.obstacles else 1e6
-
+        arm_measures = ArmMeasures(params)
         return _CheckedController(
             arm, table,
             mass=params["m_d"], damping=params["B"], k_s=params["k_s"], beta=params["beta"],
@@ -111,6 +106,34 @@ class rehab_controller(ShellSlave):
             arm_measures=arm_measures,
             period=getattr(table, "period", scenario.contour.period),
         )
+
+
+class ArmMeasures:
+    """q -> (psi1, psi2, psi3, obstacle clearance) of the actual arm.
+
+    Pickles as its parameter values (the scenario's contour holds compiled expressions), so
+    the FMU state can be serialized.
+    """
+
+    def __init__(self, params: dict[str, Any]) -> None:
+        self._build(params)
+
+    def _build(self, params: dict[str, Any]) -> None:
+        self.params = dict(params)
+        self.arm = arm_from_parameters(params)
+        self.scenario = scenario_from_parameters(params, self.arm)
+        self.field = MeasureField(self.arm, self.scenario)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"params": self.params}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self._build(state["params"])
+
+    def __call__(self, q: Any) -> tuple[float, float, float, float]:
+        psi1, psi2, psi3, *_ = self.field.measures_q(q)
+        gap = clearance(self.arm, self.scenario, q) if self.scenario.obstacles else 1e6
+        return psi1, psi2, psi3, gap
 
 
 class _CheckedController(RehabController):

@@ -1,0 +1,177 @@
+"""The full SSPs rehab_2link and rehab_3link: the thesis's chapter 3 claims (issue 4) as assertions.
+
+Each system runs once per module (10 s, the default experiment: about three laps) through
+``cosim.simulation.simulate`` with the FMUs; the claims are checked on the result columns
+and through ``cosim.metrics.rehab`` (what ``cosim run`` prints).  Tolerances are stated at
+each assertion.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.metrics import rehab as rehab_metrics
+from cosim.simulation import simulate
+from fmus.rehab_common.arms import make_arm
+from fmus.rehab_common.planner import nominal_measures
+from fmus.rehab_common.scenarios import scenario
+
+C = "rehab_controller."
+
+
+@pytest.fixture(scope="module")
+def run_2link():
+    res = simulate("rehab_2link.ssp")
+    return res, rehab_metrics.compute(res, res.system)
+
+
+@pytest.fixture(scope="module")
+def run_2link_thesis_q0():
+    res = simulate("rehab_2link.ssp", parameter_set="thesis_q0", stop_time=6.5)
+    return res, rehab_metrics.compute(res, res.system)
+
+
+@pytest.fixture(scope="module")
+def run_3link():
+    res = simulate("rehab_3link.ssp")
+    return res, rehab_metrics.compute(res, res.system)
+
+
+def lap_maxima(res, name="e_1", dim=2):
+    e = np.linalg.norm(np.column_stack([res[f"{C}{name}[{i}]"] for i in range(1, dim + 1)]), axis=1)
+    lap = res[f"{C}lap"].astype(int)
+    return [float(e[lap == k].max()) for k in range(lap.max() + 1)], lap
+
+
+# -- tier 1 as the runs see it ----------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_planned_contour_keeps_measures_positive_where_the_nominal_one_enters_the_obstacle(
+    kind, run_2link, run_3link
+):
+    res, _ = run_2link if kind == "2link" else run_3link
+    for name in ("psi1_d", "psi2_d", "psi3_d"):
+        assert res[C + name].min() > 0.0, name
+    nominal = nominal_measures(make_arm(kind), scenario(kind), np.linspace(0, 2 * math.pi, 2001))
+    assert nominal[:, 2].min() < 0.0  # psi3 of the nominal contour: it passes through the obstacle
+
+
+def test_metrics_apply_to_the_rehab_systems_only(run_2link):
+    res, _ = run_2link
+    assert rehab_metrics.applies(res.system)
+
+    class Other:
+        components = {"driver": None, "sbw_reference": None}
+
+    assert not rehab_metrics.applies(Other())
+
+
+# -- 2-link, on_path (default set) --------------------------------------------------------------
+
+def test_2link_runs_three_laps_and_no_link_enters_the_obstacle(run_2link):
+    res, m = run_2link
+    assert res.time[-1] == pytest.approx(10.0)
+    assert res[C + "lap"].max() == 3  # lap 4 begun: about three laps in 10 s (v_d1 -> F_u/B_u = 2 m/s)
+    assert res[C + "v_d[1]"][-1] == pytest.approx(2.0, rel=0.01)
+    assert res[C + "clearance"].min() > 0.0
+    assert m.values["clearance_min"] > 0.0
+    assert not any("obstacle" in v for v in m.violations)
+
+
+def test_2link_sharp_turns_excite_the_error_each_lap_and_it_does_not_grow(run_2link):
+    """Starting on the path e_1(0) = 0; each lap's two sharp turns kick e_2 to ~3.6 m/s (the
+    desired velocity turns 167 degrees within 3 mm) and e_1 to ~0.13 m, from which it decays:
+    the laps repeat (lap 3 within 5 % of lap 2), and e_1 falls to below half its lap maximum
+    before the next turn."""
+    res, m = run_2link
+    e1_laps, lap = lap_maxima(res)
+    e2_laps, _ = lap_maxima(res, "e_2")
+    assert e1_laps[0] < 0.2 and e2_laps[0] > 1.0
+    assert e1_laps[2] == pytest.approx(e1_laps[1], rel=0.05)
+    assert e2_laps[2] == pytest.approx(e2_laps[1], rel=0.1)
+    e1 = np.linalg.norm(np.column_stack([res[f"{C}e_1[{i}]"] for i in (1, 2)]), axis=1)
+    for k in (1, 2):
+        assert e1[lap == k].min() < 0.5 * e1_laps[k]
+    assert m.values["e1_max_lap2"] == pytest.approx(e1_laps[1])
+
+
+def test_2link_torque_peaks_are_bounded_and_sit_at_the_sharp_turn(run_2link):
+    """Peaks of a few hundred N.m (spec section 3), at s = 4.50 + 2 pi k within 0.1."""
+    res, m = run_2link
+    assert 100.0 < m.values["tau_peak"] < 1000.0
+    s_peak = m.values["tau_peak_s"] % (2 * math.pi)
+    assert abs(s_peak - 4.50) < 0.1 or abs(s_peak - 2.54) < 0.1
+    tau = np.abs(np.column_stack([res[f"{C}tau_q[{i}]"] for i in (1, 2)]))
+    assert np.isfinite(tau).all()
+    assert np.median(tau.max(axis=1)) < 30.0  # away from the turns the torques are small
+
+
+def test_2link_actual_arm_passes_the_joint_limit_and_the_run_reports_it(run_2link):
+    """The planner protects the desired path only: the actual arm lags (e_1 ~ 0.06 m) and q_1
+    dips below pi/16 in every lap; the metrics flag each interval with its time."""
+    res, m = run_2link
+    q1 = np.mod(res["arm_plant.q[1]"], 2 * math.pi)
+    assert q1.min() < math.pi / 16
+    assert res[C + "psi2"].min() < 0.0
+    limit_violations = [v for v in m.violations if "joint limit" in v]
+    assert len(limit_violations) >= 3  # one per lap
+    assert all("t = " in v for v in limit_violations)
+    assert res[C + "psi1"].min() > 0.0 and res[C + "psi3"].min() > 0.0
+
+
+def test_2link_passivity_and_energy_balance(run_2link):
+    """W(t) >= -c_2 (2.46) at every sample; (2.21) to 1e-4 of the energy turned over; (2.22)."""
+    res, m = run_2link
+    assert m.values["W_min"] >= m.values["W_bound"]
+    assert res[C + "W"][-1] > 30.0  # 2 N along a path at 2 m/s for ~10 s
+    kinetic = res[C + "V_d"]
+    residual = res[C + "W_d"] - (kinetic - kinetic[0]) - res[C + "D_d"]
+    assert np.abs(residual).max() < 1e-4 * (res[C + "D_d"][-1] + kinetic.max())
+    assert res[C + "W_d"].min() >= -kinetic[0]
+    assert not any("passivity" in v or "energy" in v for v in m.violations)
+
+
+# -- 2-link, thesis_q0 ------------------------------------------------------------------------------
+
+def test_2link_thesis_q0_elbow_passes_through_the_obstacle_and_the_run_says_so(run_2link_thesis_q0):
+    """The thesis's q(0): the tip starts 0.43 m from x_d(0), the arm swings through the stretched
+    singularity (psi1 ~ 0) and runs elbow-flipped; its elbow enters the obstacle: reported with
+    times, while the planned contour stays clear."""
+    res, m = run_2link_thesis_q0
+    e1 = np.linalg.norm(np.column_stack([res[f"{C}e_1[{i}]"] for i in (1, 2)]), axis=1)
+    assert e1[0] == pytest.approx(0.43, abs=0.01)
+    assert res[C + "psi1"].min() < 1e-3
+    assert res[C + "clearance"].min() < -0.1
+    inside = [v for v in m.violations if "inside the obstacle" in v]
+    assert inside and all("t = " in v for v in inside)
+    first = rehab_metrics.negative_intervals(res.time, res[C + "clearance"])[0]
+    assert 0.5 < first[0] < 3.5  # during the elbow-flipped phase of about 3.5 s
+    assert res[C + "psi3_d"].min() > 0.0
+    e1_laps, _ = lap_maxima(res)
+    assert e1_laps[1] < 0.5 * e1_laps[0]  # the initial transient is gone in lap 2
+
+
+# -- 3-link, spec q(0) (default set) ------------------------------------------------------------
+
+def test_3link_error_shrinks_from_the_initial_metre(run_3link):
+    """Tip starts 1 m from x_d(0): max |e_1| per lap 1 m, then < 0.15 m, then < 0.05 m."""
+    res, m = run_3link
+    e1_laps, _ = lap_maxima(res, dim=3)
+    assert e1_laps[0] == pytest.approx(1.0, rel=0.01)
+    assert e1_laps[1] < 0.15 and e1_laps[2] < 0.05
+    assert m.values["e1_final"] < 0.05
+
+
+def test_3link_all_claims_hold(run_3link):
+    """Actual arm measures positive, no link end point in the obstacle, torques below 100 N.m,
+    W above its bound, energy balance to 1e-4: no violation at all."""
+    res, m = run_3link
+    for name in ("psi1", "psi2", "psi3", "clearance"):
+        assert res[C + name].min() > 0.0, name
+    assert m.values["tau_peak"] < 100.0
+    assert m.values["W_min"] >= m.values["W_bound"]
+    assert m.violations == []
+    assert any("PASS" in line and "energy balance" in line for line in m.lines)
