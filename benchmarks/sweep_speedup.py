@@ -11,7 +11,9 @@ Measures, for the same Monte Carlo design (``sbw_plant.I1=±30%``):
 Speed-up = run phase with 1 worker / run phase with 2 (start-up excluded; also shown
 with it).  Per-run overhead = (sweep run phase - direct total) / runs.  The load
 average is printed: on a machine shared with other jobs the speed-up is bounded
-by the free cores, not by the sweep.
+by the free cores, not by the sweep; "workers busy" (the runs' own wall time over
+workers x run phase) tells the two apart: near 100 % means the sweep machinery
+keeps every worker fed and any missing speed-up is CPU contention.
 """
 
 from __future__ import annotations
@@ -59,8 +61,10 @@ def main() -> None:
             assert summary.ok == args.runs, summary.lines()
             phase = summary.wall_time - summary.cluster_time
             timings[label] = (summary.wall_time, summary.cluster_time, phase)
+            lanes = kw.get("workers", 1)
+            busy = summary.run_time / (lanes * phase)  # time the workers spent inside runs
             print(f"{label:<24s}: {summary.wall_time:7.2f} s  (cluster start {summary.cluster_time:5.2f} s, "
-                  f"runs {phase:6.2f} s, {phase / args.runs:.3f} s per run)")
+                  f"runs {phase:6.2f} s, {phase / args.runs:.3f} s per run, workers busy {100 * busy:.0f} %)")
             print(f"{'':<24s}  load average now {os.getloadavg()[0]:.2f}")
 
     one, two = timings["1 worker"], timings["2 workers"]
