@@ -12,6 +12,7 @@ direction of each frame.
 
 from __future__ import annotations
 
+import logging
 import socket
 import time
 from pathlib import Path
@@ -46,6 +47,9 @@ def open_bus(settings: dict[str, Any], where: str = "rig configuration") -> can.
         ok, why = socketcan_available()
         if not ok:
             raise InputError(f"{where}: interface 'socketcan' is not usable here: {why}")
+    if interface == "socketcand":
+        # python-can warns on every TCP read that splits a frame (normal on a stream): keep errors only
+        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
     try:
         return can.Bus(interface=interface, **settings)
     except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:

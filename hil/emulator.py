@@ -396,12 +396,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--driver", default="{}", help="driver parameters as JSON")
     parser.add_argument("--road-load", default="bus", choices=("bus", "drive_angle"))
     parser.add_argument("--faults", default="[]", help="fault injections as JSON list of objects")
+    parser.add_argument("--watchdog", type=float, default=0.2, help="s without a sync: motors off")
     args = parser.parse_args(argv)
     hub = LoopbackHub(port=args.port)
     hub.start()
     bus = HubClientBus(channel=args.channel, host="127.0.0.1", port=hub.port, tcp_tune=True)
     emulator = RigEmulator(bus, args.cycle_time, json.loads(args.plant), json.loads(args.driver),
-                           args.road_load, record=False)
+                           args.road_load, watchdog_timeout=args.watchdog, record=False)
     for spec in json.loads(args.faults):
         emulator.inject(**spec)
     emulator.start()

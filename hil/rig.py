@@ -20,6 +20,8 @@ bus, the DBC file, the control cycle, the safety limits and timeouts, and
     cutoff_hz = 200.0               # encoder velocity low-pass
     torque_filter_hz = 20.0         # driver torque low-pass before the reference (0: raw)
     [realtime]
+    lockstep = true                 # the rig answers each sync: await a late answer ...
+    answer_timeout = 0.002          # ... for up to this many s past the deadline
     spin_margin = 3e-4
     sched_fifo = false
     mlockall = false
@@ -62,6 +64,8 @@ class RigConfig:
     log_format: str = "blf"
     on_fault: str = "stop"
     auto_arm: bool = True
+    lockstep: bool = False
+    answer_timeout: float = 0.0
     startup_timeout: float = 2.0
     bus: dict[str, Any] = field(default_factory=lambda: {"interface": "virtual", "channel": "sbw_rig"})
     limits: SafetyLimits = field(default_factory=SafetyLimits)
@@ -169,6 +173,8 @@ def load_config(config: str | Path | RigConfig) -> RigConfig:
     return RigConfig(
         name=str(data.get("name", path.stem)), path=path, replaces=replaces, cycle_time=cycle, dbc=dbc,
         log_format=log_format, on_fault=on_fault, auto_arm=bool(data.get("auto_arm", True)),
+        lockstep=bool(realtime.get("lockstep", False)),
+        answer_timeout=float(realtime.get("answer_timeout", 0.0)),
         startup_timeout=float(data.get("startup_timeout", 2.0)), bus=bus, limits=limits,
         velocity_cutoff_hz=float(velocity.get("cutoff_hz", 200.0)),
         torque_filter_hz=float(velocity.get("torque_filter_hz", 20.0)),

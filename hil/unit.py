@@ -33,7 +33,11 @@ after the reference and before the controller):
 2. the loop clock waits for the cycle's absolute deadline, receiving and
    checking state frames while it waits (:class:`hil.realtime.RealTimeClock`);
    a fault detected on a frame puts zero-torque, disabled command frames on
-   the bus at once;
+   the bus at once.  With ``lockstep = true`` (a rig that answers each sync,
+   like the emulator) a missing answer is awaited past the deadline for up to
+   ``answer_timeout`` seconds (an overrun, counted) instead of running the
+   controller on stale data; with free-running drives (``lockstep = false``)
+   the last frames are used and only the freshness watchdog acts;
 3. the freshness watchdog runs; the outputs are the measurements of the
    cycle's end.
 
@@ -174,6 +178,8 @@ class RigSession:
         self._torque_filter_cycle = -1
         self.scheduling: list[str] = []
         self.frames_received = 0
+        self.waited_cycles = 0  # lock-step cycles that waited past the deadline for the answer
+        self._answered: set[str] = set()
         self.late_frames = 0
         atexit.register(_close_at_exit, weakref.ref(self))
 
@@ -244,6 +250,7 @@ class RigSession:
 
     def _spawn_emulator(self, options: dict[str, Any], settings: dict[str, Any]) -> dict[str, Any]:
         cmd = [sys.executable, "-m", "hil.emulator", "--port", str(int(options.get("port", 0))),
+               "--watchdog", repr(float(options.get("watchdog_timeout", 0.2))),
                "--channel", str(settings.get("channel", "can0")),
                "--cycle-time", repr(self.config.cycle_time),
                "--plant", json.dumps(self.plant_parameters), "--driver", json.dumps(self.driver_parameters),
@@ -312,8 +319,11 @@ class RigSession:
             self.clock.start()  # the first cycle's deadline is one period from now
         self._drain()
         cmd = self.monitor.command(self.requests["T_1"], self.requests["T_2"], self.cycle)
+        self._answered.clear()
         self._send_cycle(cmd)
         self.clock.wait(self._idle)
+        if self.config.lockstep:
+            self._await_answer()
         self.monitor.check_freshness(self.cycle)
         if self.monitor.safe_state and self.last_command.enable:
             self._send_safe_commands()
@@ -325,6 +335,18 @@ class RigSession:
                                   f"{self.monitor.fault.name}{detail}; torque zeroed, motors disabled")
 
     _stepping = False
+
+    def _await_answer(self) -> None:
+        """Lock-step rig: wait past the deadline (up to ``answer_timeout``) for this cycle's answer."""
+        if {"SW_STATE", "RACK_STATE"} <= self._answered:
+            return
+        limit = time.perf_counter() + self.config.answer_timeout
+        self.waited_cycles += 1
+        while not {"SW_STATE", "RACK_STATE"} <= self._answered:
+            remaining = limit - time.perf_counter()
+            if remaining <= 0.0:
+                return
+            self._idle(remaining)
 
     def _send(self, name: str, signals: dict[str, Any]) -> None:
         assert self.bus is not None
@@ -398,6 +420,7 @@ class RigSession:
             getattr(self, "_seen", set()).add(frame.name)
             previous = self._last_counter.get(frame.name)
             if monitor.on_frame(frame.name, frame.counter, frame.crc_ok, frame.signals, self.cycle):
+                self._answered.add(frame.name)
                 cycles = 1 if previous is None else max(1, (frame.counter - previous) % 16)
                 self._last_counter[frame.name] = frame.counter
                 self._measure(frame.name, frame.signals, cycles)
@@ -434,6 +457,9 @@ class RigSession:
     # -- shutdown -------------------------------------------------------------------
     def report_lines(self) -> list[str]:
         lines = self.clock.stats().lines() if self._stepping else []
+        if self.config.lockstep and self._stepping:
+            lines.append(f"lock-step: {self.waited_cycles} cycles waited past their deadline for the "
+                         f"rig's answer (at most {self.config.answer_timeout * 1e3:g} ms)")
         fault = self.monitor.fault
         lines.append(f"rig safety: {'no fault' if fault == Fault.NONE else 'latched ' + fault.name}"
                      + "".join(f"; cycle {r.cycle}: {r.fault.name} ({r.detail})"

@@ -49,13 +49,14 @@ def parse_assignments(items: list[str]) -> dict[str, str]:
     return values
 
 
-def rig_units(config: str, system: Any) -> dict[str, Any]:
+def rig_units(config: str, system: Any, results_path: Path | None = None) -> dict[str, Any]:
     try:
         from hil.rig import units_for
     except ImportError as exc:
         raise InputError(f"--rig needs the hil package (hil.rig.units_for), which is not available: "
                          f"{exc}") from None
-    return dict(units_for(config, system))
+    # the rig writes its CAN log beside the results file, same stem (.blf/.asc)
+    return dict(units_for(config, system, results_path=results_path))
 
 
 def default_output(system_arg: str) -> Path:
@@ -76,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"-o {output}: the results file must end in .csv")
     system, owned = open_system(args.system)
     try:
-        replace = rig_units(args.rig, system) if args.rig else None
+        replace = rig_units(args.rig, system, output) if args.rig else None
         try:
             results = simulate(
                 system, stop_time=args.stop_time, step_size=args.step_size, start_time=args.start_time,
