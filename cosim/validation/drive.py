@@ -66,7 +66,7 @@ def apply_parameters(unit: Unit, parameters: dict[str, Any], where: str) -> None
         unit.set(values)
 
 
-def start_unit(unit: Unit, parameters: dict[str, Any], start: float, stop: float, where: str,
+def start_unit(unit: Unit, parameters: dict[str, Any], start: float, stop: float | None, where: str,
                first_inputs: dict[str, float]) -> None:
     unit.setup(start, stop)
     apply_parameters(unit, parameters, where)
@@ -150,7 +150,7 @@ class QuasiStaticSweep:
         self.t = 0.0
         self.u = settings.input_start
         self.run = SweepRun()
-        start_unit(unit, parameters, 0.0, math.inf, where, {settings.input: self.u * self.factor})
+        start_unit(unit, parameters, 0.0, None, where, {settings.input: self.u * self.factor})
 
     def settle_at(self, u_new: float, branch: str) -> SweepPoint:
         s, h = self.s, self.h
