@@ -126,7 +126,8 @@ def test_fault_zeroes_torque_within_two_cycles_and_latches(rig: Rig, kind: str, 
     assert {n for _, n, _ in after[first_zero:first_zero + 2]} == {"FB_MOTOR_CMD", "DRIVE_MOTOR_CMD"}
     # the emulated drives applied zero from the next sync on
     record = rig.session.emulator.record
-    applied = [(t1, t2) for s, t1, t2 in zip(record.sync, record.T_1, record.T_2, strict=True) if s > zero_sync + 1]
+    rows = zip(record.sync, record.T_1, record.T_2, strict=True)
+    applied = [(t1, t2) for s, t1, t2 in rows if s > zero_sync + 1]
     assert applied and all(t1 == 0.0 and t2 == 0.0 for t1, t2 in applied)
 
     # latched: the fault goes away, the torque does not come back by itself
