@@ -8,11 +8,14 @@
 * :mod:`.expressions` evaluates user metrics; :mod:`.plot` draws results;
 * :mod:`.sweep_file` reads TOML sweep files; :mod:`.studies` makes the README's figures.
 
-Programmatic use::
+Programmatic use (the local cluster spawns worker processes that re-import the
+calling script: guard it with ``if __name__ == "__main__":``)::
 
-    from cosim.sweep import prepare, sweep
-    summary = sweep("sbw_slalom.ssp", {"sbw_plant.I1": "±30%"}, samples=8, seed=1,
-                    stop_time=2.0, workers=2, output=Path("out.csv"))
+    from cosim.sweep import sweep
+    if __name__ == "__main__":
+        summary = sweep("sbw_slalom.ssp", {"sbw_plant.I1": "±30%"}, samples=8, seed=1,
+                        stop_time=2.0, workers=2, output=Path("out.csv"))
+        print("\n".join(summary.lines()))
 """
 
 from __future__ import annotations
