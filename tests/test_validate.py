@@ -335,3 +335,16 @@ def test_ramp_mode_covers_the_range_and_judges_the_relation(tmp_path):
     assert branches > 100
     failed = validate(case, {"Mz1": 1.2 * THESIS["Mz1"]}, unit=AligningWheel("wheel"))
     assert not failed.passed and abs(failed.signals[0].worst_at) > 7.0
+
+
+def test_cli_bad_data_is_exit_2_with_one_clear_message(tmp_path, capsys):
+    from cosim.cli import main
+
+    case = _msd_case(tmp_path)
+    data = tmp_path / "msd.csv"
+    lines = data.read_text().splitlines()
+    lines[10] = lines[10].replace("2.0", "NaN", 1)
+    data.write_text("\n".join(lines) + "\n")
+    assert main(["validate", str(case), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "msd.csv: line 11, column 'force'" in err and "not finite" in err
