@@ -175,3 +175,20 @@ def test_3link_all_claims_hold(run_3link):
     assert m.values["W_min"] >= m.values["W_bound"]
     assert m.violations == []
     assert any("PASS" in line and "energy balance" in line for line in m.lines)
+
+
+# -- report figures (cosim report) ------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_report_writes_the_chapter_3_figures(kind, run_2link, run_3link, tmp_path):
+    from cosim.report import rehab as rehab_report
+
+    res, _ = run_2link if kind == "2link" else run_3link
+    written = rehab_report.make_figures(res, res.system, tmp_path)
+    names = sorted(p.name for p in written)
+    assert names == sorted(["measures_along_s.png", "measures_along_run.png", "workspace.png", "e1.png",
+                            "torques.png", "passivity.png"])
+    for path in written:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+    arm, sc = rehab_report.geometry(res.system, 3 if kind == "3link" else 2)
+    assert arm.name == kind and sc.obstacles[0].radius == 0.5

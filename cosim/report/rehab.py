@@ -1,0 +1,258 @@
+"""Report figures of a therapy-robot run (thesis chapter 3, figures 3.3-3.11 and 3.13-3.19).
+
+* ``measures_along_s.png``: psi1, psi2, psi3 of the planned contour at the desired point against
+  s (figures 3.3, 3.5, 3.7 / 3.13, 3.14, 3.16), zero line marked;
+* ``measures_along_run.png``: the same measures of the ACTUAL arm (from its joint angles)
+  against time, with every interval below zero shaded (violations);
+* ``workspace.png``: the workspace (figures 3.4, 3.6, 3.8, 3.11 / 3.15, 3.19): obstacle, nominal
+  contour dashed, x_d(t) thin, the actual tip path x(t) thick, the arm drawn at a few instants
+  (at the sharp turns and the closest approach to the obstacle among them);
+* ``e1.png``: the tracking error e_1(t) per component and its norm (figures 3.9 / 3.17), lap
+  boundaries marked;
+* ``torques.png``: joint torques tau_q(t) and the task-space control tau_bar(t) (figures 3.10 /
+  3.18), the peak marked;
+* ``passivity.png``: W(t) with its bound -c_2, and the energy balance terms of (2.21).
+
+Geometry (arm lengths, obstacle, nominal contour) comes from the system's default parameter
+set, else from the spec's scenario of the arm.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..metrics import rehab as claims
+
+applies = claims.applies
+C = claims.C
+
+
+def _get(results: Any, name: str) -> np.ndarray | None:
+    try:
+        return np.asarray(results[name], dtype=float)
+    except KeyError:
+        return None
+
+
+def _vector(results: Any, base: str, dim: int) -> np.ndarray | None:
+    cols = [_get(results, f"{base}[{i}]") for i in range(1, dim + 1)]
+    if any(c is None for c in cols):
+        return None
+    return np.column_stack(cols)
+
+
+def _defaults(system: Any) -> dict[tuple[str, str], Any]:
+    try:
+        return system.parameter_values(None)
+    except Exception:  # noqa: BLE001 - a system without parameter sets: the spec values
+        return {}
+
+
+def _assign(params: dict[str, Any], name: str, value: Any) -> None:
+    """Set a parameter by FMI scalar name (``x_d0[2]`` sets element 2 of the vector)."""
+    if "[" in name:
+        base, index = name[:-1].split("[")
+        if isinstance(params.get(base), list):
+            params[base][int(index) - 1] = value
+    elif name in params:
+        params[name] = value
+
+
+def geometry(system: Any, dim: int) -> tuple[Any, Any]:
+    """The arm and the scenario (obstacles, nominal contour) the run used, as far as known:
+    the controller's parameters of the system's default set over the spec's scenario."""
+    from fmus.rehab_common.fmu_parameters import (
+        ARM_VARS,
+        PLANNER_VARS,
+        arm_from_parameters,
+        scenario_from_parameters,
+        scenario_parameter_values,
+    )
+    from fmus.rehab_common.scenarios import scenario
+
+    kind = "3link" if dim == 3 else "2link"
+    params: dict[str, Any] = {}
+    for var in (*ARM_VARS, *PLANNER_VARS):
+        params[var.name] = list(var.start) if isinstance(var.start, (list, tuple)) else var.start
+    params["arm"] = kind
+    for name, value in scenario_parameter_values(scenario(kind)).items():
+        _assign(params, name, value)
+    for (inst, name), value in _defaults(system).items():
+        if inst == "rehab_controller" and name != "arm":
+            _assign(params, name, value)
+    arm = arm_from_parameters(params)
+    return arm, scenario_from_parameters(params, arm)
+
+
+def _shade_negative(ax: Any, time: np.ndarray, values: np.ndarray) -> int:
+    intervals = claims.negative_intervals(time, values)
+    for t0, t1, _, _ in intervals:
+        ax.axvspan(t0, t1, color="tab:red", alpha=0.2, lw=0)
+    return len(intervals)
+
+
+def _lap_lines(ax: Any, time: np.ndarray, laps: np.ndarray | None) -> None:
+    if laps is None:
+        return
+    for k in np.flatnonzero(np.diff(laps) > 0):
+        ax.axvline(time[k + 1], color="0.6", lw=0.7, ls=":")
+
+
+def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    time = np.asarray(results.time, dtype=float)
+    dim = claims._dimension(results)
+    n = 3 if dim == 3 else 2
+    laps = _get(results, C + "lap")
+    written: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        path = out_dir / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    # -- measures ----------------------------------------------------------------------------
+    s = _get(results, C + "s")
+    labels = {"psi1": "psi1 (singularity)", "psi2": "psi2 (joint limits)", "psi3": "psi3 (obstacle)"}
+    if s is not None and _get(results, C + "psi1_d") is not None:
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        for ax, name in zip(axes, ("psi1", "psi2", "psi3"), strict=True):
+            ax.plot(s, _get(results, f"{C}{name}_d"), lw=1.0)
+            ax.axhline(0.0, color="k", lw=0.6)
+            ax.set_ylabel(labels[name])
+        axes[0].set_title("measures of the planned contour at the desired point")
+        axes[-1].set_xlabel("s")
+        save(fig, "measures_along_s.png")
+    if _get(results, C + "psi1") is not None:
+        fig, axes = plt.subplots(4, 1, figsize=(8, 8.5), sharex=True)
+        for ax, name in zip(axes, ("psi1", "psi2", "psi3", "clearance"), strict=True):
+            values = _get(results, C + name)
+            if values is None:
+                continue
+            ax.plot(time, values, lw=1.0)
+            ax.axhline(0.0, color="k", lw=0.6)
+            count = _shade_negative(ax, time, values)
+            ax.set_ylabel(labels.get(name, "clearance [m]"))
+            if count:
+                ax.set_title(f"{count} interval(s) below zero (shaded)", fontsize=9, loc="right")
+            _lap_lines(ax, time, laps)
+        axes[0].set_title("measures of the actual arm along the run", loc="left")
+        axes[-1].set_xlabel("time [s]")
+        save(fig, "measures_along_run.png")
+
+    # -- workspace ------------------------------------------------------------------------------
+    x_d = _vector(results, C + "x_d", dim)
+    x = _vector(results, "arm_plant.x", dim)
+    q = _vector(results, "arm_plant.q", n)
+    if x_d is not None:
+        arm, sc = geometry(system, dim)
+        fig = plt.figure(figsize=(7.5, 7))
+        ax = fig.add_subplot(111, projection="3d" if dim == 3 else None)
+        grid = np.linspace(0.0, sc.contour.period, 400)
+        nominal = np.array([sc.contour.point(float(v)) for v in grid])
+        ax.plot(*nominal.T, "k--", lw=1.0, label="nominal contour")
+        ax.plot(*x_d.T, color="tab:blue", lw=0.8, label="x_d(t) (planned, time-parameterized)")
+        if x is not None:
+            ax.plot(*x.T, color="tab:orange", lw=2.0, alpha=0.8, label="x(t) (actual tip)")
+        for obstacle in sc.obstacles:
+            if dim == 2:
+                ax.add_patch(plt.Circle(obstacle.center, obstacle.radius, color="0.3", alpha=0.6))
+            else:
+                u, v = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
+                cx, cy, cz = obstacle.center
+                r = obstacle.radius
+                ax.plot_surface(cx + r * np.cos(u) * np.sin(v), cy + r * np.sin(u) * np.sin(v),
+                                cz + r * np.cos(v), color="0.3", alpha=0.35, lw=0)
+        if q is not None:
+            kappa = _get(results, C + "kappa")
+            picks = [0]
+            if kappa is not None and len(kappa):
+                picks.append(int(np.argmax(np.abs(kappa))))
+            clearance = _get(results, C + "clearance")
+            if clearance is not None and len(clearance):
+                picks.append(int(np.argmin(clearance)))
+            picks.append(len(time) - 1)
+            base = (0.0,) * dim
+            for k in dict.fromkeys(picks):
+                points = np.array([base, *arm.link_points_t(tuple(q[k]))])
+                ax.plot(*points.T, "-o", color="tab:green", lw=2.0, ms=4, alpha=0.8)
+                ax.text(*points[-1], f" t={time[k]:.2f}s", fontsize=7)
+        if dim == 2:
+            ax.set_aspect("equal")
+        else:
+            ax.set_zlabel("z [m]")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"workspace ({arm.name}): obstacle, contours, arm at a few instants")
+        ax.legend(loc="best", fontsize=8)
+        save(fig, "workspace.png")
+
+    # -- tracking error ----------------------------------------------------------------------------
+    e1 = _vector(results, C + "e_1", dim)
+    if e1 is not None:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for i in range(dim):
+            ax.plot(time, e1[:, i], lw=0.9, label=f"e_1[{i + 1}]")
+        ax.plot(time, np.linalg.norm(e1, axis=1), "k", lw=1.2, label="|e_1|")
+        _lap_lines(ax, time, laps)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("e_1 = x_d - x [m]")
+        ax.set_title("tracking error (dotted: laps of the planned contour)")
+        ax.legend(fontsize=8)
+        save(fig, "e1.png")
+
+    # -- torques -------------------------------------------------------------------------------------
+    tau = _vector(results, C + "tau_q", n)
+    tau_bar = _vector(results, C + "tau_bar", dim)
+    if tau is not None:
+        fig, axes = plt.subplots(2 if tau_bar is not None else 1, 1, figsize=(8, 6), sharex=True,
+                                 squeeze=False)
+        ax = axes[0][0]
+        for i in range(n):
+            ax.plot(time, tau[:, i], lw=0.8, label=f"tau_q[{i + 1}]")
+        k, j = np.unravel_index(int(np.argmax(np.abs(tau))), tau.shape)
+        ax.plot(time[k], tau[k, j], "rv")
+        ax.annotate(f"peak {abs(tau[k, j]):.0f} N.m at t={time[k]:.3f} s", (time[k], tau[k, j]),
+                    fontsize=8)
+        ax.set_ylabel("joint torque [N.m]")
+        ax.legend(fontsize=8)
+        if tau_bar is not None:
+            ax = axes[1][0]
+            for i in range(dim):
+                ax.plot(time, tau_bar[:, i], lw=0.8, label=f"tau_bar[{i + 1}]")
+            ax.set_ylabel("task-space control [N]")
+            ax.legend(fontsize=8)
+        axes[-1][0].set_xlabel("time [s]")
+        save(fig, "torques.png")
+
+    # -- passivity --------------------------------------------------------------------------------------
+    work = _get(results, C + "W")
+    if work is not None:
+        metrics = claims.compute(results, system)
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.plot(time, work, lw=1.4, label="W = int F^T dx dt (user on robot)")
+        for name, label in (("W_d", "W_d = int F^T dx_d dt"), ("V_d", "V_d = m_d/2 |v_d|^2"),
+                            ("D_d", "D_d = int v_d^T B v_d dt")):
+            values = _get(results, C + name)
+            if values is not None:
+                ax.plot(time, values, lw=0.9, label=label)
+        bound = metrics.values.get("W_bound")
+        if bound is not None and math.isfinite(bound):
+            ax.axhline(bound, color="tab:red", ls="--", lw=0.9, label=f"-c_2 = {bound:.3g} J")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("energy [J]")
+        ax.set_title("passivity observer and the generator's energy balance (2.21)")
+        ax.legend(fontsize=8)
+        save(fig, "passivity.png")
+    return written
