@@ -235,3 +235,28 @@ def test_bad_parameters_are_rejected():
         TrajectoryGenerator(contour, 0.0, (1.0, 1.0))
     with pytest.raises(ValueError, match="damping"):
         TrajectoryGenerator(contour, M_D, (1.0, -1.0))
+
+
+def test_full_mode_drifts_off_the_3link_path_into_the_obstacle():
+    """Spec section 4: in 'full' mode a steady sideways push (F_p = 1, F_b = 2 N, B_p = B_b = 100)
+    has no force back towards the path: x_d drifts off at ~2 cm/s, 0.18 m after 10 s (within
+    10 %), and reaches the obstacle in the third lap.  The constrained mode stays on the path."""
+    from fmus.rehab_common.arms import make_arm
+    from fmus.rehab_common.path_table import planned_table
+    from fmus.rehab_common.scenarios import scenario
+
+    sc = scenario("3link")
+    table = planned_table(make_arm("3link"), sc)
+    centre, radius = np.array(sc.obstacles[0].center), sc.obstacles[0].radius
+    full = TrajectoryGenerator(TableContour(table, 3, orthonormal=True), M_D, sc.B, mode="full")
+    constrained = TrajectoryGenerator(TableContour(table, 3), M_D, sc.B, mode="constrained")
+    closest_in_lap3 = math.inf
+    for k in range(10000):
+        for gen in (full, constrained):
+            gen.step(1e-3, frenet_force(gen, sc.F_frenet))
+        if k % 10 == 0 and int(full.s // (2 * math.pi)) == 2:
+            closest_in_lap3 = min(closest_in_lap3, np.linalg.norm(np.array(full.x_d) - centre) - radius)
+    off_path = np.linalg.norm(np.array(full.x_d) - np.array(table.lookup(full.s).r))
+    assert off_path == pytest.approx(0.18, rel=0.1)
+    assert closest_in_lap3 < 0.01
+    assert np.linalg.norm(np.array(constrained.x_d) - np.array(table.lookup(constrained.s).r)) < 1e-12
