@@ -258,6 +258,24 @@ def test_agrees_with_radau_at_1ms_macro_step(case: str, radau_solutions: dict[st
     assert errors["theta_sw"][0] <= ENCODER_COUNT, f"{case}: theta_sw error {errors['theta_sw'][0]:.3g} rad"
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("params", [{"boost_scale": 1.5}, {"boost_scale": 0.5}, {"Ksc": 67.796},
+                                    {"tire_spin": 30.0, "Tv": 0.5}])
+def test_agrees_with_radau_for_other_steering_feels(params: dict) -> None:
+    """The steering-feel parameter sets of the systems (and the off-by-default terms) keep the
+    acceptance accuracy in the slalom, the harder case (measured: 0.12..0.18 encoder counts)."""
+    driver = CASES["slalom"]
+    m = SbwReference(params)
+    sol = solve_ivp(lambda t, x: m.derivatives(x, driver.value(t)[0]), (0.0, 10.0), [0.0] * 7,
+                    method="Radau", rtol=1e-9, atol=1e-12, t_eval=np.arange(0, 10001) * 1e-3,
+                    jac=lambda t, x: m.jacobian(x, driver.value(t)[0]), max_step=0.01)
+    states = run_model(SbwReference(params), lambda t: driver.value(t)[0], 10.0)
+    errors = _errors(states, sol.y.T)
+    for name, (err, peak) in errors.items():
+        assert err <= 0.005 * peak, name
+    assert errors["theta_sw"][0] <= ENCODER_COUNT
+
+
 def test_gauss_seidel_samples_need_the_interpolating_hold(radau_solutions: dict[str, np.ndarray]) -> None:
     """A Gauss-Seidel master that steps the driver first hands the reference tau_sw(t + dt) at the
     start of the step from t: 'interpolate' then is a true first-order hold (within the encoder
