@@ -1,0 +1,121 @@
+"""The closed loop through the rig emulator tracks like the pure co-simulation.
+
+MRAC and reference run in the master, the plant (and the person at the wheel)
+in the emulator, over CAN, in real time: in-process on python-can's virtual
+bus and across processes over the loopback socketcand hub.  2 s of simulated
+time per run (the errors are judged after 1 s, when the thesis says they have
+settled).
+
+Bounds, from the hardware table's quantisation (q = 2*pi/72000 rad, one
+encoder count):
+
+* the master measures each angle to +-q/2, so e_1 and e_2 as the controller
+  sees them carry up to one count of measurement error;
+* velocity from counts: one count per 1 ms cycle is 0.087 rad/s, filtered
+  (hil.velocity), which the loop gains turn into torque noise of a few counts
+  of tracking error;
+* the torque sensor's 0.1 N.m steps (tau_sw, through a 20 Hz low-pass into the
+  reference) each kick the reference's stiff steering column: in the slalom
+  case, where the torque sweeps through many steps, a few counts more.
+
+Together: |e_i| on the rig <= max |e_i| of the pure co-simulation + 8 counts
+(7.0e-4 rad) after 1 s.  Measured on this machine: circle +0.6 / +1.5 counts,
+slalom +4.6 / +5.8 counts (e_1 / e_2).
+
+Gains: the default MRAC adapts the two inertia entries of phi_2 (Gamma_2[5],
+Gamma_2[10]) on regressors made of measured velocity differences (T_1 and
+mu_2*de_2); with quantised encoders the velocity noise enters the regressor
+and r_2 together, E[Y r] != 0, and those two estimates drift without bound
+(the run stays safe: the bus torque is clamped at 70 N.m, but e_2 diverges).
+Both runs here (rig and pure) use Gamma_2[5] = Gamma_2[10] = 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.simulation import open_system, simulate
+from hil.matrix import RAD_PER_COUNT
+from hil.rig import load_config, units_for
+
+STOP = 2.0
+GAINS = {"mrac.Gamma_2[5]": 0.0, "mrac.Gamma_2[10]": 0.0}
+BOUND = 8 * RAD_PER_COUNT
+
+
+def pure_run(system_name: str):
+    return simulate(f"{system_name}.ssp", stop_time=STOP, set_values=GAINS)
+
+
+def rig_run(system_name: str, config: str, tmp_path):
+    system, owned = open_system(f"{system_name}.ssp")
+    csv = tmp_path / f"{system_name}_{config}.csv"
+    cfg = load_config(config)
+    units = units_for(cfg, system, results_path=csv, verbose=False)
+    try:
+        res = simulate(system, stop_time=STOP, set_values=GAINS, replace_units=units, output=csv)
+    finally:
+        for unit in units.values():
+            unit.close()
+        if owned:
+            system.close()
+    return res, units["sbw_plant"].session
+
+
+def after_settling(res, name: str) -> float:
+    return float(np.max(np.abs(res[name][res.time > 1.0])))
+
+
+@pytest.fixture(scope="module")
+def pure():
+    return {name: pure_run(name) for name in ("sbw_circle", "sbw_slalom")}
+
+
+@pytest.mark.parametrize("config", ["emulated", "crossprocess"])
+@pytest.mark.parametrize("system_name", ["sbw_circle", "sbw_slalom"])
+def test_rig_tracks_like_pure_cosimulation(system_name: str, config: str, pure, tmp_path) -> None:
+    res, session = rig_run(system_name, config, tmp_path)
+    ref = pure[system_name]
+    assert res.stats.steps == round(STOP / 1e-3)
+    assert np.max(res["sbw_plant.safety_fault"]) == 0.0, session.report_lines()
+    for error in ("mrac.e_1", "mrac.e_2"):
+        rig_err, pure_err = after_settling(res, error), after_settling(ref, error)
+        assert rig_err <= pure_err + BOUND, (
+            f"{error}: rig {rig_err:.3g} rad vs pure {pure_err:.3g} + {BOUND:.3g} (8 counts)")
+    # the plant follows the reference it is given: theta_1 within a few counts of theta_sw
+    assert after_settling(res, "mrac.e_1") < 10 * RAD_PER_COUNT
+    # what went on the bus stayed within the motor limits; after settling the controller's own
+    # requests need no clamping (quantisation noise makes T_2 busier than in the pure loop:
+    # k_2*mu_2*q = 0.8 N.m per count, k_2 * 0.087 rad/s = 5.3 N.m per count of velocity step)
+    assert np.max(np.abs(res["sbw_plant.T_1_bus"])) <= 5.0
+    assert np.max(np.abs(res["sbw_plant.T_2_bus"])) <= 70.0
+    assert after_settling(res, "mrac.T_1") < 5.0 and after_settling(res, "mrac.T_2") < 70.0
+    # the emulator's person and the pure driver agree on the torque (sensor: 0.1 N.m steps)
+    assert np.max(np.abs(res["sbw_plant.tau_sw_meas"] - ref["driver.tau_sw"])) < 0.05 + 0.03
+    # the CAN log beside the results file, same stem
+    log = res.csv_path.with_suffix(".blf")
+    assert log.is_file() and log.stat().st_size > 1000
+    assert session.frames_received >= 2 * res.stats.steps
+
+
+def test_can_log_holds_both_directions(tmp_path) -> None:
+    import can
+
+    system, owned = open_system("sbw_circle.ssp")
+    csv = tmp_path / "short.csv"
+    units = units_for("emulated", system, results_path=csv, verbose=False)
+    try:
+        simulate(system, stop_time=0.05, set_values=GAINS, replace_units=units, output=csv)
+    finally:
+        for unit in units.values():
+            unit.close()
+        system.close()
+    frames = list(can.BLFReader(tmp_path / "short.blf"))
+    ids_tx = {m.arbitration_id for m in frames if not m.is_rx}
+    ids_rx = {m.arbitration_id for m in frames if m.is_rx}
+    assert ids_tx == {0x100, 0x101, 0x102}
+    assert {0x201, 0x202, 0x080} <= ids_rx
+    assert math.isclose(sum(1 for m in frames if m.arbitration_id == 0x100) / 50, 1.0, abs_tol=0.2)
