@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     from cosim.ssp import load_ssp
 
     header = (f"{'system':<16} {'stop':>6} {'step':>8} {'cosim [s]':>10} {'libcosim [s]':>12} "
-              f"{'ratio':>6} {'RTF':>7} {'overhead':>9}")
+              f"{'ratio':>6} {'RTF':>7} {'overhead':>9} {'w/o CSV':>8}")
     print(header)
     print("-" * len(header))
     with tempfile.TemporaryDirectory() as tmp:
@@ -73,9 +73,10 @@ def main(argv: list[str] | None = None) -> int:
                 best_lib = min(best_lib, libcosim_wall(ssp, stop))
             print(f"{ssp.stem:<16} {stop:>6g} {exp.step_size:>8g} {best_ours:>10.3f} {best_lib:>12.3f} "
                   f"{best_lib / best_ours:>5.2f}x {best_stats.real_time_factor:>6.2f}x "
-                  f"{best_stats.overhead_share * 100:>8.1f}%")
+                  f"{best_stats.overhead_share * 100:>8.1f}% {best_stats.algorithm_share * 100:>7.1f}%")
     print("\nratio = libcosim wall / cosim wall (> 1: we are faster); RTF = simulated s per wall s;")
-    print("overhead = stepping wall time outside unit calls (CSV writing included), share of stepping time")
+    print("overhead = stepping wall time outside unit calls (CSV writing included), share of stepping time;")
+    print("w/o CSV = the same without the time spent recording results (the algorithm's own cost)")
     return 0
 
 

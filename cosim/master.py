@@ -67,6 +67,7 @@ class RunStats:
     wall_time: float = 0.0
     init_wall_time: float = 0.0
     unit_time: dict[str, float] = field(default_factory=dict)  # wall time inside each unit's calls
+    record_time: float = 0.0  # wall time spent recording results (CSV, memory)
     overruns: int = 0  # real-time deadlines missed
 
     @property
@@ -86,6 +87,13 @@ class RunStats:
     def overhead_share(self) -> float:
         """Share of the stepping wall time spent outside unit calls (the master's own cost)."""
         return max(0.0, 1.0 - self.time_in_units / self.wall_time) if self.wall_time > 0 else 0.0
+
+    @property
+    def algorithm_share(self) -> float:
+        """Like :attr:`overhead_share`, without the time spent recording results."""
+        if self.wall_time <= 0:
+            return 0.0
+        return max(0.0, 1.0 - (self.time_in_units + self.record_time) / self.wall_time)
 
 
 def pattern_matches(pattern: str, name: str) -> bool:

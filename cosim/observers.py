@@ -110,6 +110,113 @@ class CsvWriter:
             self._fd = None
 
 
+#: the writer child: reads rows of doubles from stdin, appends formatted lines to the CSV.
+#: It ignores SIGINT/SIGTERM and stops at end of input, so whatever happens to the parent
+#: (Ctrl-C, failure, SIGKILL) every row it sent ends up in the file, as whole lines.
+_WRITER_CHILD = r"""
+import os, signal, sys
+from array import array
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.signal(signal.SIGTERM, signal.SIG_IGN)
+path, kinds = sys.argv[1], sys.argv[2]
+n = len(kinds)
+fmt = ",".join("%d" if k == "i" else "%.17g" for k in kinds) + "\n"
+size = 8 * n
+fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+pending = b""
+while True:
+    chunk = os.read(0, 1 << 20)
+    if not chunk:
+        break
+    data = pending + chunk
+    rows = len(data) // size
+    pending = data[rows * size:]
+    values = array("d")
+    values.frombytes(data[: rows * size])
+    text = "".join([fmt % tuple(values[i * n:(i + 1) * n]) for i in range(rows)]).encode()
+    view = memoryview(text)
+    while view:
+        view = view[os.write(fd, view):]
+os.close(fd)
+"""
+
+
+class CsvWriterProcess(CsvWriter):
+    """The same CSV as :class:`CsvWriter`, but the numbers are formatted in a child process.
+
+    Formatting 17-digit doubles is most of what recording costs (about a
+    microsecond per value); the parent only packs each row into an array of
+    doubles and pipes it over every ``flush_interval``, so on a multi-core
+    machine the text is produced in parallel with the simulation.  Numeric
+    columns only (Real, Integer); see :func:`csv_writer`.
+    """
+
+    def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
+        import subprocess
+        from array import array
+
+        super().start(columns, units, types)
+        assert self._fd is not None
+        os.close(self._fd)  # the child appends from here on
+        self._fd = None
+        kinds = "r" + "".join("i" if t in ("Integer", "Enumeration") else "r" for t in (types or []))
+        self._array = array("d")
+        self._proc = subprocess.Popen([sys.executable, "-S", "-c", _WRITER_CHILD, str(self.path), kinds],
+                                      stdin=subprocess.PIPE, start_new_session=True)
+        assert self._proc.stdin is not None
+        self._pipe = self._proc.stdin.fileno()
+
+    def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
+        count = self._count
+        self._count = count + 1
+        if count % self.every and not force:
+            return
+        if self._last_time == t:
+            return
+        self._last_time = t
+        self._array.append(t)
+        self._array.extend(values)
+        self.rows += 1
+        now = time.perf_counter()
+        if now - self._last_flush >= self.flush_interval:
+            self.flush()
+            self._last_flush = now
+
+    def flush(self) -> None:
+        if self._array:
+            view = memoryview(self._array.tobytes())
+            del self._array[:]
+            while view:
+                view = view[os.write(self._pipe, view):]
+
+    def finish(self) -> None:
+        if getattr(self, "_proc", None) is None:
+            return
+        try:
+            self.flush()
+        finally:
+            assert self._proc.stdin is not None
+            self._proc.stdin.close()
+            self._proc.wait()
+            self._proc = None
+
+
+def csv_writer(path: str | Path, every: int, types: list[str], expected_rows: int) -> CsvWriter:
+    """The writer for a run: a child process for large all-numeric results on a machine with
+    cores to spare, else in-process.  ``COSIM_CSV_WRITER=inline|process`` forces one.
+    """
+    choice = os.environ.get("COSIM_CSV_WRITER", "auto")
+    numeric = all(t in ("Real", "Integer", "Enumeration") for t in types)
+    large = expected_rows * (len(types) + 1) > 200_000
+    # a writer process pays off only with a core to spare: on a 2-core machine it competes
+    # with the simulation itself (measured: slower), so "auto" wants at least 4
+    spare = len(os.sched_getaffinity(0)) >= 4 if hasattr(os, "sched_getaffinity") else False
+    if choice == "process" or (choice == "auto" and numeric and large and spare):
+        if numeric:
+            return CsvWriterProcess(path, every)
+    return CsvWriter(path, every)
+
+
 class MemoryRecorder:
     """Keeps every recorded row in memory (for :class:`cosim.simulation.Results`)."""
 
@@ -186,7 +293,8 @@ def summary_lines(stats: Any, csv_path: Path | None) -> list[str]:
         f"simulated time: {stats.simulated_time:.6g} s ({stats.start_time:.6g} .. {stats.end_time:.6g})",
         f"wall time: {stats.wall_time:.3f} s (+{stats.init_wall_time:.3f} s setup)",
         f"real-time factor: {stats.real_time_factor:.3g}x",
-        f"time in units: {stats.time_in_units:.3f} s; master overhead {stats.overhead_share * 100:.1f} %",
+        f"time in units: {stats.time_in_units:.3f} s; master overhead {stats.overhead_share * 100:.1f} % "
+        f"({stats.algorithm_share * 100:.1f} % without writing results)",
     ]
     if stats.overruns:
         lines.append(f"real-time overruns: {stats.overruns}")

@@ -30,7 +30,7 @@ import numpy as np
 from .component import Unit
 from .errors import CosimError, InputError, SimulationError
 from .master import Master, RunStats
-from .observers import CsvWriter, MemoryRecorder, ProgressBar, units_path
+from .observers import MemoryRecorder, ProgressBar, csv_writer, units_path
 from .realtime import Pacer
 from .system import System
 
@@ -242,15 +242,15 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     memory = MemoryRecorder(every)
     observers: list[Any] = [memory]
     csv_path = Path(output) if output is not None else None
+    n_steps = _steps_between(start, stop, step)
+    column_types = [units[i].variables[v].type for i, v in master.recorded]
     if csv_path is not None:
-        observers.append(CsvWriter(csv_path, every))
+        observers.append(csv_writer(csv_path, every, column_types, n_steps // every + 1))
     factor = real_time
     if factor is None and any(u.real_time for u in units.values()):
         factor = 1.0
     pacer = Pacer(factor) if factor else None
-    n_steps = _steps_between(start, stop, step)
     progress = ProgressBar(start, start + n_steps * step, enabled=None if not quiet else False)
-    column_types = [units[i].variables[v].type for i, v in master.recorded]
     all_real = all(t == "Real" for t in column_types)
     stats = master.stats
     try:
@@ -271,18 +271,23 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                     pacer.start(t)
                 step_fn = master.step
                 update = progress.update
+                perf = time.perf_counter
+                recording = 0.0
                 for i in range(n_steps):
                     if interrupted:
                         raise KeyboardInterrupt(signal.Signals(interrupted.signal or 2).name)
                     t = step_fn()
+                    r0 = perf()
                     current = row(master.values)
                     for s in sample:
                         s(t, current)
+                    recording += perf() - r0
                     if i & 63 == 63:
                         update(t)
                     if pacer is not None:
                         pacer.wait_until(t, step)
                 stats.wall_time = time.perf_counter() - wall0
+                stats.record_time = recording
                 for obs in observers:
                     obs.sample(t, row(master.values), force=True)
                 master.terminate()

@@ -86,12 +86,27 @@ def assert_valid_csv(path: Path) -> np.ndarray:
     return table
 
 
+def wait_until_stable(path: Path, quiet: float = 0.5, timeout: float = 30.0) -> None:
+    """Wait until ``path`` stops growing (a writer child finishing its last rows)."""
+    deadline = time.monotonic() + timeout
+    last, since = -1, time.monotonic()
+    while time.monotonic() < deadline:
+        size = path.stat().st_size
+        if size != last:
+            last, since = size, time.monotonic()
+        elif time.monotonic() - since > quiet:
+            return
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("writer", ["inline", "process"])
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=["kill", "term", "int"])
-def test_interrupted_run_leaves_a_valid_csv(tmp_path: Path, sig: signal.Signals) -> None:
+def test_interrupted_run_leaves_a_valid_csv(tmp_path: Path, sig: signal.Signals, writer: str) -> None:
     ssp = slow_ssp(tmp_path)
     out = tmp_path / "long.csv"
+    env = dict(os.environ, COSIM_CSV_WRITER=writer)
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(ssp), "-o", str(out), "-q"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         wait_for_rows(out, 500)
         proc.send_signal(sig)
@@ -99,12 +114,23 @@ def test_interrupted_run_leaves_a_valid_csv(tmp_path: Path, sig: signal.Signals)
     finally:
         if proc.poll() is None:
             proc.kill()
+    wait_until_stable(out)
     table = assert_valid_csv(out)
     assert 500 <= len(table) < 200_001
     if sig == signal.SIGKILL:
         assert proc.returncode == -signal.SIGKILL
     else:
         assert proc.returncode == 130 and "interrupted" in err
+
+
+def test_writer_process_writes_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from cosim.simulation import simulate
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=1.0, step=0.01)
+    simulate(ssp, output=tmp_path / "inline.csv", record=["*.x", "*.F", "mass.v"])
+    monkeypatch.setenv("COSIM_CSV_WRITER", "process")
+    simulate(ssp, output=tmp_path / "process.csv", record=["*.x", "*.F", "mass.v"])
+    assert (tmp_path / "inline.csv").read_text() == (tmp_path / "process.csv").read_text()
 
 
 def test_inspect_system_and_fmu(tmp_path: Path) -> None:
