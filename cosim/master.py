@@ -68,6 +68,7 @@ class RunStats:
     init_wall_time: float = 0.0
     unit_time: dict[str, float] = field(default_factory=dict)  # wall time inside each unit's calls
     record_time: float = 0.0  # wall time spent recording results (CSV, memory)
+    wait_time: float = 0.0  # wall time spent waiting for real-time deadlines
     overruns: int = 0  # real-time deadlines missed
 
     @property
@@ -85,15 +86,20 @@ class RunStats:
 
     @property
     def overhead_share(self) -> float:
-        """Share of the stepping wall time spent outside unit calls (the master's own cost)."""
-        return max(0.0, 1.0 - self.time_in_units / self.wall_time) if self.wall_time > 0 else 0.0
+        """Share of the stepping wall time spent outside unit calls (the master's own cost).
+
+        Time spent waiting for real-time deadlines is not counted (it is idle time).
+        """
+        busy = self.wall_time - self.wait_time
+        return max(0.0, 1.0 - self.time_in_units / busy) if busy > 0 else 0.0
 
     @property
     def algorithm_share(self) -> float:
         """Like :attr:`overhead_share`, without the time spent recording results."""
-        if self.wall_time <= 0:
+        busy = self.wall_time - self.wait_time
+        if busy <= 0:
             return 0.0
-        return max(0.0, 1.0 - (self.time_in_units + self.record_time) / self.wall_time)
+        return max(0.0, 1.0 - (self.time_in_units + self.record_time) / busy)
 
 
 def pattern_matches(pattern: str, name: str) -> bool:

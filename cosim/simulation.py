@@ -272,7 +272,7 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 step_fn = master.step
                 update = progress.update
                 perf = time.perf_counter
-                recording = 0.0
+                recording = waiting = 0.0
                 for i in range(n_steps):
                     if interrupted:
                         raise KeyboardInterrupt(signal.Signals(interrupted.signal or 2).name)
@@ -285,9 +285,12 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                     if i & 63 == 63:
                         update(t)
                     if pacer is not None:
+                        w0 = perf()
                         pacer.wait_until(t, step)
+                        waiting += perf() - w0
                 stats.wall_time = time.perf_counter() - wall0
                 stats.record_time = recording
+                stats.wait_time = waiting
                 for obs in observers:
                     obs.sample(t, row(master.values), force=True)
                 master.terminate()
