@@ -123,6 +123,8 @@ class ArmMeasures:
         self.arm = arm_from_parameters(params)
         self.scenario = scenario_from_parameters(params, self.arm)
         self.field = MeasureField(self.arm, self.scenario)
+        self._last_q: tuple[float, ...] | None = None
+        self._last = (0.0, 0.0, 0.0, 0.0)
 
     def __getstate__(self) -> dict[str, Any]:
         return {"params": self.params}
@@ -131,9 +133,13 @@ class ArmMeasures:
         self._build(state["params"])
 
     def __call__(self, q: Any) -> tuple[float, float, float, float]:
+        key = tuple(q)
+        if key == self._last_q:
+            return self._last
         psi1, psi2, psi3, *_ = self.field.measures_q(q)
         gap = clearance(self.arm, self.scenario, q) if self.scenario.obstacles else 1e6
-        return psi1, psi2, psi3, gap
+        self._last_q, self._last = key, (psi1, psi2, psi3, gap)
+        return self._last
 
 
 class _CheckedController(RehabController):

@@ -45,12 +45,28 @@ class TableContour:
         self.table = table
         self.dim = dim
         self.orthonormal = orthonormal
+        # the last look-up (outputs and step ask for the same s several times per macro step)
+        self._frame_s: float | None = None
+        self._frame: ContourFrame | None = None
+        self._point_s: float | None = None
+        self._point: Any = None
 
     def point(self, s: float) -> Any:
-        return self.table.lookup(s)
+        if s == self._point_s:
+            return self._point
+        pt = self.table.lookup(s)
+        self._point_s, self._point = s, pt
+        return pt
 
     def frame(self, s: float) -> ContourFrame:
-        pt = self.table.lookup(s)
+        if s == self._frame_s and self._frame is not None:
+            return self._frame
+        frame = self._make_frame(s)
+        self._frame_s, self._frame = s, frame
+        return frame
+
+    def _make_frame(self, s: float) -> ContourFrame:
+        pt = self.point(s)
         u = tuple(float(x) for x in pt.u)
         p = tuple(float(x) for x in pt.p)
         if self.dim == 2:
