@@ -237,3 +237,24 @@ def test_bad_experiment_values() -> None:
         simulate(msd_python(0.01), stop_time=-1.0)
     with pytest.raises(InputError, match="unknown algorithm"):
         simulate(msd_python(0.01), algorithm="newton")
+
+
+def test_pacer_absolute_deadlines_and_no_catch_up_burst() -> None:
+    from cosim.realtime import Pacer
+
+    h = 0.01
+    pacer = Pacer(1.0)
+    pacer.start(0.0)
+    stamps = []
+    for k in range(1, 31):
+        if k == 10:
+            time.sleep(0.06)  # a step that overruns its deadline by ~5 steps
+        pacer.wait_until(k * h, h)
+        stamps.append(time.perf_counter())
+    gaps = np.diff(stamps)
+    assert pacer.overruns >= 1
+    # after the overrun the schedule restarts from "now": no burst of back-to-back steps
+    # (a catch-up would run ~5 steps with gaps near 0; scheduler jitter alone stays well above)
+    assert np.all(gaps[9:] > 0.3 * h), gaps[9:]
+    # deadlines are absolute: the steps after the overrun keep the period without drift
+    assert stamps[-1] - stamps[9] == pytest.approx(20 * h, abs=0.3 * h)
