@@ -192,3 +192,24 @@ def test_report_writes_the_chapter_3_figures(kind, run_2link, run_3link, tmp_pat
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
     arm, sc = rehab_report.geometry(res.system, 3 if kind == "3link" else 2)
     assert arm.name == kind and sc.obstacles[0].radius == 0.5
+
+
+def test_push_that_stops_brings_robot_to_rest_and_w_stays_bounded():
+    """Patient profile 'stop' (released at 1 s): v_d1 decays with m_d/B_u = 0.1 s, the arm follows
+    x_d to rest (|dx| < 1 cm/s at 3 s), and W stops growing: the robot gives back no energy
+    beyond the bound (W(3 s) >= W(1 s) - c_2)."""
+    res = simulate("rehab_2link.ssp", stop_time=3.0,
+                   set_values={"patient.profile": "stop", "patient.stop_time": 1.0})
+    m = rehab_metrics.compute(res, res.system)
+    t = res.time
+    v = res[C + "v_d[1]"]
+    k1 = np.searchsorted(t, 1.0)
+    assert v[k1] > 1.5
+    assert v[np.searchsorted(t, 1.5)] == pytest.approx(v[k1] * math.exp(-5.0), rel=0.05, abs=1e-3)
+    dx = np.linalg.norm(np.column_stack([res[f"arm_plant.dx[{i}]"] for i in (1, 2)]), axis=1)
+    assert dx[-1] < 0.01
+    force = np.linalg.norm(np.column_stack([res[f"patient.F[{i}]"] for i in (1, 2)]), axis=1)
+    assert force[np.searchsorted(t, 1.01):].max() == 0.0
+    work = res[C + "W"]
+    assert work[-1] == pytest.approx(work[np.searchsorted(t, 1.0)], abs=0.01)  # no push, no work
+    assert m.values["W_min"] >= m.values["W_bound"]
