@@ -312,7 +312,7 @@ def test_kink_handling_is_what_keeps_the_slalom_accurate(radau_solutions: dict[s
 def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.ndarray]) -> None:
     """Why the input is extrapolated: holding tau_sw constant delays it by half a step.
 
-    For the slalom the zero-order hold uses most of the encoder-count budget (about 0.9 count),
+    For the slalom the zero-order hold uses most of the encoder-count budget (about 0.8 count),
     the linear extrapolation a fraction of it.
     """
     driver = CASES["slalom"]

@@ -53,7 +53,7 @@ the slopes of the piece beyond (see :meth:`SbwReference._kinked_substep`).
 
 Input hold.  A co-simulation unit sees ``tau_sw`` only at the macro-step
 points.  Holding it constant (``input_hold = "zoh"``) delays the input by
-half a step on average: for the slalom at a 1 ms step that costs about 0.9
+half a step on average: for the slalom at a 1 ms step that costs about 0.8
 encoder counts of theta_sw.  Which point a sample belongs to depends on the
 master: FMI semantics (FMPy, libcosim, a Jacobi master) deliver the value at
 the step's start; a Gauss-Seidel master that steps the driver first (``cosim
