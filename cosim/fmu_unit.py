@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import hashlib
 import math
 import shutil
 import tempfile
@@ -28,8 +29,24 @@ from .errors import InputError, SimulationError
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
-_EXTRACTED: dict[tuple[str, int, int], str] = {}
+_EXTRACTED: dict[str, str] = {}
 _EXTRACT_ROOT: list[str] = []
+_HASHES: dict[tuple[str, int, int], str] = {}
+
+
+def _content_key(path: Path) -> str:
+    """SHA-256 of the FMU file (cached by path, size and mtime): equal FMUs share one extraction,
+    wherever they come from (every load of an SSP unpacks its FMUs to a new place)."""
+    st = path.stat()
+    stamp = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    digest = _HASHES.get(stamp)
+    if digest is None:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            while chunk := f.read(1 << 20):
+                h.update(chunk)
+        digest = _HASHES[stamp] = h.hexdigest()
+    return digest
 
 
 def _extracted(path: Path) -> str:
@@ -42,8 +59,7 @@ def _extracted(path: Path) -> str:
     the same process (its data files vanish), so extractions are kept until
     the process exits, and reused.
     """
-    st = path.stat()
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    key = _content_key(path)
     found = _EXTRACTED.get(key)
     if found is not None and Path(found).is_dir():
         return found

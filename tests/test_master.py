@@ -258,3 +258,20 @@ def test_pacer_absolute_deadlines_and_no_catch_up_burst() -> None:
     assert np.all(gaps[9:] > 0.3 * h), gaps[9:]
     # deadlines are absolute: the steps after the overrun keep the period without drift
     assert stamps[-1] - stamps[9] == pytest.approx(20 * h, abs=0.3 * h)
+
+
+def test_repeated_runs_share_one_extraction_whose_files_stay(tmp_path: Path) -> None:
+    import sys
+
+    import cosim.fmu_unit as fmu_unit
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.05)
+    simulate(ssp)
+    extracted = dict(fmu_unit._EXTRACTED)
+    first = simulate(ssp)
+    second = simulate(ssp)
+    assert fmu_unit._EXTRACTED == extracted  # the same FMU content is extracted once per process
+    np.testing.assert_array_equal(first["mass.x"], second["mass.x"])
+    # the bundled packages the FMUs imported into this interpreter still have their files
+    modules = [m for name, m in sys.modules.items() if name.startswith("_hc_engine_mass")]
+    assert modules and all(Path(m.__file__).exists() for m in modules if getattr(m, "__file__", None))
