@@ -1,10 +1,11 @@
 """The SBW systems end to end: the thesis's claims on sbw_circle.ssp / sbw_slalom.ssp, and steering feel.
 
 Claims (issue 3) with their tolerances: over [1 s, 10 s] max |e_1|, |e_2| <= 2 % of the run's peak
-|theta_sw| (measured with the default gains: about 57 % and 53 % of that limit in the slalom, under 10 %
-in the circle); peak |T_1| <= 5 N.m and |T_2| <= 70 N.m (measured 0.2 and 22.8 N.m).  The settling
-claim (every estimate moves < 5 % of its swing over the last 2 s) does NOT hold with these gains: it is
-an xfail(strict) test that records the measured figure, so it turns into a failure the day it passes.
+|theta_sw| (measured with the default gains: 75 % and 53 % of that limit in the slalom, 2 % and 8 % in
+the circle); peak |T_1| <= 5 N.m and |T_2| <= 70 N.m (measured 0.22 and 22.8 N.m).  The settling claim
+(every estimate moves < 5 % of its swing over the last 2 s) holds in the circle (worst 4.9 %, marginal)
+and does NOT hold in the slalom (worst about 23 %): that case is an xfail(strict) test recording the
+measured figure, so it turns into a failure the day it passes.
 """
 
 from __future__ import annotations
@@ -48,10 +49,11 @@ def test_tracking_and_torque_claims_hold(runs: dict, name: str) -> None:
     assert printed.count("PASS") >= 4 and "e_1" in printed and "70 N.m" in printed
 
 
-@pytest.mark.parametrize("name", CASES)
-@pytest.mark.xfail(strict=True, reason="measured: the worst estimate moves 20-40 % of its swing over the "
-                   "last 2 s (circle: K1 entry, reference creep inside the plant's tanh friction zone; "
-                   "slalom: estimates oscillate with the profile's period)")
+SLALOM_DRIFT = pytest.mark.xfail(strict=True, reason="measured: the worst estimate moves about 23 % of its "
+                                 "swing over the last 2 s (they oscillate with the profile's period)")
+
+
+@pytest.mark.parametrize("name", ["sbw_circle", pytest.param("sbw_slalom", marks=SLALOM_DRIFT)])
 def test_estimates_settle(runs: dict, name: str) -> None:
     v = claims.compute(runs[name]).values
     assert v["estimate_drift_max"] < claims.DRIFT_FRACTION

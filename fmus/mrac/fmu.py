@@ -24,8 +24,9 @@ class mrac(ShellSlave):
         "sign of the measured velocity. Default gains from cosim/tuning/sbw_gains.py: k_i = 0.26*I_i/h "
         "(k_1 = 3, k_2 = 61 N.m.s/rad: the sampled pole 1 - k*h/I well inside the unit circle at h = 1 ms), "
         "mu_i = 0.15/h = 150 1/s (error poles at damping 0.66); Gamma_i = c_i*k/mean(Y_i^2) (the regressor's "
-        "mean square in the thesis case that excites it most), c = 1 1/s, 0.01 for K1, I1 and the "
-        "sgn(dtheta_2) entry (kept small: a negative Tsc2 estimate makes the drive stick)."
+        "mean square in the thesis case that excites it most) with rates c = 1 1/s for the drive entries "
+        "(0.01 for sgn(dtheta_2): kept small, a negative Tsc2 estimate makes the drive stick) and a slow "
+        "0.04 1/s for the feedback entries (K1 x0.3, I1 x0.01: the reference's ddtheta_sw is spiky)."
     )
 
     VARIABLES = (
