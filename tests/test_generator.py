@@ -260,3 +260,20 @@ def test_full_mode_drifts_off_the_3link_path_into_the_obstacle():
     assert off_path == pytest.approx(0.18, rel=0.1)
     assert closest_in_lap3 < 0.01
     assert np.linalg.norm(np.array(constrained.x_d) - np.array(table.lookup(constrained.s).r)) < 1e-12
+
+
+def test_backward_push_stops_at_the_start_of_the_path_with_the_energy_booked():
+    """A table has nothing before s = 0: pushed backwards, the constrained mass stops there, and
+    the impact's kinetic energy counts as dissipated, so (2.21) and (2.22) still hold."""
+    contour = circle((0.6, 1.5), 1.0)
+    gen = TrajectoryGenerator(TableContour(contour, 2), M_D, (1.0, 1000.0), mode="constrained",
+                              v0=-0.5, s_min=0.0)
+    v_start = gen.kinetic_energy()
+    lowest = math.inf
+    for k in range(500):
+        gen.step(1e-3, frenet_force(gen, (-2.0 if k < 300 else 2.0, 1.0)))
+        assert gen.s >= 0.0
+        lowest = min(lowest, gen.work)
+        assert abs(gen.energy_residual()) < 1e-6
+    assert gen.v_d1 > 0.5  # pushed forward again after 0.3 s
+    assert lowest >= -v_start - 1e-9

@@ -41,6 +41,10 @@ form per sub-step.  In ``full`` mode each exact sub-step satisfies the balance
 to round-off; in ``constrained`` mode the residual is the integration error of
 ``s`` (the frame is frozen per sub-step while ``x_d = r_d(s)`` is exact).
 Passivity (2.22): ``W_d >= -V_d(t0)`` follows.
+
+Before the start of the path (``s < s_min``, a backward push at the start): the
+constrained mass stops there (its kinetic energy counts as dissipated); the
+full mode moves on freely with the frame of ``s_min``.
 """
 
 from __future__ import annotations
@@ -122,6 +126,7 @@ class TrajectoryGenerator:
         max_ds: float = 0.01,
         max_stretch: float = 0.01,
         max_substeps: int = 100000,
+        s_min: float = -math.inf,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"generator mode must be one of {MODES}, got {mode!r}")
@@ -140,6 +145,8 @@ class TrajectoryGenerator:
         self.max_ds = float(max_ds)
         self.max_stretch = float(max_stretch)
         self.max_substeps = int(max_substeps)
+        #: start of the path (the table has nothing before it): a backward push stops there
+        self.s_min = float(s_min)
         self.s = float(s0)
         frame = contour.frame(self.s)
         self.x_d = tuple(frame.r)
@@ -235,7 +242,17 @@ class TrajectoryGenerator:
         mid = self.contour.frame(self.s + travel / max(frame.speed, 1e-12))
         f_u = _dot(force, mid.u)
         v1, travel, square = _exp_segment(self.v_d1, f_u, b_u, self.mass, h)
-        self.s += travel / max(mid.speed, 1e-12)
+        s_new = self.s + travel / max(mid.speed, 1e-12)
+        if s_new < self.s_min:
+            # pushed backwards past the start of the path: a perfectly inelastic stop there; the
+            # work done in this sub-step that is not kinetic energy is lost (damping and impact)
+            v_end = max(v1, 0.0)
+            work = _dot(force, [b - a for a, b in zip(frame.r, self.contour.frame(self.s_min).r,
+                                                       strict=False)])
+            self.dissipated += work - 0.5 * self.mass * (v_end * v_end - self.v_d1 * self.v_d1)
+            self.s, self.v_d1 = self.s_min, v_end
+            return h
+        self.s = s_new
         self.v_d1 = v1
         self.dissipated += b_u * square
         return h

@@ -98,6 +98,15 @@ def _orthonormal(
     return u, p, b
 
 
+def _table_start(table: Any) -> float:
+    """First s of a path table (its look-up clamps before it); -inf for analytic contours."""
+    grid = getattr(table, "s", None)
+    try:
+        return float(grid[0])
+    except (TypeError, IndexError):
+        return -math.inf
+
+
 class RehabController:
     """Generator + controller + passivity observer, sampled at the macro step."""
 
@@ -126,7 +135,8 @@ class RehabController:
         self.dim = int(arm.dim)
         self.contour = TableContour(table, self.dim, orthonormal=(mode == "full"))
         self.generator = TrajectoryGenerator(self.contour, mass, damping, mode=mode, s0=s0,
-                                             max_turn=max_turn, max_ds=max_ds, max_stretch=max_stretch)
+                                             max_turn=max_turn, max_ds=max_ds, max_stretch=max_stretch,
+                                             s_min=_table_start(table))
         self.control = RobustController(self.dim, k_s, beta, eps)
         self.observer = WorkObserver()
         # the arms' plain-tuple methods are much faster than their numpy API
