@@ -78,6 +78,16 @@ def mrac_robustness(out_dir: Path, samples: int = 200, seed: int = 1, workers: i
     if np.any(np.isfinite(drift)):
         lines.append(f"  estimate drift (last 2 s, fraction of swing) max {np.nanmax(drift):.4f} "
                      "(claim < 0.05)")
+    failed = [r for r in rows if r["status"] != "ok"]
+    if failed:
+        lines.append(f"  {len(failed)} run(s) failed; their parameters relative to the nominal values "
+                     "(min .. max over the failed runs; all runs span 0.70 .. 1.30):")
+        for factor in design.factors:  # uniform over the ±30 % band: its centre is the nominal value
+            name = factor.name
+            rel = _column(failed, name) / ((factor.a + factor.b) / 2.0)
+            lines.append(f"    {name:<18s} {np.min(rel):.2f} .. {np.max(rel):.2f}")
+        first = failed[0]["status"]
+        lines.append(f"  first failure: {first[:160]}")
     _mrac_figure(ok, out_dir / "mrac_robustness.png")
     for name in ("I1", "I2"):
         plot_sweep(csv_path, f"sbw_plant.{name}", "sbw.e1_max_after_1s",
