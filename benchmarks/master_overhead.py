@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         from cosim.systems import resolve_system
 
         ssps = [Path(resolve_system(p.stem + ".ssp")) for p in sorted((ROOT / "systems").glob("*.toml"))]
+    from cosim.errors import CosimError
     from cosim.ssp import load_ssp
 
     header = (f"{'system':<16} {'stop':>6} {'step':>8} {'cosim [s]':>10} {'libcosim [s]':>12} "
@@ -66,11 +67,19 @@ def main(argv: list[str] | None = None) -> int:
             stop = args.stop_time if args.stop_time is not None else float(exp.stop_time or 1.0)
             best_ours, best_stats = float("inf"), None
             best_lib = float("inf")
+            failed = ""
             for _ in range(args.repeat):
-                wall, stats = ours(ssp, stop, args.algorithm, Path(tmp) / "out.csv")
-                if wall < best_ours:
-                    best_ours, best_stats = wall, stats
-                best_lib = min(best_lib, libcosim_wall(ssp, stop))
+                try:
+                    wall, stats = ours(ssp, stop, args.algorithm, Path(tmp) / "out.csv")
+                    if wall < best_ours:
+                        best_ours, best_stats = wall, stats
+                    best_lib = min(best_lib, libcosim_wall(ssp, stop))
+                except CosimError as exc:
+                    failed = str(exc)
+                    break
+            if failed:
+                print(f"{ssp.stem:<16} {stop:>6g} failed: {failed[:200]}")
+                continue
             print(f"{ssp.stem:<16} {stop:>6g} {exp.step_size:>8g} {best_ours:>10.3f} {best_lib:>12.3f} "
                   f"{best_lib / best_ours:>5.2f}x {best_stats.real_time_factor:>6.2f}x "
                   f"{best_stats.overhead_share * 100:>8.1f}% {best_stats.algorithm_share * 100:>7.1f}%")

@@ -154,9 +154,14 @@ def _typed_start(vtype: str, start: Any) -> Any:
 
 
 class FmuUnit(Unit):
-    """One instance of an FMU in the master."""
+    """One instance of an FMU in the master.
 
-    def __init__(self, name: str, fmu: FmuFile | str | Path, logging: bool = False) -> None:
+    ``logging`` turns the FMU's logging on: its messages are kept (the last
+    20) and quoted in the error when a call fails, e.g. why a step was
+    discarded.
+    """
+
+    def __init__(self, name: str, fmu: FmuFile | str | Path, logging: bool = True) -> None:
         from fmpy.fmi2 import FMU2Slave
 
         self.name = name
