@@ -6,7 +6,8 @@ For a system with the instances ``patient``, ``rehab_controller`` and
 * per lap of the planned contour (``rehab_controller.lap``): max |e_1|, max |e_2|,
   peak |tau_q| (``e1_max_lap<k>``, ``e2_max_lap<k>``, ``tau_peak_lap<k>``, k = 1, 2, ...);
   ``e1_final``; the claim "the tracking error shrinks after the initial transient":
-  max |e_1| of the last complete lap below that of the first lap (or below 5 cm);
+  max |e_1| of the last complete lap at most 5 % above that of the first lap (or of 5 cm:
+  a start on the path has no transient, its laps repeat);
 * ``tau_peak`` and where it happens (time, s, joint);
 * the measures of the ACTUAL arm along the run (``rehab_controller.psi1..3``, computed by
   the controller from the measured q): minima, and every interval where one is negative
@@ -41,6 +42,8 @@ C = "rehab_controller."
 ENERGY_TOLERANCE = 1e-4
 #: "the error shrinks": last complete lap's max |e_1| below the first lap's, or below this
 E1_SMALL = 0.05  # m
+#: laps that repeat (a start on the path has no transient) may differ by this factor
+LAP_REPEAT = 1.05
 #: at most this many violation intervals listed per measure (the count is always given)
 MAX_LISTED = 12
 
@@ -136,10 +139,10 @@ def compute(results: Any, system: Any = None) -> Metrics:
     if len(complete) >= 2:
         first, last = complete[0], complete[-1]
         v["e1_max_last_lap"] = v[f"e1_max_lap{last}"]
-        shrinks = v[f"e1_max_lap{last}"] <= max(v[f"e1_max_lap{first}"], E1_SMALL)
+        shrinks = v[f"e1_max_lap{last}"] <= LAP_REPEAT * max(v[f"e1_max_lap{first}"], E1_SMALL)
         lines.append(f"  [{'PASS' if shrinks else 'FAIL'}] tracking error after the transient: max |e_1| "
                      f"lap {last} {v[f'e1_max_lap{last}']:.4g} m vs lap {first} "
-                     f"{v[f'e1_max_lap{first}']:.4g} m (or < {E1_SMALL} m)")
+                     f"{v[f'e1_max_lap{first}']:.4g} m (+5 %, or < {E1_SMALL} m)")
         if not shrinks:
             m.violations.append(f"tracking error grew: max |e_1| lap {last} {v[f'e1_max_lap{last}']:.4g} m "
                                 f"> lap {first} {v[f'e1_max_lap{first}']:.4g} m")
