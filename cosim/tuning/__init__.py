@@ -1,0 +1,1 @@
+"""Offline tuning procedures (not run-time code): ``python -m cosim.tuning.sbw_gains``."""
