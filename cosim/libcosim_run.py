@@ -63,7 +63,8 @@ def run_libcosim(ssp: str | Path, stop: float, timeout: float = 600.0) -> tuple[
     """(times, values, wall seconds) per Real output ``instance.variable``, from libcosim."""
     with tempfile.TemporaryDirectory(prefix="cosim_libcosim_") as tmp:
         out = Path(tmp) / "run.npz"
-        command = [sys.executable, "-m", "cosim.libcosim_run", str(ssp), repr(float(stop)), str(out)]
+        target = str(Path(ssp).resolve())  # the child runs in its own folder
+        command = [sys.executable, "-m", "cosim.libcosim_run", target, repr(float(stop)), str(out)]
         proc = subprocess.run(command, capture_output=True, text=True, timeout=timeout, cwd=tmp)
         if proc.returncode != 0 or not out.exists():
             tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-5:])
