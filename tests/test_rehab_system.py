@@ -213,3 +213,62 @@ def test_push_that_stops_brings_robot_to_rest_and_w_stays_bounded():
     work = res[C + "W"]
     assert work[-1] == pytest.approx(work[np.searchsorted(t, 1.0)], abs=0.01)  # no push, no work
     assert m.values["W_min"] >= m.values["W_bound"]
+
+
+# -- the metrics' own logic on synthetic columns (no run) ---------------------------------------------
+
+class FakeResults:
+    def __init__(self, time, columns):
+        self.time = np.asarray(time, float)
+        self._c = {k: np.asarray(v, float) for k, v in columns.items()}
+
+    def __getitem__(self, name):
+        return self._c[name]
+
+    def __contains__(self, name):
+        return name in self._c
+
+
+def synthetic(n=2001, **overrides):
+    t = np.linspace(0.0, 2.0, n)
+    s = 2 * math.pi * t  # one lap per second
+    cols = {f"{C}s": s, f"{C}lap": np.floor(t), f"{C}W": 2.0 * t, f"{C}W_d": 2.0 * t,
+            f"{C}V_d": np.zeros(n), f"{C}D_d": 2.0 * t, f"{C}psi1": np.ones(n), f"{C}psi2": np.ones(n),
+            f"{C}psi3": np.ones(n), f"{C}clearance": np.ones(n), f"{C}kappa": np.ones(n)}
+    for i in (1, 2):
+        cols[f"{C}e_1[{i}]"] = 0.01 * np.exp(-t)
+        cols[f"{C}e_2[{i}]"] = np.zeros(n)
+        cols[f"{C}tau_q[{i}]"] = np.sin(3 * t) * i
+        cols[f"{C}x_d[{i}]"] = np.cos(s) if i == 1 else np.sin(s)
+        cols[f"arm_plant.F_meas[{i}]"] = np.ones(n)
+    cols[f"{C}x_d[3]"] = np.zeros(n)
+    cols.update(overrides)
+    return FakeResults(t, cols)
+
+
+def test_negative_intervals_finds_each_run_with_its_minimum():
+    t = np.arange(10.0)
+    values = np.array([1, -1, -3, 2, 2, -0.5, 1, 1, -2, -1])
+    assert rehab_metrics.negative_intervals(t, values) == [(1.0, 2.0, -3.0, 2.0), (5.0, 5.0, -0.5, 5.0),
+                                                          (8.0, 9.0, -2.0, 8.0)]
+    assert rehab_metrics.negative_intervals(t, np.ones(10)) == []
+
+
+def test_metrics_pass_a_clean_run_and_flag_each_broken_claim():
+    clean = rehab_metrics.compute(synthetic())
+    assert clean.violations == []
+    assert clean.values["tau_peak"] == pytest.approx(2.0, rel=1e-3)
+    n = 2001
+    t = np.linspace(0.0, 2.0, n)
+    broken = rehab_metrics.compute(synthetic(**{
+        f"{C}clearance": np.where((t > 0.5) & (t < 0.7), -0.1, 1.0),  # inside the obstacle
+        f"{C}psi1": np.where(t > 1.9, -1.0, 1.0),  # singularity at the end
+        f"{C}W": -5.0 * t,  # the robot pushes the user: below any bound
+        f"{C}D_d": 1.9 * t,  # energy balance off by 0.1 J/s
+    }))
+    text = "\n".join(broken.violations)
+    assert "inside the obstacle: t = 0.5010..0.6990 s" in text
+    assert "kinematic singularity" in text and "t = 1.9000..2.0000 s" in text
+    assert "passivity bound broken" in text
+    assert "energy balance (2.21) off" in text
+    assert broken.values["clearance_min"] == -0.1
