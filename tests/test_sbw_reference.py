@@ -309,6 +309,27 @@ def test_kink_handling_is_what_keeps_the_slalom_accurate(radau_solutions: dict[s
     assert _errors(kinked, radau_solutions["slalom"])["theta_sw"][0] < 0.5 * ENCODER_COUNT
 
 
+@pytest.mark.parametrize("case", ["slalom", "circle"])
+def test_mean_acceleration_is_well_conditioned(case: str, radau_solutions: dict[str, np.ndarray]) -> None:
+    """ddtheta_sw (instantaneous) multiplies the state's distance from the stiff zone's slow manifold
+    by ~1.8e5 1/s; ddtheta_sw_mean = (dtheta_sw(t) - dtheta_sw(t - dt))/dt does not."""
+    driver = CASES[case]
+    ref = radau_solutions[case]
+    m = SbwReference()
+    instantaneous, mean = np.zeros(10001), np.zeros(10001)
+    for k in range(10000):
+        speed = m.x[1]
+        m.step(k * 1e-3, 1e-3, {"tau_sw": driver.value(k * 1e-3)[0]})
+        out = m.outputs((k + 1) * 1e-3, {"tau_sw": driver.value((k + 1) * 1e-3)[0]})
+        instantaneous[k + 1], mean[k + 1] = out["ddtheta_sw"], out["ddtheta_sw_mean"]
+        assert out["ddtheta_sw_mean"] == (m.x[1] - speed) / 1e-3
+    ref_instantaneous = np.array([SbwReference().derivatives(ref[k], driver.value(k * 1e-3)[0])[1]
+                                  for k in range(10001)])
+    ref_mean = np.r_[0.0, np.diff(ref[:, 1]) / 1e-3]
+    rms = lambda e: float(np.sqrt(np.mean(np.square(e[1000:]))))  # noqa: E731
+    assert rms(mean - ref_mean) < 0.05 * rms(instantaneous - ref_instantaneous)
+
+
 def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.ndarray]) -> None:
     """Why the input is extrapolated: holding tau_sw constant delays it by half a step.
 

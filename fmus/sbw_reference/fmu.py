@@ -52,6 +52,8 @@ class sbw_reference(ShellSlave):
         Var("dtheta_sw", "output", "rad/s", "steering wheel angular velocity"),
         Var("ddtheta_sw", "output", "rad/s2", "steering wheel angular acceleration",
             depends_on=("tau_sw",)),
+        Var("ddtheta_sw_mean", "output", "rad/s2",
+            "mean steering wheel acceleration over the last macro step (smooth; see model docs)"),
         Var("theta_sp", "output", "rad", "spool valve angle"),
         Var("dtheta_sp", "output", "rad/s", "spool valve angular velocity (column friction argument)"),
         Var("y_rack", "output", "m", "rack displacement"),

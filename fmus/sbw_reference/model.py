@@ -71,6 +71,16 @@ run``'s default) delivers the driver's value at the step's *end*.
 
 Using ``extrapolate`` under a Gauss-Seidel master (or ``interpolate`` under a
 Jacobi one) shifts the input by one macro step.
+
+Accelerations.  ``ddtheta_sw`` is the instantaneous acceleration of the
+equations at the current state and input (direct feedthrough from
+``tau_sw``).  Inside the stiff column-friction zone it is ill-conditioned: it
+multiplies the state's distance from the slow manifold by ~1.8e5 1/s, so any
+numerical state (and the physical 1 kHz column ringing at slip onsets) makes
+it spiky when sampled at 1 ms.  ``ddtheta_sw_mean`` is the mean acceleration
+over the last macro step, ``(dtheta_sw(t) - dtheta_sw(t - dt))/dt``: consistent
+with the sampled ``dtheta_sw``, smooth, and what a sampled controller that
+differentiates ``theta_sw`` twice would see.
 """
 
 from __future__ import annotations
@@ -202,6 +212,7 @@ class SbwReference:
         self._last_tau = 0.0
         self._last_slope: float | None = None
         self.substeps_taken = 0
+        self.mean_acceleration = 0.0
         self.kink_splits = 0
         self.stage2: tuple[float, ...] = tuple(self.x)
         self._bounds = self._piece_bounds(self.x)
@@ -556,6 +567,7 @@ class SbwReference:
             raise ValueError(f"sbw_reference: step size must be >= 0, got {dt}")
         tau0, slope = self.held_input(t, dt, inputs)
         x = self.x
+        speed_before = x[1]
         self._bounds = self._piece_bounds(x)
         sub = self._kinked_substep
         if self.tolerance <= 0.0:
@@ -566,6 +578,7 @@ class SbwReference:
             self.substeps_taken += n
         else:
             self._adaptive_steps(x, dt, tau0, slope)
+        self.mean_acceleration = (x[1] - speed_before) / dt
         for v in x:
             if not -1e6 < v < 1e6:  # also catches NaN
                 raise FloatingPointError(f"sbw_reference: state blew up at t={t + dt}: {x}")
@@ -581,6 +594,7 @@ class SbwReference:
             "theta_sw": th,
             "dtheta_sw": w,
             "ddtheta_sw": dw,
+            "ddtheta_sw_mean": self.mean_acceleration,
             "theta_sp": sp,
             "dtheta_sp": s,
             "y_rack": y,
