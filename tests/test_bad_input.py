@@ -273,3 +273,22 @@ def test_exit_code_and_no_traceback_from_a_real_process(tmp_path: Path) -> None:
     assert proc.stderr.strip().splitlines() == [f"cosim run: error: {bad}: not a zip archive "
                                                 "(an SSP is a zip file or a folder)"]
     assert fmu("engine_mass").exists()
+
+
+def test_size_bounds(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch) -> None:
+    from cosim.ssp import archive
+
+    ssp = msd_ssp(tmp_path / "big.ssp")
+    monkeypatch.setattr(archive, "MAX_MEMBER_BYTES", 10_000)
+    assert_bad(capsys, ssp, "big.ssp", "resources/engine_", "is too large")
+    monkeypatch.setattr(archive, "MAX_MEMBER_BYTES", 1024**3)
+    monkeypatch.setattr(archive, "MAX_MEMBERS", 2)
+    assert_bad(capsys, ssp, "big.ssp", "too many members")
+
+
+def test_zip_bomb_ratio_refused(tmp_path: Path, capsys) -> None:
+    bomb = tmp_path / "bomb.ssp"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("SystemStructure.ssd", msd_ssd())
+        zf.writestr("resources/zeros.bin", b"\0" * (50 * 1024**2))
+    assert_bad(capsys, bomb, "bomb.ssp", "resources/zeros.bin", "compression ratio")
