@@ -36,6 +36,7 @@ class PeriodStats:
     max_error: float  # max |period - nominal|
     lateness_p99: float  # wake-up after the deadline
     overruns: int
+    skipped: int = 0
 
     def lines(self) -> list[str]:
         us = 1e6
@@ -43,7 +44,8 @@ class PeriodStats:
             f"real-time loop: {self.cycles} cycles at {self.period * us:.0f} us: period median "
             f"{self.median * us:.1f} us, p99 {self.p99 * us:.1f} us, "
             f"max |error| {self.max_error * us:.1f} us, "
-            f"wake-up lateness p99 {self.lateness_p99 * us:.1f} us, overruns {self.overruns}"
+            f"wake-up lateness p99 {self.lateness_p99 * us:.1f} us, overruns {self.overruns} "
+            f"({self.overruns / max(1, self.cycles) * 100:.1f} % of cycles; {self.skipped} deadlines skipped)"
         ]
 
 
@@ -59,7 +61,8 @@ class RealTimeClock:
         self.clock = clock
         self.origin: float | None = None
         self.index = 0  # index of the next deadline
-        self.overruns = 0
+        self.overruns = 0  # cycles whose work ended after their deadline
+        self.skipped = 0  # deadlines dropped after a long overrun (no catch-up)
         self._wakes: list[float] = []
         self._lateness: list[float] = []
 
@@ -68,6 +71,7 @@ class RealTimeClock:
         self.origin = self.clock() if now is None else now
         self.index = 1
         self.overruns = 0
+        self.skipped = 0
         self._wakes = [self.origin]
         self._lateness = []
 
@@ -95,7 +99,7 @@ class RealTimeClock:
             missed = int(math.floor((now - deadline) / self.period))
             if missed:
                 skipped = missed
-                self.overruns += missed
+                self.skipped += missed
                 self.index += missed
             self._record(now, now - deadline)
             self.index += 1
@@ -132,6 +136,7 @@ class RealTimeClock:
             max_error=float(np.max(np.abs(periods - self.period))),
             lateness_p99=float(np.percentile(lateness, 99)),
             overruns=self.overruns,
+            skipped=self.skipped,
         )
 
 

@@ -338,6 +338,8 @@ class RigSession:
 
     def _await_answer(self) -> None:
         """Lock-step rig: wait past the deadline (up to ``answer_timeout``) for this cycle's answer."""
+        if not {"SW_STATE", "RACK_STATE"} <= self._answered:
+            self._idle(0.0)  # an overrun cycle did not wait at all: take in what is there
         if {"SW_STATE", "RACK_STATE"} <= self._answered:
             return
         limit = time.perf_counter() + self.config.answer_timeout

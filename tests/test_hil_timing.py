@@ -72,7 +72,7 @@ def test_overrun_skips_missed_deadlines_without_catch_up() -> None:
     clock.wait(fake.idle)  # at 1 ms
     fake.now += 3.5e-3  # a long cycle: deadlines at 2, 3, 4 ms missed
     assert clock.wait(fake.idle) == 2
-    assert clock.overruns == 3
+    assert clock.overruns == 1 and clock.skipped == 2
     wake = []
     for _ in range(3):
         clock.wait(fake.idle)

@@ -1,0 +1,111 @@
+"""``cosim run SYSTEM --rig CONFIG``: configuration handling, logs, exit codes, socketcan."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+from cosim.errors import InputError
+from hil.bus import open_bus, socketcan_available
+from hil.matrix import CanMatrix
+from hil.rig import bundled_configs, load_config
+
+GAINS = ["--set", "mrac.Gamma_2[5]=0", "--set", "mrac.Gamma_2[10]=0"]
+
+
+def cosim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
+                          timeout=300, cwd=cwd)
+
+
+def test_bundled_configurations_load() -> None:
+    assert {"emulated", "crossprocess", "socketcan"} <= set(bundled_configs())
+    for name in bundled_configs():
+        cfg = load_config(name)
+        assert cfg.cycle_time == 1e-3 and cfg.limits.t1_limit == 5.0 and cfg.limits.t2_limit == 70.0
+    assert load_config("socketcan").emulator is None
+    assert load_config("socketcan").bus["interface"] == "socketcan"
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("replaces = ['mrac']\n[bus]\ninterface = 'virtual'\n", "replaces"),
+    ("[bus]\nchannel = 'x'\n", "interface"),
+    ("cycle_time = 5.0\n[bus]\ninterface = 'virtual'\n", "cycle_time"),
+    ("[bus]\ninterface = 'virtual'\n[limits]\nt1_limit = -5.0\n", "t1_limit"),
+    ("[bus]\ninterface = 'virtual'\n[limits]\ntorque = 1\n", r"unknown \[limits\]"),
+    ("speed = 3\n[bus]\ninterface = 'virtual'\n", "unknown keys"),
+    ("on_fault = 'ignore'\n[bus]\ninterface = 'virtual'\n", "on_fault"),
+    ("[bus]\ninterface = 'socketcan'\n[emulator]\nmode = 'in-process'\n", "virtual"),
+    ("[bus\n", "not valid TOML"),
+])
+def test_bad_configurations_are_named_errors(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "rig.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message):
+        load_config(path)
+
+
+def test_unknown_configuration_name() -> None:
+    with pytest.raises(InputError, match="bundled"):
+        load_config("no_such_rig")
+
+
+def test_socketcan_path_runs_or_skips_with_the_reason() -> None:
+    ok, why = socketcan_available()
+    if not ok:
+        with pytest.raises(InputError, match="SocketCAN|AF_CAN"):
+            open_bus(load_config("socketcan").bus)
+        pytest.skip(f"no SocketCAN here: {why}")
+    # a kernel with SocketCAN: the same code on a virtual CAN device, if one is up
+    try:
+        bus = open_bus({"interface": "socketcan", "channel": "vcan0"})
+    except InputError as exc:
+        pytest.skip(f"SocketCAN present but no vcan0: {exc}")
+    other = can.Bus(interface="socketcan", channel="vcan0")
+    try:
+        matrix = CanMatrix()
+        bus.send(matrix.encode("FB_MOTOR_CMD", {"T_1": 1.5, "ENABLE": 1}, 3))
+        msg = other.recv(timeout=1.0)
+        assert msg is not None
+        frame = matrix.decode(msg)
+        assert frame is not None and frame.crc_ok and frame.signals["T_1"] == pytest.approx(1.5)
+    finally:
+        bus.shutdown()
+        other.shutdown()
+
+
+def test_cli_rig_run_writes_results_and_can_log(tmp_path: Path) -> None:
+    out = tmp_path / "slalom.csv"
+    proc = cosim("run", "sbw_slalom.ssp", "--rig", "emulated", "-o", str(out), "--stop-time", "0.3", *GAINS)
+    assert proc.returncode == 0, proc.stderr
+    assert "bit stuffing" in proc.stdout and "period median" in proc.stdout and "p99" in proc.stdout
+    assert "rig safety: no fault" in proc.stdout
+    log = out.with_suffix(".blf")
+    assert out.is_file() and log.is_file()
+    frames = list(can.BLFReader(log))
+    assert sum(1 for m in frames if m.arbitration_id == 0x101 and not m.is_rx) >= 300
+
+
+def test_cli_rig_run_with_an_injected_fault_stops_with_exit_1(tmp_path: Path) -> None:
+    config = tmp_path / "faulty.toml"
+    text = (Path(__file__).parent.parent / "hil" / "configs" / "emulated.toml").read_text()
+    text = text.replace('dbc = "sbw_rig.dbc"', "")
+    text = text.replace('log_format = "blf"', 'log_format = "asc"')
+    text += '\nfaults = [{kind = "bad_crc", start = 120}]\n'
+    config.write_text(text)
+    out = tmp_path / "circle.csv"
+    proc = cosim("run", "sbw_circle.ssp", "--rig", str(config), "-o", str(out), "--stop-time", "0.5", *GAINS)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "BAD_CRC" in proc.stderr
+    log = out.with_suffix(".asc")
+    assert log.is_file()
+    matrix = CanMatrix()
+    tx = [matrix.decode(m) for m in can.ASCReader(log) if not m.is_rx and m.arbitration_id == 0x101]
+    assert tx and all(f is not None for f in tx)
+    # the run ended in the safe state: the last command frames are zero torque, disabled
+    assert all(f.signals["T_1"] == 0.0 and f.signals["ENABLE"] == 0 for f in tx[-4:])
+    assert any(f.signals["ENABLE"] == 1 for f in tx)
