@@ -463,7 +463,8 @@ class RigSession:
             lines.append(f"lock-step: {self.waited_cycles} cycles waited past their deadline for the "
                          f"rig's answer (at most {self.config.answer_timeout * 1e3:g} ms)")
         fault = self.monitor.fault
-        lines.append(f"rig safety: {'no fault' if fault == Fault.NONE else 'latched ' + fault.name}"
+        state = "no fault" if fault in (Fault.NONE, Fault.SHUTDOWN) else "latched " + fault.name
+        lines.append(f"rig safety: {state}"
                      + "".join(f"; cycle {r.cycle}: {r.fault.name} ({r.detail})"
                                for r in self.monitor.history[:5] if r.fault != Fault.SHUTDOWN))
         if self.log is not None:
