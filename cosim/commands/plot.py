@@ -17,8 +17,8 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("plot", help="plot columns of a results CSV over time",
                               description="Time plots of a results CSV: one panel per -y pattern (and unit).")
     p.add_argument("results", help="results CSV written by cosim run")
-    p.add_argument("-y", action="append", required=True, metavar="PATTERN",
-                   help="columns to plot (fnmatch on instance.variable; repeatable: one panel each)")
+    p.add_argument("-y", action="extend", nargs="+", required=True, metavar="PATTERN",
+                   help="columns to plot (fnmatch on instance.variable): one panel per pattern and unit")
     p.add_argument("-o", "--output", metavar="FILE.png", help="image file (default: <results stem>.png)")
     p.add_argument("--title", help="figure title")
     p.set_defaults(func=plot_command)

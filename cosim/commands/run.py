@@ -24,11 +24,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
                    help="gauss-seidel (default: ordered, fresh outputs) or jacobi (libcosim semantics)")
     p.add_argument("--parameter-set", metavar="NAME", help="named parameter set of the SSP")
-    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
-                   help="set a parameter or start value (repeatable)")
+    p.add_argument("--set", action="extend", nargs="+", default=[], metavar="INSTANCE.VAR=VALUE",
+                   help="set parameters or start values (several after one --set, or repeat --set)")
     p.add_argument("-o", "--output", metavar="FILE.csv", help="results CSV (default: results/<system>.csv)")
-    p.add_argument("--record", action="append", metavar="PATTERN",
-                   help="record only variables matching PATTERN (fnmatch on instance.variable; repeatable)")
+    p.add_argument("--record", action="extend", nargs="+", metavar="PATTERN",
+                   help="record only variables matching a PATTERN (fnmatch on instance.variable)")
     p.add_argument("--output-interval", type=float, metavar="DT", help="record every DT seconds")
     p.add_argument("--real-time", nargs="?", const=1.0, type=float, metavar="FACTOR",
                    help="pace against the wall clock (FACTOR x real time, default 1)")
