@@ -70,7 +70,7 @@ def test_full_mode_stiff_normal_damping_is_stable_and_exact_at_macro_step():
 # -- an independent solution: the spec's Frenet form of Newton's law -----------------------------
 
 def frenet_reference(contour, damping, push, dt, steps, mode, rotation_sign=1.0):
-    """solve_ivp (Radau, tight tolerance) of the spec's equations, in Frenet components.
+    """solve_ivp (LSODA: stiff-aware, tight tolerance) of the spec's equations, in Frenet components.
 
     full:        dv/dt = (Gamma^T F_bar - B v)/m_d - v_1 K v,  dx_d/dt = Gamma v,  ds/dt = v_1/|r'|
     constrained: m_d dv_1/dt = F_bar.u - B_u v_1,  ds/dt = v_1/|r'|
@@ -114,7 +114,7 @@ def frenet_reference(contour, damping, push, dt, steps, mode, rotation_sign=1.0)
     for k in range(steps):
         _, gamma = frame(y[0])
         fbar = gamma[:, : len(push)] @ np.array(push)
-        sol = solve_ivp(rhs, (k * dt, (k + 1) * dt), y, method="Radau", rtol=1e-11, atol=1e-13,
+        sol = solve_ivp(rhs, (k * dt, (k + 1) * dt), y, method="LSODA", rtol=1e-11, atol=1e-13,
                         args=(fbar,))
         y = sol.y[:, -1]
     return y
