@@ -52,11 +52,11 @@ def _column(rows: list[dict[str, str]], name: str) -> np.ndarray:
 
 
 def mrac_robustness(out_dir: Path, samples: int = 200, seed: int = 1, workers: int = 2,
-                    stop_time: float | None = None, progress: bool = True) -> list[str]:
+                    stop_time: float | None = None, progress: bool = True, fresh: bool = False) -> list[str]:
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "mrac_robustness.csv"
     design, settings = prepare("sbw_slalom.ssp", MRAC_VARY, samples=samples, seed=seed, stop_time=stop_time)
-    summary = run_sweep(design, settings, csv_path, workers=workers, progress=progress)
+    summary = run_sweep(design, settings, csv_path, workers=workers, progress=progress, fresh=fresh)
     lines = summary.lines()
     rows = read_results(csv_path).rows
     ok = [r for r in rows if r["status"] == "ok"]
@@ -128,11 +128,11 @@ def _mrac_figure(rows: list[dict[str, str]], path: Path) -> None:
 
 
 def steering_feel(out_dir: Path, workers: int = 2, stop_time: float | None = None,
-                  progress: bool = True) -> list[str]:
+                  progress: bool = True, fresh: bool = False) -> list[str]:
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "steering_feel.csv"
     design, settings = prepare("sbw_circle.ssp", FEEL_VARY, metrics=FEEL_METRICS, stop_time=stop_time)
-    summary = run_sweep(design, settings, csv_path, workers=workers, progress=progress)
+    summary = run_sweep(design, settings, csv_path, workers=workers, progress=progress, fresh=fresh)
     lines = summary.lines()
     for metric in ("theta_sw_final_deg", "sbw.e1_max_after_1s"):
         plot_sweep(csv_path, "sbw_reference.boost_scale", metric, y="sbw_reference.Ksc",
@@ -154,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--samples", type=int, default=200)
     parser.add_argument("--stop-time", type=float, default=None, help="shorter runs for a quick look")
+    parser.add_argument("--fresh", action="store_true", help="start over instead of resuming")
     parser.add_argument("--print-commands", action="store_true")
     args = parser.parse_args(argv)
     if args.print_commands:
@@ -162,10 +163,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     lines: list[str] = []
     if args.study in ("feel", "all"):
-        lines += steering_feel(args.out, args.workers, args.stop_time, progress=sys.stderr.isatty())
+        lines += steering_feel(args.out, args.workers, args.stop_time, progress=sys.stderr.isatty(),
+                               fresh=args.fresh)
     if args.study in ("mrac", "all"):
         lines += mrac_robustness(args.out, args.samples, workers=args.workers, stop_time=args.stop_time,
-                                 progress=sys.stderr.isatty())
+                                 progress=sys.stderr.isatty(), fresh=args.fresh)
     print("\n".join(lines))
     return 0
 
