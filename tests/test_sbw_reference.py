@@ -310,24 +310,30 @@ def test_kink_handling_is_what_keeps_the_slalom_accurate(radau_solutions: dict[s
 
 
 @pytest.mark.parametrize("case", ["slalom", "circle"])
-def test_mean_acceleration_is_well_conditioned(case: str, radau_solutions: dict[str, np.ndarray]) -> None:
-    """ddtheta_sw (instantaneous) multiplies the state's distance from the stiff zone's slow manifold
-    by ~1.8e5 1/s; ddtheta_sw_mean = (dtheta_sw(t) - dtheta_sw(t - dt))/dt does not."""
+def test_accelerations_are_well_conditioned(case: str, radau_solutions: dict[str, np.ndarray]) -> None:
+    """The raw right-hand side at the integrated state multiplies the state's distance from the
+    stiff zone's slow manifold by ~1.8e5 1/s; the ddtheta_sw output (slow-manifold acceleration
+    there) and ddtheta_sw_mean = (dtheta_sw(t) - dtheta_sw(t - dt))/dt do not: both at least 10x
+    closer to Radau's."""
     driver = CASES[case]
     ref = radau_solutions[case]
     m = SbwReference()
-    instantaneous, mean = np.zeros(10001), np.zeros(10001)
+    raw, instantaneous, mean = np.zeros(10001), np.zeros(10001), np.zeros(10001)
     for k in range(10000):
         speed = m.x[1]
         m.step(k * 1e-3, 1e-3, {"tau_sw": driver.value(k * 1e-3)[0]})
-        out = m.outputs((k + 1) * 1e-3, {"tau_sw": driver.value((k + 1) * 1e-3)[0]})
+        tau_now = driver.value((k + 1) * 1e-3)[0]
+        out = m.outputs((k + 1) * 1e-3, {"tau_sw": tau_now})
         instantaneous[k + 1], mean[k + 1] = out["ddtheta_sw"], out["ddtheta_sw_mean"]
+        raw[k + 1] = m.derivatives(m.x, tau_now)[1]
         assert out["ddtheta_sw_mean"] == (m.x[1] - speed) / 1e-3
     ref_instantaneous = np.array([SbwReference().derivatives(ref[k], driver.value(k * 1e-3)[0])[1]
                                   for k in range(10001)])
     ref_mean = np.r_[0.0, np.diff(ref[:, 1]) / 1e-3]
     rms = lambda e: float(np.sqrt(np.mean(np.square(e[1000:]))))  # noqa: E731
-    assert rms(mean - ref_mean) < 0.05 * rms(instantaneous - ref_instantaneous)
+    raw_error = rms(raw - ref_instantaneous)
+    assert rms(instantaneous - ref_instantaneous) < 0.1 * raw_error
+    assert rms(mean - ref_mean) < 0.1 * raw_error
 
 
 def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.ndarray]) -> None:

@@ -72,15 +72,17 @@ run``'s default) delivers the driver's value at the step's *end*.
 Using ``extrapolate`` under a Gauss-Seidel master (or ``interpolate`` under a
 Jacobi one) shifts the input by one macro step.
 
-Accelerations.  ``ddtheta_sw`` is the instantaneous acceleration of the
-equations at the current state and input (direct feedthrough from
-``tau_sw``).  Inside the stiff column-friction zone it is ill-conditioned: it
-multiplies the state's distance from the slow manifold by ~1.8e5 1/s, so any
-numerical state (and the physical 1 kHz column ringing at slip onsets) makes
-it spiky when sampled at 1 ms.  ``ddtheta_sw_mean`` is the mean acceleration
-over the last macro step, ``(dtheta_sw(t) - dtheta_sw(t - dt))/dt``: consistent
-with the sampled ``dtheta_sw``, smooth, and what a sampled controller that
-differentiates ``theta_sw`` twice would see.
+Accelerations.  ``ddtheta_sw`` is the acceleration at the current state and
+input (direct feedthrough from ``tau_sw``; read right after a step, the held
+input at the step's end is used).  Inside the stiff column-friction zone the
+raw right-hand side is ill-conditioned: it multiplies the state's distance
+from the slow manifold by ~1.8e5 1/s (rms error 28 rad/s^2 against a signal of
+1.4 in the slalom).  There the output is the slow manifold's acceleration,
+from differentiating the quasi-static balance (:meth:`SbwReference.acceleration`;
+rms error 0.8, what is left being the physical ~1 kHz column ringing at slip
+onsets).  ``ddtheta_sw_mean`` is the mean acceleration over the last macro
+step, ``(dtheta_sw(t) - dtheta_sw(t - dt))/dt``: consistent with the sampled
+``dtheta_sw``, what a sampled controller that differentiates it would see.
 """
 
 from __future__ import annotations
@@ -99,6 +101,8 @@ ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 STATE_NAMES = ("theta_sw", "dtheta_sw", "theta_sp", "y_rack", "dy_rack", "theta_rw", "dtheta_rw")
 INPUT_HOLDS = ("extrapolate", "interpolate", "derivative", "zoh")
+#: a column-friction piece with slope/Isw above this [1/s] is stiff (the linear zone: 1.8e5 1/s)
+STIFF_RATE = 1e4
 #: an input increment whose slope exceeds this many times the previous one is a jump, not a trend
 JUMP_RATIO = 4.0
 
@@ -213,6 +217,9 @@ class SbwReference:
         self._last_slope: float | None = None
         self.substeps_taken = 0
         self.mean_acceleration = 0.0
+        self._tau_sample: float | None = None  # the tau_sw sample of the last step
+        self._tau_end = 0.0  # the held input at the end of the last step
+        self._input_slope = 0.0
         self.kink_splits = 0
         self.stage2: tuple[float, ...] = tuple(self.x)
         self._bounds = self._piece_bounds(self.x)
@@ -579,16 +586,48 @@ class SbwReference:
         else:
             self._adaptive_steps(x, dt, tau0, slope)
         self.mean_acceleration = (x[1] - speed_before) / dt
+        self._tau_sample = float(inputs["tau_sw"])
+        self._tau_end = tau0 + slope * dt
+        self._input_slope = slope
         for v in x:
             if not -1e6 < v < 1e6:  # also catches NaN
                 raise FloatingPointError(f"sbw_reference: state blew up at t={t + dt}: {x}")
 
     # -- outputs -------------------------------------------------------------------
-    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, float]:
-        tau = float(inputs.get("tau_sw", 0.0))
+    def acceleration(self, tau: float, slope: float) -> float:
+        """ddtheta_sw at the current state for the input ``tau`` changing at ``slope`` [N.m/s].
+
+        On a stiff piece of the column friction (slope a with a/Isw > :data:`STIFF_RATE`, the
+        linear zone) the raw right-hand side multiplies the state's distance from the slow
+        manifold by a/Isw (1.8e5 1/s): there the acceleration of the slow manifold is returned,
+        from differentiating the quasi-static balance a*dtheta_sp = tau - KT*theta_tbar + ...:
+        ddtheta_sw = d(dtheta_sp)/dt - d/dt[(Ksc*(theta_sw - theta_sp) - KT*theta_tbar)/Bsc].
+        Elsewhere (saturated friction: no stiffness) the raw right-hand side.
+        """
         th, w, sp, y, u, rw, wrw = self.x
         rates = self._rhs(th, w, sp, y, u, rw, wrw, tau)
-        dw, s, du, dwrw, tb = rates[1], rates[2], rates[4], rates[6], rates[13]
+        a = rates[7]
+        if not a > STIFF_RATE * self.Isw:
+            return rates[1]
+        s = rates[2]
+        dtb = s - u / self.Rp
+        ds = (slope - self.KT * dtb + 2.0 * self.Tv * abs(sp) * s) / a
+        return ds - (self.Ksc * (w - s) - self.KT * dtb) / self.Bsc
+
+    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, float]:
+        """Every output at the current state.
+
+        The input the feedthrough outputs see: the held input at the end of the last step
+        while ``tau_sw`` is still the sample that step used (a master reading outputs right
+        after a step); a new sample set since then is taken as the value at ``t``.
+        """
+        tau = float(inputs.get("tau_sw", 0.0))
+        if self._tau_sample is not None and tau == self._tau_sample:
+            tau = self._tau_end
+        th, w, sp, y, u, rw, wrw = self.x
+        rates = self._rhs(th, w, sp, y, u, rw, wrw, tau)
+        s, du, dwrw, tb = rates[2], rates[4], rates[6], rates[13]
+        dw = self.acceleration(tau, self._input_slope)
         tfb = self.aligning_torque(rw)[0]
         return {
             "theta_sw": th,
