@@ -178,3 +178,54 @@ def test_pushed_robot_tracks_the_contour_and_stays_passive(kind):
     c2 = rows[0, 5] + rows[:, 8].max() * rows[:, 7].sum() * 1e-3
     assert work.min() >= -c2
     assert 0.0 < c2 < 1.0  # a finite bound of the size of the transient (de_1 is L1)
+
+
+def test_controller_fmu_state_round_trip_restores_generator_and_integrals(tmp_path):
+    """FMI get/set and (de)serialize FMU state on the built FMU: the hidden state (s, v_d, the
+    integral of (2.36), the work observer) comes back exactly."""
+    import shutil
+    from pathlib import Path
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from cosim.fmu_build import build_unit
+
+    fmu = build_unit(Path(__file__).parents[1] / "fmus" / "rehab_controller", tmp_path)
+    md = read_model_description(str(fmu))
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    where = extract(str(fmu))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="ctl")
+    try:
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        slave.setReal([vr["q[1]"], vr["q[2]"], vr["F_meas[1]"], vr["F_meas[2]"]],
+                      [0.2, 1.3, 1.0, 2.0])
+        t = 0.0
+        for _ in range(100):
+            slave.doStep(t, 1e-3)
+            t += 1e-3
+        state = slave.getFMUstate()
+        blob = slave.serializeFMUstate(state)
+        watched = [vr[n] for n in ("s", "v_d[1]", "tau_q[1]", "tau_q[2]", "W", "W_d", "D_d")]
+
+        def advance(start):
+            for k in range(50):
+                slave.doStep(start + k * 1e-3, 1e-3)
+            return slave.getReal(watched)
+
+        first = advance(t)
+        slave.setFMUstate(state)
+        again = advance(t)
+        slave.setFMUstate(slave.deSerializeFMUstate(blob))
+        restored = advance(t)
+        assert first == again == restored
+        assert first[0] > 0.0 and first[5] > 0.0  # it moved: the state is not trivial
+        slave.terminate()
+    finally:
+        slave.freeInstance()
+        shutil.rmtree(where, ignore_errors=True)
