@@ -219,12 +219,20 @@ def csv_writer(path: str | Path, every: int, types: list[str], expected_rows: in
 
 
 class MemoryRecorder:
-    """Keeps every recorded row in memory (for :class:`cosim.simulation.Results`)."""
+    """Keeps every recorded row in memory (for :class:`cosim.simulation.Results`).
+
+    All-numeric rows go into one flat ``array('d')`` (8 bytes a value, no
+    Python objects kept); rows with Boolean/String columns are kept as tuples.
+    """
 
     def __init__(self, every: int = 1) -> None:
+        from array import array
+
         self.every = max(1, int(every))
-        self.times: list[float] = []
+        self.times = array("d")
+        self.flat = array("d")
         self.rows: list[Sequence[Any]] = []
+        self.numeric = True
         self._count = 0
         self.columns: list[str] = []
         self.units: dict[str, str | None] = {}
@@ -232,6 +240,8 @@ class MemoryRecorder:
     def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
         self.columns = list(columns)
         self.units = dict(units)
+        kinds = types if types is not None else ["Real"] * len(columns)
+        self.numeric = all(t in ("Real", "Integer", "Enumeration") for t in kinds)
 
     def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
         count = self._count
@@ -241,7 +251,24 @@ class MemoryRecorder:
         if self.times and self.times[-1] == t:
             return
         self.times.append(t)
-        self.rows.append(values)
+        if self.numeric:
+            self.flat.extend(values)
+        else:
+            self.rows.append(values)
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def column_arrays(self) -> dict[str, Any]:
+        """Column name -> numpy array of the recorded values."""
+        import numpy as np
+
+        n = len(self.times)
+        if self.numeric:
+            data = np.frombuffer(self.flat, dtype=float).reshape(n, len(self.columns)) if n else \
+                np.zeros((0, len(self.columns)))
+            return {name: data[:, i].copy() for i, name in enumerate(self.columns)}
+        return {name: np.asarray([r[i] for r in self.rows]) for i, name in enumerate(self.columns)}
 
     def finish(self) -> None:
         pass

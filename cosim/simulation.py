@@ -251,7 +251,6 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
         factor = 1.0
     pacer = Pacer(factor) if factor else None
     progress = ProgressBar(start, start + n_steps * step, enabled=None if not quiet else False)
-    all_real = all(t == "Real" for t in column_types)
     stats = master.stats
     try:
         with _interrupt_flag() as interrupted:
@@ -310,14 +309,5 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
         for obs in observers:
             obs.finish()
     times = np.asarray(memory.times, dtype=float)
-    columns: dict[str, np.ndarray] = {}
-    if memory.rows:
-        if all_real:
-            data = np.asarray(memory.rows, dtype=float).reshape(len(memory.rows), len(master.columns))
-            columns = {name: data[:, i] for i, name in enumerate(master.columns)}
-        else:
-            for i, name in enumerate(master.columns):
-                columns[name] = np.asarray([r[i] for r in memory.rows])
-    else:
-        columns = {name: np.zeros(0) for name in master.columns}
+    columns = memory.column_arrays()
     return Results(times, columns, master.column_units, stats, csv_path, system)
