@@ -39,6 +39,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import unquote
 
 from lxml import etree
 
@@ -136,7 +137,7 @@ class SsdReader:
     def inside_root(self, element: etree._Element, relative: str) -> Path:
         if "://" in relative and not relative.startswith("file:"):
             raise self.fail(element, f"source {relative!r}: only files inside the SSP are supported")
-        rel = relative[5:] if relative.startswith("file:") else relative
+        rel = unquote(relative[5:] if relative.startswith("file:") else relative)  # a URI reference
         if rel.startswith("/") or (len(rel) > 1 and rel[1] == ":"):
             raise self.fail(element, f"source {relative!r} must be relative to the SSP")
         path = (self.source.ssd.parent / rel).resolve()
