@@ -594,7 +594,7 @@ class SbwReference:
                 raise FloatingPointError(f"sbw_reference: state blew up at t={t + dt}: {x}")
 
     # -- outputs -------------------------------------------------------------------
-    def acceleration(self, tau: float, slope: float) -> float:
+    def acceleration(self, tau: float, slope: float, rates: tuple[float, ...] | None = None) -> float:
         """ddtheta_sw at the current state for the input ``tau`` changing at ``slope`` [N.m/s].
 
         On a stiff piece of the column friction (slope a with a/Isw > :data:`STIFF_RATE`, the
@@ -605,7 +605,8 @@ class SbwReference:
         Elsewhere (saturated friction: no stiffness) the raw right-hand side.
         """
         th, w, sp, y, u, rw, wrw = self.x
-        rates = self._rhs(th, w, sp, y, u, rw, wrw, tau)
+        if rates is None:
+            rates = self._rhs(th, w, sp, y, u, rw, wrw, tau)
         a = rates[7]
         if not a > STIFF_RATE * self.Isw:
             return rates[1]
@@ -627,7 +628,7 @@ class SbwReference:
         th, w, sp, y, u, rw, wrw = self.x
         rates = self._rhs(th, w, sp, y, u, rw, wrw, tau)
         s, du, dwrw, tb = rates[2], rates[4], rates[6], rates[13]
-        dw = self.acceleration(tau, self._input_slope)
+        dw = self.acceleration(tau, self._input_slope, rates)
         tfb = self.aligning_torque(rw)[0]
         return {
             "theta_sw": th,
