@@ -229,3 +229,31 @@ def test_controller_fmu_state_round_trip_restores_generator_and_integrals(tmp_pa
     finally:
         slave.freeInstance()
         shutil.rmtree(where, ignore_errors=True)
+
+
+def test_controller_runs_from_a_path_table_csv_like_from_its_own_plan(tmp_path):
+    """``path_table`` = a CSV written by ``cosim plan -o``: the same desired trajectory as the
+    table the controller plans from its parameters (to the CSV's precision)."""
+    from fmus.rehab_common.fmu_parameters import arm_from_parameters, scenario_from_parameters
+    from fmus.rehab_common.path_table import planned_table
+    from fmus.rehab_controller.fmu import rehab_controller
+
+    params = {v.name: (list(v.start) if isinstance(v.start, tuple) else v.start)
+              for v in rehab_controller.VARIABLES if v.causality == "parameter"}
+    arm = arm_from_parameters(params)
+    sc = scenario_from_parameters(params, arm)
+    table = planned_table(arm, sc, s_end=params["plan_laps"] * sc.contour.period, ds=params["plan_ds"])
+    csv = table.to_csv(tmp_path / "plan.csv")
+    planned = rehab_controller.make_model(None, params)
+    loaded = rehab_controller.make_model(None, dict(params, path_table=str(csv)))
+    inputs = {"q": [0.2063, 1.2544, 0.0], "dq": [0.0, 0.0, 0.0], "F_meas": [0.0, 0.0, 0.0]}
+    for k in range(400):
+        a, b = planned.outputs(k * 1e-3, inputs), loaded.outputs(k * 1e-3, inputs)
+        force = [2.0 * a["u"][i] + 2.0 * a["p"][i] for i in range(2)] + [0.0]
+        inputs = dict(inputs, F_meas=force)
+        planned.step(k * 1e-3, 1e-3, inputs)
+        loaded.step(k * 1e-3, 1e-3, inputs)
+    a, b = planned.outputs(0.4, inputs), loaded.outputs(0.4, inputs)
+    assert a["s"] > 0.3
+    assert b["s"] == pytest.approx(a["s"], abs=1e-8)
+    assert b["x_d"] == pytest.approx(a["x_d"], abs=1e-8)
