@@ -7,9 +7,13 @@ Tolerances and where they come from:
 * Radau agreement (the issue's acceptance): theta_sw, y_rack, theta_rw within 0.5 % of their
   peak, theta_sw within one encoder count 2*pi/72000 rad, both driver cases, 1 ms macro step,
   the FMU's default sub-stepping; the reference is scipy Radau (rtol 1e-9, atol 1e-12) driven by
-  the continuous tau_sw(t), the model sees tau_sw only at the 1 ms grid;
+  the continuous tau_sw(t), the model sees tau_sw only at the 1 ms grid (start-of-step samples,
+  FMI semantics; end-of-step samples, as cosim run's Gauss-Seidel delivers them, with
+  input_hold = interpolate).  Measured: slalom 0.17 counts, circle 0.004 counts;
 * Jacobian vs central differences: 1e-6 relative; the structured ROS2 solve vs a dense numpy
-  ROS2 step: 1e-12 relative.
+  ROS2 step: 1e-12 relative;
+* accelerations: the outputs at least 10x closer (rms) to Radau's than the raw right-hand side
+  at the integrated state.
 """
 
 from __future__ import annotations
