@@ -24,10 +24,12 @@ Algorithms (``algorithm=``):
     steps with ``m * h``; a connection transfers when the step counter is a
     multiple of the lcm of both ends' multiples.
 
-Initialization: start values and parameters are set after ``setup``, then in
-initialization mode outputs are propagated through feedthrough chains (one
-pass per unit, as libcosim does), then initialization mode is left and the
-outputs are read and transferred once more.
+Initialization: start values and parameters are set after ``setup``; in
+initialization mode every unit's outputs are read, then propagated through
+feedthrough chains (Jacobi: N rounds of transfer-set-get as libcosim does;
+Gauss-Seidel: passes in its order until nothing changes); then
+initialization mode is left and the outputs are read and transferred once
+more.
 """
 
 from __future__ import annotations
@@ -369,6 +371,10 @@ class Master:
             if counter is None or counter % period == 0:
                 writer(gather(values))
 
+    def _write_from(self, plan: _UnitPlan, values: list[Any]) -> None:
+        for writer, gather, _period in plan.writers:
+            writer(gather(values))
+
     def _timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t0 = _time.perf_counter()
         try:
@@ -401,18 +407,31 @@ class Master:
                 self._timed(name, lambda u=unit, v=by_unit[name]: u.set(v))
         for name in self.order:
             self._timed(name, self.units[name].enter_initialization)
+        # outputs as the units start (inputs at their start values), before anything is written
+        for name in self.order:
+            self._timed(name, lambda p=self.plans[name]: self._read(p))
         passes = max(1, len(self.units))
-        if self.algorithm == "jacobi":  # libcosim: N rounds of (set, get) on every unit, then transfer
-            for _ in range(passes):
+        if self.algorithm == "jacobi":
+            # libcosim: N rounds in which every unit gets the values transferred after the
+            # previous round, then is read; the first round (above) sets nothing
+            for _ in range(passes - 1):
+                snapshot = list(self.values)
                 for name in self.order:
-                    self._timed(name, lambda p=self.plans[name]: (self._write(p), self._read(p)))
+                    self._timed(name, lambda p=self.plans[name], v=snapshot: (self._write_from(p, v),
+                                                                              self._read(p)))
         else:
+            # in the Gauss-Seidel order, until nothing changes (acyclic feedthrough: one pass suffices)
             for _ in range(passes):
                 before = list(self.values)
                 for name in self.order:
                     self._timed(name, lambda p=self.plans[name]: (self._write(p), self._read(p)))
                 if self.values == before:
                     break
+        # the last transfer reaches the inputs before initialization mode ends (libcosim's
+        # start_simulation does the same), then the outputs are read and transferred again
+        snapshot = list(self.values)
+        for name in self.order:
+            self._timed(name, lambda p=self.plans[name], v=snapshot: self._write_from(p, v))
         for name in self.order:
             self._timed(name, self.units[name].exit_initialization)
         for name in self.order:
