@@ -17,7 +17,7 @@ from typing import Any
 from lxml import etree
 
 from ..errors import InputError
-from .xml import describe, local, parse_xml, q
+from .safe_xml import describe, local, parse_xml, q
 
 _VALUE_TAGS = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 
