@@ -48,8 +48,8 @@ from ..component import Variable
 from ..errors import InputError
 from ..system import Component, Connection, Connector, Experiment, System
 from .archive import SspSource
-from .ssv import ParameterSet, parse_real, read_parameter_set, read_ssv_file
 from .safe_xml import describe, local, parse_xml, q
+from .ssv import ParameterSet, parse_real, read_parameter_set, read_ssv_file
 
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 SSP_TYPE = "application/x-ssp-package"
