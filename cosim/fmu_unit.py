@@ -173,6 +173,7 @@ class FmuUnit(Unit):
         self._messages: list[str] = []
         self._instantiated = False
         self._terminated = False
+        self._fatal = False
         self._slave = FMU2Slave(
             guid=md.guid,
             unzipDirectory=self.fmu_file.unzip_dir,
@@ -198,6 +199,8 @@ class FmuUnit(Unit):
 
     # -- errors -----------------------------------------------------------------
     def _fail(self, call: str, status: int | None = None, detail: str = "") -> SimulationError:
+        if status == 4:  # fmi2Fatal: the instance must not be used again, not even freed
+            self._fatal = True
         what = f" returned {_STATUS.get(status, status)}" if status is not None else " failed"
         log = "; ".join(self._messages[-3:])
         text = f"unit {self.name!r}: {call}{what} at t={self.time:.9g}"
@@ -254,11 +257,15 @@ class FmuUnit(Unit):
         self.time = time + step_size
 
     def terminate(self) -> None:
-        if self._instantiated and not self._terminated:
+        if self._instantiated and not self._terminated and not self._fatal:
             self._terminated = True
             self._guard("fmi2Terminate", self._slave.terminate)
 
     def close(self) -> None:
+        if self._instantiated and self._fatal:
+            # FMI 2.0: after fmi2Fatal no function may be called; freeing a Python FMU in that
+            # state can crash the shared interpreter, so the instance is left alone
+            self._instantiated = False
         if self._instantiated:
             self._instantiated = False
             try:
