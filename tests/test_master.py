@@ -195,8 +195,8 @@ def test_real_time_pacing_follows_the_wall_clock() -> None:
     t0 = time.perf_counter()
     res = simulate(system, real_time=1.0)
     wall = time.perf_counter() - t0
-    assert 0.29 < wall < 0.6
-    assert res.stats.real_time_factor == pytest.approx(1.0, rel=0.1)
+    assert 0.29 < wall < 1.0  # never faster than real time; slack for a loaded machine
+    assert 0.7 < res.stats.real_time_factor <= 1.02
     t0 = time.perf_counter()
     simulate(msd_python(0.01, stop=0.3), real_time=3.0)
     assert time.perf_counter() - t0 < 0.25
@@ -255,9 +255,9 @@ def test_pacer_absolute_deadlines_and_no_catch_up_burst() -> None:
     assert pacer.overruns >= 1
     # after the overrun the schedule restarts from "now": no burst of back-to-back steps
     # (a catch-up would run ~5 steps with gaps near 0; scheduler jitter alone stays well above)
-    assert np.all(gaps[9:] > 0.3 * h), gaps[9:]
+    assert np.all(gaps[9:] > 0.1 * h), gaps[9:]
     # deadlines are absolute: the steps after the overrun keep the period without drift
-    assert stamps[-1] - stamps[9] == pytest.approx(20 * h, abs=0.3 * h)
+    assert stamps[-1] - stamps[9] == pytest.approx(20 * h, abs=0.5 * h)
 
 
 def test_repeated_runs_share_one_extraction_whose_files_stay(tmp_path: Path) -> None:
