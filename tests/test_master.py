@@ -198,8 +198,9 @@ def test_real_time_pacing_follows_the_wall_clock() -> None:
     assert 0.29 < wall < 1.0  # never faster than real time; slack for a loaded machine
     assert 0.7 < res.stats.real_time_factor <= 1.02
     t0 = time.perf_counter()
-    simulate(msd_python(0.01, stop=0.3), real_time=3.0)
-    assert time.perf_counter() - t0 < 0.25
+    fast = simulate(msd_python(0.01, stop=0.3), real_time=3.0)
+    assert time.perf_counter() - t0 < 0.7 * wall
+    assert fast.stats.real_time_factor <= 3.06
 
 
 def test_real_time_unit_paces_without_flag() -> None:
