@@ -120,6 +120,7 @@ class SsdReader:
         # element path -> list of (binding label, ParameterSet, system-level?)
         self.bindings: list[tuple[tuple[str, ...], bool, list[ParameterSet]]] = []
         self.base_step: float | None = None
+        self.step_hints: dict[str, tuple[float, etree._Element]] = {}  # component -> (seconds, element)
 
     # -- helpers ----------------------------------------------------------------
     def where(self, element: etree._Element) -> str:
@@ -282,18 +283,14 @@ class SsdReader:
         connectors = self.read_connectors(element)
         for _cname, conn in connectors.items():
             self.check_connector(element, fmu, conn)
-        step_multiple = 1
         for ann in element.iterfind(f"{q('ssd', 'Annotations')}/{q('ssc', 'Annotation')}"):
             if ann.get("type") == OSP_ANNOTATION:
                 for hint in ann.iter():
-                    if local(hint.tag) == "StepSizeHint":
-                        step_multiple = -1  # resolved against the base step later
-                        self._hints = getattr(self, "_hints", {})
-                        self._hints[name] = (parse_real(hint.get("value"), f"{self.where(hint)} value"), hint)
-        comp = Component(name=name, source=fmu_path, connectors=connectors,
-                         step_multiple=max(step_multiple, 1),
+                    if local(hint.tag) == "StepSizeHint":  # resolved against the base step later
+                        seconds = parse_real(hint.get("value"), f"{self.where(hint)} value")
+                        self.step_hints[name] = (seconds, hint)
+        comp = Component(name=name, source=fmu_path, connectors=connectors, step_multiple=1,
                          description=element.get("description") or "", fmu=fmu)
-        comp.element = self.where(element)  # type: ignore[attr-defined]
         self.components[name] = comp
         self.read_bindings(element, path, system_level=False)
 
@@ -313,7 +310,7 @@ class SsdReader:
             raise self.fail(element, f"{label} is a parameter but the FMU variable is {var.causality}")
 
     def apply_step_hints(self, base: float | None) -> None:
-        for name, (hint, element) in getattr(self, "_hints", {}).items():
+        for name, (hint, element) in self.step_hints.items():
             if base is None:
                 raise self.fail(element, "a StepSizeHint needs a base step size (osp:FixedStepAlgorithm)")
             if not (hint > 0):
