@@ -212,3 +212,37 @@ def test_progress_bar_on_a_terminal(tmp_path: Path) -> None:
     text = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0
     assert "real time" in text and "%" in text and "\r[" in text
+
+
+def test_metrics_registry_merges_and_reports_failures(monkeypatch: pytest.MonkeyPatch) -> None:
+    import types
+
+    import cosim.metrics as registry
+
+    good = types.ModuleType("cosim.metrics.good_kind")
+    good.applies = lambda system: "mass" in system.components
+    good.compute = lambda results, system: registry.Metrics({"peak": 2.0}, ["good: peak 2"], ["too high"])
+    bad = types.ModuleType("cosim.metrics.bad_kind")
+    bad.applies = lambda system: True
+    bad.compute = lambda results, system: 1 / 0
+    other = types.ModuleType("cosim.metrics.other_kind")
+    other.applies = lambda system: False
+    other.compute = lambda results, system: pytest.fail("must not be computed")
+    for module in (good, bad, other):
+        monkeypatch.setitem(sys.modules, module.__name__, module)
+    monkeypatch.setattr(registry, "kinds", lambda: ["bad_kind", "good_kind", "other_kind"])
+
+    class FakeSystem:
+        components = {"mass": None}
+
+    merged = registry.evaluate(FakeSystem(), None)
+    assert merged.values == {"good_kind.peak": 2.0}
+    assert merged.lines[0].startswith("metrics bad_kind: could not be computed (ZeroDivisionError")
+    assert merged.lines[1:] == ["good: peak 2"] and merged.violations == ["too high"]
+
+
+def test_metrics_kinds_are_the_modules_next_to_the_registry() -> None:
+    import cosim.metrics as registry
+
+    here = {p.stem for p in Path(registry.__file__).parent.glob("*.py") if not p.stem.startswith("_")}
+    assert registry.kinds() == sorted(here)
