@@ -216,19 +216,28 @@ class Master:
             seen[c.end] = c
 
     # -- ordering ---------------------------------------------------------------
-    def _feedthrough(self, instance: str) -> dict[str, list[str]]:
-        """Output -> its direct-feedthrough inputs, for one unit (unknown: all inputs)."""
+    def _feedthrough(self, instance: str, declared_only: bool = False) -> dict[str, list[str]]:
+        """Output -> its direct-feedthrough inputs, for one unit.
+
+        An output without declared dependencies is assumed to depend on every
+        input (FMI 2.0's default) unless ``declared_only``.
+        """
         unit = self.units[instance]
         inputs = unit.inputs
         deps = unit.output_dependencies
         result = {}
         for out in unit.outputs:
-            result[out] = list(deps[out]) if deps is not None and out in deps else list(inputs)
+            if deps is not None and out in deps:
+                result[out] = list(deps[out])
+            else:
+                result[out] = [] if declared_only else list(inputs)
         return result
 
     def _algebraic_loop(self) -> list[str] | None:
         """A cycle output -> input -> (feedthrough) -> output ..., as variable names, or None."""
-        feed = {name: self._feedthrough(name) for name in self.units}
+        # only declared feedthrough makes an error: a loop through outputs whose dependencies
+        # are unknown is merely assumed, and is broken in the component order instead
+        feed = {name: self._feedthrough(name, declared_only=True) for name in self.units}
         # input -> outputs depending on it
         dependents: dict[tuple[str, str], list[tuple[str, str]]] = {}
         for inst, outs in feed.items():

@@ -276,3 +276,16 @@ def test_repeated_runs_share_one_extraction_whose_files_stay(tmp_path: Path) -> 
     # the bundled packages the FMUs imported into this interpreter still have their files
     modules = [m for name, m in sys.modules.items() if name.startswith("_hc_engine_mass")]
     assert modules and all(Path(m.__file__).exists() for m in modules if getattr(m, "__file__", None))
+
+
+def test_loop_through_unknown_dependencies_is_broken_not_an_error() -> None:
+    class Opaque(Gain):
+        DEPENDENCIES = None  # like an FMU without ModelStructure dependencies
+
+    system = python_system("opaque", {"a": lambda: Opaque("a"), "b": lambda: Opaque("b")},
+                           [("a.y", "b.u"), ("b.y", "a.u")], stop=0.05)
+    from cosim.master import Master
+
+    units = {n: c.make_unit() for n, c in system.components.items()}
+    assert Master(system, units, 0.01).order == ["a", "b"]  # component order breaks the loop
+    assert len(simulate(system)) == 6
