@@ -142,9 +142,22 @@ class RehabController:
         # the arms' plain-tuple methods are much faster than their numpy API
         self._fk = getattr(arm, "fk_t", arm.fk)
         self._jacobian = getattr(arm, "jacobian_t", arm.jacobian)
+        self._steps = 0
+        self._measured_key: tuple[Any, ...] | None = None
+        self._measured: dict[str, Any] = {}
 
     # -- measurement -------------------------------------------------------------------
     def _measure(self, inputs: dict[str, Any]) -> dict[str, Any]:
+        """Measurement and errors for these inputs now (memoized: outputs, then the step, ask
+        for the same inputs at the same state)."""
+        key = (tuple(inputs["q"]), tuple(inputs["dq"]), tuple(inputs["F_meas"]), self._steps)
+        if key == self._measured_key:
+            return self._measured
+        measured = self._measure_now(inputs)
+        self._measured_key, self._measured = key, measured
+        return measured
+
+    def _measure_now(self, inputs: dict[str, Any]) -> dict[str, Any]:
         q = [float(v) for v in inputs["q"][: self.n]]
         dq = [float(v) for v in inputs["dq"][: self.n]]
         force = [float(v) for v in inputs["F_meas"][: self.dim]]
@@ -205,3 +218,4 @@ class RehabController:
         self.observer.advance(m["x"], m["force"])
         self.control.advance(dt, m["e2"])
         self.generator.step(dt, m["force"])
+        self._steps += 1
