@@ -59,8 +59,13 @@ class CsvWriter:
 
     def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
         """Write the header; ``types`` (FMI type per column) picks the fast all-numeric path."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            from .errors import InputError
+
+            raise InputError(f"{self.path}: cannot write the results ({exc.strerror})") from None
         # Real and Integer columns format with repr; only Boolean/String columns need _format
         self._special = [i for i, t in enumerate(types or []) if t in ("Boolean", "String")]
         self._all_real = not self._special

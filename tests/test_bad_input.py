@@ -292,3 +292,12 @@ def test_zip_bomb_ratio_refused(tmp_path: Path, capsys) -> None:
         zf.writestr("SystemStructure.ssd", msd_ssd())
         zf.writestr("resources/zeros.bin", b"\0" * (50 * 1024**2))
     assert_bad(capsys, bomb, "bomb.ssp", "resources/zeros.bin", "compression ratio")
+
+
+def test_unwritable_results_path(tmp_path: Path, capsys) -> None:
+    ssp = msd_ssp(tmp_path / "ok.ssp", stop=0.05)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code = main(["run", str(ssp), "-q", "-o", str(blocker / "sub" / "r.csv")])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot write the results" in err and "Traceback" not in err
