@@ -207,13 +207,13 @@ class CsvWriterProcess(CsvWriter):
 
 
 def csv_writer(path: str | Path, every: int, types: list[str], expected_rows: int) -> CsvWriter:
-    """The writer for a run: a child process for large all-numeric results (more than 200 000
+    """The writer for a run: a child process for large all-numeric results (more than 100 000
     values) on a machine with a second core, else in-process.  ``COSIM_CSV_WRITER=inline|process``
     forces one.
     """
     choice = os.environ.get("COSIM_CSV_WRITER", "auto")
     numeric = all(t in ("Real", "Integer", "Enumeration") for t in types)
-    large = expected_rows * (len(types) + 1) > 200_000
+    large = expected_rows * (len(types) + 1) > 100_000
     # a writer process needs a second core (measured on a loaded 2-core machine, SBW circle,
     # 2 s: wall 1.3-1.9 s vs 1.3-2.0 s inline, master overhead 5-10 % vs 12-18 %)
     spare = len(os.sched_getaffinity(0)) >= 2 if hasattr(os, "sched_getaffinity") else False
