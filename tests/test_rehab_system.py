@@ -40,6 +40,12 @@ def run_3link():
     return res, rehab_metrics.compute(res, res.system)
 
 
+@pytest.fixture(scope="module")
+def run_3link_spec_q0():
+    res = simulate("rehab_3link.ssp", parameter_set="spec_q0")
+    return res, rehab_metrics.compute(res, res.system)
+
+
 def lap_maxima(res, name="e_1", dim=2):
     e = np.linalg.norm(np.column_stack([res[f"{C}{name}[{i}]"] for i in range(1, dim + 1)]), axis=1)
     lap = res[f"{C}lap"].astype(int)
@@ -154,21 +160,22 @@ def test_2link_thesis_q0_elbow_passes_through_the_obstacle_and_the_run_says_so(r
     assert e1_laps[1] < 0.5 * e1_laps[0]  # the initial transient is gone in lap 2
 
 
-# -- 3-link, spec q(0) (default set) ------------------------------------------------------------
+# -- 3-link, spec q(0) (parameter set spec_q0) and on_path (default set) -------------------------
 
-def test_3link_error_shrinks_from_the_initial_metre(run_3link):
+def test_3link_error_shrinks_from_the_initial_metre(run_3link_spec_q0):
     """Tip starts 1 m from x_d(0): max |e_1| per lap 1 m, then < 0.15 m, then < 0.05 m."""
-    res, m = run_3link
+    res, m = run_3link_spec_q0
     e1_laps, _ = lap_maxima(res, dim=3)
     assert e1_laps[0] == pytest.approx(1.0, rel=0.01)
     assert e1_laps[1] < 0.15 and e1_laps[2] < 0.05
     assert m.values["e1_final"] < 0.05
 
 
-def test_3link_all_claims_hold(run_3link):
+@pytest.mark.parametrize("which", ["on_path", "spec_q0"])
+def test_3link_all_claims_hold(which, run_3link, run_3link_spec_q0):
     """Actual arm measures positive, no link end point in the obstacle, torques below 100 N.m,
-    W above its bound, energy balance to 1e-4: no violation at all."""
-    res, m = run_3link
+    W above its bound, energy balance to 1e-4: no violation at all, from either start."""
+    res, m = run_3link if which == "on_path" else run_3link_spec_q0
     for name in ("psi1", "psi2", "psi3", "clearance"):
         assert res[C + name].min() > 0.0, name
     assert m.values["tau_peak"] < 100.0
@@ -272,3 +279,12 @@ def test_metrics_pass_a_clean_run_and_flag_each_broken_claim():
     assert "passivity bound broken" in text
     assert "energy balance (2.21) off" in text
     assert broken.values["clearance_min"] == -0.1
+
+
+def test_3link_on_path_start_has_no_metre_transient(run_3link, run_3link_spec_q0):
+    """Starting on the planned path (the default set), the first lap's error is the steady
+    tracking error (< 0.05 m), not the 1 m initial offset of the spec's q(0)."""
+    e1_on_path, _ = lap_maxima(run_3link[0], dim=3)
+    e1_spec, _ = lap_maxima(run_3link_spec_q0[0], dim=3)
+    assert e1_on_path[0] < 0.05 < e1_spec[0]
+    assert run_3link[0][f"{C}e_1[1]"][0] == pytest.approx(0.0, abs=1e-6)
