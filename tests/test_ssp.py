@@ -201,3 +201,29 @@ def test_string_and_integer_variables_are_recorded(tmp_path: Path) -> None:
     text = (tmp_path / "r.csv").read_text().splitlines()
     assert text[0] == "time,ramp.label,g.y,g.steps"
     assert text[2].startswith("0.01,x,")
+
+
+def test_value_bound_to_a_system_connector_reaches_what_it_feeds(tmp_path: Path) -> None:
+    # OMSimulator style: a system-level parameter connector with a value, connected to components
+    params = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+              + parameter_set("sys", {"gain": 4.0, "sub.inner_gain": 6.0})
+              + '</ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>')
+    inner = ('<ssd:System name="sub"><ssd:Connectors>' + connector("inner_gain", "parameter")
+             + '</ssd:Connectors><ssd:Elements>' + component("g", "engine_gain", GAIN)
+             + '</ssd:Elements><ssd:Connections>'
+             '<ssd:Connection startConnector="inner_gain" endElement="g" endConnector="k"/>'
+             '</ssd:Connections></ssd:System>')
+    system_connectors = "<ssd:Connectors>" + connector("gain", "parameter") + "</ssd:Connectors>"
+    elements = [component("ramp", "engine_ramp", RAMP), component("g2", "engine_gain", GAIN), inner]
+    text = ssd("sysparam", elements,
+               [connection("ramp.y", "g2.u"),
+                '<ssd:Connection startConnector="gain" endElement="g2" endConnector="k">'
+                '<ssc:LinearTransformation factor="0.5" offset="1"/></ssd:Connection>'],
+               stop=0.1)
+    head = '<ssd:System name="sysparam">'
+    text = text.replace(head, head + system_connectors + params)
+    ssp = write_ssp(tmp_path / "sysparam.ssp", text, ["engine_ramp", "engine_gain"])
+    with load_ssp(ssp) as system:
+        values = system.parameter_values()
+        assert values[("g2", "k")] == pytest.approx(0.5 * 4.0 + 1.0)
+        assert values[("sub.g", "k")] == pytest.approx(6.0)

@@ -508,21 +508,24 @@ class SsdReader:
         if sets:
             self.bindings.append((path, system_level, sets))
 
-    def target_of(self, path: tuple[str, ...], system_level: bool, pname: str,
-                  pset: ParameterSet) -> tuple[Component, Variable]:
-        if system_level:
-            scope = ".".join(path)
-            full = f"{scope}.{pname}" if scope else pname
-            best = None
-            for inst in self.components:
-                if full.startswith(inst + ".") and (best is None or len(inst) > len(best)):
-                    best = inst
-            if best is None:
-                raise InputError(f"{pset.source}: parameter {pname!r}: no component "
-                                 f"{full.split('.', 1)[0]!r} in system {scope or '(top)'!r}")
-            comp, vname = self.components[best], full[len(best) + 1:]
-        else:
-            comp, vname = self.components[".".join(path)], pname
+    def relay_targets(self, key: tuple[tuple[str, ...], str],
+                      depth: int = 0) -> list[tuple[Component, str, float, float]]:
+        """Component connectors fed by the system connector ``key`` (with the affine maps on the way)."""
+        if depth > 64:
+            raise InputError(f"{self.ssd_label}: connections through system connectors are cyclic")
+        found: list[tuple[Component, str, float, float]] = []
+        for edge in self.edges:
+            if edge.start != key:
+                continue
+            name = ".".join(edge.end[0])
+            if name in self.components:
+                found.append((self.components[name], edge.end[1], edge.factor, edge.offset))
+            else:
+                for comp, conn, f, o in self.relay_targets(edge.end, depth + 1):
+                    found.append((comp, conn, f * edge.factor, f * edge.offset + o))
+        return found
+
+    def check_settable(self, comp: Component, vname: str, pname: str, pset: ParameterSet) -> Variable:
         var = comp.fmu.variables.get(vname)
         if var is None:
             raise InputError(f"{pset.source}: parameter {pname!r}: component {comp.name!r} has no variable "
@@ -530,9 +533,32 @@ class SsdReader:
         if var.causality not in ("parameter", "input") and not (
                 var.causality == "local" and var.initial in ("exact", "approx")):
             raise InputError(f"{pset.source}: parameter {pname!r}: {comp.name}.{vname} is an "
-                             f"{var.causality}, "
-                             "it cannot be set")
-        return comp, var
+                             f"{var.causality}, it cannot be set")
+        return var
+
+    def targets_of(self, path: tuple[str, ...], system_level: bool, pname: str,
+                   pset: ParameterSet) -> list[tuple[Component, Variable, float, float]]:
+        """Where a parameter value goes: one component variable, or (a value bound to a system
+        connector, as OMSimulator writes them) every component input/parameter that connector feeds."""
+        if not system_level:
+            comp = self.components[".".join(path)]
+            return [(comp, self.check_settable(comp, pname, pname, pset), 1.0, 0.0)]
+        scope = ".".join(path)
+        full = f"{scope}.{pname}" if scope else pname
+        best = None
+        for inst in self.components:
+            if full.startswith(inst + ".") and (best is None or len(inst) > len(best)):
+                best = inst
+        if best is not None:
+            comp = self.components[best]
+            return [(comp, self.check_settable(comp, full[len(best) + 1:], pname, pset), 1.0, 0.0)]
+        *inner, conn = pname.split(".")
+        key = (path + tuple(inner), conn)
+        if key in self.system_connectors:
+            return [(comp, self.check_settable(comp, cname, pname, pset), f, o)
+                    for comp, cname, f, o in self.relay_targets(key)]
+        raise InputError(f"{pset.source}: parameter {pname!r}: no component or system connector "
+                         f"{pname.split('.', 1)[0]!r} in system {scope or '(top)'!r}")
 
     def typed_value(self, var: Variable, comp: Component, param: Any, pset: ParameterSet) -> Any:
         where = f"{pset.source}: parameter {param.name!r}"
@@ -566,8 +592,11 @@ class SsdReader:
         def values_of(pset: ParameterSet, path: tuple[str, ...], system_level: bool) -> dict:
             out: dict[tuple[str, str], Any] = {}
             for p in pset.parameters:
-                comp, var = self.target_of(path, system_level, p.name, pset)
-                out[(comp.name, var.name)] = self.typed_value(var, comp, p, pset)
+                for comp, var, f, o in self.targets_of(path, system_level, p.name, pset):
+                    value = self.typed_value(var, comp, p, pset)
+                    if (f != 1.0 or o != 0.0) and isinstance(value, float):
+                        value = f * value + o
+                    out[(comp.name, var.name)] = value
             return out
 
         default: dict[tuple[str, str], Any] = {}
