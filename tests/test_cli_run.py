@@ -137,7 +137,8 @@ def test_inspect_system_and_fmu(tmp_path: Path) -> None:
     ssp = msd_ssp(tmp_path / "msd.ssp")
     proc = cosim("inspect", str(ssp))
     assert proc.returncode == 0
-    for text in ("system msd", "mass: engine_mass.fmu", "spring.F -> mass.F", "stiffness", "N.s/m"):
+    for text in ("system msd", "mass: engine_mass.fmu", "spring.F -> mass.F", "stiffness", "N.s/m",
+                 "gauss-seidel step order: mass -> spring"):
         assert text in proc.stdout
     from ssp_factory import fmu
 

@@ -69,6 +69,23 @@ def inspect_fmu(path: Path, show_all: bool) -> list[str]:
         fmu.cleanup()
 
 
+def step_order(system: Any) -> str:
+    """The Gauss-Seidel order of the units, or why there is none."""
+    from ..errors import CosimError
+    from ..master import Master
+
+    units = {}
+    try:
+        units = {name: comp.make_unit() for name, comp in system.components.items()}
+        step = system.experiment.step_size or 1e-3
+        return " -> ".join(Master(system, units, step).order)
+    except CosimError as exc:
+        return f"none ({exc})"
+    finally:
+        for unit in units.values():
+            unit.close()
+
+
 def inspect_system(target: str, show_all: bool) -> list[str]:
     from ..simulation import open_system
 
@@ -87,6 +104,7 @@ def inspect_system(target: str, show_all: bool) -> list[str]:
                 lines += ["      " + row for row in variable_table(comp.fmu.variables, show_all)]
         lines.append(f"  connections ({len(system.connections)}):")
         lines += [f"    {c}" for c in system.connections]
+        lines.append(f"  gauss-seidel step order: {step_order(system)}")
         default = system.parameter_sets.get("", {})
         lines.append(f"  default parameter values ({len(default)}):")
         lines += [f"    {i}.{v} = {_fmt(x)}" for (i, v), x in default.items()]
