@@ -33,8 +33,9 @@ class sbw_reference(ShellSlave):
         "beyond their last point (vector parameters), CarSim-fit aligning torque "
         "tau_fb = mz_sign*Mz(theta_rw in mz_angle_unit). Integration: sub-steps of the L-stable "
         "2-stage Rosenbrock method ROS2 (Verwer et al. 1999) with the analytic Jacobian, sized by "
-        "error control (embedded first-order estimate, tolerance default 1e-6 rad, at most "
-        "max_substep = 1 ms; tolerance = 0: fixed ceil(dt/max_substep) sub-steps); a sub-step that "
+        "error control (embedded first-order estimate, tolerance 1e-6 rad + rtol 1e-4, between "
+        "min_substep = 1/16 ms and max_substep = 1 ms; tolerance = 0: fixed ceil(dt/max_substep) "
+        "sub-steps); a sub-step that "
         "crosses a table kink is split at the kink (found by bisection) and finished with the "
         "Jacobian of the far side. "
         "Input hold (input_hold): 'extrapolate' (default; samples at the step start, FMI semantics as "
@@ -103,6 +104,8 @@ class sbw_reference(ShellSlave):
                "String"),
         _param("max_substep", "s", "largest ROS2 sub-step inside a macro step"),
         _param("tolerance", "rad", "local error tolerance of the sub-steps on angles (0: fixed sub-steps)"),
+        _param("rtol", "1", "relative part of the sub-steps' local error tolerance"),
+        _param("min_substep", "s", "smallest error-controlled sub-step (bounds the work per macro step)"),
         _param("kink_bisections", "1", "bisections locating a table kink in a sub-step (0: off)",
                "Integer"),
     )

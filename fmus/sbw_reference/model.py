@@ -35,9 +35,11 @@ scalars.
 Step size.  With ``tolerance`` > 0 (default 1e-6 rad) the sub-steps are chosen
 by error control: the embedded first-order solution ``x + h*k1`` estimates the
 local error, scaled per state (``tolerance`` on the angles; rack and road wheel
-scaled by the kinematics, speeds by 1000 1/s); a sub-step above the tolerance
-is redone smaller, and no sub-step is longer than ``max_substep`` (default
-1 ms).  In the smooth thesis cases that is one or two sub-steps per 1 ms; a
+scaled by the kinematics, speeds by 1000 1/s; plus ``rtol`` = 1e-4 of the
+state's size); a sub-step above the tolerance is redone smaller, and no
+sub-step is longer than ``max_substep`` (default 1 ms) or shorter than
+``min_substep`` (default 1/16 ms, which bounds the work per macro step).
+In the smooth thesis cases that is one or two sub-steps per 1 ms; a
 step input, which rings the ~1 kHz column mode, gets many for a few ms.  With
 ``tolerance = 0`` every macro step is split into ``ceil(dt/max_substep)``
 equal sub-steps instead (fixed cost, e.g. for a hard real-time budget).
@@ -151,10 +153,12 @@ DEFAULTS: dict[str, Any] = {
     "max_substep": 1e-3,
     "kink_bisections": 12,
     "tolerance": 1e-6,
+    "rtol": 1e-4,
+    "min_substep": 1e-3 / 16,
 }
 
-_POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep")
-_NON_NEGATIVE = ("Ksc", "KT", "Brack", "KL", "Bw", "Iwy", "boost_scale")
+_POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep", "min_substep")
+_NON_NEGATIVE = ("Ksc", "KT", "Brack", "KL", "Bw", "Iwy", "boost_scale", "tolerance", "rtol")
 
 
 class SbwReference:
@@ -225,6 +229,8 @@ class SbwReference:
         self._bounds = self._piece_bounds(self.x)
         self.kink_bisections = int(p["kink_bisections"])
         self.tolerance = float(p["tolerance"])
+        self.rtol = float(p["rtol"])
+        self.min_substep = float(p["min_substep"])
         tol = self.tolerance
         #: error scale per state: tolerance on the angles, mapped to the rack and the road wheel by
         #: the kinematics (y ~ Rp*theta, theta_rw ~ y/NL) and to the speeds by 1000 1/s (the column mode)
@@ -402,9 +408,12 @@ class SbwReference:
         if self.tolerance > 0.0:
             # local error of the embedded linearly implicit Euler solution x + h*k1, per state scale
             a = self._error_scale
+            r = self.rtol
             e = 0.5 * h * max(
-                abs(k1 + l1) / a[0], abs(k2 + l2) / a[1], abs(k3 + l3) / a[2], abs(k4 + l4) / a[3],
-                abs(k5 + l5) / a[4], abs(k6 + l6) / a[5], abs(k7 + l7) / a[6],
+                abs(k1 + l1) / (a[0] + r * abs(th)), abs(k2 + l2) / (a[1] + r * abs(w)),
+                abs(k3 + l3) / (a[2] + r * abs(sp)), abs(k4 + l4) / (a[3] + r * abs(y)),
+                abs(k5 + l5) / (a[4] + r * abs(u)), abs(k6 + l6) / (a[5] + r * abs(rw)),
+                abs(k7 + l7) / (a[6] + r * abs(wrw)),
             )
             if e > self._error:
                 self._error = e
@@ -535,11 +544,12 @@ class SbwReference:
     def _adaptive_steps(self, x: list[float], dt: float, tau0: float, slope: float) -> None:
         """Sub-steps with error control: the embedded first-order solution ``x + h*k1`` of ROS2
         estimates the local error (scaled per state, see ``tolerance``); a step above 1 is
-        redone with a smaller ``h``, the next one grows by at most 5x, never beyond ``max_substep``.
+        redone with a smaller ``h`` (but not below ``min_substep``: a real-time bound on the
+        work per macro step), the next one grows by at most 5x, never beyond ``max_substep``.
         """
         done = 0.0
         h = min(self._h_next, self.max_substep, dt)
-        h_min = 1e-9 * dt
+        h_min = min(self.min_substep, dt)
         sub = self._kinked_substep
         while done < dt:
             left = dt - done
@@ -554,12 +564,12 @@ class SbwReference:
             if error > 1.0 and h > h_min:
                 x[:] = start
                 self._bounds = bounds
-                h *= max(0.1, factor)
+                h = max(h * max(0.1, factor), h_min)
                 self.rejected_steps += 1
                 continue
             done += h
             self.substeps_taken += 1
-            h_new = h * min(5.0, factor)
+            h_new = max(h * min(5.0, factor), h_min)
             if h < left:  # not cut short by the end of the macro step
                 self._h_next = min(h_new, self.max_substep)
             else:
