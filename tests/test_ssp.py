@@ -227,3 +227,28 @@ def test_value_bound_to_a_system_connector_reaches_what_it_feeds(tmp_path: Path)
         values = system.parameter_values()
         assert values[("g2", "k")] == pytest.approx(0.5 * 4.0 + 1.0)
         assert values[("sub.g", "k")] == pytest.approx(6.0)
+
+
+def test_ssp_package_component_is_flattened(tmp_path: Path) -> None:
+    # the inner SSP: a gain behind the system connectors a (in) and b (out)
+    inner_ssd = ssd("inner", [component("g", "engine_gain", GAIN)], [], stop=1.0)
+    inner_ssd = inner_ssd.replace(
+        '<ssd:System name="inner">',
+        '<ssd:System name="inner"><ssd:Connectors>' + connector("a", "input", unit="rad")
+        + connector("b", "output", unit="rad") + "</ssd:Connectors>")
+    inner_ssd = inner_ssd.replace(
+        "<ssd:Connections>",
+        '<ssd:Connections><ssd:Connection startConnector="a" endElement="g" endConnector="u"/>'
+        '<ssd:Connection startElement="g" startConnector="y" endConnector="b"/>')
+    inner = write_ssp(tmp_path / "inner.ssp", inner_ssd, ["engine_gain"])
+    package = ('<ssd:Component name="pkg" type="application/x-ssp-package" source="resources/inner.ssp">'
+               '<ssd:Connectors>' + connector("a", "input", unit="rad") + connector("b", "output", unit="rad")
+               + "</ssd:Connectors></ssd:Component>")
+    elements = [component("ramp", "engine_ramp", RAMP), package, component("g2", "engine_gain", GAIN)]
+    outer = ssd("outer", elements, [connection("ramp.y", "pkg.a"), connection("pkg.b", "g2.u")], stop=0.1)
+    ssp = write_ssp(tmp_path / "outer.ssp", outer, ["engine_ramp", "engine_gain"],
+                    {"resources/inner.ssp": inner.read_bytes()})
+    with load_ssp(ssp) as system:
+        assert set(system.components) == {"ramp", "pkg.g", "g2"}
+    res = simulate(ssp)
+    np.testing.assert_allclose(res["g2.y"], 4.0 * np.radians(res["ramp.y"]), rtol=1e-14)

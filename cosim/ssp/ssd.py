@@ -8,7 +8,9 @@ file and the element):
   ``Boolean``/``String``/``Enumeration`` types and units;
 * nested ``ssd:System`` elements, flattened: instance ``inner`` of system
   ``sub`` becomes ``sub.inner``; connections through system connectors are
-  followed to the component connectors on both ends;
+  followed to the component connectors on both ends; a component of type
+  ``application/x-ssp-package`` (an SSP inside the SSP) is flattened the same
+  way, its files resolved inside its own archive;
 * ``ssd:Connection`` with an optional ``ssc:LinearTransformation``; where the
   units of the two ends differ (connector units, else the FMU variables'
   units; definitions from ``ssd:Units``, the FMU's ``UnitDefinitions`` or
@@ -121,6 +123,7 @@ class SsdReader:
         self.bindings: list[tuple[tuple[str, ...], bool, list[ParameterSet]]] = []
         self.base_step: float | None = None
         self.step_hints: dict[str, tuple[float, etree._Element]] = {}  # component -> (seconds, element)
+        self.nested_sources: list[SspSource] = []  # SSP packages used as components (kept open)
 
     # -- helpers ----------------------------------------------------------------
     def where(self, element: etree._Element) -> str:
@@ -260,8 +263,8 @@ class SsdReader:
         name = ".".join(path)
         ctype = element.get("type", FMU_TYPE)
         if ctype == SSP_TYPE:
-            raise self.fail(element, "components of type application/x-ssp-package are not supported; "
-                            "nest an <ssd:System> instead")
+            self.read_nested_ssp(element, path)
+            return
         if ctype != FMU_TYPE:
             raise self.fail(element, f"unsupported component type {ctype!r} (FMUs only)")
         impl = element.get("implementation", "any")
@@ -293,6 +296,49 @@ class SsdReader:
                          description=element.get("description") or "", fmu=fmu)
         self.components[name] = comp
         self.read_bindings(element, path, system_level=False)
+
+    def read_nested_ssp(self, element: etree._Element, path: tuple[str, ...]) -> None:
+        """A component that is itself an SSP: its system is flattened under the component's name.
+
+        The nested SSD's top-level system connectors become relays (like a nested
+        ``ssd:System``); its files resolve inside its own archive; its default
+        experiment is ignored.
+        """
+        from .archive import open_ssp
+
+        if len(path) > 16:
+            raise self.fail(element, "SSP packages nested too deep (cyclic?)")
+        source = self.attr(element, "source")
+        nested_path = self.inside_root(element, source)
+        if not nested_path.exists():
+            raise self.fail(element, f"SSP {source!r} is missing from the SSP")
+        try:
+            nested = open_ssp(nested_path)
+        except InputError as exc:
+            raise self.fail(element, f"SSP {source!r}: {str(exc).split(': ', 1)[-1]}") from None
+        self.nested_sources.append(nested)
+        child = SsdReader(nested)
+        child.ssd_label = f"{self.ssd_label} -> {source}/{nested.ssd.name}"
+        for shared in ("components", "system_connectors", "edges", "fmus", "bindings", "step_hints",
+                       "system_paths", "nested_sources"):
+            setattr(child, shared, getattr(self, shared))
+        root = parse_xml(nested.ssd, label=child.ssd_label)
+        if root.tag != q("ssd", "SystemStructureDescription"):
+            raise child.fail(root, "not an SSP 1.0 system structure description")
+        units_el = root.find(q("ssd", "Units"))
+        if units_el is not None:
+            for uname, unit in read_units(units_el, child.ssd_label).items():
+                self.units.setdefault(uname, unit)
+        system_el = root.find(q("ssd", "System"))
+        if system_el is None:
+            raise child.fail(root, "has no <ssd:System>")
+        child.units = self.units
+        child.read_system(system_el, path)
+        # connectors the outer SSD declares on the component must exist on the nested system
+        for cname in self.read_connectors(element):
+            if (path, cname) not in self.system_connectors:
+                raise self.fail(element, f"connector {cname!r}: the nested SSP's system has no such "
+                                "connector")
 
     def check_connector(self, element: etree._Element, fmu: Any, conn: Connector) -> None:
         var: Variable | None = fmu.variables.get(conn.name)
@@ -616,6 +662,12 @@ class SsdReader:
 def read_ssd(source: SspSource) -> System:
     """Read the SSD of ``source`` into a flattened :class:`~cosim.system.System`."""
     reader = SsdReader(source)
-    system = reader.read()
+    try:
+        system = reader.read()
+    except BaseException:
+        for nested in reader.nested_sources:
+            nested.close()
+        raise
     system.resources.append(source)
+    system.resources.extend(reader.nested_sources)
     return system
