@@ -131,15 +131,30 @@ def _lcm(a: int, b: int) -> int:
 
 
 def _gather(slots: list[int], maps: list[tuple[float, float]]) -> Callable[[list[Any]], list[Any]]:
-    """A fast function picking ``slots`` from the value table, applying affine maps."""
+    """A fast function picking ``slots`` from the value table (a tuple), applying affine maps."""
     if all(f == 1.0 and o == 0.0 for f, o in maps):
         if len(slots) == 1:
             (s,) = slots
-            return lambda values: [values[s]]
-        getter = itemgetter(*slots)
-        return lambda values: getter(values)
+            return lambda values: (values[s],)
+        return itemgetter(*slots)  # a tuple of the values
     triples = [(s, f, o) for s, (f, o) in zip(slots, maps, strict=True)]
-    return lambda values: [values[s] * f + o for s, f, o in triples]
+    return lambda values: tuple([values[s] * f + o for s, f, o in triples])
+
+
+def _unless_unchanged(writer: Callable[[Sequence[Any]], None]) -> Callable[[Sequence[Any]], None]:
+    """``writer`` that skips a call with the same values as the last one.
+
+    An FMU keeps an input until it is set again, so an unchanged set only
+    costs a call (and, in many FMUs, a recomputation of the outputs).
+    """
+    last: list[Any] = [None]
+
+    def write(values: Sequence[Any]) -> None:
+        if values != last[0]:
+            writer(values)
+            last[0] = values
+
+    return write
 
 
 @dataclass
@@ -353,7 +368,7 @@ class Master:
                 period = _lcm(self.multiples[c.start[0]], self.multiples[inst])
                 groups.setdefault((vtype, period), []).append(c)
             for (_, period), conns in groups.items():
-                writer = unit.writer([c.end[1] for c in conns])
+                writer = _unless_unchanged(unit.writer([c.end[1] for c in conns]))
                 gather = _gather([self.slot[c.start] for c in conns], [(c.factor, c.offset) for c in conns])
                 self.plans[inst].writers.append((writer, gather, period))
         self.recorded = recorded
