@@ -4,12 +4,13 @@
 
 Measures, for the same Monte Carlo design (``sbw_plant.I1=±30%``):
 
-* direct: ``simulate()`` + metrics in this process, system loaded once (no sweep code);
+* direct: ``simulate()`` + metrics in this process, system loaded once (no sweep code),
+  paired with the sweep's worker function on the same runs (its own overhead);
 * serial sweep: ``run_sweep(serial=True)`` (design, worker function, CSV rows, progress);
 * LocalCluster with 1 and with 2 worker processes (cluster start-up reported apart).
 
 Speed-up = run phase with 1 worker / run phase with 2 (start-up excluded; also shown
-with it).  Per-run overhead = (sweep run phase - direct total) / runs.  The load
+with it).  Per-run overhead = time outside the runs' own wall time / runs.  The load
 average is printed: on a machine shared with other jobs the speed-up is bounded
 by the free cores, not by the sweep; "workers busy" (the runs' own wall time over
 workers x run phase) tells the two apart: near 100 % means the sweep machinery
@@ -26,7 +27,7 @@ from pathlib import Path
 
 from cosim.simulation import simulate
 from cosim.sweep import prepare
-from cosim.sweep.execute import load_system, system_metrics
+from cosim.sweep.execute import execute_run, load_system, system_metrics
 from cosim.sweep.runner import run_sweep
 
 
@@ -45,12 +46,21 @@ def main() -> None:
 
     system = load_system(settings.system)
     simulate(system, stop_time=0.01)  # warm-up: FMUs extracted, modules imported
-    t0 = time.perf_counter()
-    for run in design.runs:
+    # paired, alternating measurements (the machine's load drifts): a plain simulate() + metrics
+    # against the sweep's worker function doing the same run
+    direct_times, worker_times = [], []
+    for run in design.runs[: max(4, args.runs // 2)]:
+        t0 = time.perf_counter()
         res = simulate(system, stop_time=args.stop_time, set_values=run.parameters)
         system_metrics(system, res)
-    direct = time.perf_counter() - t0
-    print(f"direct simulate+metrics : {direct:7.2f} s  ({direct / args.runs:.3f} s per run)")
+        direct_times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        execute_run(settings, run.index, run.parameters)
+        worker_times.append(time.perf_counter() - t0)
+    direct_run = sum(direct_times) / len(direct_times)
+    machinery = (sum(worker_times) - sum(direct_times)) / len(direct_times)
+    print(f"direct simulate+metrics : {direct_run:.3f} s per run; the sweep's worker function "
+          f"adds {1e3 * machinery:+.1f} ms per run (paired, {len(direct_times)} pairs)")
 
     timings = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -60,8 +70,8 @@ def main() -> None:
             summary = run_sweep(design, settings, out, fresh=True, progress=False, **kw)
             assert summary.ok == args.runs, summary.lines()
             phase = summary.wall_time - summary.cluster_time
-            timings[label] = (summary.wall_time, summary.cluster_time, phase)
             lanes = kw.get("workers", 1)
+            timings[label] = (summary.wall_time, summary.cluster_time, phase, summary.run_time / lanes)
             busy = summary.run_time / (lanes * phase)  # time the workers spent inside runs
             print(f"{label:<24s}: {summary.wall_time:7.2f} s  (cluster start {summary.cluster_time:5.2f} s, "
                   f"runs {phase:6.2f} s, {phase / args.runs:.3f} s per run, workers busy {100 * busy:.0f} %)")
@@ -70,11 +80,12 @@ def main() -> None:
     one, two = timings["1 worker"], timings["2 workers"]
     print(f"speed-up 2 workers vs 1 : {one[2] / two[2]:.2f}x run phase (goal >= 1.7x), "
           f"{one[0] / two[0]:.2f}x including cluster start")
-    serial_overhead = (timings["serial"][2] - direct) / args.runs
-    dask_overhead = (one[2] - direct) / args.runs
-    print(f"per-run overhead        : {1e3 * serial_overhead:6.1f} ms serial sweep machinery, "
-          f"{1e3 * dask_overhead:6.1f} ms through a 1-worker LocalCluster (incl. the worker's first load), "
-          f"vs {1e3 * direct / args.runs:.0f} ms per run")
+    serial_overhead = (timings["serial"][2] - timings["serial"][3]) / args.runs
+    dask_overhead = (one[2] - one[3]) / args.runs
+    print(f"per-run overhead        : {1e3 * serial_overhead:6.1f} ms outside the runs in a serial sweep "
+          f"(results file, progress), {1e3 * dask_overhead:6.1f} ms with a 1-worker LocalCluster "
+          f"(scheduling, transfer, the worker's first system load), against {1e3 * direct_run:.0f} ms "
+          f"per run; cluster start-up {one[1]:.1f} s once")
 
 
 if __name__ == "__main__":

@@ -47,7 +47,7 @@ def plot_sweep(results: str | Path, x: str, metric: str, y: str | None = None,
     xs, values = _numbers(ok, x, path), _numbers(ok, metric, path)
     fig, ax = plt.subplots(figsize=(7, 5))
     if y is None:
-        ax.plot(xs, values, "o", ms=4, alpha=0.8, label=f"{len(ok)} runs")
+        ax.plot(xs, values, "o", ms=4, alpha=0.8, label=f"{len(ok)} runs ok")
         if failed:
             fx = _numbers(failed, x, path)
             ax.plot(fx, np.full_like(fx, np.nanmin(values)), "x", color="red", ms=8,

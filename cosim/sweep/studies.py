@@ -88,14 +88,14 @@ def mrac_robustness(out_dir: Path, samples: int = 200, seed: int = 1, workers: i
             lines.append(f"    {name:<18s} {np.min(rel):.2f} .. {np.max(rel):.2f}")
         first = failed[0]["status"]
         lines.append(f"  first failure: {first[:160]}")
-    _mrac_figure(ok, out_dir / "mrac_robustness.png")
+    _mrac_figure(ok, out_dir / "mrac_robustness.png", len(rows))
     for name in ("I1", "I2"):
         plot_sweep(csv_path, f"sbw_plant.{name}", "sbw.e1_max_after_1s",
                    out=out_dir / f"mrac_robustness_e1_vs_{name}.png")
     return lines
 
 
-def _mrac_figure(rows: list[dict[str, str]], path: Path) -> None:
+def _mrac_figure(rows: list[dict[str, str]], path: Path, total: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -121,7 +121,8 @@ def _mrac_figure(rows: list[dict[str, str]], path: Path) -> None:
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"MRAC robustness: sbw_slalom, plant parameters ±30 % ({len(rows)} Monte Carlo runs)")
+    fig.suptitle(f"MRAC robustness: sbw_slalom, plant parameters ±30 % ({len(rows)} of {total} Monte Carlo "
+                 "runs completed)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
