@@ -25,7 +25,8 @@ the pure co-simulation: a bench with a rack load motor), or
 angle (the vehicle's tires).
 
 Sensors as the hardware table says: encoders 72,000 counts per turn (nearest
-count), ``tau_sw`` +-5 N.m at 0.1 N.m, ``tau_road`` +-70 N.m at 1 N.m.
+count; ``counts_per_turn`` changes it, e.g. to show what quantisation costs),
+``tau_sw`` +-5 N.m at 0.1 N.m, ``tau_road`` +-70 N.m at 1 N.m.
 
 Rig-side safety (what real drives do on their own): torque only while the
 last ``RIG_CONTROL`` is armed, carries no master fault, and the motor's own
@@ -49,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 import time
@@ -59,13 +61,13 @@ from typing import Any
 import can
 
 from .matrix import (
+    COUNTS_PER_TURN,
     T1_LIMIT,
     T2_LIMIT,
     TAU_ROAD_SENSOR,
     TAU_SW_SENSOR,
     CanMatrix,
     quantise_sensor,
-    rad_to_counts,
 )
 from .safety import CAN_ERR_BUSOFF, clamp_torque, counter_ok
 
@@ -127,7 +129,9 @@ class RigEmulator:
     def __init__(self, bus: can.BusABC, cycle_time: float = 1e-3, plant_parameters: dict | None = None,
                  driver_parameters: dict | None = None, road_load: str = "bus",
                  watchdog_timeout: float = 0.05, matrix: CanMatrix | None = None,
-                 record: bool = True) -> None:
+                 record: bool = True, counts_per_turn: int = COUNTS_PER_TURN,
+                 tau_sw_resolution: float = TAU_SW_SENSOR[1],
+                 tau_road_resolution: float = TAU_ROAD_SENSOR[1]) -> None:
         if road_load not in ("bus", "drive_angle"):
             raise ValueError(f"road_load must be 'bus' or 'drive_angle', got {road_load!r}")
         self.bus = bus
@@ -139,6 +143,9 @@ class RigEmulator:
         self.plant = _default_plant(plant_params)
         self.driver = _default_driver(driver_parameters or {})
         self.road_load = road_load
+        self.rad_per_count = 2.0 * math.pi / counts_per_turn
+        self.tau_sw_sensor = (TAU_SW_SENSOR[0], float(tau_sw_resolution))
+        self.tau_road_sensor = (TAU_ROAD_SENSOR[0], float(tau_road_resolution))
         self.watchdog_timeout = watchdog_timeout
         self.faults: list[FaultInjection] = []
         self.record = EmulatorRecord() if record else None
@@ -296,12 +303,13 @@ class RigEmulator:
         tau_sw = self.driver.value(self.time)[0] if self.started else 0.0
         out = self.plant.outputs(self.time, {"tau_sw": tau_sw, "tau_road": self._road_setpoint})
         offset = self._encoder_offset
+        q = self.rad_per_count
         return {
-            "SW_STATE": {"ENCODER_COUNTS": rad_to_counts(out["theta_1"]) + offset["SW_STATE"],
-                         "TAU_SW": quantise_sensor(tau_sw, TAU_SW_SENSOR),
+            "SW_STATE": {"ENCODER_COUNTS": round(out["theta_1"] / q) + offset["SW_STATE"],
+                         "TAU_SW": quantise_sensor(tau_sw, self.tau_sw_sensor),
                          "MOTOR_ENABLED": int(self._applied[0] != 0.0 or self._armed)},
-            "RACK_STATE": {"ENCODER_COUNTS": rad_to_counts(out["theta_2"]) + offset["RACK_STATE"],
-                           "TAU_ROAD": quantise_sensor(out["tau_road_meas"], TAU_ROAD_SENSOR),
+            "RACK_STATE": {"ENCODER_COUNTS": round(out["theta_2"] / q) + offset["RACK_STATE"],
+                           "TAU_ROAD": quantise_sensor(out["tau_road_meas"], self.tau_road_sensor),
                            "MOTOR_ENABLED": int(self._applied[1] != 0.0 or self._armed)},
         }
 
@@ -397,12 +405,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--road-load", default="bus", choices=("bus", "drive_angle"))
     parser.add_argument("--faults", default="[]", help="fault injections as JSON list of objects")
     parser.add_argument("--watchdog", type=float, default=0.2, help="s without a sync: motors off")
+    parser.add_argument("--counts-per-turn", type=int, default=COUNTS_PER_TURN)
     args = parser.parse_args(argv)
     hub = LoopbackHub(port=args.port)
     hub.start()
     bus = HubClientBus(channel=args.channel, host="127.0.0.1", port=hub.port, tcp_tune=True)
     emulator = RigEmulator(bus, args.cycle_time, json.loads(args.plant), json.loads(args.driver),
-                           args.road_load, watchdog_timeout=args.watchdog, record=False)
+                           args.road_load, watchdog_timeout=args.watchdog, record=False,
+                           counts_per_turn=args.counts_per_turn)
     for spec in json.loads(args.faults):
         emulator.inject(**spec)
     emulator.start()

@@ -106,7 +106,7 @@ class RealTimeClock:
             return skipped
         while True:
             remaining = deadline - now
-            if remaining <= self.spin_margin:
+            if remaining <= self.spin_margin + 1e-6:  # (a sub-us sleep would only spin)
                 break
             if idle is not None:
                 idle(remaining - self.spin_margin)
@@ -138,6 +138,20 @@ class RealTimeClock:
             overruns=self.overruns,
             skipped=self.skipped,
         )
+
+
+def restore_scheduling() -> None:
+    """Back to SCHED_OTHER and unlocked memory (what :func:`try_realtime_scheduling` changed)."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (PermissionError, OSError, AttributeError):
+        pass
+    libc_name = ctypes.util.find_library("c")
+    try:
+        ctypes.CDLL(libc_name, use_errno=True).munlockall()
+    except (OSError, AttributeError):
+        pass
 
 
 def try_realtime_scheduling(sched_fifo: bool = False, priority: int = 80,

@@ -80,6 +80,7 @@ class SafetyLimits:
     max_error_frames: int = 3  # non-bus-off error frames tolerated per window
     error_window_cycles: int = 1000
     cycle_time: float = 1e-3  # s
+    counts_per_turn: int = 72_000  # encoders (BEI H25)
 
     def __post_init__(self) -> None:
         positive = ("t1_limit", "t2_limit", "t1_rate", "t2_rate", "max_speed_1", "max_speed_2", "cycle_time")
@@ -87,6 +88,8 @@ class SafetyLimits:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"safety limit {name} must be a positive number, got {value!r}")
+        if self.counts_per_turn < 1:
+            raise ValueError("counts_per_turn must be >= 1")
         if self.max_missed_frames < 0 or self.max_error_frames < 0 or self.error_window_cycles < 1:
             raise ValueError("safety tolerances must be non-negative (error window >= 1 cycle)")
 
@@ -211,9 +214,10 @@ class SafetyMonitor:
         self._t1 = 0.0
         self._t2 = 0.0
         self._cycle = 0
+        counts_per_rad_cycle = self.limits.cycle_time / (2 * math.pi) * self.limits.counts_per_turn
         self._max_counts = {
-            "SW_STATE": self.limits.max_speed_1 * self.limits.cycle_time / (2 * math.pi) * 72_000,
-            "RACK_STATE": self.limits.max_speed_2 * self.limits.cycle_time / (2 * math.pi) * 72_000,
+            "SW_STATE": self.limits.max_speed_1 * counts_per_rad_cycle,
+            "RACK_STATE": self.limits.max_speed_2 * counts_per_rad_cycle,
         }
 
     # -- state --------------------------------------------------------------

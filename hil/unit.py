@@ -69,7 +69,7 @@ from cosim.errors import SimulationError
 
 from .bus import TrafficLog, open_bus
 from .matrix import RIG_FRAMES, CanMatrix
-from .realtime import RealTimeClock, try_realtime_scheduling
+from .realtime import RealTimeClock, restore_scheduling, try_realtime_scheduling
 from .rig import RigConfig
 from .safety import Command, Fault, SafetyMonitor, clamp_torque
 from .velocity import EncoderVelocity
@@ -147,8 +147,9 @@ class RigSession:
         self.matrix = CanMatrix(config.dbc)
         self.monitor = SafetyMonitor(config.limits)
         h = config.cycle_time
-        self.encoder_1 = EncoderVelocity(h, config.velocity_cutoff_hz)
-        self.encoder_2 = EncoderVelocity(h, config.velocity_cutoff_hz)
+        rad_per_count = 2.0 * math.pi / config.limits.counts_per_turn
+        self.encoder_1 = EncoderVelocity(h, config.velocity_cutoff_hz, rad_per_count)
+        self.encoder_2 = EncoderVelocity(h, config.velocity_cutoff_hz, rad_per_count)
         self.clock = RealTimeClock(h, config.spin_margin)
         self.log_path: Path | None = None
         if results_path is not None:
@@ -237,6 +238,9 @@ class RigSession:
             rig_bus, self.config.cycle_time, self.plant_parameters, self.driver_parameters,
             road_load=options.get("road_load", "bus"),
             watchdog_timeout=float(options.get("watchdog_timeout", 0.05)), matrix=self.matrix,
+            counts_per_turn=self.config.limits.counts_per_turn,
+            tau_sw_resolution=float(options.get("tau_sw_resolution", 0.1)),
+            tau_road_resolution=float(options.get("tau_road_resolution", 1.0)),
         )
         for spec in options.get("faults", []):
             self.emulator.inject(**spec)
@@ -251,6 +255,7 @@ class RigSession:
     def _spawn_emulator(self, options: dict[str, Any], settings: dict[str, Any]) -> dict[str, Any]:
         cmd = [sys.executable, "-m", "hil.emulator", "--port", str(int(options.get("port", 0))),
                "--watchdog", repr(float(options.get("watchdog_timeout", 0.2))),
+               "--counts-per-turn", str(self.config.limits.counts_per_turn),
                "--channel", str(settings.get("channel", "can0")),
                "--cycle-time", repr(self.config.cycle_time),
                "--plant", json.dumps(self.plant_parameters), "--driver", json.dumps(self.driver_parameters),
@@ -496,6 +501,8 @@ class RigSession:
                 self.log.close()
             if self._switch_interval is not None:
                 sys.setswitchinterval(self._switch_interval)
+            if self.config.sched_fifo or self.config.mlockall:
+                restore_scheduling()
             if self._gc_disabled:
                 gc.enable()
                 gc.unfreeze()

@@ -109,3 +109,32 @@ def test_cli_rig_run_with_an_injected_fault_stops_with_exit_1(tmp_path: Path) ->
     # the run ended in the safe state: the last command frames are zero torque, disabled
     assert all(f.signals["T_1"] == 0.0 and f.signals["ENABLE"] == 0 for f in tx[-4:])
     assert any(f.signals["ENABLE"] == 1 for f in tx)
+
+
+def test_ctrl_c_leaves_zero_torque_and_disarmed_rig_on_the_bus(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    out = tmp_path / "circle.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "sbw_circle.ssp", "--rig", "emulated",
+                             "-o", str(out), "--stop-time", "20", "--quiet", *GAINS],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # wait until the loop is running (rows in the CSV)
+            if out.is_file() and out.stat().st_size > 20_000:
+                break
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    matrix = CanMatrix()
+    frames = [matrix.decode(m) for m in can.BLFReader(out.with_suffix(".blf")) if not m.is_rx]
+    fb = [f for f in frames if f is not None and f.name == "FB_MOTOR_CMD"]
+    control = [f for f in frames if f is not None and f.name == "RIG_CONTROL"]
+    assert any(f.signals["ENABLE"] == 1 and f.signals["T_1"] != 0.0 for f in fb)  # it was running
+    assert all(f.signals["T_1"] == 0.0 and f.signals["ENABLE"] == 0 for f in fb[-3:])
+    assert all(f.signals["ARMED"] == 0 for f in control[-3:])

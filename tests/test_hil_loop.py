@@ -19,8 +19,12 @@ encoder count):
   case, where the torque sweeps through many steps, a few counts more.
 
 Together: |e_i| on the rig <= max |e_i| of the pure co-simulation + 8 counts
-(7.0e-4 rad) after 1 s.  Measured on this machine: circle +0.6 / +1.5 counts,
-slalom +4.6 / +5.8 counts (e_1 / e_2).
+(7.0e-4 rad) after 1 s.  Measured on this machine: circle +0.8 / +1.5 counts,
+slalom +3.7 / +4.7 counts (e_1 / e_2).  That the excess is quantisation and
+nothing else (timing, CAN, the safety layer, the sampled sensor path) is shown
+by the ablation test: with a 1000x finer encoder and torque sensors (a DBC
+with finer TAU_SW / TAU_ROAD scaling, the emulator quantising to match) the
+rig run tracks like the pure co-simulation to within 15 % of its errors.
 
 Gains: the default MRAC adapts the two inertia entries of phi_2 (Gamma_2[5],
 Gamma_2[10]) on regressors made of measured velocity differences (T_1 and
@@ -119,3 +123,41 @@ def test_can_log_holds_both_directions(tmp_path) -> None:
     assert ids_tx == {0x100, 0x101, 0x102}
     assert {0x201, 0x202, 0x080} <= ids_rx
     assert math.isclose(sum(1 for m in frames if m.arbitration_id == 0x100) / 50, 1.0, abs_tol=0.2)
+
+
+def fine_sensor_config(tmp_path):
+    """The emulated rig with 1000x finer sensors (encoder, both torque sensors), no torque filter."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    import hil
+
+    dbc = (Path(hil.__file__).parent / "sbw_rig.dbc").read_text()
+    for old, new in (("TAU_SW : 48|16@1- (0.1,0)", "TAU_SW : 48|16@1- (0.0001,0)"),
+                     ("TAU_ROAD : 48|16@1- (1,0)", "TAU_ROAD : 48|16@1- (0.01,0)")):
+        assert old in dbc
+        dbc = dbc.replace(old, new)
+    (tmp_path / "fine.dbc").write_text(dbc)
+    cfg = load_config("emulated")
+    cfg.dbc = tmp_path / "fine.dbc"
+    cfg.limits = replace(cfg.limits, counts_per_turn=72_000_000)
+    cfg.emulator = dict(cfg.emulator or {}, tau_sw_resolution=1e-4, tau_road_resolution=1e-2)
+    cfg.torque_filter_hz = 0.0
+    return cfg
+
+
+@pytest.mark.parametrize("system_name", ["sbw_circle", "sbw_slalom"])
+def test_without_quantisation_the_rig_tracks_as_the_pure_loop(system_name: str, pure, tmp_path) -> None:
+    system, owned = open_system(f"{system_name}.ssp")
+    units = units_for(fine_sensor_config(tmp_path), system, verbose=False)
+    try:
+        res = simulate(system, stop_time=STOP, set_values=GAINS, replace_units=units)
+    finally:
+        for unit in units.values():
+            unit.close()
+        system.close()
+    ref = pure[system_name]
+    assert np.max(res["sbw_plant.safety_fault"]) == 0.0
+    for error in ("mrac.e_1", "mrac.e_2"):
+        rig_err, pure_err = after_settling(res, error), after_settling(ref, error)
+        assert abs(rig_err - pure_err) <= 0.15 * pure_err + 1e-6, (error, rig_err, pure_err)

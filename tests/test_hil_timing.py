@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from hil.matrix import RAD_PER_COUNT, rad_to_counts
-from hil.realtime import RealTimeClock, try_realtime_scheduling
+from hil.realtime import RealTimeClock
 from hil.velocity import EncoderVelocity
 
 
@@ -93,5 +95,12 @@ def test_real_clock_at_1khz() -> None:
 
 
 def test_realtime_scheduling_reports_instead_of_failing() -> None:
-    lines = try_realtime_scheduling(sched_fifo=True, priority=10, lock_memory=True)
-    assert len(lines) == 2 and "SCHED_FIFO" in lines[0] and "mlockall" in lines[1]
+    # in a child process: SCHED_FIFO / mlockall must not stay on the test runner
+    code = ("import os; from hil.realtime import try_realtime_scheduling, restore_scheduling; "
+            "lines = try_realtime_scheduling(sched_fifo=True, priority=10, lock_memory=True); "
+            "print(lines); restore_scheduling(); print(os.sched_getscheduler(0) == os.SCHED_OTHER)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lines, restored = out.stdout.strip().splitlines()
+    assert "SCHED_FIFO" in lines and "mlockall" in lines
+    assert restored == "True"
