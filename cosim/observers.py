@@ -170,6 +170,14 @@ class CsvWriterProcess(CsvWriter):
                                       stdin=subprocess.PIPE, start_new_session=True)
         assert self._proc.stdin is not None
         self._pipe = self._proc.stdin.fileno()
+        capacity = 65536
+        try:  # Linux: a bigger pipe buffer absorbs bursts (up to /proc/sys/fs/pipe-max-size)
+            import fcntl
+
+            capacity = fcntl.fcntl(self._pipe, 1031, 1 << 20)  # F_SETPIPE_SZ
+        except (ImportError, OSError):
+            pass
+        self._chunk_values = max(len(columns) + 1, capacity // 2 // 8)
 
     def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
         count = self._count
@@ -182,6 +190,11 @@ class CsvWriterProcess(CsvWriter):
         self._array.append(t)
         self._array.extend(values)
         self.rows += 1
+        # small, frequent writes: a chunk that fits the pipe never blocks while the child is busy
+        if len(self._array) >= self._chunk_values:
+            self.flush()
+            self._last_flush = time.perf_counter()
+            return
         now = time.perf_counter()
         if now - self._last_flush >= self.flush_interval:
             self.flush()
