@@ -247,3 +247,33 @@ def test_metrics_kinds_are_the_modules_next_to_the_registry() -> None:
 
     here = {p.stem for p in Path(registry.__file__).parent.glob("*.py") if not p.stem.startswith("_")}
     assert registry.kinds() == sorted(here)
+
+
+def test_rig_option_without_hil_is_a_clear_input_error(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.05)
+    monkeypatch.setitem(sys.modules, "hil.rig", None)  # "import hil.rig" now raises ImportError
+    code = main(["run", str(ssp), "-q", "-o", str(tmp_path / "r.csv"), "--rig", "some.toml"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--rig needs the hil package" in err
+
+
+def test_rig_option_passes_the_replacement_units(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import types
+
+    from python_units import SpringDamper
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.05)
+    seen = {}
+
+    def units_for(config, system, results_path=None):
+        seen.update(config=config, components=sorted(system.components), results=results_path)
+        return {"spring": SpringDamper("spring", k=4.0, c=0.4)}
+
+    fake = types.ModuleType("hil.rig")
+    fake.units_for = units_for
+    monkeypatch.setitem(sys.modules, "hil.rig", fake)
+    out = tmp_path / "r.csv"
+    assert main(["run", str(ssp), "-q", "--no-metrics", "-o", str(out), "--rig", "rig.toml"]) == 0
+    assert seen == {"config": "rig.toml", "components": ["mass", "spring"], "results": out}
+    assert out.read_text().startswith("time,mass.x,mass.v,spring.F")
