@@ -161,3 +161,25 @@ def test_without_quantisation_the_rig_tracks_as_the_pure_loop(system_name: str, 
     for error in ("mrac.e_1", "mrac.e_2"):
         rig_err, pure_err = after_settling(res, error), after_settling(ref, error)
         assert abs(rig_err - pure_err) <= 0.15 * pure_err + 1e-6, (error, rig_err, pure_err)
+
+
+@pytest.mark.parametrize(("kind", "fault_name"), [("bus_off", "BUS_OFF"), ("bad_crc", "BAD_CRC")])
+def test_faults_across_processes_stop_the_run(kind: str, fault_name: str, tmp_path) -> None:
+    """The hub carries error frames too (socketcand '< error ... >'): bus-off reaches the master."""
+    from cosim.errors import SimulationError
+
+    cfg = load_config("crossprocess")
+    cfg.emulator = dict(cfg.emulator or {}, faults=[{"kind": kind, "start": 150}])
+    system, owned = open_system("sbw_circle.ssp")
+    units = units_for(cfg, system, results_path=tmp_path / "x.csv", verbose=False)
+    try:
+        with pytest.raises(SimulationError, match=fault_name):
+            simulate(system, stop_time=1.0, set_values=GAINS, replace_units=units)
+    finally:
+        for unit in units.values():
+            unit.close()
+        system.close()
+    session = units["sbw_plant"].session
+    assert session.monitor.fault.name == fault_name
+    # the run stopped right there: within a few cycles of the injection (150 syncs incl. bring-up)
+    assert session.monitor.history[0].cycle < 160
