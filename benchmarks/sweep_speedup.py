@@ -1,6 +1,6 @@
 """Sweep speed-up with 2 dask workers against 1, and the per-run overhead of the sweep machinery.
 
-    python benchmarks/sweep_speedup.py [--runs 16] [--stop-time 2] [--system sbw_slalom.ssp]
+    python benchmarks/sweep_speedup.py [--runs 16] [--stop-time 5] [--system sbw_slalom.ssp]
 
 Measures, for the same Monte Carlo design (``sbw_plant.I1=±30%``):
 
@@ -11,7 +11,8 @@ Measures, for the same Monte Carlo design (``sbw_plant.I1=±30%``):
 
 Speed-up = run phase with 1 worker / run phase with 2 (start-up excluded; also shown
 with it).  Per-run overhead = time outside the runs' own wall time / runs.  The load
-average is printed: on a machine shared with other jobs the speed-up is bounded
+average is printed, and the speed-up of a pure-Python CPU task on the same kind of
+cluster as a reference: on a machine shared with other jobs the speed-up is bounded
 by the free cores, not by the sweep; "workers busy" (the runs' own wall time over
 workers x run phase) tells the two apart: near 100 % means the sweep machinery
 keeps every worker fed and any missing speed-up is CPU contention.
@@ -31,10 +32,35 @@ from cosim.sweep.execute import execute_run, load_system, system_metrics
 from cosim.sweep.runner import run_sweep
 
 
+def _spin(n: int) -> float:
+    """A pure-Python CPU task (no FMU, no I/O): what the machine's free cores give right now."""
+    x = 0.0
+    for i in range(n):
+        x += (i % 7) * 0.5
+    return x
+
+
+def _reference_speedup(tasks: int, n: int) -> tuple[float, float]:
+    """Wall time of ``tasks`` spin tasks on a LocalCluster of 1 and of 2 worker processes."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    times = []
+    for workers in (1, 2):
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+            client.gather(client.map(_spin, [1000] * workers, pure=False))  # workers warm
+            t0 = time.perf_counter()
+            client.gather(client.map(_spin, [n] * tasks, pure=False))
+            times.append(time.perf_counter() - t0)
+    return times[0], times[1]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=16)
-    parser.add_argument("--stop-time", type=float, default=2.0)
+    parser.add_argument("--stop-time", type=float, default=5.0)
     parser.add_argument("--system", default="sbw_slalom.ssp")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
@@ -77,6 +103,9 @@ def main() -> None:
                   f"runs {phase:6.2f} s, {phase / args.runs:.3f} s per run, workers busy {100 * busy:.0f} %)")
             print(f"{'':<24s}  load average now {os.getloadavg()[0]:.2f}")
 
+    ref1, ref2 = _reference_speedup(16, 3_000_000)
+    print(f"reference CPU task      : 1 worker {ref1:.2f} s, 2 workers {ref2:.2f} s: {ref1 / ref2:.2f}x "
+          f"(what the free cores allow now; load average {os.getloadavg()[0]:.2f})")
     one, two = timings["1 worker"], timings["2 workers"]
     print(f"speed-up 2 workers vs 1 : {one[2] / two[2]:.2f}x run phase (goal >= 1.7x), "
           f"{one[0] / two[0]:.2f}x including cluster start")

@@ -32,7 +32,7 @@ class SweepSummary:
     ok: int = 0
     failed: int = 0
     wall_time: float = 0.0  # whole sweep, cluster start-up included
-    cluster_time: float = 0.0  # starting/connecting the cluster
+    cluster_time: float = 0.0  # starting/connecting the cluster and loading the system on every worker
     run_time: float = 0.0  # sum of the runs' own wall times
     outcomes: list[Outcome] = field(default_factory=list)
     errors: dict[str, int] = field(default_factory=dict)  # status -> count
@@ -121,11 +121,17 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
                                dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(cluster)
         ref_future = None
-    summary.cluster_time = time.perf_counter() - t0
+        shipped = None
     try:
         from .worker_plugin import CloseSystems
 
         client.register_plugin(CloseSystems())
+        # every worker imports the engine and loads (extracts) the system once, before the runs
+        try:
+            client.run(warm_up, shipped if shipped is not None else settings.system)
+        except Exception:  # noqa: BLE001 - a worker that cannot load the system fails its runs instead
+            pass
+        summary.cluster_time = time.perf_counter() - t0
         if ref_future is not None:
             futures = [client.submit(_execute_with_ref, settings, ref_future, run.index, run.parameters,
                                      pure=False) for run in runs]
@@ -146,6 +152,13 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def warm_up(ref: object) -> None:
+    """Load the system on a worker (``client.run``), so the first run does not pay for it."""
+    from .execute import load_system
+
+    load_system(ref)  # type: ignore[arg-type]
 
 
 def _execute_with_ref(settings: RunSettings, ref: object, index: int, parameters: dict) -> Outcome:
