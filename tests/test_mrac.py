@@ -17,6 +17,18 @@ r and phi_tilde move by exactly h times their continuous derivatives, and becaus
 
 with dr_i = (Y_i.phi_tilde_i - k_i*r_i)/I_i.  So V may rise in a step by at most h^2*Q_k (the stated
 bound), and over a run by at most sum(h^2*Q_k).  A wrong regressor entry or sign breaks the identity.
+
+Dead zone (the MRAC's robust modification: loop i adapts only while |r_i| > dead_zone_i).  On a step where
+loop i is inside the zone its estimates stay put, so its estimate part of V is unchanged and its
+cross term r_i*Y_i.phi_tilde_i is no longer cancelled by the adaptation:
+
+    V_{k+1} - V_k = -h*(k_1*r_1^2 + k_2*r_2^2) + h*W_k + h^2*Q_k,
+    W_k = sum over the loops inside the zone of r_i*Y_i.phi_tilde_i,
+
+with Q_k as above but without the Gamma terms of the loops inside.  Since |r_i| <= dead_zone_i there,
+|W_k| <= sum_inside dead_zone_i*|Y_i.phi_tilde_i|: V may rise in a step by at most
+h*sum_inside dead_zone_i*|Y_i.phi_tilde_i| + h^2*Q_k (the stated bound), and with both loops inside
+the estimate part of V is exactly constant.  Zero dead zones give back the identity above.
 """
 
 from __future__ import annotations
@@ -33,7 +45,8 @@ from fmus.mrac.model import Mrac, sgn, true_parameters
 PLANT = dict(I1=1.16e-2, B1=0.19, K1=0.0, Tsc1=0.1, alpha1=0.1,
              I2=0.235, B2=0.6, K2=1.0, Tsc2=0.5, alpha2=1.0)
 GAINS = dict(k_1=3.0, k_2=60.0, mu_1=50.0, mu_2=50.0, Gamma_1=[100.0, 100.0, 10.0, 10.0, 1.0],
-             Gamma_2=[100.0, 100.0, 10.0, 10.0, 20.0, 100.0, 100.0, 10.0, 10.0, 10.0])
+             Gamma_2=[100.0, 100.0, 10.0, 10.0, 20.0, 100.0, 100.0, 10.0, 10.0, 10.0],
+             dead_zone_1=0.0, dead_zone_2=0.0)  # the plain thesis law
 
 
 #: the reference steering-wheel angle sum A*(1 - cos(w*t)): bounded, several frequencies
@@ -52,18 +65,22 @@ def road_torque(theta_2: float) -> float:
     return -2.0 * theta_2
 
 
-def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0) -> dict[str, np.ndarray]:
+def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
+                        dead_zones: tuple[float, float] = (0.0, 0.0)) -> dict[str, np.ndarray]:
     """The loop of the module docstring; returns V, the bound terms and the signals per sample.
 
     ``friction_sign = -1`` flips the feedback assembly's friction in the plant only (the regressor is
-    then wrong), to show the check can fail."""
+    then wrong), to show the check can fail.  ``dead_zones`` = (dead_zone_1, dead_zone_2) of the MRAC;
+    ``inside_i`` marks the samples where loop i does not adapt, ``W`` the term ``sum over the loops
+    inside the zone of r_i*Y_i.phi_tilde_i`` of the dead-zone identity (see the test)."""
     p = PLANT
-    ctl = Mrac(dict(GAINS))
+    ctl = Mrac(dict(GAINS, dead_zone_1=dead_zones[0], dead_zone_2=dead_zones[1]))
     phi1, phi2 = true_parameters(**p)
     g1, g2 = GAINS["Gamma_1"], GAINS["Gamma_2"]
     th_sw = om_sw = th1 = om1 = th2 = om2 = 0.0
     n = int(round(stop_time / h))
-    rows = {k: np.empty(n + 1) for k in ("V", "Vdot_h", "Q", "e_1", "e_2")}
+    rows = {k: np.empty(n + 1) for k in ("V", "V_estimates", "Vdot_h", "Q", "W", "W_bound", "inside_1",
+                                          "inside_2", "e_1", "e_2", "r_1", "r_2")}
     est = np.empty((n + 1, 15))
     for k in range(n + 1):
         t = k * h
@@ -76,16 +93,28 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0) 
         r1, r2 = v["r_1"], v["r_2"]
         f1 = [a - b for a, b in zip(phi1, ctl.phi1_hat, strict=True)]
         f2 = [a - b for a, b in zip(phi2, ctl.phi2_hat, strict=True)]
-        rows["V"][k] = (0.5 * p["I1"] * r1 * r1 + 0.5 * p["I2"] * r2 * r2
-                        + 0.5 * sum(x * x / g for x, g in zip(f1, g1, strict=True))
-                        + 0.5 * sum(x * x / g for x, g in zip(f2, g2, strict=True)))
-        dr1 = (sum(y * x for y, x in zip(v["Y_1"], f1, strict=True)) - GAINS["k_1"] * r1) / p["I1"]
-        dr2 = (sum(y * x for y, x in zip(v["Y_2"], f2, strict=True)) - GAINS["k_2"] * r2) / p["I2"]
+        v_estimates = (0.5 * sum(x * x / g for x, g in zip(f1, g1, strict=True))
+                       + 0.5 * sum(x * x / g for x, g in zip(f2, g2, strict=True)))
+        rows["V_estimates"][k] = v_estimates
+        rows["V"][k] = 0.5 * p["I1"] * r1 * r1 + 0.5 * p["I2"] * r2 * r2 + v_estimates
+        mismatch_1 = sum(y * x for y, x in zip(v["Y_1"], f1, strict=True))  # Y_1 . phi1_tilde
+        mismatch_2 = sum(y * x for y, x in zip(v["Y_2"], f2, strict=True))
+        dr1 = (mismatch_1 - GAINS["k_1"] * r1) / p["I1"]
+        dr2 = (mismatch_2 - GAINS["k_2"] * r2) / p["I2"]
+        inside_1 = abs(r1) <= dead_zones[0]
+        inside_2 = abs(r2) <= dead_zones[1]
+        rows["inside_1"][k], rows["inside_2"][k] = inside_1, inside_2
         rows["Q"][k] = 0.5 * (p["I1"] * dr1 * dr1 + p["I2"] * dr2 * dr2
-                              + sum(g * (y * r1) ** 2 for g, y in zip(g1, v["Y_1"], strict=True))
-                              + sum(g * (y * r2) ** 2 for g, y in zip(g2, v["Y_2"], strict=True)))
+                              + (0.0 if inside_1 else
+                                 sum(g * (y * r1) ** 2 for g, y in zip(g1, v["Y_1"], strict=True)))
+                              + (0.0 if inside_2 else
+                                 sum(g * (y * r2) ** 2 for g, y in zip(g2, v["Y_2"], strict=True))))
+        rows["W"][k] = (r1 * mismatch_1 if inside_1 else 0.0) + (r2 * mismatch_2 if inside_2 else 0.0)
+        rows["W_bound"][k] = ((dead_zones[0] * abs(mismatch_1) if inside_1 else 0.0)
+                              + (dead_zones[1] * abs(mismatch_2) if inside_2 else 0.0))
         rows["Vdot_h"][k] = -h * (GAINS["k_1"] * r1 * r1 + GAINS["k_2"] * r2 * r2)
         rows["e_1"][k], rows["e_2"][k] = v["e_1"], v["e_2"]
+        rows["r_1"][k], rows["r_2"][k] = r1, r2
         est[k] = list(ctl.phi1_hat) + list(ctl.phi2_hat)
         if k == n:
             break
@@ -124,6 +153,54 @@ def test_lyapunov_function_rises_at_most_by_the_discretisation_bound(fine_run: d
     dissipated = -np.sum(Vdot_h[:-1])
     assert dissipated > 10.0 * cumulative_bound[-1]
     assert V[-1] < V[0] - 0.9 * dissipated
+
+
+DEAD_ZONES = (0.01, 0.01)  # rad/s: about the 95th percentile of |r_1| and 85th of |r_2| of the plain run
+
+
+@pytest.fixture(scope="module")
+def dead_zone_run() -> dict[str, np.ndarray]:
+    return exact_regressor_run(h=1e-4, stop_time=20.0, dead_zones=DEAD_ZONES)
+
+
+def test_lyapunov_bound_with_the_dead_zone(dead_zone_run: dict[str, np.ndarray]) -> None:
+    run, h = dead_zone_run, 1e-4
+    V, Q, W, W_bound = run["V"], run["Q"], run["W"], run["W_bound"]
+    dV = np.diff(V)
+    inside_1, inside_2 = run["inside_1"][:-1] > 0, run["inside_2"][:-1] > 0
+    # both branches of the law are exercised: each loop adapts on some steps and not on others
+    assert 0.02 < inside_1.mean() < 0.99 and 0.02 < inside_2.mean() < 0.99
+    # the identity with the dead-zone term, exactly (up to rounding), and the stated per-step bound
+    assert np.allclose(dV, run["Vdot_h"][:-1] + h * W[:-1] + h * h * Q[:-1], rtol=0, atol=1e-11 * V[0])
+    assert np.all(np.abs(W) <= W_bound * (1 + 1e-12))
+    assert np.all(dV <= h * W_bound[:-1] + h * h * Q[:-1] + 1e-12 * V[:-1])
+    # with both loops inside the zone the estimate part of V does not change at all
+    both = inside_1 & inside_2
+    assert both.sum() > 1000
+    assert np.all(np.diff(run["V_estimates"])[both] == 0.0)
+    # over the run: V stays below V(0) plus the summed bounds, and that sum is under 1 % of V(0)
+    cumulative_bound = np.concatenate([[0.0], np.cumsum(h * W_bound[:-1] + h * h * Q[:-1])])
+    assert np.all(V <= V[0] + cumulative_bound + 1e-12 * V[0])
+    assert cumulative_bound[-1] < 0.01 * V[0]
+    assert V[-1] < V[0]
+
+
+def test_dead_zone_settles_every_estimate_where_the_plain_law_does_not(
+        fine_run: dict[str, np.ndarray], dead_zone_run: dict[str, np.ndarray]) -> None:
+    """Measured (20 s, 0.1 ms): plain law 8 of 15 estimates under 5 % movement over the last 2 s, worst
+    about 18 %; with the dead zones every one under 5 % (they stop once |r_i| stays in the zone), and
+    the errors stay within a few dead_zone/mu (inside the zone de = -mu*e + r with |r| <= dead_zone)."""
+    t = dead_zone_run["time"]
+
+    def drifts(run: dict[str, np.ndarray]) -> np.ndarray:
+        return np.array([estimate_drift(t, run["estimates"][:, i], window=2.0) for i in range(15)])
+
+    plain, robust = drifts(fine_run), drifts(dead_zone_run)
+    assert np.sum(plain >= 0.05) >= 5, np.round(plain, 3)
+    assert np.all(robust < 0.05), np.round(robust, 3)
+    late = t > 15.0
+    for i, (zone, mu) in enumerate(zip(DEAD_ZONES, (GAINS["mu_1"], GAINS["mu_2"]), strict=True), start=1):
+        assert np.max(np.abs(dead_zone_run[f"e_{i}"][late])) <= 2.0 * zone / mu
 
 
 def test_errors_converge_and_estimates_settle(fine_run: dict[str, np.ndarray]) -> None:
@@ -184,8 +261,24 @@ def test_control_law_and_regressors_by_hand() -> None:
     assert ctl.outputs(0.0, x)["phi1_hat"] == pytest.approx(ctl.phi1_hat)
 
 
+def test_dead_zone_switches_each_loop_by_its_own_filtered_error() -> None:
+    x = dict(theta_sw=0.3, dtheta_sw=0.2, ddtheta_sw=-1.0, theta_1=0.1, dtheta_1=-0.4, theta_2=0.05,
+             dtheta_2=-0.3, tau_sw_meas=0.7, tau_road_meas=-2.0)
+    r_1 = 0.6 + 5 * 0.2  # de_1 + mu_1*e_1 = 1.6
+    r_2 = -0.1 + 7 * 0.05  # de_2 + mu_2*e_2 = 0.25
+    base = dict(k_1=2.0, k_2=30.0, mu_1=5.0, mu_2=7.0)
+    for zone_1, zone_2, moves_1, moves_2 in ((0.0, 0.0, True, True), (1.0, 0.3, True, False),
+                                             (r_1, 0.2, False, True), (2.0, 0.3, False, False)):
+        ctl = Mrac(dict(base, dead_zone_1=zone_1, dead_zone_2=zone_2))
+        assert ctl.evaluate(x)["r_1"] == pytest.approx(r_1) and ctl.evaluate(x)["r_2"] == pytest.approx(r_2)
+        ctl.step(0.0, 1e-3, x)
+        assert any(p != 0.0 for p in ctl.phi1_hat) is moves_1, (zone_1, zone_2)
+        assert any(p != 0.0 for p in ctl.phi2_hat) is moves_2, (zone_1, zone_2)
+
+
 @pytest.mark.parametrize("bad", [dict(k_1=0.0), dict(mu_2=-1.0), dict(Gamma_1=[1.0] * 4),
-                                 dict(Gamma_2=[-1.0] + [1.0] * 9)])
+                                 dict(Gamma_2=[-1.0] + [1.0] * 9), dict(dead_zone_1=-0.01),
+                                 dict(dead_zone_2=float("nan"))])
 def test_bad_gains_are_rejected(bad: dict) -> None:
     with pytest.raises(ValueError, match="mrac"):
         Mrac(bad)

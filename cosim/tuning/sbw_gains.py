@@ -58,8 +58,21 @@ K_STEP_RATIO = 0.26
 MU_STEP = 0.15
 #: nominal adaptation rates c_i [1/s] per entry of Gamma_1 (5) and Gamma_2 (10)
 RATE_1 = (0.04, 0.012, 0.04, 0.04, 0.0004)
-RATE_2 = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.01, 1.0, 1.0)
+RATE_2 = (1.0, 20.0, 1.0, 1.0, 1.0, 1.0, 20.0, 0.01, 20.0, 1.0)
+#: dead zone = this margin times the measured floor of |r_i| after 1 s (step 4)
+DEAD_ZONE_MARGIN = 1.2
 CASES = ("slalom", "circle")
+#: the parameter sets of systems/sbw_*.toml as (reference, plant) overrides
+PARAMETER_SETS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "default": ({}, {}),
+    "high_boost": ({"boost_scale": 1.5}, {}),
+    "low_boost": ({"boost_scale": 0.5}, {}),
+    "stiff_column": ({"Ksc": 67.796}, {}),
+    "stiction": ({}, {"friction": "sign"}),
+}
+#: the plant's defaults (fmus/sbw_plant, table 5.1): the true values for the floor of loop 2
+PLANT_PARAMETERS = dict(I1=1.16e-2, B1=0.19, K1=0.0, Tsc1=0.1, alpha1=0.1,
+                        I2=0.235, B2=0.6, K2=1.0, Tsc2=0.5, alpha2=1.0)
 
 
 @dataclass
@@ -179,32 +192,65 @@ def feedback_gains(I1: float = 1.16e-2, I2: float = 0.235, step: float = STEP) -
             "mu_1": mu, "mu_2": mu}
 
 
-def adaptation_gains(pd: dict[str, float], stop_time: float = 10.0) -> dict[str, list[float]]:
-    """Step 2: Gamma_i = c_i*k/max_case(mean Y_i^2) from probe runs with the PD part only."""
-    mean_sq_1 = np.zeros(5)
-    mean_sq_2 = np.zeros(10)
+def _round(x: float, digits: int) -> float:
+    return float(f"{x:.{digits}g}")
+
+
+def probe_runs(pd: dict[str, float], stop_time: float = 10.0) -> dict[str, LoopRun]:
+    """The PD-only probe runs of steps 2 and 4 (adaptation off, estimates at their initial 0)."""
     probe = dict(pd, Gamma_1=[0.0] * 5, Gamma_2=[0.0] * 10)
-    for case in CASES:
-        run = closed_loop(case, probe, stop_time=stop_time, record_regressors=True)
-        mean_sq_1 = np.maximum(mean_sq_1, np.mean(run["Y_1"] ** 2, axis=0))
-        mean_sq_2 = np.maximum(mean_sq_2, np.mean(run["Y_2"] ** 2, axis=0))
+    return {case: closed_loop(case, probe, stop_time=stop_time, record_regressors=True) for case in CASES}
 
-    def round3(x: float) -> float:
-        return float(f"{x:.3g}")
 
-    gamma_1 = [round3(c * pd["k_1"] / s) for c, s in zip(RATE_1, mean_sq_1, strict=True)]
-    gamma_2 = [round3(c * pd["k_2"] / s) for c, s in zip(RATE_2, mean_sq_2, strict=True)]
+def adaptation_gains(pd: dict[str, float], stop_time: float = 10.0,
+                     probes: dict[str, LoopRun] | None = None) -> dict[str, list[float]]:
+    """Step 2: Gamma_i = c_i*k/max_case(mean Y_i^2) from probe runs with the PD part only."""
+    probes = probes or probe_runs(pd, stop_time)
+    mean_sq_1 = np.max([np.mean(run["Y_1"] ** 2, axis=0) for run in probes.values()], axis=0)
+    mean_sq_2 = np.max([np.mean(run["Y_2"] ** 2, axis=0) for run in probes.values()], axis=0)
+    gamma_1 = [_round(c * pd["k_1"] / s, 3) for c, s in zip(RATE_1, mean_sq_1, strict=True)]
+    gamma_2 = [_round(c * pd["k_2"] / s, 3) for c, s in zip(RATE_2, mean_sq_2, strict=True)]
     return {"Gamma_1": gamma_1, "Gamma_2": gamma_2}
+
+
+def _max_after(run: LoopRun, name: str, after: float = 1.0) -> float:
+    return float(np.max(np.abs(run[name][run.time >= after - 1e-9])))
+
+
+def dead_zones(pd: dict[str, float], stop_time: float = 10.0,
+               probes: dict[str, LoopRun] | None = None) -> dict[str, float]:
+    """Step 4: each dead zone 1.2 x the floor of |r_i| (after 1 s, worst case) that adaptation cannot remove.
+
+    Loop 2 (drive): the floor with the true plant parameters held fixed (Gamma = 0, phi_hat = phi): what
+    the sampling, the held torque and the tanh friction leave even with perfect estimates.  Loop 1
+    (feedback): the floor of the PD-only probe (estimates at their initial 0): the r_1 of the thesis cases
+    is dominated by the reference's velocity jumps at its column-friction transitions (a sampled loop
+    cannot follow a jump within a step), which only an I1 feedforward of ddtheta_sw would shrink, and
+    the plain law does not learn I1 from those few-sample spikes: it ratchets the other estimates on
+    them instead (measured: with any zone below this floor the phi1 estimates step at every spike).
+    """
+    from fmus.mrac.model import true_parameters
+
+    probes = probes or probe_runs(pd, stop_time)
+    phi1, phi2 = true_parameters(**PLANT_PARAMETERS)
+    exact = dict(pd, Gamma_1=[0.0] * 5, Gamma_2=[0.0] * 10, phi1_hat_0=phi1, phi2_hat_0=phi2)
+    floor_1 = max(_max_after(run, "r_1") for run in probes.values())
+    floor_2 = max(_max_after(closed_loop(case, exact, stop_time=stop_time), "r_2") for case in CASES)
+    return {"dead_zone_1": _round(DEAD_ZONE_MARGIN * floor_1, 2),
+            "dead_zone_2": _round(DEAD_ZONE_MARGIN * floor_2, 2)}
 
 
 def tune(stop_time: float = 10.0) -> dict[str, Any]:
     pd = feedback_gains()
-    return {**pd, **adaptation_gains(pd, stop_time)}
+    probes = probe_runs(pd, stop_time)
+    return {**pd, **adaptation_gains(pd, stop_time, probes), **dead_zones(pd, stop_time, probes)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check-only", action="store_true", help="evaluate the current DEFAULT_GAINS")
+    parser.add_argument("--parameter-sets", action="store_true",
+                        help="also print the claims for the systems' parameter sets (about 10 more runs)")
     args = parser.parse_args(argv)
     from fmus.mrac.model import DEFAULT_GAINS
 
@@ -216,12 +262,17 @@ def main(argv: list[str] | None = None) -> int:
         same = all(np.allclose(np.atleast_1d(gains[k]), np.atleast_1d(DEFAULT_GAINS[k]), rtol=1e-9)
                    for k in gains)
         print("equal to fmus/mrac/model.py DEFAULT_GAINS:", same)
-    for case in CASES:
-        result = claims(closed_loop(case, gains))
-        text = ", ".join(f"{k} {v:.3f}" for k, v in result.items() if k != "drift_worst")
-        worst = int(result["drift_worst"])
-        print(f"{case}: fraction of each limit: {text} (worst estimate: entry {worst + 1} of 15)"
-              f"{'' if max(v for k, v in result.items() if k != 'drift_worst') < 1 else '  [a claim fails]'}")
+    sets = list(PARAMETER_SETS) if args.parameter_sets else ["default"]
+    for set_name in sets:
+        reference, plant = PARAMETER_SETS[set_name]
+        for case in CASES:
+            result = claims(closed_loop(case, gains, plant=plant, reference=reference))
+            text = ", ".join(f"{k} {v:.3f}" for k, v in result.items() if k != "drift_worst")
+            worst = int(result["drift_worst"])
+            label = case if set_name == "default" else f"{case} [{set_name}]"
+            fails = max(v for k, v in result.items() if k != "drift_worst") >= 1
+            print(f"{label}: fraction of each limit: {text} (worst estimate: entry {worst + 1} of 15)"
+                  f"{'  [a claim fails]' if fails else ''}")
     return 0
 
 
@@ -229,4 +280,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["closed_loop", "claims", "feedback_gains", "adaptation_gains", "tune", "LoopRun"]
+__all__ = ["closed_loop", "claims", "feedback_gains", "adaptation_gains", "dead_zones", "probe_runs", "tune",
+           "LoopRun"]

@@ -19,14 +19,25 @@ class mrac(ShellSlave):
         "appendix E; spec section 5): e_1 = theta_sw - theta_1, e_2 = theta_1 - theta_2, r_i = de_i + "
         "mu_i*e_i, T_1 = k_1*r_1 + Y_1.phi1_hat (computed first, enters Y_2), T_2 = k_2*r_2 + Y_2.phi2_hat, "
         "d(phi_hat)/dt = Gamma*Y^T*r with diagonal Gamma, all estimates starting at phi1_hat_0/phi2_hat_0 "
-        "(default 0). Sampled at the macro step: reads the measurements, outputs T (direct feedthrough), "
-        "holds it over the step and advances the estimates by one explicit Euler step; sgn is the plain "
-        "sign of the measured velocity. Default gains from cosim/tuning/sbw_gains.py: k_i = 0.26*I_i/h "
-        "(k_1 = 3, k_2 = 61 N.m.s/rad: the sampled pole 1 - k*h/I well inside the unit circle at h = 1 ms), "
-        "mu_i = 0.15/h = 150 1/s (error poles at damping 0.66); Gamma_i = c_i*k/mean(Y_i^2) (the regressor's "
-        "mean square in the thesis case that excites it most) with rates c = 1 1/s for the drive entries "
-        "(0.01 for sgn(dtheta_2): kept small, a negative Tsc2 estimate makes the drive stick) and a slow "
-        "0.04 1/s for the feedback entries (K1 x0.3, I1 x0.01: the reference's ddtheta_sw is spiky)."
+        "(default 0). Robust modification: an adaptation dead zone on the filtered errors (Slotine & Li, "
+        "Applied Nonlinear Control, sec. 8.7; Ioannou & Sun, Robust Adaptive Control, ch. 8): phi_i_hat "
+        "adapts only while |r_i| > dead_zone_i (dead_zone_1 = dead_zone_2 = 0: the plain thesis law). "
+        "Chosen over sigma-leakage (which made the estimates follow the periodic slalom excitation: worst "
+        "movement 28-96 % of the swing) because inside the zone the estimate part of the Lyapunov function "
+        "stays constant and outside it decreases as in the thesis. Sampled at the macro step: reads the "
+        "measurements, outputs T (direct feedthrough), holds it over the step and advances the estimates by "
+        "one explicit Euler step; sgn is the plain sign of the measured velocity. Default gains from "
+        "cosim/tuning/sbw_gains.py: k_i = 0.26*I_i/h (k_1 = 3, k_2 = 61 N.m.s/rad: the sampled pole "
+        "1 - k*h/I well inside the unit circle at h = 1 ms), mu_i = 0.15/h = 150 1/s (error poles at damping "
+        "0.66); Gamma_i = c_i*k/mean(Y_i^2) (the regressor's mean square in the thesis case that excites it "
+        "most) with rates c = 1 1/s for the drive entries, 20 1/s for its angle-proportional entries "
+        "(theta_1, theta_2, tau_road: they carry the circle's quasi-static road torque), 0.01 for "
+        "sgn(dtheta_2) (a negative Tsc2 estimate makes the drive stick), 0.04 1/s for the feedback entries; "
+        "dead zones 1.2 x the floor of |r_i| after 1 s that adaptation cannot remove: dead_zone_2 = 0.035 "
+        "rad/s (the floor with the true plant parameters held fixed: sampling, held torque, tanh friction), "
+        "dead_zone_1 = 0.084 rad/s (the PD-only floor: the reference's velocity jumps at its column-friction "
+        "transitions, on which the plain law only ratchets the phi1 estimates; so phi1_hat stays at its "
+        "start in the thesis cases and adapts only for larger errors)."
     )
 
     VARIABLES = (
@@ -60,6 +71,10 @@ class mrac(ShellSlave):
             start=tuple(DEFAULT_GAINS["Gamma_1"]), size=5),
         Var("Gamma_2", "parameter", "1", "adaptation gains of phi2_hat (diagonal of Gamma_2)",
             start=tuple(DEFAULT_GAINS["Gamma_2"]), size=10),
+        Var("dead_zone_1", "parameter", "rad/s", "adaptation dead zone: phi1_hat adapts only while "
+            "|r_1| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_1"]),
+        Var("dead_zone_2", "parameter", "rad/s", "adaptation dead zone: phi2_hat adapts only while "
+            "|r_2| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_2"]),
         Var("phi1_hat_0", "parameter", _PHI1_UNITS, "initial estimates of phi_1", start=(0.0,) * 5, size=5),
         Var("phi2_hat_0", "parameter", _PHI2_UNITS, "initial estimates of phi_2", start=(0.0,) * 10, size=10),
     )

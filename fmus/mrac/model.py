@@ -15,6 +15,16 @@ with ``phi_1 = [B1, K1, Tsc1, alpha1, I1]`` and ``phi_2 = [(I2/I1)*B1,
 (I2/I1)*K1, (I2/I1)*Tsc1, (I2/I1)*alpha1, I2/I1, B2, K2, Tsc2, alpha2, I2]``
 the true values the estimates stand for.
 
+Robust modification (off with ``dead_zone_1 = dead_zone_2 = 0``: then the
+plain thesis law above): an adaptation dead zone on the filtered errors,
+``d phi_i_hat/dt = Gamma_i * Y_i^T * r_i`` while ``|r_i| > dead_zone_i`` and 0
+otherwise (the switching dead zone: Slotine & Li, Applied Nonlinear Control,
+sec. 8.7 on robustness; Ioannou & Sun, Robust Adaptive Control, ch. 8).
+Outside the zone the thesis's Lyapunov function decreases as before
+(dV/dt = -k_1*r_1^2 - k_2*r_2^2); inside it the estimate part of V is
+constant, so the estimates cannot learn the part of the error that no
+parameter explains (the sampling and friction-model floor) and settle.
+
 Sampled-data controller (the rig's loop): at each macro step it reads the
 measurements, computes ``T_1``, ``T_2`` (direct feedthrough), the plant holds
 them over the step, and the estimates advance by one explicit Euler step of
@@ -43,8 +53,10 @@ DEFAULT_GAINS: dict[str, Any] = {
     "k_2": 61.0,
     "mu_1": 150.0,
     "mu_2": 150.0,
-    "Gamma_1": (26.9, 3.07, 0.12, 0.156, 1.51e-06),
-    "Gamma_2": (13700.0, 5210.0, 61.0, 79.3, 13300.0, 13900.0, 5400.0, 0.61, 0.207, 490.0),
+    "Gamma_1": (26.9, 3.07, 0.12, 0.156, 0.000422),
+    "Gamma_2": (13700.0, 104000.0, 61.0, 79.3, 13300.0, 13900.0, 108000.0, 0.61, 4.15, 490.0),
+    "dead_zone_1": 0.084,  # rad/s
+    "dead_zone_2": 0.035,  # rad/s
 }
 
 
@@ -76,6 +88,8 @@ class MracGains:
     mu_2: float = DEFAULT_GAINS["mu_2"]  # 1/s
     Gamma_1: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["Gamma_1"]))
     Gamma_2: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["Gamma_2"]))
+    dead_zone_1: float = DEFAULT_GAINS["dead_zone_1"]  # rad/s, no adaptation of phi1_hat while |r_1| <= it
+    dead_zone_2: float = DEFAULT_GAINS["dead_zone_2"]  # rad/s, no adaptation of phi2_hat while |r_2| <= it
     phi1_hat_0: list[float] = field(default_factory=lambda: [0.0] * 5)
     phi2_hat_0: list[float] = field(default_factory=lambda: [0.0] * 10)
 
@@ -90,6 +104,11 @@ class MracGains:
         for name in ("k_1", "k_2", "mu_1", "mu_2"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"mrac: {name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("dead_zone_1", "dead_zone_2"):
+            value = float(getattr(self, name))
+            if not value >= 0.0:  # also rejects NaN
+                raise ValueError(f"mrac: {name} must be >= 0, got {getattr(self, name)!r}")
+            setattr(self, name, value)
         for name, size in (("Gamma_1", 5), ("Gamma_2", 10), ("phi1_hat_0", 5), ("phi2_hat_0", 10)):
             value = [float(x) for x in getattr(self, name)]
             if len(value) != size:
@@ -158,11 +177,14 @@ class Mrac:
         values = self.evaluate(inputs)
         r_1, r_2 = values["r_1"], values["r_2"]
         g = self.gains
-        a1 = dt * r_1
-        a2 = dt * r_2
-        self.phi1_hat = [p + a1 * gamma * y
-                         for p, gamma, y in zip(self.phi1_hat, g.Gamma_1, values["Y_1"], strict=True)]
-        self.phi2_hat = [p + a2 * gamma * y
-                         for p, gamma, y in zip(self.phi2_hat, g.Gamma_2, values["Y_2"], strict=True)]
+        # dead zone: adapt only while the filtered error is outside the zone (|r| > dead_zone)
+        if abs(r_1) > g.dead_zone_1:
+            a1 = dt * r_1
+            self.phi1_hat = [p + a1 * gamma * y
+                             for p, gamma, y in zip(self.phi1_hat, g.Gamma_1, values["Y_1"], strict=True)]
+        if abs(r_2) > g.dead_zone_2:
+            a2 = dt * r_2
+            self.phi2_hat = [p + a2 * gamma * y
+                             for p, gamma, y in zip(self.phi2_hat, g.Gamma_2, values["Y_2"], strict=True)]
         if not all(abs(p) < 1e12 for p in self.phi1_hat + self.phi2_hat):
             raise UnitStepError(f"estimates diverged at t={t + dt}: phi1_hat={self.phi1_hat}")
