@@ -1,11 +1,12 @@
 """The SBW systems end to end: the thesis's claims on sbw_circle.ssp / sbw_slalom.ssp, and steering feel.
 
 Claims (issue 3) with their tolerances: over [1 s, 10 s] max |e_1|, |e_2| <= 2 % of the run's peak
-|theta_sw| (measured with the default gains: 75 % and 53 % of that limit in the slalom, 2 % and 8 % in
-the circle); peak |T_1| <= 5 N.m and |T_2| <= 70 N.m (measured 0.22 and 22.8 N.m).  The settling claim
-(every estimate moves < 5 % of its swing over the last 2 s) holds in the circle (worst 4.9 %, marginal)
-and does NOT hold in the slalom (worst about 23 %): that case is an xfail(strict) test recording the
-measured figure, so it turns into a failure the day it passes.
+|theta_sw| (measured with the default gains and dead zones: 78 % and 63 % of that limit in the slalom,
+2 % and 9 % in the circle); peak |T_1| <= 5 N.m and |T_2| <= 70 N.m (measured 0.21 and 22.8 N.m); every
+estimate moves < 5 % of its swing over the last 2 s (measured: 0 % in the slalom, where the drive
+estimates adapt until 1.8 s and then stay in the dead zone, 1.25 % in the circle).  The settling test also
+checks that it is the MRAC's dead zone that does it: the plain thesis law (dead zones 0) misses the claim
+in the slalom (worst about 24 %).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 from cosim.metrics import sbw as claims
+from fmus.mrac.model import DEFAULT_GAINS
 
 CASES = ("sbw_circle", "sbw_slalom")
 
@@ -49,14 +51,30 @@ def test_tracking_and_torque_claims_hold(runs: dict, name: str) -> None:
     assert printed.count("PASS") >= 4 and "e_1" in printed and "70 N.m" in printed
 
 
-SLALOM_DRIFT = pytest.mark.xfail(strict=True, reason="measured: the worst estimate moves about 23 % of its "
-                                 "swing over the last 2 s (they oscillate with the profile's period)")
-
-
-@pytest.mark.parametrize("name", ["sbw_circle", pytest.param("sbw_slalom", marks=SLALOM_DRIFT)])
+@pytest.mark.parametrize("name", CASES)
 def test_estimates_settle(runs: dict, name: str) -> None:
-    v = claims.compute(runs[name]).values
-    assert v["estimate_drift_max"] < claims.DRIFT_FRACTION
+    res = runs[name]
+    v = claims.compute(res).values
+    # with a margin: the worst estimate moves under half the 5 % allowed
+    assert v["estimate_drift_max"] < 0.5 * claims.DRIFT_FRACTION
+    # not vacuously: the drive assembly's estimates do adapt (the road torque needs them) ...
+    swings = {name: float(np.ptp(res[name])) for name in claims.ESTIMATES}
+    drive = [swings[f"mrac.phi2_hat[{i}]"] for i in (1, 2, 6, 7)]  # B and K entries: 0.15 .. 50
+    assert min(drive) > 0.1, swings
+    # ... and then stop: over the last 2 s |r_2| stays within the dead zone
+    zone = DEFAULT_GAINS["dead_zone_2"]  # the FMU's default, which the SSP does not override
+    late = res.time >= res.time[-1] - 2.0 + 1e-9
+    if name == "sbw_slalom":
+        assert np.max(np.abs(res["mrac.r_2"][late])) <= zone
+
+
+def test_the_plain_thesis_law_misses_the_settling_claim_in_the_slalom() -> None:
+    # the robust modification is what makes the estimates settle: dead zones 0 give the thesis law back
+    from cosim.tuning.sbw_gains import claims as loop_claims
+    from cosim.tuning.sbw_gains import closed_loop
+
+    plain = loop_claims(closed_loop("slalom", {"dead_zone_1": 0.0, "dead_zone_2": 0.0}))
+    assert plain["drift"] > 2.0  # worst estimate moves more than 10 % of its swing over the last 2 s
 
 
 @pytest.mark.parametrize("name", CASES)
