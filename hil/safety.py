@@ -10,7 +10,9 @@ Policy (the tolerances are :class:`SafetyLimits` fields):
 * **Torque limits**: every command is clamped to +-``t1_limit`` / +-``t2_limit``
   (5 / 70 N.m, the motors of the proposed rig) and rate limited to
   ``t1_rate`` / ``t2_rate`` N.m per cycle.  A NaN or infinite controller output
-  latches ``COMMAND_NOT_FINITE`` (a huge finite one is only clamped).
+  latches ``COMMAND_NOT_FINITE``; a huge finite one is clamped, and requests
+  beyond a limit for more than ``max_saturated_cycles`` in a row (a diverging
+  controller) latch ``COMMAND_SATURATED``.
 * **Freshness**: each state frame must bring a new alive counter at least every
   ``1 + max_missed_frames`` of its periods (default: one missed frame is
   tolerated; the second missed cycle latches ``STALE_FRAME``).
@@ -64,6 +66,7 @@ class Fault(enum.IntEnum):
     RIG_FAULT = 9
     SENSOR_FAULT = 10
     SHUTDOWN = 11
+    COMMAND_SATURATED = 12
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,7 @@ class SafetyLimits:
     error_window_cycles: int = 1000
     cycle_time: float = 1e-3  # s
     counts_per_turn: int = 72_000  # encoders (BEI H25)
+    max_saturated_cycles: int = 200  # requests beyond a limit this long: the controller diverged (0: off)
 
     def __post_init__(self) -> None:
         positive = ("t1_limit", "t2_limit", "t1_rate", "t2_rate", "max_speed_1", "max_speed_2", "cycle_time")
@@ -90,6 +94,8 @@ class SafetyLimits:
                 raise ValueError(f"safety limit {name} must be a positive number, got {value!r}")
         if self.counts_per_turn < 1:
             raise ValueError("counts_per_turn must be >= 1")
+        if self.max_saturated_cycles < 0:
+            raise ValueError("max_saturated_cycles must be >= 0")
         if self.max_missed_frames < 0 or self.max_error_frames < 0 or self.error_window_cycles < 1:
             raise ValueError("safety tolerances must be non-negative (error window >= 1 cycle)")
 
@@ -213,6 +219,7 @@ class SafetyMonitor:
         self._error_cycles: list[int] = []
         self._t1 = 0.0
         self._t2 = 0.0
+        self._saturated = 0
         self._cycle = 0
         counts_per_rad_cycle = self.limits.cycle_time / (2 * math.pi) * self.limits.counts_per_turn
         self._max_counts = {
@@ -249,6 +256,7 @@ class SafetyMonitor:
         self.fault = Fault.NONE
         self.armed = True
         self._t1 = self._t2 = 0.0
+        self._saturated = 0
         self._error_cycles.clear()
         for watched in self._frames.values():
             watched.last_counter = None
@@ -344,6 +352,15 @@ class SafetyMonitor:
             detail = f"controller output T_1={t1_request!r}, T_2={t2_request!r}"
             self.latch(Fault.COMMAND_NOT_FINITE, detail, cycle)
             return Command(0.0, 0.0, False, self.fault)
+        if abs(t1_request) > lim.t1_limit or abs(t2_request) > lim.t2_limit:
+            self._saturated += 1
+            if lim.max_saturated_cycles and self._saturated > lim.max_saturated_cycles:
+                detail = (f"controller requests beyond the limits for {self._saturated} cycles "
+                          f"(T_1={t1_request:.4g}, T_2={t2_request:.4g} N.m)")
+                self.latch(Fault.COMMAND_SATURATED, detail, cycle)
+                return Command(0.0, 0.0, False, self.fault)
+        else:
+            self._saturated = 0
         self._t1, self._t2 = t1, t2
         return Command(t1, t2, True, Fault.NONE)
 

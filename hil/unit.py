@@ -177,6 +177,7 @@ class RigSession:
         self._gc_disabled = False
         self._torque_filtered: float | None = None
         self._torque_filter_cycle = -1
+        self._reported = False
         self.scheduling: list[str] = []
         self.frames_received = 0
         self.waited_cycles = 0  # lock-step cycles that waited past the deadline for the answer
@@ -476,11 +477,19 @@ class RigSession:
             lines.append(f"CAN log: {self.log.path} ({self.log.frames} frames)")
         return lines
 
+    def print_report(self) -> None:
+        """Print :meth:`report_lines` once (at the end of the run, or on close after a failure)."""
+        if self.verbose and not self._reported and self._open:
+            self._reported = True
+            for line in self.report_lines():
+                print(line, flush=True)
+
     def close(self) -> None:
         """Zero torque and disable for three cycles, then release everything (idempotent)."""
         if self._closed:
             return
         self._closed = True
+        self.print_report()
         try:
             if self.bus is not None:
                 self.monitor.disarm("end of run")
@@ -613,9 +622,7 @@ class RigPlantUnit(_RigUnit):
             self.refresh()
 
     def terminate(self) -> None:
-        if self.session.verbose:
-            for line in self.session.report_lines():
-                print(line)
+        self.session.print_report()
 
 
 class RigDriverUnit(_RigUnit):

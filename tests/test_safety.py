@@ -344,3 +344,25 @@ def test_no_encoded_command_exceeds_the_limits(requests: list[tuple[float, float
         assert abs(drive.signals["T_2"]) <= 70.0 + 1e-12
         if not all(math.isfinite(x) for x in (t1, t2)):
             assert fb.signals["T_1"] == 0.0 and drive.signals["T_2"] == 0.0
+
+
+def test_sustained_saturation_latches_but_a_short_one_does_not() -> None:
+    feed = armed_feed(max_saturated_cycles=50)
+    for _ in range(50):
+        feed.frames()
+        assert feed.cycle_end(t1=1.0, t2=500.0).enable  # clamped to 70, tolerated for 50 cycles
+    feed.frames()
+    assert feed.cycle_end(t1=1.0, t2=10.0).enable  # back in range: the count restarts
+    for _ in range(50):
+        feed.frames()
+        feed.cycle_end(t1=-9.0, t2=10.0)
+    assert feed.monitor.fault == Fault.NONE
+    feed.frames()
+    feed.cycle_end(t1=-9.0, t2=10.0)  # the 51st cycle in a row
+    assert_latched(feed, Fault.COMMAND_SATURATED)
+
+
+def test_saturation_watch_can_be_off() -> None:
+    feed = armed_feed(max_saturated_cycles=0)
+    cmd = feed.run(500, t1=1e9, t2=-1e9)
+    assert (cmd.t1, cmd.t2, cmd.enable) == (5.0, -70.0, True)
