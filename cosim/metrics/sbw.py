@@ -9,7 +9,9 @@ For a run of a system with the instances ``sbw_reference``, ``mrac`` and
 * ``estimate_drift_max``: for every estimate (``mrac.phi1_hat[1..5]``,
   ``mrac.phi2_hat[1..10]``) its movement (max - min) over the last 2 s divided
   by its total swing over the run; the largest of these against 5 %
-  (judged only when the run is at least 4 s long; NaN otherwise);
+  (judged only when the run is at least 4 s long; NaN otherwise); an estimate
+  that never moves counts as settled (movement 0), and ``estimates_constant``
+  says how many did not move;
 * ``T1_peak``, ``T2_peak``: max |mrac.T_1|, |mrac.T_2| against the proposed
   motors' 5 N.m and 70 N.m (tables 5.2, 5.3).
 
@@ -119,18 +121,24 @@ def compute(results: Any, system: Any = None) -> Metrics:
             out.violations.append(f"{column}: max |e| after {SETTLE_AFTER:g} s = {worst:.3e} rad "
                                   f"> {e_limit:.3e} rad at t = {where:.3f} s")
     drifts = {}
+    moved: dict[str, bool] = {}
     if end - start >= 2 * DRIFT_WINDOW - 1e-9:
         for name in ESTIMATES:
             data = _column(results, name)
             if data is not None:
                 drifts[name] = estimate_drift(time, data)
+                moved[name] = bool(np.ptp(data) > 0.0)
     if drifts:
-        worst_name = max(drifts, key=drifts.__getitem__)
+        # among equal movements name one that did move (a constant estimate has movement 0 too)
+        worst_name = max(drifts, key=lambda name: (drifts[name], moved[name]))
         worst = drifts[worst_name]
         values["estimate_drift_max"] = worst
+        constant = sum(not m for m in moved.values())
+        values["estimates_constant"] = float(constant)
         ok = worst < DRIFT_FRACTION
+        note = f"; {constant} of {len(drifts)} never moved" if constant else ""
         lines.append(f"  estimates settle: largest movement over the last {DRIFT_WINDOW:g} s = "
-                     f"{100 * worst:.2f} % of its swing ({worst_name}) vs {100 * DRIFT_FRACTION:g} %: "
+                     f"{100 * worst:.2f} % of its swing ({worst_name}{note}) vs {100 * DRIFT_FRACTION:g} %: "
                      f"{_verdict(ok)}")
         if not ok:
             out.violations.append(f"{worst_name} moved {100 * worst:.2f} % of its swing over the last "
