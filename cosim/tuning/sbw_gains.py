@@ -18,28 +18,45 @@ the gains below and prints the thesis claims for both cases.
    adaptation rate c_i [1/s] in the case that excites it most, so the sampled
    adaptation stays stable in both (tau_road is 10 times larger in the circle
    than in the slalom).
-3. The rates.  Drive assembly: c = 1 1/s (faster diverges in the slalom at
-   1.5 1/s), except 0.01 for the sgn(dtheta_2) entry (the spec: a negative
-   Tsc2 estimate makes the drive stick).  Feedback assembly: slow, c = 0.04
-   1/s, so that the estimates' early swing (while they learn the friction and
-   alpha1*tau_sw) outweighs their late movement: in the circle the reference
-   creeps (dtheta_sw ~ 1.6e-3 rad/s at 10 s, inside the tanh friction zone
-   v_eps = 1e-3 of the plant), so the plant's effective friction keeps
-   changing and any plant-1 estimate follows it; faster rates end the early
-   swing sooner, slower ones leave a larger residual late (scan: c = 0.01
-   ... 0.1).  The K1 entry gets 0.3 of that (theta_1 is nearly collinear
-   with tau_sw and ddtheta_sw), the I1 entry 0.01 (ddtheta_sw of the reference
-   is spiky at the column-friction transitions, which a 1 ms hold turns into
-   impulses: even the true I1 as a fixed feedforward worsens e_1).
+3. The rates.  Drive assembly: c = 1 1/s, except 20 1/s for the entries
+   proportional to the steering angle (theta_1, theta_2, tau_road: entries 2,
+   7, 9 of phi2_hat), which carry the circle's quasi-static road torque (22 N.m
+   at 10 s) and otherwise converge too slowly to be settled over the last 2 s
+   (measured: x5 on any one of them lowers the circle's worst movement by a
+   third; x5 on the other entries does not help), and 0.01 for the sgn(dtheta_2) entry (the spec: a
+   negative Tsc2 estimate makes the drive stick).  Feedback assembly: c = 0.04
+   1/s (K1 x0.3, I1 x0.01).  Without the dead zone these rates still run (the
+   plain law at these rates: slalom e_2 at 32 % of its limit) but its
+   estimates oscillate with the slalom's 1.26 s period (worst 24 % of the swing
+   over the last 2 s); no scale of Gamma fixes that (previous scans, and a
+   sigma-leakage towards 0 at 0.1 ... 3 1/s made it worse: 28 ... 96 %).
+4. Robust modification: an adaptation dead zone on r_1, r_2 (``dead_zones``;
+   the switching dead zone of Slotine & Li ch. 8 / Ioannou & Sun ch. 8: no
+   adaptation while |r_i| <= dead_zone_i).  Each zone is 1.2 x the floor of
+   |r_i| after 1 s (worst of the two cases) that no adaptation removes.  Loop
+   2: the floor with the true plant parameters held fixed, 0.029 rad/s (the
+   sampling, the held torque and the tanh friction).  Loop 1: the PD-only
+   floor with the estimates at their initial 0, 0.070 rad/s: the r_1 of the
+   thesis cases is dominated by the reference's velocity jumps at its
+   column-friction transitions (a sampled loop cannot follow a jump within a
+   step); the plain law does not learn them away but ratchets every phi1
+   estimate at every jump (measured: with a zone of 0.035 ... 0.06 the phi1
+   estimates step at every jump and the slalom's worst one moves 12 ... 33 %
+   of its swing over the last 2 s; 0.07 still fails with high_boost, 50 %).  So in both thesis cases phi1_hat
+   stays at 0 (the PD part and phi2_hat carry the claims), and adapts only
+   for larger errors.  Measured scan of dead_zone_2 (dead_zone_1 = 0.08): all
+   claims in all five parameter sets hold for 0.015 ... 0.035 (0.012 lets the
+   slalom's drive estimates oscillate again: 6.9 % with high_boost); smaller zones give a smaller
+   e_2 (0.02: slalom e_2 at 38 % of its limit, 0.035: 63 %).
 
-What this reaches (printed by the script; the claims of issue 3): e_1 and e_2
-after 1 s within 76 % and 53 % of the 2 % limit (slalom), 2 % and 8 % (circle);
-|T_1| <= 0.22 N.m, |T_2| <= 22.8 N.m.  Estimate settling (< 5 % of the swing
-over the last 2 s): met in the circle (worst 4.9 %, the K1 entry: marginal),
-NOT met in the slalom (worst about 23 %): there the estimates oscillate with
-the 1.26 s period of the profile by 10-25 % of their swing, whatever the
-scale of Gamma (smaller rates drift, larger ones oscillate more, the drive
-assembly's adaptation diverges above 1.5 1/s).  See /work/notes/readme_sbw.md.
+What this reaches (printed by the script, ``--parameter-sets`` for all five
+sets of systems/sbw_*.toml; the claims of issue 3): slalom e_1, e_2 after 1 s
+at 78 % and 63 % of the 2 % limit, estimates 0 % (the drive estimates adapt
+until 1.8 s, then |r_2| stays in the zone); circle 2 % and 9 %, worst estimate
+1.25 % of its swing over the last 2 s (25 % of the 5 % limit); |T_1| <= 0.21
+N.m, |T_2| <= 22.8 N.m.  Parameter sets: worst e_1 89 % (slalom,
+stiff_column), worst settling 1.4 % (circle, high_boost).  See
+/work/notes/readme_sbw.md.
 """
 
 from __future__ import annotations
