@@ -1,0 +1,1 @@
+"""Bundled rig configurations (TOML): ``emulated``, ``crossprocess``, ``socketcan``."""
