@@ -58,6 +58,13 @@ def rig_run(system_name: str, config: str, tmp_path):
     system, owned = open_system(f"{system_name}.ssp")
     csv = tmp_path / f"{system_name}_{config}.csv"
     cfg = load_config(config)
+    # This test judges tracking, not timing: a 2-core CI machine can stall a process for
+    # longer than the bundled 50 ms answer wait or the emulator's 0.2 s watchdog (both are
+    # tested on their own in test_hil_faults.py), so give the lock-step generous slack here.
+    if cfg.lockstep:
+        cfg.answer_timeout = max(cfg.answer_timeout, 1.0)
+    if cfg.emulator is not None:
+        cfg.emulator["watchdog_timeout"] = max(float(cfg.emulator.get("watchdog_timeout", 0.05)), 2.0)
     units = units_for(cfg, system, results_path=csv, verbose=False)
     try:
         res = simulate(system, stop_time=STOP, set_values=GAINS, replace_units=units, output=csv)
