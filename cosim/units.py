@@ -36,7 +36,7 @@ class Unit:
 
     def base_unit_attributes(self) -> dict[str, str]:
         """Attributes of the FMI ``BaseUnit`` element (non-zero ones only)."""
-        attrs = {name: str(e) for name, e in zip(BASE, self.exponents) if e}
+        attrs = {name: str(e) for name, e in zip(BASE, self.exponents, strict=True) if e}
         if self.factor != 1.0:
             attrs["factor"] = repr(self.factor)
         if self.offset != 0.0:
@@ -116,7 +116,7 @@ def parse(unit: str | None) -> Unit:
             if not token:
                 raise UnitError(f"unit {unit!r}: empty factor")
             exps, f = _parse_factor(token, text)
-            exponents = [a + sign * b for a, b in zip(exponents, exps)]
+            exponents = [a + sign * b for a, b in zip(exponents, exps, strict=True)]
             factor *= f if sign == 1 else 1.0 / f
     if _SYMBOLS.get(num, (None, 0, 0.0))[2]:
         raise UnitError(f"unit {unit!r}: an offset unit cannot be combined")
