@@ -79,8 +79,11 @@ def test_empty_cell_and_text_are_not_numbers(tmp_path):
 
 def test_non_monotonic_time_names_the_line(tmp_path):
     data = load_data(_write(tmp_path, "# a comment\nt,y\n0,1\n0.2,1\n0.1,1\n"))
-    with pytest.raises(InputError, match=r"line 5, column 't'.*not increasing"):
+    with pytest.raises(InputError, match=r"line 5, column 't'.*not increasing") as err:
         check_increasing(data, "t")
+    # plain numbers, not numpy reprs such as np.float64(0.2)
+    assert "(0.20000000000000001 then 0.10000000000000001)" in str(err.value)
+    assert "np." not in str(err.value)
 
 
 def test_row_length_and_missing_column(tmp_path):
@@ -158,6 +161,11 @@ def test_unknown_variable_and_bad_case_keys(tmp_path):
         load_case(case)
     case = _wheel_case(tmp_path, _curve_text(), limits="max_abs = 1\nrms = 2")
     with pytest.raises(InputError, match="unknown limit"):
+        load_case(case)
+    case = _wheel_case(tmp_path, _curve_text(), limits="")
+    # an output without limits would PASS whatever the model does
+    with pytest.raises(InputError, match=r"case.toml: outputs\[0\] \(column 'Mz' -> 'tau_road'\) has no "
+                       r"\[outputs.limits\]"):
         load_case(case)
     case = _wheel_case(tmp_path, _curve_text())
     with pytest.raises(InputError, match="'Mz9' is not a variable of unit 'wheel'"):
@@ -325,10 +333,12 @@ max_abs = 1e-12
 
 
 def test_ramp_mode_covers_the_range_and_judges_the_relation(tmp_path):
-    extra = 'mode = "ramp"\ninput_rate = 5.0\nsample_interval = 0.01\ninterpolation = "cubic"'
+    extra = ('mode = "ramp"\ninput_rate = 5.0\ninput_unit = "N.m"\nsample_interval = 0.01\n'
+             'interpolation = "cubic"')
     case = _wheel_case(tmp_path, _curve_text(), extra_sweep=extra)
     result = validate(case, unit=AligningWheel("wheel"))
     assert result.passed, summary(result)
+    assert "along the ramp of tau_sw (5 N.m/s)" in summary(result)  # the rate in the input's unit
     xs = result.traces["tau_road"].abscissa
     assert xs.min() < -7.3 and xs.max() > 7.3
     branches = result.signals[0].points

@@ -214,6 +214,11 @@ def _signal(table: _Table, with_limits: bool) -> SignalMap:
                     raise InputError(f"{table.path}: unknown limit {limits.where}.{key} "
                                      f"(known: {', '.join(LIMITS)})")
                 signal.limits[key] = limits.get(key, float)
+        if not signal.limits:
+            # without a limit the verdict would be PASS whatever the model does
+            raise InputError(f"{table.path}: {table.where} (column {signal.column!r} -> "
+                             f"{signal.variable!r}) has no [outputs.limits]: give at least one of "
+                             f"{', '.join(LIMITS)}")
     table.check_unknown()
     return signal
 

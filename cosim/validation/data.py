@@ -134,6 +134,6 @@ def check_increasing(data: DataSet, name: str, role: str = "time column", strict
         i = int(bad[0]) + 1
         raise InputError(
             f"{data.path}: line {data.row_line(i)}, column {name!r}: {role} is not increasing "
-            f"({values[i - 1]!r} then {values[i]!r})"
+            f"({float(values[i - 1]):.17g} then {float(values[i]):.17g})"
         )
     return values

@@ -155,7 +155,9 @@ def _characteristic(unit: Unit, case: Case, data: DataSet, parameters: dict[str,
     if dropped:
         result.notes.append(f"{dropped} of {len(xs)} points lie outside the data's x range (not compared)")
     if s.mode == "ramp":
-        result.notes.append(f"{len(xs)} points sampled along the ramp ({s.input_rate:g} input units/s)")
+        rate_unit = f"{s.input_unit}/s" if s.input_unit else "input units/s"
+        result.notes.append(f"{len(xs)} points sampled along the ramp of {s.input} "
+                            f"({s.input_rate:g} {rate_unit})")
     else:
         drift = max((p.drift for p in run.points), default=0.0)
         result.notes.append(f"{len(xs)} settled points; largest x drift over the last 10 % of a hold: "
