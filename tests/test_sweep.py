@@ -194,6 +194,19 @@ def test_local_cluster_results_equal_serial_runs_exactly(msd_ssp, tmp_path):
     assert len(set(x_end.values())) == 6
 
 
+def test_values_of_the_wrong_type_and_unknown_metric_columns_are_refused_before_any_run(msd_ssp):
+    # each used to start the sweep and fail every run (exit 1) instead of one input error (exit 2)
+    with pytest.raises(InputError, match=r"--vary spring.k=abc: 'abc' is not a valid Real "
+                                         r"\(spring.k is a Real parameter\)"):
+        prepare(msd_ssp, {"spring.k": "abc"})
+    with pytest.raises(InputError, match=r"--set mass.m=heavy: 'heavy' is not a valid Real"):
+        prepare(msd_ssp, {"spring.k": [3.0, 4.0]}, fixed={"mass.m": "heavy"})
+    with pytest.raises(InputError, match=r"metric bad: no result column 'mass.xx'"):
+        prepare(msd_ssp, {"spring.k": [3.0]}, metrics={**METRICS, "bad": "max(abs(mass.xx[time > 1]))"})
+    design, _settings = prepare(msd_ssp, {"spring.k": [3.0]}, metrics=METRICS)  # real columns pass
+    assert len(design.runs) == 1
+
+
 def test_a_failing_run_is_recorded_and_the_sweep_goes_on(msd_ssp, tmp_path):
     out = tmp_path / "fail.csv"
     design, settings = prepare(msd_ssp, {"mass.m": [1.0, 0.0, 2.0]}, metrics=METRICS)

@@ -85,6 +85,27 @@ class SystemParameters:
             raise InputError(f"{name}: {var!r} is {article} {variable.causality}; only parameters "
                              "(and start values of inputs) can be set")
 
+    def check_value(self, name: str, value: Any, where: str) -> None:
+        """``value`` converts to the variable's type (else every run would fail on it)."""
+        inst, var = self.system.split_name(name)
+        variable = self.variables(inst)[var]
+        try:
+            variable.cast(value)
+        except (TypeError, ValueError):
+            article = "an" if variable.type[0] in "AEIOU" else "a"
+            raise InputError(f"{where} {name}={value}: {value!r} is not a valid {variable.type} "
+                             f"({name} is {article} {variable.type} {variable.causality})") from None
+
+    def dummy_columns(self) -> dict[str, Any]:
+        """A column of ones for every variable of every component (a superset of what a run records)."""
+        import numpy as np
+
+        columns: dict[str, Any] = {"time": np.arange(3.0)}
+        for inst in self.system.components:
+            for var in self.variables(inst):
+                columns[f"{inst}.{var}"] = np.ones(3)
+        return columns
+
     def close(self) -> None:
         self.system.close()
 
@@ -113,10 +134,24 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
         for name in list(vary) + list(fixed):
             nominal.check(name)
         factors = [parse_spec(name, spec, nominal) for name, spec in vary.items()]
+        for factor in factors:
+            for level in factor.levels:
+                nominal.check_value(factor.name, level, "--vary")
+        for name, value in fixed.items():
+            nominal.check_value(name, value, "--set")
+        # parse now, and try on a column per variable: a typo is an input error, not 200 failed runs
+        expressions = [Expression(name, text) for name, text in (metrics or {}).items()]
+        columns = nominal.dummy_columns() if expressions else {}
+        for expression in expressions:
+            try:
+                expression.evaluate(columns)
+            except InputError as exc:
+                if "no result column" in str(exc):
+                    raise
+            except Exception:  # noqa: BLE001 - values of the dummy columns are meaningless
+                pass
     finally:
         nominal.close()
-    for name, text in (metrics or {}).items():
-        Expression(name, text)  # parse now: a typo is an input error, not 200 failed runs
     design = make_design(factors, samples, seed)
     settings = RunSettings(
         system=SystemRef.from_path(path), stop_time=stop_time, step_size=step_size, start_time=start_time,
