@@ -239,6 +239,11 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
         if not output_interval > 0:
             raise InputError(f"--output-interval {output_interval!r} must be positive")
         every = max(1, int(round(output_interval / step)))
+        if abs(output_interval - every * step) > 1e-9 * output_interval:
+            # rounding silently would record at another interval than the one asked for
+            below = max(1, int(output_interval / step))
+            raise InputError(f"--output-interval {output_interval!r} s is not a whole multiple of the step "
+                             f"size {step!r} s (e.g. {below * step:.9g} or {(below + 1) * step:.9g})")
     memory = MemoryRecorder(every)
     observers: list[Any] = [memory]
     csv_path = Path(output) if output is not None else None

@@ -56,6 +56,20 @@ def test_run_quiet_record_and_output_interval(tmp_path: Path) -> None:
     np.testing.assert_allclose(table[:, 0], [0, 0.25, 0.5, 0.75, 1, 1.25, 1.5, 1.75, 2.0])
 
 
+def test_output_interval_that_is_not_a_multiple_of_the_step_is_an_input_error(tmp_path: Path, capsys) -> None:
+    # it used to be rounded silently (0.015 s recorded every 0.02 s)
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.1, step=0.01)
+    out = tmp_path / "o.csv"
+    for interval in ("0.015", "0.005"):
+        assert main(["run", str(ssp), "-o", str(out), "--output-interval", interval, "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == (f"cosim run: error: --output-interval {interval} s is not a whole multiple of the "
+                       "step size 0.01 s (e.g. 0.01 or 0.02)")
+    assert main(["run", str(ssp), "-o", str(out), "--output-interval", "0.03", "--quiet"]) == 0
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(table[:, 0], [0, 0.03, 0.06, 0.09, 0.1])  # and the stop time
+
+
 def test_simulation_failure_exit_1_keeps_completed_rows(tmp_path: Path) -> None:
     ramp = component("ramp", "engine_ramp", [connector("y", "output", unit="deg")])
     text = ssd("nan", [ramp], [], stop=1.0)
