@@ -31,6 +31,21 @@ bus, the DBC file, the control cycle, the safety limits and timeouts, and
     road_load = "bus"               # bus | drive_angle
     watchdog_timeout = 0.05
     faults = [ {kind = "bad_crc", start = 1500} ]   # optional injections (sync index)
+    [controller.set]                # controller settings this rig needs (see below)
+    "mrac.Gamma_2[10]" = 0.0
+
+``[controller.set]`` holds parameter values of the instances that stay in the
+master (``"instance.variable" = value``, like ``cosim run --set``): what the
+controller needs on this rig's sensors.  ``units_for`` writes them into every
+parameter set of the system it is given; ``--set`` (``set_values``) still
+overrides them.  Precedence: the SSP's parameter set < the rig configuration <
+the command line.  The bundled configurations switch off the adaptation of the
+four ``phi2_hat`` entries whose regressors are measured velocities (B1, B2,
+the T_1 entry through ``k_1*dtheta_1``, I2 through ``mu_2*de_2``): on
+72,000-count encoders their velocity quantisation noise enters ``r_2`` too, so
+``Y*r_2`` has a sign-definite noise part (for I2: ``mu_2*de_2^2``) and those
+estimates ratchet until the sampled loop goes unstable; a dead zone only delays
+it (see hil/configs/emulated.toml and the HIL README section).
 
 ``units_for(config, system)`` returns ``{instance: unit}`` for
 :func:`cosim.simulation.simulate`'s ``replace_units``; CONFIG is a path or the
@@ -40,6 +55,7 @@ name of a bundled configuration (``emulated``, ``crossprocess``,
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -76,6 +92,7 @@ class RigConfig:
     mlockall: bool = False
     disable_gc: bool = True
     emulator: dict[str, Any] | None = None
+    controller_set: dict[str, Any] = field(default_factory=dict)
     description: str = ""
 
     @property
@@ -121,7 +138,7 @@ def load_config(config: str | Path | RigConfig) -> RigConfig:
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{where}: not valid TOML: {exc}") from None
     known = {"name", "description", "replaces", "cycle_time", "dbc", "log_format", "on_fault", "auto_arm",
-             "startup_timeout", "bus", "limits", "velocity", "realtime", "emulator"}
+             "startup_timeout", "bus", "limits", "velocity", "realtime", "emulator", "controller"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise InputError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(known))})")
@@ -170,6 +187,7 @@ def load_config(config: str | Path | RigConfig) -> RigConfig:
         if mode == "process" and bus.get("interface") != "socketcand":
             raise InputError(f"{where}: an emulator process needs [bus] interface = 'socketcand' "
                              "(the loopback hub)")
+    controller_set = _controller_set(_expect(data, "controller", (dict,), where, {}), replaces, where)
     return RigConfig(
         name=str(data.get("name", path.stem)), path=path, replaces=replaces, cycle_time=cycle, dbc=dbc,
         log_format=log_format, on_fault=on_fault, auto_arm=bool(data.get("auto_arm", True)),
@@ -182,8 +200,49 @@ def load_config(config: str | Path | RigConfig) -> RigConfig:
         sched_fifo=bool(realtime.get("sched_fifo", False)), mlockall=bool(realtime.get("mlockall", False)),
         disable_gc=bool(realtime.get("disable_gc", True)),
         emulator=dict(emulator) if emulator is not None else None,
+        controller_set=controller_set,
         description=str(data.get("description", "")),
     )
+
+
+def _controller_set(table: dict, replaces: tuple[str, ...], where: str) -> dict[str, Any]:
+    """``[controller] set = {"instance.variable" = value}``, checked."""
+    unknown = sorted(set(table) - {"set"})
+    if unknown:
+        raise InputError(f"{where}: unknown [controller] {', '.join(unknown)} (known: set)")
+    values = _expect(table, "set", (dict,), where, {})
+    checked: dict[str, Any] = {}
+    for name, value in values.items():
+        instance, dot, variable = name.partition(".")
+        if not (dot and instance and variable):
+            raise InputError(f"{where}: [controller.set] {name!r}: expected \"instance.variable\" = value")
+        if instance in replaces:
+            raise InputError(f"{where}: [controller.set] {name!r}: {instance} is replaced by the rig; "
+                             "set only instances that stay in the master")
+        if isinstance(value, dict | list) or (isinstance(value, float) and not math.isfinite(value)):
+            raise InputError(f"{where}: [controller.set] {name!r}: a finite number, boolean or string, "
+                             f"got {value!r}")
+        checked[name] = value
+    return checked
+
+
+def apply_controller_settings(cfg: RigConfig, system: Any) -> list[str]:
+    """Write ``cfg.controller_set`` into every parameter set of ``system``; lines saying so.
+
+    The values land below ``simulate``'s ``set_values`` (the command line's
+    ``--set``), which the engine applies after the parameter set.
+    """
+    if not cfg.controller_set:
+        return []
+    sets = getattr(system, "parameter_sets", None)
+    if sets is None:
+        raise InputError(f"{cfg.where}: [controller.set] needs a system with parameter sets, got {system!r}")
+    keys = {name: system.split_name(name) for name in cfg.controller_set}  # InputError if no such instance
+    for values in sets.values():
+        for name, key in keys.items():
+            values[key] = cfg.controller_set[name]
+    shown = ", ".join(f"{name}={value!r}" for name, value in cfg.controller_set.items())
+    return [f"rig controller settings ({cfg.where} [controller.set]; --set overrides): {shown}"]
 
 
 def units_for(config: str | Path | RigConfig, system: Any, results_path: str | Path | None = None,
@@ -191,7 +250,9 @@ def units_for(config: str | Path | RigConfig, system: Any, results_path: str | P
     """``{instance: unit}`` replacing the configured instances of ``system`` by the rig.
 
     With ``results_path`` (the run's CSV) the CAN traffic is logged beside it,
-    same stem, ``.blf`` or ``.asc`` as configured.
+    same stem, ``.blf`` or ``.asc`` as configured.  The configuration's
+    ``[controller.set]`` values are written into ``system``'s parameter sets
+    (:func:`apply_controller_settings`; ``set_values`` / ``--set`` still win).
     """
     from .unit import RigSession
 
@@ -202,5 +263,9 @@ def units_for(config: str | Path | RigConfig, system: Any, results_path: str | P
         if missing:
             raise InputError(f"{cfg.where}: the system has no instance {', '.join(missing)} to replace "
                              f"(instances: {', '.join(components)})")
+    if system is not None:
+        for line in apply_controller_settings(cfg, system):
+            if verbose:
+                print(line)
     session = RigSession(cfg, results_path, verbose)
     return session.units()
