@@ -127,6 +127,11 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
             drift = claims.estimate_drift(t, data)
             ax.set_title(f"{prefix.split('.')[1]}[{i}] ~ {labels[i - 1]}\n"
                          f"last 2 s: {100 * drift:.1f} % of swing", fontsize=8)
+            unit = _unit(results, f"{prefix}[{i}]", "")
+            if unit:  # each estimate has the unit of its plant parameter
+                ax.set_ylabel(f"[{unit}]", fontsize=8)
+            if i > len(labels) - cols:
+                ax.set_xlabel("time [s]", fontsize=8)
             ax.tick_params(labelsize=7)
             ax.grid(alpha=0.3)
         fig.suptitle(f"{name}: estimates {prefix.split('.')[1]} (start 0)")

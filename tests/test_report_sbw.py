@@ -1,0 +1,47 @@
+"""``cosim report`` of an SBW run: every panel of the estimate figures says its unit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from cosim.report import sbw as sbw_report
+
+# the parameter each estimate stands for, and its unit (spec section 5: phi_1, phi_2)
+PHI1_UNITS = ["N.m.s/rad", "N.m/rad", "N.m", "1", "kg.m2"]
+PHI2_UNITS = ["N.m.s/rad", "N.m/rad", "N.m", "1", "1", "N.m.s/rad", "N.m/rad", "N.m", "1", "kg.m2"]
+
+
+class _Results(SimpleNamespace):
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+
+def test_estimate_panels_carry_the_units_of_their_parameters(tmp_path: Path, monkeypatch) -> None:
+    import matplotlib.figure
+
+    t = np.linspace(0.0, 5.0, 501)
+    columns: dict[str, np.ndarray] = {}
+    units: dict[str, str] = {"time": "s"}
+    for prefix, unit_list in (("mrac.phi1_hat", PHI1_UNITS), ("mrac.phi2_hat", PHI2_UNITS)):
+        for i, unit in enumerate(unit_list, start=1):
+            columns[f"{prefix}[{i}]"] = np.tanh(t) * i
+            units[f"{prefix}[{i}]"] = unit
+    labels: dict[str, list[tuple[str, str]]] = {}
+
+    def record(fig, path, *args, **kwargs):
+        labels[Path(path).name] = [(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes if ax.get_visible()]
+        Path(path).write_bytes(b"")  # rendering is matplotlib's business (and slow)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    results = _Results(time=t, columns=columns, units=units)
+    written = sbw_report.make_figures(results, SimpleNamespace(name="sbw_test"), tmp_path)
+    assert {p.name for p in written} == {"phi1_hat.png", "phi2_hat.png"}
+    assert [y for _, y in labels["phi1_hat.png"]] == [f"[{u}]" for u in PHI1_UNITS]
+    assert [y for _, y in labels["phi2_hat.png"]] == [f"[{u}]" for u in PHI2_UNITS]
+    # the time axis is labelled on the bottom row of each figure
+    assert [x for x, _ in labels["phi1_hat.png"]] == ["time [s]"] * 5
+    assert [x for x, _ in labels["phi2_hat.png"]] == [""] * 5 + ["time [s]"] * 5
+
