@@ -19,19 +19,26 @@ encoder count):
   case, where the torque sweeps through many steps, a few counts more.
 
 Together: |e_i| on the rig <= max |e_i| of the pure co-simulation + 8 counts
-(7.0e-4 rad) after 1 s.  Measured on this machine: circle +0.8 / +1.5 counts,
-slalom +3.7 / +4.7 counts (e_1 / e_2).  That the excess is quantisation and
-nothing else (timing, CAN, the safety layer, the sampled sensor path) is shown
-by the ablation test: with a 1000x finer encoder and torque sensors (a DBC
-with finer TAU_SW / TAU_ROAD scaling, the emulator quantising to match) the
-rig run tracks like the pure co-simulation to within 15 % of its errors.
+(7.0e-4 rad) after 1 s.  Measured on this machine (rig with its controller
+settings vs the pure default loop, the same in-process and across processes):
+over these 2 s circle +0.7 / -0.7 counts, slalom +3.6 / +5.3 counts; over the
+systems' full 10 s circle +0.7 / -0.7, slalom +5.0 / +6.3 counts (e_1 / e_2;
+the rig's e_2 is a whole number of counts, both angles come from encoders).
+That the excess is quantisation and nothing else (timing, CAN, the safety
+layer, the sampled sensor path, the rig's controller settings) is shown by the
+ablation test: with a 1000x finer encoder and torque sensors (a DBC with finer
+TAU_SW / TAU_ROAD scaling, the emulator quantising to match) the rig run with
+the MRAC's default gains tracks like the pure co-simulation to within 15 % of
+its errors.
 
-Gains: the default MRAC adapts the two inertia entries of phi_2 (Gamma_2[5],
-Gamma_2[10]) on regressors made of measured velocity differences (T_1 and
-mu_2*de_2); with quantised encoders the velocity noise enters the regressor
-and r_2 together, E[Y r] != 0, and those two estimates drift without bound
-(the run stays safe: the bus torque is clamped at 70 N.m, but e_2 diverges).
-Both runs here (rig and pure) use Gamma_2[5] = Gamma_2[10] = 0.
+Gains: the pure runs use the system's defaults; the rig runs use what the rig
+configuration carries (``[controller.set]`` of hil/configs/*.toml, applied by
+``units_for``): the adaptation of the four phi2_hat entries whose regressors
+are measured velocities (B1: -dtheta_1, the T_1 entry: T_1 = k_1*r_1 + ...,
+B2: dtheta_2, I2: mu_2*de_2) is off.  Their velocity quantisation noise enters
+r_2 too, so Y*r_2 has a sign-definite noise part (I2: mu_2*de_2^2) and with
+the default gains those estimates ratchet until the sampled drive loop goes
+unstable; the MRAC's dead zone on |r_2| does not stop that (test below).
 """
 
 from __future__ import annotations
@@ -46,12 +53,11 @@ from hil.matrix import RAD_PER_COUNT
 from hil.rig import load_config, units_for
 
 STOP = 2.0
-GAINS = {"mrac.Gamma_2[5]": 0.0, "mrac.Gamma_2[10]": 0.0}
 BOUND = 8 * RAD_PER_COUNT
 
 
 def pure_run(system_name: str):
-    return simulate(f"{system_name}.ssp", stop_time=STOP, set_values=GAINS)
+    return simulate(f"{system_name}.ssp", stop_time=STOP)
 
 
 def rig_run(system_name: str, config: str, tmp_path):
@@ -61,13 +67,10 @@ def rig_run(system_name: str, config: str, tmp_path):
     # This test judges tracking, not timing: a 2-core CI machine can stall a process for
     # longer than the bundled 50 ms answer wait or the emulator's 0.2 s watchdog (both are
     # tested on their own in test_hil_faults.py), so give the lock-step generous slack here.
-    if cfg.lockstep:
-        cfg.answer_timeout = max(cfg.answer_timeout, 1.0)
-    if cfg.emulator is not None:
-        cfg.emulator["watchdog_timeout"] = max(float(cfg.emulator.get("watchdog_timeout", 0.05)), 2.0)
+    slack_for_a_shared_machine(cfg)
     units = units_for(cfg, system, results_path=csv, verbose=False)
     try:
-        res = simulate(system, stop_time=STOP, set_values=GAINS, replace_units=units, output=csv)
+        res = simulate(system, stop_time=STOP, replace_units=units, output=csv)
     finally:
         for unit in units.values():
             unit.close()
@@ -96,6 +99,9 @@ def test_rig_tracks_like_pure_cosimulation(system_name: str, config: str, pure, 
         rig_err, pure_err = after_settling(res, error), after_settling(ref, error)
         assert rig_err <= pure_err + BOUND, (
             f"{error}: rig {rig_err:.3g} rad vs pure {pure_err:.3g} + {BOUND:.3g} (8 counts)")
+    # the rig's controller settings reached the controller: those four estimates never moved
+    for entry in (1, 5, 6, 10):
+        assert np.all(res[f"mrac.phi2_hat[{entry}]"] == 0.0)
     # the plant follows the reference it is given: theta_1 within a few counts of theta_sw
     assert after_settling(res, "mrac.e_1") < 10 * RAD_PER_COUNT
     # what went on the bus stayed within the motor limits; after settling the controller's own
@@ -119,7 +125,7 @@ def test_can_log_holds_both_directions(tmp_path) -> None:
     csv = tmp_path / "short.csv"
     units = units_for("emulated", system, results_path=csv, verbose=False)
     try:
-        simulate(system, stop_time=0.05, set_values=GAINS, replace_units=units, output=csv)
+        simulate(system, stop_time=0.05, replace_units=units, output=csv)
     finally:
         for unit in units.values():
             unit.close()
@@ -132,8 +138,48 @@ def test_can_log_holds_both_directions(tmp_path) -> None:
     assert math.isclose(sum(1 for m in frames if m.arbitration_id == 0x100) / 50, 1.0, abs_tol=0.2)
 
 
+def slack_for_a_shared_machine(cfg):
+    """Lock-step slack as in :func:`rig_run` (tracking tests, not timing tests)."""
+    cfg.answer_timeout = max(cfg.answer_timeout, 1.0)
+    cfg.emulator = dict(cfg.emulator or {})
+    cfg.emulator["watchdog_timeout"] = max(float(cfg.emulator.get("watchdog_timeout", 0.05)), 2.0)
+    return cfg
+
+
+@pytest.mark.parametrize("dead_zone_2", [None, 0.145])
+def test_default_gains_on_quantised_encoders_diverge_and_the_safety_layer_stops_it(dead_zone_2) -> None:
+    """Why the bundled rigs carry [controller.set]: without it the drive loop diverges.
+
+    None: the MRAC's defaults (dead_zone_2 = 0.035 rad/s).  0.145 rad/s: a dead
+    zone above the unquantised floor (0.035) plus the worst-case quantisation
+    error of r_2 (hil.velocity: (alpha/h + mu_2/2) * q per encoder = 0.110
+    rad/s): it only delays the ratchet.  Measured: COMMAND_SATURATED at 0.34 s
+    and 1.5 s.  The pure loop with the same gains runs (the ``pure`` fixture).
+    """
+    from cosim.errors import SimulationError
+
+    cfg = slack_for_a_shared_machine(load_config("emulated"))
+    cfg.controller_set = {}
+    system, owned = open_system("sbw_slalom.ssp")
+    units = units_for(cfg, system, verbose=False)
+    sets = {} if dead_zone_2 is None else {"mrac.dead_zone_2": dead_zone_2}
+    try:
+        with pytest.raises(SimulationError, match="COMMAND_SATURATED"):
+            simulate(system, stop_time=2.5, set_values=sets, replace_units=units)
+    finally:
+        for unit in units.values():
+            unit.close()
+        system.close()
+    session = units["sbw_plant"].session
+    assert session.monitor.fault.name == "COMMAND_SATURATED"
+
+
 def fine_sensor_config(tmp_path):
-    """The emulated rig with 1000x finer sensors (encoder, both torque sensors), no torque filter."""
+    """The emulated rig with 1000x finer sensors (encoder, both torque sensors), no torque filter.
+
+    And the MRAC's default gains (no [controller.set]): the velocity-regressor
+    entries need switching off only because of the quantisation noise.
+    """
     from dataclasses import replace
     from pathlib import Path
 
@@ -150,7 +196,8 @@ def fine_sensor_config(tmp_path):
     cfg.limits = replace(cfg.limits, counts_per_turn=72_000_000)
     cfg.emulator = dict(cfg.emulator or {}, tau_sw_resolution=1e-4, tau_road_resolution=1e-2)
     cfg.torque_filter_hz = 0.0
-    return cfg
+    cfg.controller_set = {}
+    return slack_for_a_shared_machine(cfg)
 
 
 @pytest.mark.parametrize("system_name", ["sbw_circle", "sbw_slalom"])
@@ -158,7 +205,7 @@ def test_without_quantisation_the_rig_tracks_as_the_pure_loop(system_name: str, 
     system, owned = open_system(f"{system_name}.ssp")
     units = units_for(fine_sensor_config(tmp_path), system, verbose=False)
     try:
-        res = simulate(system, stop_time=STOP, set_values=GAINS, replace_units=units)
+        res = simulate(system, stop_time=STOP, replace_units=units)
     finally:
         for unit in units.values():
             unit.close()
@@ -181,7 +228,7 @@ def test_faults_across_processes_stop_the_run(kind: str, fault_name: str, tmp_pa
     units = units_for(cfg, system, results_path=tmp_path / "x.csv", verbose=False)
     try:
         with pytest.raises(SimulationError, match=fault_name):
-            simulate(system, stop_time=1.0, set_values=GAINS, replace_units=units)
+            simulate(system, stop_time=1.0, replace_units=units)
     finally:
         for unit in units.values():
             unit.close()
