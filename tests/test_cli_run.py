@@ -162,6 +162,18 @@ def test_inspect_system_and_fmu(tmp_path: Path) -> None:
     assert cosim("inspect", str(tmp_path / "none.fmu")).returncode == 2
 
 
+def test_inspect_gives_the_unit_of_every_parameter_value(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from ssp_factory import inline_binding, parameter_set
+
+    # the values of the parameter sets were printed as bare numbers
+    bindings = inline_binding(parameter_set("soft", {"k": 1.5, "c": 0.25}))
+    ssp = msd_ssp(tmp_path / "msd.ssp", spring_bindings=bindings)
+    assert main(["inspect", str(ssp)]) == 0
+    out = capsys.readouterr().out
+    assert "    spring.k = 1.5 [N/m]\n" in out and "    spring.c = 0.25 [N.s/m]\n" in out
+
+
 def test_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.5)
     out = tmp_path / "r.csv"

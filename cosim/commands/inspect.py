@@ -86,6 +86,15 @@ def step_order(system: Any) -> str:
             unit.close()
 
 
+def _unit_suffix(system: Any, instance: str, name: str) -> str:
+    """' [unit]' of a component variable (its FMU's unit, which bound values are converted to)."""
+    comp = system.components.get(instance)
+    fmu = getattr(comp, "fmu", None)
+    variable = fmu.variables.get(name) if fmu is not None else None
+    unit = getattr(variable, "unit", None)
+    return f" [{unit}]" if unit else ""
+
+
 def inspect_system(target: str, show_all: bool) -> list[str]:
     from ..simulation import open_system
 
@@ -107,11 +116,11 @@ def inspect_system(target: str, show_all: bool) -> list[str]:
         lines.append(f"  gauss-seidel step order: {step_order(system)}")
         default = system.parameter_sets.get("", {})
         lines.append(f"  default parameter values ({len(default)}):")
-        lines += [f"    {i}.{v} = {_fmt(x)}" for (i, v), x in default.items()]
+        lines += [f"    {i}.{v} = {_fmt(x)}{_unit_suffix(system, i, v)}" for (i, v), x in default.items()]
         for set_name in system.parameter_set_names:
             changed = {k: v for k, v in system.parameter_sets[set_name].items() if default.get(k) != v}
             lines.append(f"  parameter set {set_name!r} ({len(changed)} values differ from the default):")
-            lines += [f"    {i}.{v} = {_fmt(x)}" for (i, v), x in changed.items()]
+            lines += [f"    {i}.{v} = {_fmt(x)}{_unit_suffix(system, i, v)}" for (i, v), x in changed.items()]
         return lines
     finally:
         if owned:
