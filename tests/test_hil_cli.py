@@ -14,8 +14,6 @@ from hil.bus import open_bus, socketcan_available
 from hil.matrix import CanMatrix
 from hil.rig import bundled_configs, load_config
 
-GAINS = ["--set", "mrac.Gamma_2[5]=0", "--set", "mrac.Gamma_2[10]=0"]
-
 
 def cosim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
@@ -41,12 +39,42 @@ def test_bundled_configurations_load() -> None:
     ("on_fault = 'ignore'\n[bus]\ninterface = 'virtual'\n", "on_fault"),
     ("[bus]\ninterface = 'socketcan'\n[emulator]\nmode = 'in-process'\n", "virtual"),
     ("[bus\n", "not valid TOML"),
+    ("[bus]\ninterface = 'virtual'\n[controller]\ngains = 1\n", r"unknown \[controller\]"),
+    ("[bus]\ninterface = 'virtual'\n[controller.set]\nk_1 = 1.0\n", "instance.variable"),
+    ("[bus]\ninterface = 'virtual'\n[controller.set]\n'driver.gain' = 1.0\n", "replaced by the rig"),
+    ("[bus]\ninterface = 'virtual'\n[controller.set]\n'mrac.k_1' = nan\n", "finite"),
 ])
 def test_bad_configurations_are_named_errors(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "rig.toml"
     path.write_text(text)
     with pytest.raises(InputError, match=message):
         load_config(path)
+
+
+def test_controller_settings_go_below_the_command_line(tmp_path: Path) -> None:
+    """[controller.set] lands in every parameter set of the system; set_values (--set) still win."""
+    from cosim.simulation import open_system
+    from hil.rig import apply_controller_settings
+
+    cfg = load_config("emulated")
+    assert cfg.controller_set == {f"mrac.Gamma_2[{i}]": 0.0 for i in (1, 5, 6, 10)}
+    system, owned = open_system("sbw_circle.ssp")
+    try:
+        before = {name: system.parameter_values(name or None) for name in system.parameter_sets}
+        assert ("mrac", "Gamma_2[10]") not in before[""]  # the FMU's own default applies
+        lines = apply_controller_settings(cfg, system)
+        assert lines and "mrac.Gamma_2[10]=0.0" in lines[0]
+        assert len(before) > 1  # the default set and named ones
+        for set_name, old in before.items():
+            values = system.parameter_values(set_name or None)
+            added = {key: values[key] for key in set(values) - set(old)}
+            assert added == {("mrac", f"Gamma_2[{i}]"): 0.0 for i in (1, 5, 6, 10)}
+            assert all(values[key] == old[key] for key in old)
+        cfg.controller_set = {"nosuch.k_1": 1.0}
+        with pytest.raises(InputError, match="nosuch"):
+            apply_controller_settings(cfg, system)
+    finally:
+        system.close()
 
 
 def test_unknown_configuration_name() -> None:
@@ -80,10 +108,11 @@ def test_socketcan_path_runs_or_skips_with_the_reason() -> None:
 
 def test_cli_rig_run_writes_results_and_can_log(tmp_path: Path) -> None:
     out = tmp_path / "slalom.csv"
-    proc = cosim("run", "sbw_slalom.ssp", "--rig", "emulated", "-o", str(out), "--stop-time", "0.3", *GAINS)
+    proc = cosim("run", "sbw_slalom.ssp", "--rig", "emulated", "-o", str(out), "--stop-time", "0.3")
     assert proc.returncode == 0, proc.stderr
     assert "bit stuffing" in proc.stdout and "period median" in proc.stdout and "p99" in proc.stdout
     assert "rig safety: no fault" in proc.stdout
+    assert "rig controller settings" in proc.stdout and "mrac.Gamma_2[10]=0.0" in proc.stdout
     log = out.with_suffix(".blf")
     assert out.is_file() and log.is_file()
     frames = list(can.BLFReader(log))
@@ -95,10 +124,11 @@ def test_cli_rig_run_with_an_injected_fault_stops_with_exit_1(tmp_path: Path) ->
     text = (Path(__file__).parent.parent / "hil" / "configs" / "emulated.toml").read_text()
     text = text.replace('dbc = "sbw_rig.dbc"', "")
     text = text.replace('log_format = "blf"', 'log_format = "asc"')
-    text += '\nfaults = [{kind = "bad_crc", start = 120}]\n'
+    assert text.count("[emulator]\n") == 1
+    text = text.replace("[emulator]\n", '[emulator]\nfaults = [{kind = "bad_crc", start = 120}]\n')
     config.write_text(text)
     out = tmp_path / "circle.csv"
-    proc = cosim("run", "sbw_circle.ssp", "--rig", str(config), "-o", str(out), "--stop-time", "0.5", *GAINS)
+    proc = cosim("run", "sbw_circle.ssp", "--rig", str(config), "-o", str(out), "--stop-time", "0.5")
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "BAD_CRC" in proc.stderr
     log = out.with_suffix(".asc")
@@ -117,7 +147,7 @@ def test_ctrl_c_leaves_zero_torque_and_disarmed_rig_on_the_bus(tmp_path: Path) -
 
     out = tmp_path / "circle.csv"
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "sbw_circle.ssp", "--rig", "emulated",
-                             "-o", str(out), "--stop-time", "20", "--quiet", *GAINS],
+                             "-o", str(out), "--stop-time", "20", "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
