@@ -74,8 +74,8 @@ def closed_loop(seconds: float, system_name: str, config: str) -> list[str]:
     system, owned = open_system(f"{system_name}.ssp")
     units = units_for(config, system, verbose=False)
     try:
-        res = simulate(system, stop_time=seconds, replace_units=units,
-                       set_values={"mrac.Gamma_2[5]": 0.0, "mrac.Gamma_2[10]": 0.0})
+        # the rig configuration's [controller.set] applies (units_for), nothing else overridden
+        res = simulate(system, stop_time=seconds, replace_units=units)
     finally:
         for unit in units.values():
             unit.close()
