@@ -252,6 +252,34 @@ def test_cli_sweep_and_plot(msd_ssp, tmp_path, capsys):
     assert main(["sweep", str(msd_ssp), "--vary", "spring.F=1,2", "--serial"]) == 2  # an output
 
 
+def test_plot_axes_carry_the_units_of_the_varied_parameters(msd_ssp, tmp_path, monkeypatch):
+    import json
+
+    import matplotlib.figure
+
+    from cosim.sweep.plot import plot_sweep
+
+    out = tmp_path / "units.csv"
+    design, settings = prepare(msd_ssp, {"spring.k": [2.0, 4.0], "spring.c": [0.2, 0.8]}, metrics=METRICS)
+    run_sweep(design, settings, out, serial=True, progress=False)
+    provenance = json.loads((tmp_path / "units.csv.sweep.json").read_text())
+    assert provenance["units"] == {"spring.k": "N/m", "spring.c": "N.s/m"}  # the FMU's units
+    labels = {}
+
+    def record(fig, path, *args, **kwargs):
+        labels[Path(path).name] = [(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes]
+        Path(path).write_bytes(b"")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    plot_sweep(out, "spring.k", "x_end", out=tmp_path / "scatter.png")
+    assert labels["scatter.png"] == [("spring.k [N/m]", "x_end")]  # metrics have no declared unit
+    plot_sweep(out, "spring.k", "x_end", y="spring.c", out=tmp_path / "map.png")
+    assert labels["map.png"][0] == ("spring.k [N/m]", "spring.c [N.s/m]")
+    (tmp_path / "units.csv.sweep.json").unlink()  # a results file without its record: bare names
+    plot_sweep(out, "spring.k", "x_end", out=tmp_path / "bare.png")
+    assert labels["bare.png"] == [("spring.k", "x_end")]
+
+
 def test_sweep_file(msd_ssp, tmp_path, capsys):
     spec = tmp_path / "study.toml"
     spec.write_text(f"""

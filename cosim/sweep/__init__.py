@@ -96,6 +96,10 @@ class SystemParameters:
             raise InputError(f"{where} {name}={value}: {value!r} is not a valid {variable.type} "
                              f"({name} is {article} {variable.type} {variable.causality})") from None
 
+    def unit(self, name: str) -> str:
+        inst, var = self.system.split_name(name)
+        return getattr(self.variables(inst).get(var), "unit", None) or ""
+
     def dummy_columns(self) -> dict[str, Any]:
         """A column of ones for every variable of every component (a superset of what a run records)."""
         import numpy as np
@@ -139,6 +143,7 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
                 nominal.check_value(factor.name, level, "--vary")
         for name, value in fixed.items():
             nominal.check_value(name, value, "--set")
+        units = {name: unit for name in list(vary) + list(fixed) if (unit := nominal.unit(name))}
         # parse now, and try on a column per variable: a typo is an input error, not 200 failed runs
         expressions = [Expression(name, text) for name, text in (metrics or {}).items()]
         columns = nominal.dummy_columns() if expressions else {}
@@ -153,6 +158,7 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
     finally:
         nominal.close()
     design = make_design(factors, samples, seed)
+    design.units = units
     settings = RunSettings(
         system=SystemRef.from_path(path), stop_time=stop_time, step_size=step_size, start_time=start_time,
         algorithm=algorithm, parameter_set=parameter_set, fixed=tuple(fixed.items()),

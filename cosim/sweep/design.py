@@ -11,7 +11,7 @@ with sample ``i % samples``; with no random factor ``samples`` must be 1.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import InputError
@@ -30,6 +30,7 @@ class Design:
     samples: int
     seed: int
     runs: list[Run]
+    units: dict[str, str] = field(default_factory=dict)  # instance.variable -> unit of the varied parameters
 
     @property
     def names(self) -> list[str]:

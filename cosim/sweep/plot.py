@@ -45,6 +45,11 @@ def plot_sweep(results: str | Path, x: str, metric: str, y: str | None = None,
     if not ok:
         raise InputError(f"{path}: no successful run to plot")
     xs, values = _numbers(ok, x, path), _numbers(ok, metric, path)
+    units = _units(path)
+
+    def label(column: str) -> str:
+        return f"{column} [{units[column]}]" if units.get(column) else column
+
     fig, ax = plt.subplots(figsize=(7, 5))
     if y is None:
         ax.plot(xs, values, "o", ms=4, alpha=0.8, label=f"{len(ok)} runs ok")
@@ -52,8 +57,8 @@ def plot_sweep(results: str | Path, x: str, metric: str, y: str | None = None,
             fx = _numbers(failed, x, path)
             ax.plot(fx, np.full_like(fx, np.nanmin(values)), "x", color="red", ms=8,
                     label=f"{len(failed)} failed")
-        ax.set_xlabel(x)
-        ax.set_ylabel(metric)
+        ax.set_xlabel(label(x))
+        ax.set_ylabel(label(metric))
         ax.legend(loc="best")
         ax.grid(True, alpha=0.3)
     else:
@@ -71,22 +76,33 @@ def plot_sweep(results: str | Path, x: str, metric: str, y: str | None = None,
             for i, yv in enumerate(uy):
                 for j, xv in enumerate(ux):
                     ax.text(xv, yv, f"{cells[i, j]:.3g}", ha="center", va="center", fontsize=8, color="w")
-            fig.colorbar(mesh, ax=ax, label=metric)
+            fig.colorbar(mesh, ax=ax, label=label(metric))
         else:
             sc = ax.scatter(xs, ys, c=values, cmap="viridis", s=25)
-            fig.colorbar(sc, ax=ax, label=metric)
+            fig.colorbar(sc, ax=ax, label=label(metric))
         if failed:
             ax.plot(_numbers(failed, x, path), _numbers(failed, y, path), "x", color="red", ms=8,
                     label=f"{len(failed)} failed")
             ax.legend(loc="best")
-        ax.set_xlabel(x)
-        ax.set_ylabel(y)
+        ax.set_xlabel(label(x))
+        ax.set_ylabel(label(y))
     ax.set_title(title or f"{metric} ({path.name})")
     fig.tight_layout()
     target = Path(out) if out is not None else path.with_name(f"{path.stem}_{metric}.png")
     fig.savefig(target, dpi=110)
     plt.close(fig)
     return target
+
+
+def _units(results: Path) -> dict[str, str]:
+    """Units of the varied parameters, from the sweep's ``<results>.sweep.json`` (if there is one)."""
+    import json
+
+    try:
+        units = json.loads(results.with_name(results.name + ".sweep.json").read_text()).get("units", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return units if isinstance(units, dict) else {}
 
 
 def _edges(centres: np.ndarray) -> np.ndarray:

@@ -231,6 +231,7 @@ def _write_provenance(output: Path, design: Design, settings: RunSettings) -> No
         "step_size": settings.step_size,
         "algorithm": settings.algorithm,
         "parameter_set": settings.parameter_set,
+        "units": dict(design.units),
     }
     output.parent.mkdir(parents=True, exist_ok=True)
     provenance_path(output).write_text(json.dumps(info, indent=1, default=str) + "\n")
