@@ -198,6 +198,14 @@ class FmuUnit(Unit):
         return self.fmu_file.output_dependencies
 
     # -- errors -----------------------------------------------------------------
+    @staticmethod
+    def call_label(call: str, names: Sequence[str]) -> str:
+        """``fmi2GetReal(['a', 'b'])``; a long list is cut (a 44-name list buried the FMU's message)."""
+        if len(names) <= 4:
+            return f"{call}({list(names)})"
+        shown = ", ".join(repr(n) for n in names[:3])
+        return f"{call}([{shown}, ... {len(names)} variables])"
+
     def _fail(self, call: str, status: int | None = None, detail: str = "") -> SimulationError:
         if status == 4:  # fmi2Fatal: the instance must not be used again, not even freed
             self._fatal = True
@@ -334,7 +342,7 @@ class FmuUnit(Unit):
         def read() -> list[Any]:
             status = fn(slave.component, vrs, n, buf)
             if status > 1:
-                raise unit._fail(f"fmi2Get{vtype}({checked or [v.name for v in variables]})", status)
+                raise unit._fail(unit.call_label(f"fmi2Get{vtype}", [v.name for v in variables]), status)
             values = buf[:]
             if checked is not None:
                 total = sum(values)
@@ -374,14 +382,14 @@ class FmuUnit(Unit):
                 data = (array_type * n)(*[str(v).encode() for v in values])
                 status = fn(slave.component, vrs, n, data)
                 if status > 1:
-                    raise unit._fail(f"fmi2SetString({label})", status)
+                    raise unit._fail(unit.call_label("fmi2SetString", label), status)
             return write
 
         def write_numbers(values: Sequence[Any]) -> None:
             buf[:] = values
             status = fn(slave.component, vrs, n, buf)
             if status > 1:
-                raise unit._fail(f"fmi2Set{vtype}({label})", status)
+                raise unit._fail(unit.call_label(f"fmi2Set{vtype}", label), status)
 
         if vtype == "Real":
             return write_numbers

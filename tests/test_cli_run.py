@@ -82,6 +82,16 @@ def test_simulation_failure_exit_1_keeps_completed_rows(tmp_path: Path) -> None:
     assert table.shape == (50, 2) and table[-1, 0] == pytest.approx(0.49)
 
 
+def test_a_failed_fmu_call_names_a_few_variables_not_all_of_them() -> None:
+    from cosim.fmu_unit import FmuUnit
+
+    # a rehab_controller getReal failure listed all 44 outputs before the FMU's own message
+    names = [f"u[{i}]" for i in range(1, 45)]
+    label = FmuUnit.call_label("fmi2GetReal", names)
+    assert label == "fmi2GetReal(['u[1]', 'u[2]', 'u[3]', ... 44 variables])"
+    assert FmuUnit.call_label("fmi2SetReal", ["a", "b"]) == "fmi2SetReal(['a', 'b'])"
+
+
 def wait_for_rows(path: Path, rows: int, timeout: float = 60.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
