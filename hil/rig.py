@@ -237,7 +237,13 @@ def apply_controller_settings(cfg: RigConfig, system: Any) -> list[str]:
     sets = getattr(system, "parameter_sets", None)
     if sets is None:
         raise InputError(f"{cfg.where}: [controller.set] needs a system with parameter sets, got {system!r}")
-    keys = {name: system.split_name(name) for name in cfg.controller_set}  # InputError if no such instance
+    keys = {}
+    for name in cfg.controller_set:
+        try:
+            keys[name] = system.split_name(name)
+        except InputError as exc:
+            raise InputError(f"{cfg.where}: [controller.set] {exc} (remove or rename it for this system, "
+                             "or use another rig configuration)") from None
     for values in sets.values():
         for name, key in keys.items():
             values[key] = cfg.controller_set[name]
