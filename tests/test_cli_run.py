@@ -201,6 +201,23 @@ def test_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "matches no column" in capsys.readouterr().err
 
 
+def test_plot_without_units_file_does_not_claim_dimensionless(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from cosim.commands.plot import panels
+    from cosim.simulation import Results
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.1)
+    out = tmp_path / "r.csv"
+    assert main(["run", str(ssp), "-o", str(out), "-q"]) == 0
+    (tmp_path / "r.units.json").unlink()  # e.g. a CSV mailed without its sidecar
+    # the panels used to say [1] (dimensionless) for a column whose unit is simply unknown
+    assert panels(Results.from_csv(out), ["mass.*"]) == [("", ["mass.x", "mass.v"])]
+    capsys.readouterr()
+    assert main(["plot", str(out), "-y", "mass.*", "-o", str(tmp_path / "r.png")]) == 0
+    err = capsys.readouterr().err
+    assert "r.units.json has no unit for some columns (or is missing)" in err
+
+
 def test_results_from_csv_round_trip(tmp_path: Path) -> None:
     from cosim.simulation import Results, simulate
 

@@ -7,6 +7,7 @@ units is split, so each panel has one unit on its y axis.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +36,7 @@ def panels(results: Any, patterns: list[str]) -> list[tuple[str, list[str]]]:
                              f"(columns: {', '.join(results.names[:12])}{more})")
         by_unit: dict[str, list[str]] = {}
         for n in names:
-            by_unit.setdefault(results.units.get(n) or "1", []).append(n)
+            by_unit.setdefault(results.units.get(n) or "", []).append(n)  # "": unknown, not "1"
         out.extend(by_unit.items())
     return out
 
@@ -50,12 +51,18 @@ def plot_command(args: argparse.Namespace) -> int:
 
     results = Results.from_csv(args.results)
     groups = panels(results, args.y)
+    if any(not unit for unit, _ in groups):
+        from ..observers import units_path
+
+        sidecar = units_path(args.results)
+        print(f"cosim plot: warning: {sidecar} has no unit for some columns (or is missing): "
+              "their axes say 'unit unknown'", file=sys.stderr)
     output = Path(args.output) if args.output else Path(args.results).with_suffix(".png")
     fig, axes = plt.subplots(len(groups), 1, sharex=True, figsize=(8, 2.4 * len(groups) + 0.6), squeeze=False)
     for ax, (unit, names) in zip(axes[:, 0], groups, strict=True):
         for n in names:
             ax.plot(results.time, results[n], label=n)
-        ax.set_ylabel(f"[{unit}]")
+        ax.set_ylabel(f"[{unit}]" if unit else "[unit unknown]")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small")
     axes[-1, 0].set_xlabel("time [s]")
