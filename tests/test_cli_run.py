@@ -218,6 +218,24 @@ def test_plot_without_units_file_does_not_claim_dimensionless(tmp_path: Path,
     assert "r.units.json has no unit for some columns (or is missing)" in err
 
 
+def test_plot_title_defaults_to_the_results_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.figure
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.1)
+    out = tmp_path / "run7.csv"
+    assert main(["run", str(ssp), "-o", str(out), "-q"]) == 0
+    titles = []
+
+    def record(fig, path, *args, **kwargs):
+        titles.append(fig._suptitle.get_text() if fig._suptitle else None)
+        Path(path).write_bytes(b"")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    assert main(["plot", str(out), "-y", "mass.x"]) == 0
+    assert main(["plot", str(out), "-y", "mass.x", "--title", "case 2"]) == 0
+    assert titles == ["run7.csv", "case 2"]  # there was no title at all without --title
+
+
 def test_results_from_csv_round_trip(tmp_path: Path) -> None:
     from cosim.simulation import Results, simulate
 

@@ -21,7 +21,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("-y", action="extend", nargs="+", required=True, metavar="PATTERN",
                    help="columns to plot (fnmatch on instance.variable): one panel per pattern and unit")
     p.add_argument("-o", "--output", metavar="FILE.png", help="image file (default: <results stem>.png)")
-    p.add_argument("--title", help="figure title")
+    p.add_argument("--title", help="figure title (default: the results file name)")
     p.set_defaults(func=plot_command)
 
 
@@ -66,8 +66,7 @@ def plot_command(args: argparse.Namespace) -> int:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small")
     axes[-1, 0].set_xlabel("time [s]")
-    if args.title:
-        fig.suptitle(args.title)
+    fig.suptitle(args.title or Path(args.results).name)  # which run a figure shows, when it travels alone
     fig.tight_layout()
     output.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(output, dpi=120)
