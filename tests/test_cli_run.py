@@ -56,6 +56,23 @@ def test_run_quiet_record_and_output_interval(tmp_path: Path) -> None:
     np.testing.assert_allclose(table[:, 0], [0, 0.25, 0.5, 0.75, 1, 1.25, 1.5, 1.75, 2.0])
 
 
+def test_system_and_results_may_follow_the_multi_value_options(tmp_path: Path, capsys) -> None:
+    # 'cosim run --set k=1 sys.ssp' failed with "the following arguments are required: system":
+    # --set/--record/-y take several values, so argparse gave the file to the option
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.1, step=0.01)
+    out = tmp_path / "o.csv"
+    assert main(["run", "--set", "spring.k=9", str(ssp), "-o", str(out), "-q", "--no-metrics"]) == 0
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert table[0, 3] == pytest.approx(-9.0)  # the --set value still arrived
+    assert main(["run", "--record", "mass.x", str(ssp), "-o", str(out), "-q", "--no-metrics"]) == 0
+    assert out.read_text().splitlines()[0] == "time,mass.x"
+    png = tmp_path / "o.png"
+    assert main(["plot", "-y", "mass.x", str(out), "-o", str(png)]) == 0 and png.is_file()
+    capsys.readouterr()
+    assert main(["run", "--set", "spring.k=9", "-q"]) == 2
+    assert capsys.readouterr().err.strip() == "cosim run: error: the following arguments are required: system"
+
+
 def test_output_interval_that_is_not_a_multiple_of_the_step_is_an_input_error(tmp_path: Path, capsys) -> None:
     # it used to be rounded silently (0.015 s recorded every 0.02 s)
     ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.1, step=0.01)

@@ -17,7 +17,8 @@ from ..errors import InputError
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("plot", help="plot columns of a results CSV over time",
                               description="Time plots of a results CSV: one panel per -y pattern (and unit).")
-    p.add_argument("results", help="results CSV written by cosim run")
+    # nargs="?": 'cosim plot -y mrac.e_1 r.csv' hands the file to -y; plot_command takes it back
+    p.add_argument("results", nargs="?", help="results CSV written by cosim run")
     p.add_argument("-y", action="extend", nargs="+", required=True, metavar="PATTERN",
                    help="columns to plot (fnmatch on instance.variable): one panel per pattern and unit")
     p.add_argument("-o", "--output", metavar="FILE.png", help="image file (default: <results stem>.png)")
@@ -49,6 +50,11 @@ def plot_command(args: argparse.Namespace) -> int:
 
     from ..simulation import Results
 
+    if args.results is None:
+        if len(args.y) > 1 and (args.y[-1].lower().endswith(".csv") or Path(args.y[-1]).is_file()):
+            args.results = args.y.pop()
+        else:
+            raise InputError("the following arguments are required: results")
     results = Results.from_csv(args.results)
     groups = panels(results, args.y)
     if any(not unit for unit, _ in groups):

@@ -17,7 +17,10 @@ def register(subparsers: Any) -> None:
         description="Simulate an SSP 1.0 system (archive, folder, or the file name of a bundled system "
                     "such as sbw_circle.ssp). Defaults come from the SSD's DefaultExperiment.",
     )
-    p.add_argument("system", help="SSP archive or folder, or a bundled system name (sbw_circle.ssp)")
+    # nargs="?": written after --set/--record (which take several values) argparse hands SYSTEM to the
+    # option; system_argument() takes it back
+    p.add_argument("system", nargs="?",
+                   help="SSP archive or folder, or a bundled system name (sbw_circle.ssp)")
     p.add_argument("--start-time", type=float, metavar="T", help="start time [s]")
     p.add_argument("--stop-time", type=float, metavar="T", help="stop time [s]")
     p.add_argument("--step-size", type=float, metavar="H", help="macro step [s]")
@@ -37,6 +40,17 @@ def register(subparsers: Any) -> None:
     p.add_argument("--metrics", action=argparse.BooleanOptionalAction, default=True,
                    help="print the system's metrics at the end (default on)")
     p.set_defaults(func=run)
+
+
+def system_argument(args: argparse.Namespace) -> str:
+    """SYSTEM, also from ``cosim run --set mrac.k_1=2 sbw_circle.ssp`` (argparse gave it to --set)."""
+    if args.system is not None:
+        return str(args.system)
+    if args.set and "=" not in args.set[-1]:
+        return str(args.set.pop())
+    if args.record and (args.record[-1].lower().endswith((".ssp", ".ssd")) or Path(args.record[-1]).exists()):
+        return str(args.record.pop())
+    raise InputError("the following arguments are required: system")
 
 
 def parse_assignments(items: list[str]) -> dict[str, str]:
@@ -69,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from ..observers import summary_lines
     from ..simulation import open_system, simulate
 
+    args.system = system_argument(args)
     set_values = parse_assignments(args.set)
     if args.real_time is not None and not args.real_time > 0:
         raise InputError(f"--real-time {args.real_time}: the factor must be positive")
