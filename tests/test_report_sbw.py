@@ -45,3 +45,18 @@ def test_estimate_panels_carry_the_units_of_their_parameters(tmp_path: Path, mon
     assert [x for x, _ in labels["phi1_hat.png"]] == ["time [s]"] * 5
     assert [x for x, _ in labels["phi2_hat.png"]] == [""] * 5 + ["time [s]"] * 5
 
+
+
+def test_report_of_another_systems_results_is_an_input_error(tmp_path: Path, capsys) -> None:
+    from ssp_factory import msd_ssp
+
+    from cosim.cli import main
+
+    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.1)
+    foreign = tmp_path / "rehab.csv"
+    foreign.write_text("time,arm_plant.x[1]\n0,1\n0.001,1\n")
+    # it used to write no figure and exit 0 without a word
+    assert main(["report", str(ssp), "--results", str(foreign), "-o", str(tmp_path / "fig")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"cosim report: error: {foreign}: no column of msd's components (mass, spring): "
+                   "the results of another system?")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ..errors import InputError
@@ -40,6 +41,11 @@ def run(args: argparse.Namespace) -> int:
             if args.set or args.parameter_set:
                 raise InputError("--results reads a finished run: --set and --parameter-set do not apply")
             results = Results.from_csv(args.results)
+            instances = sorted(system.components)
+            if not any(name.split(".", 1)[0] in system.components for name in results.names):
+                # e.g. a rehab run's CSV given to an SBW system: it used to write nothing and exit 0
+                raise InputError(f"{args.results}: no column of {system.name}'s components "
+                                 f"({', '.join(instances)}): the results of another system?")
         else:
             results = simulate(system, stop_time=args.stop_time, step_size=args.step_size,
                                parameter_set=args.parameter_set, set_values=parse_assignments(args.set),
@@ -50,4 +56,7 @@ def run(args: argparse.Namespace) -> int:
             system.close()
     for path in written:
         print(path)
+    if not written:
+        print("cosim report: warning: no figure written: the results lack the columns the figures of "
+              "this system need", file=sys.stderr)
     return 0
