@@ -115,8 +115,16 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
     laps = _get(results, C + "lap")
     written: list[Path] = []
 
+    system_name = getattr(system, "name", None)
+
     def save(fig: Any, name: str) -> None:
         path = out_dir / name
+        if system_name:  # which system (2-link or 3-link) a figure shows, as the SBW figures say
+            ax = fig.axes[0]
+            for loc in ("center", "left"):
+                if ax.get_title(loc):
+                    ax.set_title(f"{system_name}: {ax.get_title(loc)}", loc=loc)
+                    break
         fig.tight_layout()
         fig.savefig(path, dpi=110)
         plt.close(fig)

@@ -1,4 +1,4 @@
-"""``cosim report`` of an SBW run: every panel of the estimate figures says its unit."""
+"""``cosim report``: figures say their system and units; results of another system are refused."""
 
 from __future__ import annotations
 
@@ -17,6 +17,9 @@ PHI2_UNITS = ["N.m.s/rad", "N.m/rad", "N.m", "1", "1", "N.m.s/rad", "N.m/rad", "
 class _Results(SimpleNamespace):
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
 
 
 def test_estimate_panels_carry_the_units_of_their_parameters(tmp_path: Path, monkeypatch) -> None:
@@ -60,3 +63,26 @@ def test_report_of_another_systems_results_is_an_input_error(tmp_path: Path, cap
     err = capsys.readouterr().err.strip()
     assert err == (f"cosim report: error: {foreign}: no column of msd's components (mass, spring): "
                    "the results of another system?")
+
+
+def test_rehab_figures_name_their_system(tmp_path: Path, monkeypatch) -> None:
+    import matplotlib.figure
+
+    from cosim.report import rehab as rehab_report
+
+    t = np.linspace(0.0, 1.0, 101)
+    columns = {"rehab_controller.e_1[1]": 0.1 * t, "rehab_controller.e_1[2]": -0.2 * t,
+               "rehab_controller.e_1[3]": 0.0 * t}
+    titles = {}
+
+    def record(fig, path, *args, **kwargs):
+        titles[Path(path).name] = fig.axes[0].get_title()
+        Path(path).write_bytes(b"")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    results = _Results(time=t, columns=columns, units={})
+    results.names = list(columns)
+    written = rehab_report.make_figures(results, SimpleNamespace(name="rehab_2link"), tmp_path)
+    # the 2-link and 3-link figures had the same titles, without the system's name
+    assert [p.name for p in written] == ["e1.png"]
+    assert titles["e1.png"] == "rehab_2link: tracking error (dotted: laps of the planned contour)"
