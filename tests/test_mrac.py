@@ -276,6 +276,14 @@ def test_dead_zone_switches_each_loop_by_its_own_filtered_error() -> None:
         assert any(p != 0.0 for p in ctl.phi2_hat) is moves_2, (zone_1, zone_2)
 
 
+def test_divergence_names_the_estimate_that_diverged() -> None:
+    # the message used to list phi1_hat only, so a diverged phi2_hat showed as harmless numbers
+    ctl = Mrac(dict(phi2_hat_0=[0.0, 0.0, 3e12, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(Exception, match=r"estimates diverged at t=0.001: phi2_hat\[3\] = 3e\+12 "
+                                        r"\(\|estimate\| >= 1e12\)$"):
+        ctl.step(0.0, 1e-3, {})
+
+
 @pytest.mark.parametrize("bad", [dict(k_1=0.0), dict(mu_2=-1.0), dict(Gamma_1=[1.0] * 4),
                                  dict(Gamma_2=[-1.0] + [1.0] * 9), dict(dead_zone_1=-0.01),
                                  dict(dead_zone_2=float("nan"))])

@@ -187,4 +187,9 @@ class Mrac:
             self.phi2_hat = [p + a2 * gamma * y
                              for p, gamma, y in zip(self.phi2_hat, g.Gamma_2, values["Y_2"], strict=True)]
         if not all(abs(p) < 1e12 for p in self.phi1_hat + self.phi2_hat):
-            raise UnitStepError(f"estimates diverged at t={t + dt}: phi1_hat={self.phi1_hat}")
+            # name the estimate that left the bound (the message used to show phi1_hat only, even
+            # when it was phi2_hat that diverged)
+            worst = [(f"phi{k}_hat[{i}]", p) for k, est in ((1, self.phi1_hat), (2, self.phi2_hat))
+                     for i, p in enumerate(est, start=1) if not abs(p) < 1e12]
+            listed = ", ".join(f"{name} = {p:.6g}" for name, p in worst)
+            raise UnitStepError(f"estimates diverged at t={t + dt:.9g}: {listed} (|estimate| >= 1e12)")
