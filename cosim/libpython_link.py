@@ -19,6 +19,12 @@ The fix, applied to every FMU by :func:`link_binary`:
   interpreter's own path search.  Inside a Python host it does nothing;
 * the FMU binary gets ``DT_NEEDED`` entries on the shim and on ``libpython3.X.so.1.0``
   and a ``RUNPATH`` of ``$ORIGIN`` plus the build's libpython directory (``patchelf``).
+* pythonfmu's exit hook is taken out of the binary's ``.fini_array``
+  (:func:`drop_unload_hook`): at process exit it reset a static ``std::shared_ptr``
+  that the C++ static destructors had already destroyed, writing into freed heap memory
+  (valgrind: "Invalid read ... in finalizePythonInterpreter", block freed in
+  ``__run_exit_handlers``), which now and then aborted the process at exit with glibc's
+  ``free(): corrupted unsorted chunks``.
 
 Without a C compiler only the ``DT_NEEDED``/``RUNPATH`` part is done; a non-Python host
 then has to preload libpython globally and point ``PYTHONHOME`` at its installation
@@ -30,6 +36,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import struct
 import subprocess
 import sys
 import sysconfig
@@ -172,6 +179,98 @@ def link_binary(binary: bytes, with_shim: bool) -> bytes:
         return path.read_bytes()
 
 
+# -- pythonfmu's exit hook ---------------------------------------------------------------
+# pythonfmu 0.7 (pythonfmu-export/src/pythonfmu/SlaveInstance.cpp) keeps its interpreter state
+# in a namespace-scope ``std::shared_ptr<PyState> pyState`` and also registers
+# ``__attribute__((destructor)) onLibraryUnload()`` -> ``finalizePythonInterpreter()`` ->
+# ``pyState = nullptr``.  At exit() glibc runs the C++ static destructors (``__cxa_atexit``,
+# in ``__run_exit_handlers``) before the ELF destructors (``_dl_fini``), so the shared_ptr is
+# already destroyed, its 128-byte block freed, when onLibraryUnload resets it: it decrements
+# a "use count" inside a freed chunk, i.e. glibc's tcache key or the ``bk`` link of an
+# unsorted-bin chunk, and the next free() aborts ("corrupted unsorted chunks").  On dlclose
+# the hook runs first and the static destructor (``__do_global_dtors_aux`` ->
+# ``__cxa_finalize``, the array's first entry) then finds a null pointer; without the hook
+# that destructor releases the PyState itself, on dlclose as at exit, so nothing is lost.
+_UNLOAD_HOOK_SUFFIX = b"onLibraryUnloadEv"  # _ZN12_GLOBAL__N_115onLibraryUnloadEv
+_PT_LOAD, _PT_DYNAMIC = 1, 2
+_DT_NULL, _DT_RELA, _DT_RELASZ, _DT_FINI_ARRAY, _DT_FINI_ARRAYSZ = 0, 7, 8, 26, 28
+_SHT_SYMTAB = 2
+_R_X86_64_RELATIVE = 8
+
+
+def _unload_hook_address(elf: bytes) -> int | None:
+    """Address of pythonfmu's ``onLibraryUnload`` from ``.symtab`` (None when stripped/absent)."""
+    shoff, = struct.unpack_from("<Q", elf, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", elf, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", elf, shoff + i * shentsize) for i in range(shnum)]
+    for _name, sh_type, _f, _a, offset, size, link, _i, _al, entsize in sections:
+        if sh_type != _SHT_SYMTAB or not entsize:
+            continue
+        strtab_offset = sections[link][4]
+        for pos in range(offset, offset + size, entsize):
+            st_name, _info, _other, _shndx, value, _size = struct.unpack_from("<IBBHQQ", elf, pos)
+            start = strtab_offset + st_name
+            name = elf[start:elf.index(b"\0", start)]
+            if name.endswith(_UNLOAD_HOOK_SUFFIX) and value:
+                return int(value)
+    return None
+
+
+def drop_unload_hook(binary: bytes) -> tuple[bytes, str]:
+    """Remove pythonfmu's ``onLibraryUnload`` from the binary's ``.fini_array`` (ELF64 x86-64).
+
+    The hook is the last of the array's entries (``.fini_array`` runs from the last entry to
+    the first), so ``DT_FINI_ARRAYSZ`` shrinks by one entry; the entries and their
+    relocations stay as they are.  Returns (binary, "removed" | "absent" | why not).
+    """
+    if binary[:4] != b"\x7fELF" or binary[4] != 2 or binary[5] != 1:
+        return binary, "not an ELF64 little-endian binary"
+    hook = _unload_hook_address(binary)
+    if hook is None:
+        return binary, "absent"
+    phoff, = struct.unpack_from("<Q", binary, 0x20)
+    phentsize, phnum = struct.unpack_from("<HH", binary, 0x36)
+    headers = [struct.unpack_from("<IIQQQQQQ", binary, phoff + i * phentsize) for i in range(phnum)]
+
+    def file_offset(vaddr: int) -> int:
+        for p_type, _fl, offset, p_vaddr, _pa, filesz, _mem, _al in headers:
+            if p_type == _PT_LOAD and p_vaddr <= vaddr < p_vaddr + filesz:
+                return int(offset + vaddr - p_vaddr)
+        raise ValueError(f"address {vaddr:#x} is in no PT_LOAD segment")
+
+    dynamic = [h for h in headers if h[0] == _PT_DYNAMIC]
+    if not dynamic:
+        return binary, "no PT_DYNAMIC segment"
+    entries: dict[int, tuple[int, int]] = {}  # tag -> (value, file offset of the entry)
+    for pos in range(dynamic[0][2], dynamic[0][2] + dynamic[0][5], 16):
+        tag, value = struct.unpack_from("<qQ", binary, pos)
+        if tag == _DT_NULL:
+            break
+        entries.setdefault(tag, (value, pos))
+    if _DT_FINI_ARRAY not in entries or _DT_FINI_ARRAYSZ not in entries:
+        return binary, "no .fini_array"
+    array, (size, size_entry) = entries[_DT_FINI_ARRAY][0], entries[_DT_FINI_ARRAYSZ]
+    if size < 8:
+        return binary, "absent"
+    slots: dict[int, int] = {}
+    for i in range(size // 8):
+        slots[array + 8 * i], = struct.unpack_from("<Q", binary, file_offset(array + 8 * i))
+    if _DT_RELA in entries and _DT_RELASZ in entries:
+        rela = file_offset(entries[_DT_RELA][0])
+        for pos in range(rela, rela + entries[_DT_RELASZ][0], 24):
+            r_offset, r_info, r_addend = struct.unpack_from("<QQq", binary, pos)
+            if r_offset in slots and r_info & 0xFFFFFFFF == _R_X86_64_RELATIVE:
+                slots[r_offset] = r_addend
+    targets = [slots[array + 8 * i] for i in range(size // 8)]
+    if hook not in targets:
+        return binary, "absent"
+    if targets.index(hook) != len(targets) - 1:
+        return binary, f"onLibraryUnload is entry {targets.index(hook)} of {len(targets)}, not the last"
+    patched = bytearray(binary)
+    struct.pack_into("<Q", patched, size_entry + 8, size - 8)
+    return bytes(patched), "removed"
+
+
 def link_fmu_members(members: dict[str, bytes]) -> str:
     """Link every ``binaries/linux64/*.so`` of an FMU in place; add the shim. Returns a note."""
     binaries = [n for n in members if n.startswith("binaries/linux64/") and n.endswith(".so")]
@@ -186,7 +285,11 @@ def link_fmu_members(members: dict[str, bytes]) -> str:
                          "made it (a non-Python FMI host must preload libpython)")
     shim = build_shim()
     for name in binaries:
-        members[name] = link_binary(members[name], with_shim=shim is not None)
+        linked, hook = drop_unload_hook(link_binary(members[name], with_shim=shim is not None))
+        if hook not in ("removed", "absent"):
+            _degraded(f"{name}: pythonfmu's exit hook left in place ({hook}): a process using the FMU "
+                      "may abort at exit with a heap corruption")
+        members[name] = linked
     if shim is not None:
         members[f"binaries/linux64/{SHIM_NAME}"] = shim
         return "linked libpython and the interpreter shim"
