@@ -601,7 +601,78 @@ class SbwReference:
         self._input_slope = slope
         for v in x:
             if not -1e6 < v < 1e6:  # also catches NaN
-                raise FloatingPointError(f"sbw_reference: state blew up at t={t + dt}: {x}")
+                raise FloatingPointError(self._blow_up_message(t + dt, tau0 + slope * dt))
+
+    # -- diagnosis of a blow-up ------------------------------------------------------
+    def wheel_restoring_range(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        """The peaks of the road wheel's restoring torque ``tau_fb + Iwy*tire_spin^2*theta_rw``.
+
+        ``(negative side, positive side)``, each ``(theta_rw [rad], torque [N.m])`` of the first
+        angle from 0 where its slope vanishes (the CarSim fit peaks at 7.57 deg, 316 N.m), or
+        ``None`` if it keeps rising on that side (or is not restoring at 0).  Beyond a peak the
+        wheel's stiffness to ground is negative: the linearised model has a positive eigenvalue
+        and a rack force above the peak torque has no equilibrium at all.
+        """
+        mz0, mz1, mz2, mz3 = self.Mz
+        k, s, spin = self.mz_per_rad, self.mz_sign, self.spin_stiffness
+        # d/dtheta (tau_fb + spin*theta) = s*k*(3*mz3*a^2 - 2*mz2*a - mz1) + spin, a = k*theta
+        qa, qb, qc = 3.0 * s * k * mz3, -2.0 * s * k * mz2, spin - s * k * mz1
+        if not qc > 0.0:  # not restoring at 0: no restoring range
+            return None, None
+        if qa == 0.0:
+            roots = [-qc / qb] if qb != 0.0 else []
+        else:
+            disc = qb * qb - 4.0 * qa * qc
+            root = math.sqrt(disc) if disc >= 0.0 else math.nan
+            roots = [] if disc < 0.0 else [(-qb - root) / (2.0 * qa), (-qb + root) / (2.0 * qa)]
+        angles = [a / k for a in roots]
+        sides: list[tuple[float, float] | None] = []
+        for positive in (False, True):
+            side = [a for a in angles if (a > 0.0) == positive and a != 0.0]
+            if not side:
+                sides.append(None)
+                continue
+            a = min(side, key=abs)
+            sides.append((a, self.aligning_torque(a)[0] + spin * a))
+        return sides[0], sides[1]
+
+    def quasi_static_wheel_torque(self, tau_sw: float) -> float:
+        """The torque the linkage puts on the road wheel at rest under a constant ``tau_sw``.
+
+        At rest every friction is 0: theta_tbar = tau_sw/KT, the rack balance gives
+        2*KL/NL*(y/NL - theta_rw) = tau_sw/Rp + F_boost(tau_sw/KT), so the wheel must hold
+        NL/2*(tau_sw/Rp + F_boost(tau_sw/KT)) (for Tv = 0).
+        """
+        return 0.5 * self.NL * (tau_sw / self.Rp + self.boost(tau_sw / self.KT))
+
+    def _blow_up_message(self, t: float, tau_sw: float) -> str:
+        """Which state blew up, when, and the likely cause (physical or numerical)."""
+        states = ", ".join(f"{name}={v:.6g}" for name, v in zip(STATE_NAMES, self.x, strict=True))
+        head = f"sbw_reference: state blew up at t={t:.6g} s ({states})"
+        if not self.spin_stiffness - self.mz_sign * self.mz_per_rad * self.Mz[1] > 0.0:
+            return (f"{head}. Likely cause (physical): the aligning torque is not restoring "
+                    f"(mz_sign={self.mz_sign:g}, mz_angle_unit={self.params['mz_angle_unit']}): "
+                    "d tau_fb/d theta_rw < 0 at 0 gives the road wheel a negative stiffness.")
+        demand = self.quasi_static_wheel_torque(tau_sw)
+        negative, positive = self.wheel_restoring_range()
+        peak = positive if demand >= 0.0 else negative
+        if peak is not None and abs(demand) > abs(peak[1]):
+            return (
+                f"{head}. Likely cause (physical, not the integrator): the driver torque "
+                f"tau_sw={tau_sw:.4g} N.m with boost_scale={float(self.params['boost_scale']):g} asks the "
+                f"road wheel for NL/2*(tau_sw/Rp + F_boost(tau_sw/KT)) = {demand:.4g} N.m at rest, more than "
+                f"the peak {peak[1]:.4g} N.m of the aligning-torque fit (at theta_rw = "
+                f"{peak[0] / _DEG:.4g} deg; the fit is valid only up to it, spec sbw.md 3.2). Beyond the "
+                "peak the fit's slope is negative, the linearised model has a positive eigenvalue and "
+                "the road wheel runs away: lower tau_sw or boost_scale."
+            )
+        if peak is not None:
+            return (f"{head}. No quasi-static cause: tau_sw={tau_sw:.4g} N.m asks the road wheel for "
+                    f"{demand:.4g} N.m at rest, below the aligning-torque fit's peak {peak[1]:.4g} N.m (at "
+                    f"theta_rw = {peak[0] / _DEG:.4g} deg). Possible causes: a transient carried the road "
+                    "wheel past that peak, where the fit's slope is negative (a positive eigenvalue), or a "
+                    "numerical failure (try a smaller min_substep / tolerance).")
+        return f"{head}. Cause unknown (numerical?): try a smaller min_substep / tolerance."
 
     # -- outputs -------------------------------------------------------------------
     def acceleration(self, tau: float, slope: float, rates: tuple[float, ...] | None = None) -> float:
