@@ -498,23 +498,112 @@ def test_fmu_state_restores_the_input_history_and_step_size(reference_fmu: Path)
     assert first == second
 
 
-@settings(max_examples=12, deadline=None)
-@given(
-    amplitude=st.floats(0.05, 5.0),
-    f1=st.floats(0.5, 30.0),
-    boost_scale=st.floats(0.0, 3.0),
-    ksc_factor=st.floats(0.25, 4.0),
-    hold=st.sampled_from(["extrapolate", "interpolate", "zoh"]),
-)
-def test_stays_bounded_for_chirps_and_feels(amplitude: float, f1: float, boost_scale: float,
-                                            ksc_factor: float, hold: str) -> None:
-    """Chirps up to 30 Hz and 5 N.m with any boost and column stiffness: finite states, frictions
-    within their tables' bounds, at most 16 sub-steps per macro step (min_substep)."""
-    driver = Driver({"profile": "chirp", "chirp_amplitude": amplitude, "chirp_f0": 0.5, "chirp_f1": f1,
+# -- where the equations have a rest state at all ---------------------------------------------------
+def fit_peak() -> tuple[float, float]:
+    """(angle [rad], torque [N.m]) of the restoring aligning torque -Mz(d)'s peak, d in degrees:
+    the positive root of dMz/dd = 3*Mz3*d^2 - 2*Mz2*d - Mz1 (spec 3.2: about 7.6 deg, 316 N.m)."""
+    p = DEFAULTS
+    d = max(np.roots([3 * p["Mz3"], -2 * p["Mz2"], -p["Mz1"]]).real)
+    return d * DEG, -(p["Mz3"] * d**3 - p["Mz2"] * d**2 - p["Mz1"] * d + p["Mz0"])
+
+
+def quasi_static_wheel_torque(tau: float, boost_scale: float) -> float:
+    """What a constant tau_sw asks of the road wheel at rest (hand balance, see static_balance):
+    NL/2*(tau/Rp + boost_scale*F_boost(tau/KT))."""
+    p = DEFAULTS
+    boost = boost_scale * float(np.interp(abs(tau) / p["KT"] / DEG, p["boost_twist"], p["boost_force"]))
+    return p["NL"] / 2.0 * (abs(tau) / p["Rp"] + boost)
+
+
+def largest_stable_amplitude(boost_scale: float) -> float:
+    """The driver torque whose rest state puts the road wheel at the fit's peak: above it the
+    aligning torque cannot hold the rack force, no equilibrium exists and the road wheel runs off
+    past the peak, where the fit's slope (the wheel's stiffness to ground) is negative."""
+    peak = fit_peak()[1]
+    return brentq(lambda a: quasi_static_wheel_torque(a, boost_scale) - peak, 0.0, 1e3, xtol=1e-12)
+
+
+def test_divergence_beyond_the_aligning_torque_peak_is_physical() -> None:
+    """The hypothesis case amplitude=4, f1=1, boost_scale=3 blew up at t=0.438 s.  That is the
+    equations, not the integrator: at rest 4 N.m with 3x boost asks the road wheel for about 890 N.m,
+    2.8x the aligning-torque fit's peak (316 N.m at 7.57 deg), so there is no equilibrium; scipy
+    Radau (rtol 1e-9) diverges at the same time; the Jacobian's largest eigenvalue is negative while
+    the road wheel is below the fit's peak and real and positive beyond it (measured: it crosses 0 at
+    7.579 deg); and up to then the model follows Radau within one encoder count."""
+    amplitude, boost_scale = 4.0, 3.0
+    peak_angle, peak_torque = fit_peak()
+    assert quasi_static_wheel_torque(amplitude, boost_scale) > 2.5 * peak_torque
+    assert largest_stable_amplitude(boost_scale) < amplitude
+    driver = Driver({"profile": "chirp", "chirp_amplitude": amplitude, "chirp_f0": 0.5, "chirp_f1": 1.0,
                      "chirp_duration": 0.5})
-    m = SbwReference({"boost_scale": boost_scale, "Ksc": ksc_factor * DEFAULTS["Ksc"], "input_hold": hold})
+    tau = lambda t: driver.value(t)[0]  # noqa: E731
+    m = SbwReference({"boost_scale": boost_scale})
+
+    def runaway(t: float, x: np.ndarray) -> float:
+        return float(np.max(np.abs(x))) - 1e4
+
+    runaway.terminal = True  # type: ignore[attr-defined]
+    sol = solve_ivp(lambda t, x: m.derivatives(x, tau(t)), (0.0, 0.5), [0.0] * 7, method="Radau",
+                    rtol=1e-9, atol=1e-12, jac=lambda t, x: m.jacobian(x, tau(t)), events=runaway,
+                    dense_output=True)
+    assert sol.status == 1 and 0.4 < sol.t[-1] < 0.45  # Radau runs away too (measured t = 0.427 s)
+
+    below, beyond = [], []
+    for t in np.linspace(0.0, 0.4, 401):
+        x = sol.sol(t)
+        eig = np.linalg.eigvals(np.array(m.jacobian(x, tau(t))))
+        lead = eig[np.argmax(eig.real)]
+        if x[5] < peak_angle - 0.05 * DEG:
+            below.append(lead.real)
+        elif x[5] > peak_angle + 0.05 * DEG:
+            beyond.append(lead)
+    assert len(below) > 100 and len(beyond) > 20
+    assert max(below) < 0.0
+    assert all(e.real > 0.0 and e.imag == 0.0 for e in beyond)
+
+    # the ROS2 sub-steps follow Radau up to the runaway, then the model says why it stopped
+    model = SbwReference({"boost_scale": boost_scale})
+    states = run_model(model, tau, 0.3)
+    ref = sol.sol(np.arange(301) * 1e-3).T
+    assert np.max(np.abs(states[:, 0] - ref[:, 0])) < ENCODER_COUNT
+    assert np.max(np.abs(states[:, 5] - ref[:, 5])) < 1e-4 * np.max(np.abs(ref[:, 5]))
+    with pytest.raises(FloatingPointError, match=r"blew up at t=0\.4.*theta_rw=.*peak.*positive eigenvalue"):
+        for k in range(300, 500):
+            model.step(k * 1e-3, 1e-3, {"tau_sw": tau(k * 1e-3)})
+
+
+@st.composite
+def stable_chirps_and_feels(draw: st.DrawFn) -> dict:
+    """Chirps and steering feels for which the equations have a rest state: the amplitude at most
+    largest_stable_amplitude(boost_scale) (2.16 N.m at 3x boost, 4.0 N.m at 1x, the whole 5 N.m
+    below 0.5x).  Above it no equilibrium exists and the model diverges physically (see
+    test_divergence_beyond_the_aligning_torque_peak_is_physical), so boundedness is not a property
+    there.  The column stiffness does not enter the rest balance."""
+    boost_scale = draw(st.floats(0.0, 3.0))
+    limit = min(5.0, largest_stable_amplitude(boost_scale))
+    return {
+        "amplitude": draw(st.floats(0.05, limit)),
+        "f1": draw(st.floats(0.5, 30.0)),
+        "boost_scale": boost_scale,
+        "ksc_factor": draw(st.floats(0.25, 4.0)),
+        "hold": draw(st.sampled_from(["extrapolate", "interpolate", "zoh"])),
+    }
+
+
+@settings(max_examples=12, deadline=None)
+@given(case=stable_chirps_and_feels())
+def test_stays_bounded_for_chirps_and_feels(case: dict) -> None:
+    """Chirps up to 30 Hz and 5 N.m with any boost and column stiffness that have a rest state:
+    finite states, the road wheel below the aligning-torque fit's peak, frictions within their
+    tables' bounds, at most 16 sub-steps per macro step (min_substep)."""
+    boost_scale = case["boost_scale"]
+    driver = Driver({"profile": "chirp", "chirp_amplitude": case["amplitude"], "chirp_f0": 0.5,
+                     "chirp_f1": case["f1"], "chirp_duration": 0.5})
+    m = SbwReference({"boost_scale": boost_scale, "Ksc": case["ksc_factor"] * DEFAULTS["Ksc"],
+                      "input_hold": case["hold"]})
     states = run_model(m, lambda t: driver.value(t)[0], 0.5)
     assert np.all(np.isfinite(states))
+    assert np.max(np.abs(states[:, 5])) < fit_peak()[0]
     out = m.outputs(0.5, {"tau_sw": driver.value(0.5)[0]})
     assert abs(out["tau_fr_sc"]) <= 0.6 and abs(out["F_fr_rack"]) <= 240.484 + 1e-9
     assert abs(out["F_boost"]) <= 8000.0 * boost_scale + 1e-9
