@@ -29,6 +29,17 @@ with Q_k as above but without the Gamma terms of the loops inside.  Since |r_i| 
 |W_k| <= sum_inside dead_zone_i*|Y_i.phi_tilde_i|: V may rise in a step by at most
 h*sum_inside dead_zone_i*|Y_i.phi_tilde_i| + h^2*Q_k (the stated bound), and with both loops inside
 the estimate part of V is exactly constant.  Zero dead zones give back the identity above.
+
+Normalised update (the MRAC's default: outside the zone the step is divided by
+m_i^2 = 1 + h*Y_i^T Gamma_i Y_i/normalisation_i).  Write s_i for the update's factor (0 inside the zone,
+1/m_i^2 outside).  The adaptation then cancels only the fraction s_i of the cross term, and
+
+    V_{k+1} - V_k = -h*(k_1*r_1^2 + k_2*r_2^2) + h*W_k + h^2*Q_k,
+    W_k = sum_i (1 - s_i)*r_i*Y_i.phi_tilde_i,
+    Q_k = 1/2*(I1*dr_1^2 + I2*dr_2^2 + s_1^2*sum Gamma_1*(Y_1*r_1)^2 + s_2^2*sum Gamma_2*(Y_2*r_2)^2),
+
+so the stated per-step bound is h*sum_i b_i + h^2*Q_k with b_i = dead_zone_i*|Y_i.phi_tilde_i| inside the
+zone and b_i = (1 - 1/m_i^2)*|r_i*Y_i.phi_tilde_i| outside (0 when m_i = 1: the plain law).
 """
 
 from __future__ import annotations
@@ -46,7 +57,8 @@ PLANT = dict(I1=1.16e-2, B1=0.19, K1=0.0, Tsc1=0.1, alpha1=0.1,
              I2=0.235, B2=0.6, K2=1.0, Tsc2=0.5, alpha2=1.0)
 GAINS = dict(k_1=3.0, k_2=60.0, mu_1=50.0, mu_2=50.0, Gamma_1=[100.0, 100.0, 10.0, 10.0, 1.0],
              Gamma_2=[100.0, 100.0, 10.0, 10.0, 20.0, 100.0, 100.0, 10.0, 10.0, 10.0],
-             dead_zone_1=0.0, dead_zone_2=0.0)  # the plain thesis law
+             dead_zone_1=0.0, dead_zone_2=0.0,
+             normalisation_1=0.0, normalisation_2=0.0)  # the plain thesis law
 
 
 #: the reference steering-wheel angle sum A*(1 - cos(w*t)): bounded, several frequencies
@@ -66,7 +78,8 @@ def road_torque(theta_2: float) -> float:
 
 
 def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
-                        dead_zones: tuple[float, float] = (0.0, 0.0)) -> dict[str, np.ndarray]:
+                        dead_zones: tuple[float, float] = (0.0, 0.0),
+                        normalisations: tuple[float, float] = (0.0, 0.0)) -> dict[str, np.ndarray]:
     """The loop of the module docstring; returns V, the bound terms and the signals per sample.
 
     ``friction_sign = -1`` flips the feedback assembly's friction in the plant only (the regressor is
@@ -74,13 +87,14 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
     ``inside_i`` marks the samples where loop i does not adapt, ``W`` the term ``sum over the loops
     inside the zone of r_i*Y_i.phi_tilde_i`` of the dead-zone identity (see the test)."""
     p = PLANT
-    ctl = Mrac(dict(GAINS, dead_zone_1=dead_zones[0], dead_zone_2=dead_zones[1]))
+    ctl = Mrac(dict(GAINS, dead_zone_1=dead_zones[0], dead_zone_2=dead_zones[1],
+                    normalisation_1=normalisations[0], normalisation_2=normalisations[1]))
     phi1, phi2 = true_parameters(**p)
     g1, g2 = GAINS["Gamma_1"], GAINS["Gamma_2"]
     th_sw = om_sw = th1 = om1 = th2 = om2 = 0.0
     n = int(round(stop_time / h))
     rows = {k: np.empty(n + 1) for k in ("V", "V_estimates", "Vdot_h", "Q", "W", "W_bound", "inside_1",
-                                          "inside_2", "e_1", "e_2", "r_1", "r_2")}
+                                          "inside_2", "e_1", "e_2", "r_1", "r_2", "m2_1", "m2_2")}
     est = np.empty((n + 1, 15))
     for k in range(n + 1):
         t = k * h
@@ -104,14 +118,23 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
         inside_1 = abs(r1) <= dead_zones[0]
         inside_2 = abs(r2) <= dead_zones[1]
         rows["inside_1"][k], rows["inside_2"][k] = inside_1, inside_2
+        # the update's factor s_i: 0 inside the zone, else 1/m_i^2, m_i^2 = 1 + h*Y_i^T Gamma_i Y_i/c_i
+        q1 = h * sum(g * y * y for g, y in zip(g1, v["Y_1"], strict=True))
+        q2 = h * sum(g * y * y for g, y in zip(g2, v["Y_2"], strict=True))
+        m2_1 = 1.0 + q1 / normalisations[0] if normalisations[0] > 0 else 1.0
+        m2_2 = 1.0 + q2 / normalisations[1] if normalisations[1] > 0 else 1.0
+        rows["m2_1"][k], rows["m2_2"][k] = m2_1, m2_2
+        s1 = 0.0 if inside_1 else 1.0 / m2_1
+        s2 = 0.0 if inside_2 else 1.0 / m2_2
+        assert (s1, s2) == pytest.approx(ctl.adaptation_scale(h, v), rel=1e-12)
         rows["Q"][k] = 0.5 * (p["I1"] * dr1 * dr1 + p["I2"] * dr2 * dr2
-                              + (0.0 if inside_1 else
-                                 sum(g * (y * r1) ** 2 for g, y in zip(g1, v["Y_1"], strict=True)))
-                              + (0.0 if inside_2 else
-                                 sum(g * (y * r2) ** 2 for g, y in zip(g2, v["Y_2"], strict=True))))
-        rows["W"][k] = (r1 * mismatch_1 if inside_1 else 0.0) + (r2 * mismatch_2 if inside_2 else 0.0)
-        rows["W_bound"][k] = ((dead_zones[0] * abs(mismatch_1) if inside_1 else 0.0)
-                              + (dead_zones[1] * abs(mismatch_2) if inside_2 else 0.0))
+                              + s1 * s1 * sum(g * (y * r1) ** 2 for g, y in zip(g1, v["Y_1"], strict=True))
+                              + s2 * s2 * sum(g * (y * r2) ** 2 for g, y in zip(g2, v["Y_2"], strict=True)))
+        rows["W"][k] = (1.0 - s1) * r1 * mismatch_1 + (1.0 - s2) * r2 * mismatch_2
+        rows["W_bound"][k] = ((dead_zones[0] * abs(mismatch_1) if inside_1 else
+                               (1.0 - s1) * abs(r1 * mismatch_1))
+                              + (dead_zones[1] * abs(mismatch_2) if inside_2 else
+                                 (1.0 - s2) * abs(r2 * mismatch_2)))
         rows["Vdot_h"][k] = -h * (GAINS["k_1"] * r1 * r1 + GAINS["k_2"] * r2 * r2)
         rows["e_1"][k], rows["e_2"][k] = v["e_1"], v["e_2"]
         rows["r_1"][k], rows["r_2"][k] = r1, r2
@@ -185,6 +208,37 @@ def test_lyapunov_bound_with_the_dead_zone(dead_zone_run: dict[str, np.ndarray])
     assert V[-1] < V[0]
 
 
+NORMALISATIONS = (0.02, 0.02)  # N.m.s/rad: small enough that m^2 reaches well above 1 in this run
+
+
+@pytest.fixture(scope="module")
+def normalised_run() -> dict[str, np.ndarray]:
+    return exact_regressor_run(h=1e-4, stop_time=5.0, dead_zones=DEAD_ZONES, normalisations=NORMALISATIONS)
+
+
+def test_lyapunov_bound_with_the_normalised_update(normalised_run: dict[str, np.ndarray]) -> None:
+    run, h = normalised_run, 1e-4
+    V, Q, W, W_bound = run["V"], run["Q"], run["W"], run["W_bound"]
+    dV = np.diff(V)
+    # the normalisation acts (m^2 well above 1 on some steps of each loop), so the test can see it
+    assert run["m2_1"].max() > 1.1 and run["m2_2"].max() > 1.1  # measured 1.19 and 1.4
+    # the identity with the term h*W_k, exactly (up to rounding), and the stated per-step bound
+    assert np.allclose(dV, run["Vdot_h"][:-1] + h * W[:-1] + h * h * Q[:-1], rtol=0, atol=1e-11 * V[0])
+    assert np.all(np.abs(W) <= W_bound * (1 + 1e-12) + 1e-300)
+    assert np.all(dV <= h * W_bound[:-1] + h * h * Q[:-1] + 1e-12 * V[:-1])
+    # over the run V stays below V(0) plus the summed bounds (< 1 % of V(0)), and it decreases
+    cumulative_bound = np.concatenate([[0.0], np.cumsum(h * W_bound[:-1] + h * h * Q[:-1])])
+    assert np.all(V <= V[0] + cumulative_bound + 1e-12 * V[0])
+    assert cumulative_bound[-1] < 0.01 * V[0]
+    assert V[-1] < V[0]
+    # the normalisation's share of W matters: on steps with both loops outside the zone the identity
+    # without it (the plain law's) misses dV by far more than rounding
+    outside = (run["inside_1"][:-1] == 0) & (run["inside_2"][:-1] == 0) & (run["m2_2"][:-1] > 1.05)
+    assert outside.sum() > 100
+    plain_error = np.abs(dV - run["Vdot_h"][:-1] - h * h * Q[:-1])[outside]
+    assert plain_error.max() > 1e3 * 1e-11 * V[0]
+
+
 def test_dead_zone_settles_every_estimate_where_the_plain_law_does_not(
         fine_run: dict[str, np.ndarray], dead_zone_run: dict[str, np.ndarray]) -> None:
     """Measured (20 s, 0.1 ms): plain law 8 of 15 estimates under 5 % movement over the last 2 s, worst
@@ -250,12 +304,16 @@ def test_control_law_and_regressors_by_hand() -> None:
     assert v["r_1"] == pytest.approx(r1) and v["r_2"] == pytest.approx(r2)
     assert list(v["Y_1"]) == pytest.approx(Y1) and list(v["Y_2"]) == pytest.approx(Y2)
     assert v["T_1"] == pytest.approx(T1) and v["T_2"] == pytest.approx(T2)
-    # one sample-and-hold step of the adaptation law: phi_hat += h*Gamma*Y*r (Gamma = defaults)
+    # one sample-and-hold step of the normalised adaptation law: phi_hat += h*Gamma*Y*r/m^2 with
+    # m^2 = 1 + h*Y^T Gamma Y/normalisation (Gamma, normalisation = defaults)
     before1, before2 = list(ctl.phi1_hat), list(ctl.phi2_hat)
     ctl.step(0.0, 1e-3, x)
     g = ctl.gains
-    step1 = [b + 1e-3 * gi * y * r1 for b, gi, y in zip(before1, g.Gamma_1, Y1, strict=True)]
-    step2 = [b + 1e-3 * gi * y * r2 for b, gi, y in zip(before2, g.Gamma_2, Y2, strict=True)]
+    m2_1 = 1 + 1e-3 * sum(gi * y * y for gi, y in zip(g.Gamma_1, Y1, strict=True)) / g.normalisation_1
+    m2_2 = 1 + 1e-3 * sum(gi * y * y for gi, y in zip(g.Gamma_2, Y2, strict=True)) / g.normalisation_2
+    assert m2_1 > 1.003 and m2_2 > 1.01  # the normalisation acts here (1.0038 and more)
+    step1 = [b + 1e-3 * gi * y * r1 / m2_1 for b, gi, y in zip(before1, g.Gamma_1, Y1, strict=True)]
+    step2 = [b + 1e-3 * gi * y * r2 / m2_2 for b, gi, y in zip(before2, g.Gamma_2, Y2, strict=True)]
     assert ctl.phi1_hat == pytest.approx(step1)
     assert ctl.phi2_hat == pytest.approx(step2)
     assert ctl.outputs(0.0, x)["phi1_hat"] == pytest.approx(ctl.phi1_hat)
@@ -286,7 +344,8 @@ def test_divergence_names_the_estimate_that_diverged() -> None:
 
 @pytest.mark.parametrize("bad", [dict(k_1=0.0), dict(mu_2=-1.0), dict(Gamma_1=[1.0] * 4),
                                  dict(Gamma_2=[-1.0] + [1.0] * 9), dict(dead_zone_1=-0.01),
-                                 dict(dead_zone_2=float("nan"))])
+                                 dict(dead_zone_2=float("nan")), dict(normalisation_1=-1.0),
+                                 dict(normalisation_2=float("nan"))])
 def test_bad_gains_are_rejected(bad: dict) -> None:
     with pytest.raises(ValueError, match="mrac"):
         Mrac(bad)
@@ -303,8 +362,14 @@ def test_fmu_equals_the_plain_model(tmp_path: Path) -> None:
     ctl = Mrac()
     expected = []
     for k in range(11):
+        if k == 10:
+            # the FMU's last output row is the estimate after 10 steps: the 11th update, by hand,
+            # undone (normalised: the factor 1/m_2^2 of that sample)
+            values = ctl.evaluate(x)
+            scale_2 = ctl.adaptation_scale(1e-3, values)[1]
+            assert 0.0 < scale_2 < 1.0
+            last_update = scale_2 * 1e-3 * ctl.gains.Gamma_2[8] * 5.0 * values["r_2"]  # Y_2[9] = -tau_road
         expected.append(ctl.outputs(k * 1e-3, x)["T_2"])
         ctl.step(k * 1e-3, 1e-3, x)
     assert np.allclose(result["T_2"], expected, rtol=1e-12, atol=1e-12)
-    assert result["phi2_hat[9]"][-1] == pytest.approx(ctl.phi2_hat[8] - 1e-3 * ctl.gains.Gamma_2[8] * 5.0 *
-                                                       ctl.evaluate(x)["r_2"], rel=1e-9)
+    assert result["phi2_hat[9]"][-1] == pytest.approx(ctl.phi2_hat[8] - last_update, rel=1e-9)

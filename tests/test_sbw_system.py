@@ -149,3 +149,61 @@ def test_steering_feel_changes_theta_sw_as_physics_says_and_the_plant_follows() 
     column_twist_change = tau / 33.898 - tau / 67.796
     assert final["default"][0] - final["stiff_column"][0] == pytest.approx(column_twist_change, rel=0.05)
     assert final["default"][1] - final["stiff_column"][1] == pytest.approx(column_twist_change, rel=0.05)
+
+
+# --- driver-torque steps: the normalised update keeps the sampled adaptation stable ---------------------
+
+def _step_run(amplitude: float, gains: dict, stop_time: float = 10.0):
+    from cosim.tuning.sbw_gains import closed_loop
+
+    return closed_loop(lambda t: amplitude if t >= 0.1 else 0.0, gains, stop_time=stop_time)
+
+
+@pytest.mark.parametrize("amplitude", [0.9, 2.0, -2.0])
+def test_driver_torque_steps_stay_bounded_and_converge(amplitude: float) -> None:
+    """Measured (10 s, default gains): 0.9 N.m: peak |e_1| 6.3e-3, |e_2| 3.8e-3 rad, after 1 s 4.9e-5 and
+    2.33e-4 (= dead_zone_2/mu_2); 2 N.m: peaks 2.8e-2 and 1.6e-2, after 1 s 2.2e-4 and 2.33e-4; worst
+    estimate movement over the last 2 s 1.0 % (0.9 N.m) and 0.8 % of its swing (phi2_hat adapts
+    intermittently until 8.7 s and 8.0 s, as in the circle).  The plain law (normalisation 0) diverges on
+    both (phi2_hat to 1e20 within 3 ms of the step)."""
+    run = _step_run(amplitude, dict(DEFAULT_GAINS))
+    t = run.time
+    estimates = np.hstack([run["phi1_hat"], run["phi2_hat"]])
+    assert np.all(np.isfinite(estimates)) and np.max(np.abs(estimates)) < 100.0
+    peak = float(np.max(np.abs(run["theta_sw"])))
+    for name in ("e_1", "e_2"):
+        e = np.abs(run[name])
+        # converge: after 1 s within the claim's 2 % of the peak steering angle, and 10x below the transient
+        assert e[t >= 1.0].max() <= claims.ERROR_FRACTION * peak, name
+        assert e[t >= 1.0].max() < 0.1 * e.max(), name
+    # e_2 ends at the dead zone's floor dead_zone_2/mu_2 (inside the zone de_2 = -mu_2*e_2 + r_2)
+    assert np.abs(run["e_2"][t >= 1.0]).max() <= 1.01 * DEFAULT_GAINS["dead_zone_2"] / DEFAULT_GAINS["mu_2"]
+    # the estimates settle (the claim: < 5 % of their swing over the last 2 s)
+    drifts = [claims.estimate_drift(t, estimates[:, i], window=2.0) for i in range(15)]
+    assert max(drifts) < claims.DRIFT_FRACTION, np.round(drifts, 3)
+
+
+def test_plain_sampled_law_diverges_on_a_step() -> None:
+    # the defect the normalisation fixes: the same step with normalisation off
+    with pytest.raises(Exception, match="diverged|not finite"):
+        _step_run(0.9, dict(DEFAULT_GAINS, normalisation_1=0.0, normalisation_2=0.0), stop_time=0.5)
+
+
+@pytest.mark.parametrize("case", ["slalom", "circle"])
+def test_normalisation_is_about_one_along_the_thesis_cases(case: str) -> None:
+    """Measured: m_2^2 = 1 + h*Y_2^T Gamma_2 Y_2/normalisation_2 peaks at 1.27 (slalom; circle 1.25); on
+    the steps where phi2_hat adapts (|r_2| > dead_zone_2: 44 in the slalom, 338 in the circle) its median
+    is 1.008 and 1.020, its maximum 1.009 and 1.25; m_1^2 - 1 < 1e-3 (phi1_hat does not adapt there)."""
+    from cosim.tuning.sbw_gains import closed_loop
+
+    run = closed_loop(case, dict(DEFAULT_GAINS), record_regressors=True)
+    h = 1e-3
+    m2_1 = 1 + h * np.sum(np.array(DEFAULT_GAINS["Gamma_1"]) * run["Y_1"] ** 2, axis=1) / DEFAULT_GAINS[
+        "normalisation_1"]
+    m2_2 = 1 + h * np.sum(np.array(DEFAULT_GAINS["Gamma_2"]) * run["Y_2"] ** 2, axis=1) / DEFAULT_GAINS[
+        "normalisation_2"]
+    assert m2_1.max() < 1.001
+    assert m2_2.max() < 1.3
+    adapting = np.abs(run["r_2"]) > DEFAULT_GAINS["dead_zone_2"]
+    assert adapting.sum() > 10
+    assert np.median(m2_2[adapting]) < 1.05

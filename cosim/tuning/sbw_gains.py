@@ -48,6 +48,21 @@ the gains below and prints the thesis claims for both cases.
    claims in all five parameter sets hold for 0.015 ... 0.035 (0.012 lets the
    slalom's drive estimates oscillate again: 6.9 % with high_boost); smaller zones give a smaller
    e_2 (0.02: slalom e_2 at 38 % of its limit, 0.035: 63 %).
+5. Normalised update (``normalisations``): each Euler step of phi_i_hat is
+   divided by ``m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / c_i``.  One update adds
+   ``h*Y^T Gamma Y * r`` to the next sample's torque: a gain in parallel with
+   k_i, and with T held the sampled loop is stable only while
+   ``(k_i + that gain)*h/I_i`` stays below about 2.  In the thesis cases
+   h*Y_2^T Gamma_2 Y_2 peaks at 6.4 N.m.s/rad (h/I_2 times it: 0.027), but a
+   driver-torque step makes T_1, mu_2*de_2 and the velocities large for a few
+   ms and the plain law diverged (0.7 N.m: phi2_hat to 1e20 within 3 ms).  The
+   normalisation caps the gain at c_i; ``c_i = 0.1*I_i/h`` (1.2 and 24
+   N.m.s/rad): measured, c_2 = 60 still diverges on a 2 N.m step (240 on 0.7
+   N.m: the I2 estimate jumps to 4x its true value in 2 samples and the
+   sampled loop goes unstable), 24 and 10 keep 0.9 ... 3 N.m steps bounded; at
+   24 m_2^2 stays <= 1.27 along the thesis cases, so their figures barely move
+   (the circle's worst settling 1.25 % -> 2.0 %; every other figure within
+   0.01 of its limit fraction).  m_1^2 - 1 < 1e-3 there.
 
 What this reaches (printed by the script, ``--parameter-sets`` for all five
 sets of systems/sbw_*.toml; the claims of issue 3): slalom e_1, e_2 after 1 s
@@ -76,6 +91,8 @@ MU_STEP = 0.15
 #: nominal adaptation rates c_i [1/s] per entry of Gamma_1 (5) and Gamma_2 (10)
 RATE_1 = (0.04, 0.012, 0.04, 0.04, 0.0004)
 RATE_2 = (1.0, 20.0, 1.0, 1.0, 1.0, 1.0, 20.0, 0.01, 20.0, 1.0)
+#: normalisation c_i of the update = this times I_i/h (step 5)
+NORMALISATION_STEP = 0.1
 #: dead zone = this margin times the measured floor of |r_i| after 1 s (step 4)
 DEAD_ZONE_MARGIN = 1.2
 CASES = ("slalom", "circle")
@@ -257,10 +274,17 @@ def dead_zones(pd: dict[str, float], stop_time: float = 10.0,
             "dead_zone_2": _round(DEAD_ZONE_MARGIN * floor_2, 2)}
 
 
+def normalisations(I1: float = 1.16e-2, I2: float = 0.235, step: float = STEP) -> dict[str, float]:
+    """Step 5: c_i = 0.1*I_i/h (2 significant digits): the gain one update adds on r stays <= 0.1*I_i/h."""
+    return {"normalisation_1": _round(NORMALISATION_STEP * I1 / step, 2),
+            "normalisation_2": _round(NORMALISATION_STEP * I2 / step, 2)}
+
+
 def tune(stop_time: float = 10.0) -> dict[str, Any]:
     pd = feedback_gains()
     probes = probe_runs(pd, stop_time)
-    return {**pd, **adaptation_gains(pd, stop_time, probes), **dead_zones(pd, stop_time, probes)}
+    return {**pd, **adaptation_gains(pd, stop_time, probes), **dead_zones(pd, stop_time, probes),
+            **normalisations()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -297,5 +321,6 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["closed_loop", "claims", "feedback_gains", "adaptation_gains", "dead_zones", "probe_runs", "tune",
+__all__ = ["closed_loop", "claims", "feedback_gains", "adaptation_gains", "dead_zones", "normalisations",
+           "probe_runs", "tune",
            "LoopRun"]

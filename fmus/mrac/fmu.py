@@ -75,6 +75,12 @@ class mrac(ShellSlave):
             "|r_1| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_1"]),
         Var("dead_zone_2", "parameter", "rad/s", "adaptation dead zone: phi2_hat adapts only while "
             "|r_2| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_2"]),
+        Var("normalisation_1", "parameter", "N.m.s/rad", "normalised update of phi1_hat: each step "
+            "divided by m^2 = 1 + h*Y_1^T Gamma_1 Y_1/normalisation_1 (0: off, the plain law)",
+            start=DEFAULT_GAINS["normalisation_1"]),
+        Var("normalisation_2", "parameter", "N.m.s/rad", "normalised update of phi2_hat: each step "
+            "divided by m^2 = 1 + h*Y_2^T Gamma_2 Y_2/normalisation_2 (0: off, the plain law)",
+            start=DEFAULT_GAINS["normalisation_2"]),
         Var("phi1_hat_0", "parameter", _PHI1_UNITS, "initial estimates of phi_1", start=(0.0,) * 5, size=5),
         Var("phi2_hat_0", "parameter", _PHI2_UNITS, "initial estimates of phi_2", start=(0.0,) * 10, size=10),
     )

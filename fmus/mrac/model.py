@@ -25,6 +25,14 @@ Outside the zone the thesis's Lyapunov function decreases as before
 constant, so the estimates cannot learn the part of the error that no
 parameter explains (the sampling and friction-model floor) and settle.
 
+Normalised update (off with ``normalisation_1 = normalisation_2 = 0``): each loop's step is divided by
+``m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / normalisation_i`` (the normalised gradient law, Ioannou & Sun, Robust
+Adaptive Control, ch. 4 and 8).  ``h*Y^T Gamma Y`` [N.m.s/rad] is the torque the next sample's T gets
+per unit r from one update, a gain in parallel with k_i; the plain sampled law is stable only while it
+stays below about ``2*I_i/h``, and a driver-torque step (regressor entries T_1, mu_2*de_2, velocities
+large for a few ms) took it far beyond that (phi2_hat diverged within 3 ms of a 0.7 N.m step).  With the
+normalisation that gain is below ``normalisation_i`` whatever the regressor.
+
 Sampled-data controller (the rig's loop): at each macro step it reads the
 measurements, computes ``T_1``, ``T_2`` (direct feedthrough), the plant holds
 them over the step, and the estimates advance by one explicit Euler step of
@@ -57,6 +65,8 @@ DEFAULT_GAINS: dict[str, Any] = {
     "Gamma_2": (13700.0, 104000.0, 61.0, 79.3, 13300.0, 13900.0, 108000.0, 0.61, 4.15, 490.0),
     "dead_zone_1": 0.084,  # rad/s
     "dead_zone_2": 0.035,  # rad/s
+    "normalisation_1": 1.2,  # N.m.s/rad
+    "normalisation_2": 24.0,  # N.m.s/rad
 }
 
 
@@ -90,6 +100,9 @@ class MracGains:
     Gamma_2: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["Gamma_2"]))
     dead_zone_1: float = DEFAULT_GAINS["dead_zone_1"]  # rad/s, no adaptation of phi1_hat while |r_1| <= it
     dead_zone_2: float = DEFAULT_GAINS["dead_zone_2"]  # rad/s, no adaptation of phi2_hat while |r_2| <= it
+    #: N.m.s/rad, c_i of the normalised update (divide by m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / c_i; 0: off)
+    normalisation_1: float = DEFAULT_GAINS["normalisation_1"]
+    normalisation_2: float = DEFAULT_GAINS["normalisation_2"]
     phi1_hat_0: list[float] = field(default_factory=lambda: [0.0] * 5)
     phi2_hat_0: list[float] = field(default_factory=lambda: [0.0] * 10)
 
@@ -104,7 +117,7 @@ class MracGains:
         for name in ("k_1", "k_2", "mu_1", "mu_2"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"mrac: {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("dead_zone_1", "dead_zone_2"):
+        for name in ("dead_zone_1", "dead_zone_2", "normalisation_1", "normalisation_2"):
             value = float(getattr(self, name))
             if not value >= 0.0:  # also rejects NaN
                 raise ValueError(f"mrac: {name} must be >= 0, got {getattr(self, name)!r}")
@@ -171,19 +184,40 @@ class Mrac:
             "phi1_hat": list(self.phi1_hat), "phi2_hat": list(self.phi2_hat),
         }
 
+    def adaptation_scale(self, dt: float, values: dict[str, Any]) -> tuple[float, float]:
+        """The factor s_i of each loop's update ``phi_i_hat += s_i*h*Gamma_i*Y_i*r_i`` at this sample.
+
+        0 inside the dead zone (|r_i| <= dead_zone_i), else ``1/m_i^2`` with the normalisation
+        ``m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / normalisation_i`` (1 with normalisation_i = 0: the plain law).
+        """
+        g = self.gains
+        scales = []
+        loops = ((values["r_1"], g.dead_zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"]),
+                 (values["r_2"], g.dead_zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"]))
+        for r, zone, c, gamma, y in loops:
+            if not abs(r) > zone:
+                scales.append(0.0)
+            elif c > 0.0:
+                weighted = sum(gi * yi * yi for gi, yi in zip(gamma, y, strict=True))  # Y^T Gamma Y
+                scales.append(1.0 / (1.0 + dt * weighted / c))
+            else:
+                scales.append(1.0)
+        return scales[0], scales[1]
+
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
         if not dt > 0.0:
             raise UnitStepError(f"step size must be > 0, got {dt!r}")
         values = self.evaluate(inputs)
         r_1, r_2 = values["r_1"], values["r_2"]
         g = self.gains
-        # dead zone: adapt only while the filtered error is outside the zone (|r| > dead_zone)
-        if abs(r_1) > g.dead_zone_1:
-            a1 = dt * r_1
+        # dead zone: adapt only while |r| > dead_zone; normalised: the step divided by m^2
+        s_1, s_2 = self.adaptation_scale(dt, values)
+        if s_1 > 0.0:
+            a1 = s_1 * dt * r_1
             self.phi1_hat = [p + a1 * gamma * y
                              for p, gamma, y in zip(self.phi1_hat, g.Gamma_1, values["Y_1"], strict=True)]
-        if abs(r_2) > g.dead_zone_2:
-            a2 = dt * r_2
+        if s_2 > 0.0:
+            a2 = s_2 * dt * r_2
             self.phi2_hat = [p + a2 * gamma * y
                              for p, gamma, y in zip(self.phi2_hat, g.Gamma_2, values["Y_2"], strict=True)]
         if not all(abs(p) < 1e12 for p in self.phi1_hat + self.phi2_hat):
