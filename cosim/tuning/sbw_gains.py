@@ -57,9 +57,12 @@ the gains below and prints the thesis claims for both cases.
    driver-torque step makes T_1, mu_2*de_2 and the velocities large for a few
    ms and the plain law diverged (0.7 N.m: phi2_hat to 1e20 within 3 ms).  The
    normalisation caps the gain at c_i; ``c_i = 0.1*I_i/h`` (1.2 and 24
-   N.m.s/rad): measured, c_2 = 60 still diverges on a 2 N.m step (240 on 0.7
-   N.m: the I2 estimate jumps to 4x its true value in 2 samples and the
-   sampled loop goes unstable), 24 and 10 keep 0.9 ... 3 N.m steps bounded; at
+   N.m.s/rad): measured (3 s runs, steps at 0.1 s), c_2 = 240 diverges on
+   every step from 0.7 N.m (the I2 estimate phi2_hat[10] reaches 4x its true
+   value within 4 samples, and with it the sampled loop's gain on de_2), 60
+   on 3 N.m, 24 and 10 keep 0.7 ... 3 N.m bounded (5 N.m exceeds the
+   reference model's own range: its road wheel runs away); 24 is the
+   largest of these, so the thesis cases see the least change: at
    24 m_2^2 stays <= 1.27 along the thesis cases, so their figures barely move
    (the circle's worst settling 1.25 % -> 2.0 %; every other figure within
    0.01 of its limit fraction).  m_1^2 - 1 < 1e-3 there.
