@@ -4,7 +4,8 @@ Claims (issue 3) with their tolerances: over [1 s, 10 s] max |e_1|, |e_2| <= 2 %
 |theta_sw| (measured with the default gains and dead zones: 78 % and 63 % of that limit in the slalom,
 2 % and 9 % in the circle); peak |T_1| <= 5 N.m and |T_2| <= 70 N.m (measured 0.21 and 22.8 N.m); every
 estimate moves < 5 % of its swing over the last 2 s (measured: 0 % in the slalom, where the drive
-estimates adapt until 1.8 s and then stay in the dead zone, 1.25 % in the circle).  The settling test also
+estimates adapt until 1.8 s and then stay in the dead zone, 2.0 % in the circle with the normalised
+update, 1.25 % without).  The settling test also
 checks that it is the MRAC's dead zone that does it: the plain thesis law (dead zones 0) misses the claim
 in the slalom (worst about 24 %).
 """

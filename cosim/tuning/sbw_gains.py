@@ -71,9 +71,10 @@ What this reaches (printed by the script, ``--parameter-sets`` for all five
 sets of systems/sbw_*.toml; the claims of issue 3): slalom e_1, e_2 after 1 s
 at 78 % and 63 % of the 2 % limit, estimates 0 % (the drive estimates adapt
 until 1.8 s, then |r_2| stays in the zone); circle 2 % and 9 %, worst estimate
-1.25 % of its swing over the last 2 s (25 % of the 5 % limit); |T_1| <= 0.21
-N.m, |T_2| <= 22.8 N.m.  Parameter sets: worst e_1 89 % (slalom,
-stiff_column), worst settling 1.4 % (circle, high_boost).  See
+2.0 % of its swing over the last 2 s (40 % of the 5 % limit; 1.25 % without
+the normalisation); |T_1| <= 0.21 N.m, |T_2| <= 22.9 N.m.  Parameter sets:
+worst e_1 89 % (slalom, stiff_column), worst settling 2.0 % (circle, default
+and stiction).  See
 /work/notes/readme_sbw.md.
 """
 
