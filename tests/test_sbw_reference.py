@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
@@ -592,6 +592,10 @@ def stable_chirps_and_feels(draw: st.DrawFn) -> dict:
 
 @settings(max_examples=12, deadline=None)
 @given(case=stable_chirps_and_feels())
+# found by this test: a macro step's last piece just above min_substep (stretched to the step's
+# end) was rejected, shrunk to min_substep, stretched back, forever: step() never returned
+@example(case={"amplitude": 1.5, "f1": 13.734360142142583, "boost_scale": 0.0,
+               "ksc_factor": 1.5576808217359055, "hold": "extrapolate"})
 def test_stays_bounded_for_chirps_and_feels(case: dict) -> None:
     """Chirps up to 30 Hz and 5 N.m with any boost and column stiffness that have a rest state:
     finite states, the road wheel below the aligning-torque fit's peak, frictions within their

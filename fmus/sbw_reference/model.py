@@ -561,7 +561,9 @@ class SbwReference:
             sub(x, h, tau0 + slope * done, tau0 + slope * (done + h))
             error = self._error
             factor = 0.9 * error ** -0.5 if error > 0.0 else 5.0
-            if error > 1.0 and h > h_min:
+            # a last piece under 1.01*h_min is taken whole (h = left above): rejecting it would only
+            # stretch h_min back to it again, forever, so it is accepted like a step at h_min
+            if error > 1.0 and h > h_min and not (h == left and left < 1.01 * h_min):
                 x[:] = start
                 self._bounds = bounds
                 h = max(h * max(0.1, factor), h_min)
