@@ -77,14 +77,18 @@ class CsvWriter:
         units_path(self.path).write_text(json.dumps(sidecar, indent=1) + "\n")
         self._last_flush = time.perf_counter()
 
-    def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
+    def _due(self, t: float, force: bool) -> bool:
+        """Whether the sample at ``t`` is recorded: every ``every``-th call, once per time."""
         count = self._count
         self._count = count + 1
-        if count % self.every and not force:
-            return
-        if self._last_time == t:
-            return
+        if (count % self.every and not force) or self._last_time == t:
+            return False
         self._last_time = t
+        return True
+
+    def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
+        if not self._due(t, force):
+            return
         if self._all_real:
             line = self._row_format % (t, *values)
         else:
@@ -180,13 +184,8 @@ class CsvWriterProcess(CsvWriter):
         self._chunk_values = max(len(columns) + 1, capacity // 2 // 8)
 
     def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
-        count = self._count
-        self._count = count + 1
-        if count % self.every and not force:
+        if not self._due(t, force):
             return
-        if self._last_time == t:
-            return
-        self._last_time = t
         self._array.append(t)
         self._array.extend(values)
         self.rows += 1
