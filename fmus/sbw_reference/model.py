@@ -356,18 +356,22 @@ class SbwReference:
         gJ54, gJ56, gJ74, gJ76 = g * J54, g * J56, g * J74, g * J76
         ggJ24, ggJ34, ggJ56 = gg * J24, gg * J34, gg * J56
 
+        def solve(r1: float, r2: float, r3: float, r4: float, r5: float, r6: float, r7: float) -> tuple[
+            float, float, float, float, float, float, float
+        ]:
+            # back-substitution through the factored (I - g*J), the same for both stages
+            p7 = (r7 + gJ74 * r4 + gJ76 * r6) / D7
+            p5 = (r5 + gJ54 * r4 + gJ56 * r6 + ggJ56 * p7) / D5
+            S2 = r2 + gJ21 * r1 + gJ24 * r4 + ggJ24 * p5
+            S3 = r3 + gJ31 * r1 + gJ34 * r4 + ggJ34 * p5
+            k2 = (S2 * B33 - B23 * S3) * inv_det
+            k3 = (A22 * S3 - A32 * S2) * inv_det
+            k5 = p5 + q5 * k3
+            k7 = p7 + q7 * k5
+            return r1 + g * k2, k2, k3, r4 + g * k5, k5, r6 + g * k7, k7
+
         # stage 1
-        p7 = (f7 + gJ74 * f4 + gJ76 * f6) / D7
-        p5 = (f5 + gJ54 * f4 + gJ56 * f6 + ggJ56 * p7) / D5
-        S2 = f2 + gJ21 * f1 + gJ24 * f4 + ggJ24 * p5
-        S3 = f3 + gJ31 * f1 + gJ34 * f4 + ggJ34 * p5
-        k2 = (S2 * B33 - B23 * S3) * inv_det
-        k3 = (A22 * S3 - A32 * S2) * inv_det
-        k5 = p5 + q5 * k3
-        k7 = p7 + q7 * k5
-        k1 = f1 + g * k2
-        k4 = f4 + g * k5
-        k6 = f6 + g * k7
+        k1, k2, k3, k4, k5, k6, k7 = solve(f1, f2, f3, f4, f5, f6, f7)
 
         # stage 2
         stage2 = (th + h * k1, w + h * k2, sp + h * k3, y + h * k4, u + h * k5, rw + h * k6, wrw + h * k7)
@@ -378,24 +382,10 @@ class SbwReference:
             s_lo <= r[12] < s_hi and tb_lo <= r[13] < tb_hi
             and u_lo <= stage2[4] < u_hi and w_lo <= stage2[6] < w_hi
         )
-        r1 = r[0] - 2.0 * k1
-        r2 = r[1] - 2.0 * k2
-        r3 = r[2] - 2.0 * k3
-        r4 = r[3] - 2.0 * k4
-        r5 = r[4] - 2.0 * k5
-        r6 = r[5] - 2.0 * k6
-        r7 = r[6] - 2.0 * k7
-        p7 = (r7 + gJ74 * r4 + gJ76 * r6) / D7
-        p5 = (r5 + gJ54 * r4 + gJ56 * r6 + ggJ56 * p7) / D5
-        S2 = r2 + gJ21 * r1 + gJ24 * r4 + ggJ24 * p5
-        S3 = r3 + gJ31 * r1 + gJ34 * r4 + ggJ34 * p5
-        l2 = (S2 * B33 - B23 * S3) * inv_det
-        l3 = (A22 * S3 - A32 * S2) * inv_det
-        l5 = p5 + q5 * l3
-        l7 = p7 + q7 * l5
-        l1 = r1 + g * l2
-        l4 = r4 + g * l5
-        l6 = r6 + g * l7
+        l1, l2, l3, l4, l5, l6, l7 = solve(
+            r[0] - 2.0 * k1, r[1] - 2.0 * k2, r[2] - 2.0 * k3, r[3] - 2.0 * k4,
+            r[4] - 2.0 * k5, r[5] - 2.0 * k6, r[6] - 2.0 * k7,
+        )
 
         h1, h2 = 1.5 * h, 0.5 * h
         x[0] = th + h1 * k1 + h2 * l1
