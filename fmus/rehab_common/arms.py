@@ -397,7 +397,8 @@ class ElbowArm3(_Arm):
         m33 = m3 * a3 * a3
         return ((m11, 0.0, 0.0), (0.0, m22, m23), (0.0, m23, m33))
 
-    def mass_partials_t(self, q: Sequence[float]) -> tuple[Mat, ...]:
+    def _m_partials(self, q: Sequence[float]) -> tuple[float, float, float]:
+        """dM11/dq2, dM11/dq3 and h = m3*a2*a3*sin(q3) (dM22/dq3 = -2h, dM23/dq3 = -h)."""
         q2, q3 = q[1], q[2]
         a2, a3, m2, m3 = self.a2, self.a3, self.m2, self.m3
         s2, c2 = math.sin(q2), math.cos(q2)
@@ -406,8 +407,12 @@ class ElbowArm3(_Arm):
         rho = a2 * c2 + a3 * c23
         d11_2 = -2.0 * m2 * a2 * a2 * c2 * s2 - 2.0 * m3 * rho * (a2 * s2 + a3 * s23)
         d11_3 = -2.0 * m3 * rho * a3 * s23
-        d22_3 = -2.0 * m3 * a2 * a3 * s3
-        d23_3 = -m3 * a2 * a3 * s3
+        return d11_2, d11_3, m3 * a2 * a3 * s3
+
+    def mass_partials_t(self, q: Sequence[float]) -> tuple[Mat, ...]:
+        d11_2, d11_3, h = self._m_partials(q)
+        d22_3 = -2.0 * h
+        d23_3 = -h
         zero = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         dq2 = ((d11_2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         dq3 = ((d11_3, 0.0, 0.0), (0.0, d22_3, d23_3), (0.0, d23_3, 0.0))
@@ -415,15 +420,7 @@ class ElbowArm3(_Arm):
 
     def coriolis_dq_t(self, q: Sequence[float], dq: Sequence[float]) -> Vec:
         # C dq_k = sum_ij (dM_kj/dq_i - 1/2 dM_ij/dq_k) dq_i dq_j, written out for this M
-        q2, q3 = q[1], q[2]
-        a2, a3, m2, m3 = self.a2, self.a3, self.m2, self.m3
-        s2, c2 = math.sin(q2), math.cos(q2)
-        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
-        s3 = math.sin(q3)
-        rho = a2 * c2 + a3 * c23
-        d11_2 = -2.0 * m2 * a2 * a2 * c2 * s2 - 2.0 * m3 * rho * (a2 * s2 + a3 * s23)
-        d11_3 = -2.0 * m3 * rho * a3 * s23
-        h = m3 * a2 * a3 * s3  # d22_3 = -2h, d23_3 = -h
+        d11_2, d11_3, h = self._m_partials(q)  # d22_3 = -2h, d23_3 = -h
         w1, w2, w3 = dq[0], dq[1], dq[2]
         c1 = w1 * (d11_2 * w2 + d11_3 * w3)
         c2_ = -0.5 * d11_2 * w1 * w1 - 2.0 * h * w3 * w2 - h * w3 * w3
