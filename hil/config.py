@@ -35,6 +35,7 @@ class RigConfig:
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     velocity_cutoff_hz: float = 200.0
     torque_filter_hz: float = 20.0
+    torque_estimator: str = "crossings"  # fmus.sbw_sensors.model.TORQUE_ESTIMATORS
     spin_margin: float = 3e-4
     sched_fifo: bool = False
     mlockall: bool = False

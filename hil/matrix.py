@@ -181,6 +181,10 @@ class CanMatrix:
         if missing:
             raise ValueError(f"{self.path}: the CAN matrix lacks the frames {', '.join(missing)}")
 
+    def signal_scale(self, frame: str, signal: str) -> float:
+        """The resolution of a signal (its DBC scale: one raw step in physical units)."""
+        return float(self._by_name[frame].get_signal_by_name(signal).scale)
+
     def frame_id(self, name: str) -> int:
         return self._by_name[name].frame_id
 

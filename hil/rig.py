@@ -19,6 +19,7 @@ bus, the DBC file, the control cycle, the safety limits and timeouts, and
     [velocity]
     cutoff_hz = 200.0               # encoder velocity low-pass
     torque_filter_hz = 20.0         # driver torque low-pass before the reference (0: raw)
+    torque_estimator = "crossings"  # crossings: the reading's level crossings | reading: the raw reading
     [realtime]
     lockstep = true                 # the rig answers each sync: await a late answer ...
     answer_timeout = 0.002          # ... for up to this many s past the deadline
@@ -176,6 +177,7 @@ def load_config(config: str | Path | RigConfig) -> RigConfig:
         startup_timeout=float(data.get("startup_timeout", 2.0)), bus=bus, limits=limits,
         velocity_cutoff_hz=float(velocity.get("cutoff_hz", 200.0)),
         torque_filter_hz=float(velocity.get("torque_filter_hz", 20.0)),
+        torque_estimator=_torque_estimator(velocity.get("torque_estimator", "crossings"), where),
         spin_margin=float(realtime.get("spin_margin", 3e-4)),
         sched_fifo=bool(realtime.get("sched_fifo", False)), mlockall=bool(realtime.get("mlockall", False)),
         disable_gc=bool(realtime.get("disable_gc", True)),
@@ -183,6 +185,15 @@ def load_config(config: str | Path | RigConfig) -> RigConfig:
         controller_set=controller_set,
         description=str(data.get("description", "")),
     )
+
+
+def _torque_estimator(value: Any, where: str) -> str:
+    from fmus.sbw_sensors.model import TORQUE_ESTIMATORS
+
+    if value not in TORQUE_ESTIMATORS:
+        raise InputError(f"{where}: [velocity] torque_estimator must be one of "
+                         f"{', '.join(map(repr, TORQUE_ESTIMATORS))}, got {value!r}")
+    return str(value)
 
 
 def _check_true_plant(plant: Any, where: str) -> None:

@@ -189,7 +189,8 @@ class RigSession:
         self._switch_interval: float | None = None
         self._poll_emulator: Any = None
         self._gc_disabled = False
-        self._torque_filtered: float | None = None
+        self._torque_filter: Any = None
+        self._torque_estimator: Any = None
         self._torque_filter_cycle = -1
         self._reported = False
         self.scheduling: list[str] = []
@@ -488,22 +489,22 @@ class RigSession:
             m["tau_road"] = float(signals["TAU_ROAD"])
 
     def driver_torque(self) -> tuple[float, float]:
-        """(tau_sw, dtau_sw) for the reference: the sensor through the driver low-pass."""
-        raw = self.measured["tau_sw"]
-        fc = self.config.torque_filter_hz
-        if fc <= 0.0:
-            return raw, 0.0
-        tau = 1.0 / (2.0 * math.pi * fc)
+        """(tau_sw, dtau_sw) for the reference: the sensor reading's level-crossing estimate (or the
+        reading itself) through the driver low-pass, the same classes as the ``sbw_sensors`` FMU."""
+        if self._torque_filter is None:
+            from fmus.sbw_sensors.model import LevelCrossingEstimator, TorqueFilter
+
+            resolution = self.matrix.signal_scale("SW_STATE", "TAU_SW")
+            self._torque_estimator = LevelCrossingEstimator(
+                resolution if self.config.torque_estimator == "crossings" else 0.0)
+            self._torque_filter = TorqueFilter(self.config.torque_filter_hz)
+            self._torque_filter.update(0.0, self.config.cycle_time)
         if self._torque_filter_cycle != self.cycle:
-            if self._torque_filtered is None:
-                self._torque_filtered = raw
-            else:
-                h = self.config.cycle_time * max(1, self.cycle - self._torque_filter_cycle)
-                a = h / (tau + h)
-                self._torque_filtered += a * (raw - self._torque_filtered)
+            elapsed = self.config.cycle_time * max(1, self.cycle - self._torque_filter_cycle)
+            estimate = self._torque_estimator.update(self.measured["tau_sw"], elapsed)
+            self._torque_filter.update(estimate, elapsed)
             self._torque_filter_cycle = self.cycle
-        y = self._torque_filtered
-        return y, (raw - y) / tau
+        return self._torque_filter.output()
 
     # -- shutdown -------------------------------------------------------------------
     def report_lines(self) -> list[str]:

@@ -60,7 +60,8 @@ GAINS = dict(k_1=3.0, k_2=60.0, mu_1=50.0, mu_2=50.0, Gamma_1=[100.0, 100.0, 10.
              dead_zone_1=0.0, dead_zone_2=0.0,
              normalisation_1=0.0, normalisation_2=0.0,
              # the plain thesis law: measured regressors, no clamp
-             regressor="measured", anti_windup="none", T_1_limit=math.inf, T_2_limit=math.inf)
+             regressor="measured", anti_windup="none", T_1_limit=math.inf, T_2_limit=math.inf,
+             noise_factor=0.0, zone_filter_hz=0.0)
 
 
 #: the reference steering-wheel angle sum A*(1 - cos(w*t)): bounded, several frequencies

@@ -79,6 +79,15 @@ class mrac(ShellSlave):
             "|r_1| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_1"]),
         Var("dead_zone_2", "parameter", "rad/s", "adaptation dead zone: phi2_hat adapts only while "
             "|r_2| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_2"]),
+        Var("noise_factor", "parameter", "1", "noise-aware dead zones: zone_i = max(dead_zone_i, "
+            "noise_factor*noise_i), noise_i the measurement noise of r_i estimated online (0: fixed zones)",
+            start=DEFAULT_GAINS["noise_factor"]),
+        Var("noise_window", "parameter", "s", "averaging time of the noise estimate",
+            start=DEFAULT_GAINS["noise_window"]),
+        Var("zone_filter_hz", "parameter", "Hz", "the dead zones decide on r_i through this low-pass "
+            "(0: on r_i); the update uses r_i", start=DEFAULT_GAINS["zone_filter_hz"]),
+        Var("zone_1", "output", "rad/s", "dead zone of phi1_hat in force (noise-aware)"),
+        Var("zone_2", "output", "rad/s", "dead zone of phi2_hat in force (noise-aware)"),
         Var("normalisation_1", "parameter", "N.m.s/rad", "normalised update of phi1_hat: each step "
             "divided by m^2 = 1 + h*Y_1^T Gamma_1 Y_1/normalisation_1 (0: off, the plain law)",
             start=DEFAULT_GAINS["normalisation_1"]),

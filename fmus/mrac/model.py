@@ -70,6 +70,12 @@ DEFAULT_GAINS: dict[str, Any] = {
     # 0 with either value: every thesis figure is unchanged, docs/design/rig_mrac.md)
     "dead_zone_1": 0.15,
     "dead_zone_2": 0.035,  # rad/s
+    #: the noise-aware dead zone: zone_i = max(dead_zone_i, noise_factor * sigma_i), sigma_i the
+    #: measurement noise of r_i estimated online (0: off, the fixed zones)
+    "noise_factor": 6.0,
+    "noise_window": 0.5,  # s, the averaging time of the noise estimate
+    #: Hz, the zone decides on r_i through this low-pass (0: on r_i itself); the update uses r_i
+    "zone_filter_hz": 50.0,
     "normalisation_1": 1.2,  # N.m.s/rad
     "normalisation_2": 24.0,  # N.m.s/rad
     "T_1_limit": 5.0,  # N.m, the rig's feedback motor
@@ -119,6 +125,12 @@ class MracGains:
     Gamma_2: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["Gamma_2"]))
     dead_zone_1: float = DEFAULT_GAINS["dead_zone_1"]  # rad/s, no adaptation of phi1_hat while |r_1| <= it
     dead_zone_2: float = DEFAULT_GAINS["dead_zone_2"]  # rad/s, no adaptation of phi2_hat while |r_2| <= it
+    #: the zones grow to noise_factor times the noise of r_i (estimated from its sample-to-sample
+    #: differences over noise_window seconds); 0: fixed zones
+    noise_factor: float = DEFAULT_GAINS["noise_factor"]
+    noise_window: float = DEFAULT_GAINS["noise_window"]  # s
+    #: Hz, the zone's decision on r_i low-passed (its noise then noise_i*sqrt(a/(2-a))); 0: on r_i
+    zone_filter_hz: float = DEFAULT_GAINS["zone_filter_hz"]
     #: N.m.s/rad, c_i of the normalised update (divide by m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / c_i; 0: off)
     normalisation_1: float = DEFAULT_GAINS["normalisation_1"]
     normalisation_2: float = DEFAULT_GAINS["normalisation_2"]
@@ -165,7 +177,10 @@ class MracGains:
             raise ValueError(f"mrac: anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
         if self.regressor not in REGRESSORS:
             raise ValueError(f"mrac: regressor must be one of {REGRESSORS}, got {self.regressor!r}")
-        for name in ("dead_zone_1", "dead_zone_2", "normalisation_1", "normalisation_2"):
+        if not self.noise_window > 0.0:
+            raise ValueError(f"mrac: noise_window must be > 0, got {self.noise_window!r}")
+        for name in ("dead_zone_1", "dead_zone_2", "normalisation_1", "normalisation_2", "noise_factor",
+                     "zone_filter_hz"):
             value = float(getattr(self, name))
             if not value >= 0.0:  # also rejects NaN
                 raise ValueError(f"mrac: {name} must be >= 0, got {getattr(self, name)!r}")
@@ -225,6 +240,11 @@ class Mrac:
         self.T_sent = (0.0, 0.0)
         #: augmented errors (anti_windup = "augmented"): I_i*de_a/dt = -k_i*e_a - (T_i - T_i_unclamped)
         self.e_aug = [0.0, 0.0]
+        #: the noise estimate: last r_i and the running mean of (r_i[k] - r_i[k-1])^2; r_i low-passed
+        self.r_last: list[float] | None = None
+        self.dr2 = [0.0, 0.0]
+        self.r_filtered: list[float] | None = None
+        self.dt = 1e-3  # the last step size (the zones' filter gain between steps)
 
     def evaluate(self, inputs: dict[str, Any]) -> dict[str, Any]:
         """Errors, regressors and torques for one sample of the measurements."""
@@ -276,12 +296,14 @@ class Mrac:
 
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
         values = self.evaluate(inputs)
+        zones = self.zones()
         return {
             "T_1": values["T_1"], "T_2": values["T_2"],
             "e_1": values["e_1"], "e_2": values["e_2"],
             "r_1": values["r_1"], "r_2": values["r_2"],
             "phi1_hat": list(self.phi1_hat), "phi2_hat": list(self.phi2_hat),
             "saturated_1": float(values["dT_1"] != 0.0), "saturated_2": float(values["dT_2"] != 0.0),
+            "zone_1": zones[0], "zone_2": zones[1],
         }
 
     def adaptation_errors(self, values: dict[str, Any]) -> tuple[float, float]:
@@ -290,18 +312,69 @@ class Mrac:
             return values["r_1"] - self.e_aug[0], values["r_2"] - self.e_aug[1]
         return values["r_1"], values["r_2"]
 
+    def noise(self) -> tuple[float, float]:
+        """The estimated measurement noise (standard deviation) of r_1 and r_2 [rad/s].
+
+        White noise n on r gives differences r[k] - r[k-1] of variance 2*var(n), the signal's own
+        change per sample adds (dr/dt*h)^2, which is negligible at the rig's 1 kHz: in the thesis
+        cases the estimate is 1e-6 .. 3e-5 rad/s, on the emulated rig 0.017 .. 0.033 rad/s.
+        """
+        return math.sqrt(0.5 * self.dr2[0]), math.sqrt(0.5 * self.dr2[1])
+
+    def _filter_gain(self, dt: float) -> tuple[float, float]:
+        """The decision low-pass's factor a = h/(tau + h) and its white-noise gain sqrt(a/(2 - a))."""
+        fc = self.gains.zone_filter_hz
+        if not fc:
+            return 1.0, 1.0
+        a = dt / (1.0 / (2.0 * math.pi * fc) + dt)
+        return a, math.sqrt(a / (2.0 - a))
+
+    def zones(self, dt: float | None = None) -> tuple[float, float]:
+        """The dead zones in force: ``max(dead_zone_i, noise_factor * noise_i * filter gain)``, the
+        noise as it remains on the decision signal (r_i through the zone filter)."""
+        g = self.gains
+        if not g.noise_factor:
+            return g.dead_zone_1, g.dead_zone_2
+        n_1, n_2 = self.noise()
+        k = g.noise_factor * self._filter_gain(self.dt if dt is None else dt)[1]
+        return max(g.dead_zone_1, k * n_1), max(g.dead_zone_2, k * n_2)
+
+    def decision_errors(self, values: dict[str, Any]) -> tuple[float, float]:
+        """What the zones compare: the adaptation errors, low-passed (zone_filter_hz) once stepping."""
+        if self.gains.zone_filter_hz and self.r_filtered is not None:
+            return self.r_filtered[0], self.r_filtered[1]
+        return self.adaptation_errors(values)
+
+    def update_noise(self, dt: float, r_1: float, r_2: float) -> None:
+        """One sample of the noise estimate (a running mean over noise_window of the squared
+        sample-to-sample differences of r_i) and of the decision low-pass."""
+        if self.r_last is not None:
+            a = 1.0 - math.exp(-dt / self.gains.noise_window)
+            d_1, d_2 = r_1 - self.r_last[0], r_2 - self.r_last[1]
+            m_1, m_2 = self.dr2
+            self.dr2 = [m_1 + a * (d_1 * d_1 - m_1), m_2 + a * (d_2 * d_2 - m_2)]
+        self.r_last = [r_1, r_2]
+        if self.r_filtered is None:
+            self.r_filtered = [r_1, r_2]
+        else:
+            a = self._filter_gain(dt)[0]
+            f = self.r_filtered
+            self.r_filtered = [f[0] + a * (r_1 - f[0]), f[1] + a * (r_2 - f[1])]
+
     def adaptation_scale(self, dt: float, values: dict[str, Any]) -> tuple[float, float]:
         """The factor s_i of each loop's update ``phi_i_hat += s_i*h*Gamma_i*Y_i*r_i`` at this sample.
 
-        0 inside the dead zone (|r_i| <= dead_zone_i), else ``1/m_i^2`` with the normalisation
+        0 inside the dead zone (|r_i| <= zone_i, r_i low-passed by zone_filter_hz, :meth:`zones`),
+        else ``1/m_i^2`` with the normalisation
         ``m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / normalisation_i`` (1 with normalisation_i = 0: the plain law).
         """
         g = self.gains
         scales = []
-        r_1, r_2 = self.adaptation_errors(values)
+        r_1, r_2 = self.decision_errors(values)
         freeze = g.anti_windup == "freeze"
-        loops = ((r_1, g.dead_zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"], values["dT_1"]),
-                 (r_2, g.dead_zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"], values["dT_2"]))
+        zone_1, zone_2 = self.zones(dt)
+        loops = ((r_1, zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"], values["dT_1"]),
+                 (r_2, zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"], values["dT_2"]))
         for r, zone, c, gamma, y, clamped in loops:
             if freeze and clamped != 0.0:
                 scales.append(0.0)  # the command is clamped: this loop's estimates hold
@@ -321,7 +394,9 @@ class Mrac:
         values = self.evaluate(inputs)
         g = self.gains
         r_1, r_2 = self.adaptation_errors(values)
-        # dead zone: adapt only while |r| > dead_zone; normalised: the step divided by m^2
+        self.dt = dt
+        self.update_noise(dt, r_1, r_2)
+        # dead zone: adapt only while |r| > the zone; normalised: the step divided by m^2
         s_1, s_2 = self.adaptation_scale(dt, values)
         if g.anti_windup == "augmented":
             loops = ((g.k_1, g.inertia_1, "dT_1"), (g.k_2, g.inertia_2, "dT_2"))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..shell import ShellSlave, Var
+from ..shell import ShellSlave, Var, enumeration_parameter
 from .model import SbwSensors, SensorParameters
 
 _D = SensorParameters()
@@ -57,6 +57,10 @@ class sbw_sensors(ShellSlave):
         _param("tau_road_range", "N.m", "road torque sensor range"),
         _param("tau_road_resolution", "N.m", "road torque sensor resolution (0: not rounded)"),
         _param("torque_filter_hz", "Hz", "low-pass of the driver torque reading for the reference (0: raw)"),
+        enumeration_parameter("torque_estimator", (
+            ("crossings", "the reading's level crossings (exact samples), within the reading's cell"),
+            ("reading", "the quantised reading itself"),
+        ), "driver torque for the reference, before the low-pass", start=_D.torque_estimator),
         _param("T_1_limit", "N.m", "safety layer clamp of T_1"),
         _param("T_2_limit", "N.m", "safety layer clamp of T_2"),
         _param("T_1_rate", "N.m", "safety layer rate limit of T_1 per cycle"),

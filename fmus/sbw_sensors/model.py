@@ -38,6 +38,8 @@ COUNTS_PER_TURN = 72_000
 #: Methode 2000 torque sensors: (range, resolution) in N.m
 TAU_SW_SENSOR = (5.0, 0.1)
 TAU_ROAD_SENSOR = (70.0, 1.0)
+#: how the reference's driver torque is made from the sensor reading (SensorParameters.torque_estimator)
+TORQUE_ESTIMATORS = ("crossings", "reading")
 
 
 def rad_per_count(counts_per_turn: int) -> float:
@@ -151,6 +153,54 @@ class TorqueFilter:
         return y, (self.raw - y) / self.tau
 
 
+class LevelCrossingEstimator:
+    """The value of a smooth signal between the steps of its quantised reading (level crossings).
+
+    A reading of resolution ``q`` changes exactly when the signal crosses the midpoint between two
+    levels, so each change of the reading is an exact sample of the signal: the boundary it crossed,
+    at (about) half a cycle before the reading showed it.  Between two changes the estimate goes on
+    from the last crossing with the slope between the last two crossings (mirrored when the same
+    boundary is crossed back: a turning point), and it never leaves the reading's cell
+    ``[reading - q/2, reading + q/2]``, where the signal is known to be: the estimate is never
+    further from the signal than the reading is (at most q/2), and on a smooth signal it is much
+    closer.  Resolution 0 (an ideal sensor): the reading itself.
+    """
+
+    def __init__(self, resolution: float) -> None:
+        self.q = float(resolution)
+        self.t = 0.0
+        self.level: float | None = None
+        self.boundary: float | None = None  # the last crossing: its boundary and time
+        self.t_boundary = 0.0
+        self.slope = 0.0
+        self.estimate = 0.0
+
+    def update(self, reading: float, elapsed: float) -> float:
+        self.t += elapsed
+        if not self.q:
+            self.estimate = reading
+            return reading
+        if self.level is None:
+            self.level = reading
+        elif reading != self.level:
+            direction = 1.0 if reading > self.level else -1.0
+            boundary = reading - direction * 0.5 * self.q  # into the new cell, from the side it came
+            t_cross = self.t - 0.5 * elapsed
+            if self.boundary is not None:
+                if boundary != self.boundary and t_cross > self.t_boundary:
+                    self.slope = (boundary - self.boundary) / (t_cross - self.t_boundary)
+                else:  # the same boundary crossed back: a turning point between the two crossings
+                    self.slope = direction * abs(self.slope)
+            self.boundary, self.t_boundary, self.level = boundary, t_cross, reading
+        if self.boundary is None:
+            self.estimate = reading
+        else:
+            value = self.boundary + self.slope * (self.t - self.t_boundary)
+            half = 0.5 * self.q
+            self.estimate = min(reading + half, max(reading - half, value))
+        return self.estimate
+
+
 class TransportDelay:
     """A FIFO of ``cycles`` samples: :meth:`push` returns the value pushed ``cycles`` pushes ago."""
 
@@ -186,6 +236,9 @@ class SensorParameters:
     tau_road_range: float = TAU_ROAD_SENSOR[0]
     tau_road_resolution: float = TAU_ROAD_SENSOR[1]
     torque_filter_hz: float = 20.0  # driver torque to the reference (0: the raw reading)
+    #: the driver torque for the reference: "crossings" (the reading's level crossings,
+    #: LevelCrossingEstimator) or "reading" (the quantised reading); either through the low-pass
+    torque_estimator: str = "crossings"
     T_1_limit: float = 5.0  # N.m, master's safety layer (clamp)
     T_2_limit: float = 70.0
     T_1_rate: float = 0.5  # N.m per cycle
@@ -213,6 +266,9 @@ class SensorParameters:
             raise ValueError("sbw_sensors: counts_per_turn, measurement_delay and command_delay must be >= 0")
         if not self.velocity_cutoff_hz > 0.0:
             raise ValueError(f"sbw_sensors: velocity_cutoff_hz must be > 0, got {self.velocity_cutoff_hz!r}")
+        if self.torque_estimator not in TORQUE_ESTIMATORS:
+            raise ValueError(f"sbw_sensors: torque_estimator must be one of {TORQUE_ESTIMATORS}, "
+                             f"got {self.torque_estimator!r}")
         for name in ("tau_sw_range", "tau_road_range", "T_1_limit", "T_2_limit", "T_1_rate", "T_2_rate"):
             if not float(getattr(self, name)) > 0.0:
                 raise ValueError(f"sbw_sensors: {name} must be > 0 (inf: off), got {getattr(self, name)!r}")
@@ -255,6 +311,8 @@ class SbwSensors:
                          EncoderVelocity(p.cycle_time, p.velocity_cutoff_hz, self.q or 1.0))
         self.torque = TorqueFilter(p.torque_filter_hz)
         self.torque.update(0.0, p.cycle_time)
+        self.crossings = LevelCrossingEstimator(
+            p.tau_sw_resolution if p.torque_estimator == "crossings" else 0.0)
         self.delay: TransportDelay | None = None  # made at the first reading
         self.commands = (0.0, 0.0)  # at the motors (CAN resolution, after the command delay)
         self.command_line = TransportDelay(p.command_delay, (0.0, 0.0))
@@ -315,7 +373,7 @@ class SbwSensors:
         sample = self._sample(inputs, commit=True)
         self._measured = self.delay.push(sample)
         # the driver torque reading of this cycle reaches the reference at the next step
-        self.torque.update(sample["tau_sw_meas"], dt)
+        self.torque.update(self.crossings.update(sample["tau_sw_meas"], dt), dt)
         # the controller's requests: limited, on the bus, applied by the drives from the next step
         t1, t2 = float(inputs.get("T_1_request", 0.0)), float(inputs.get("T_2_request", 0.0))
         if not (math.isfinite(t1) and math.isfinite(t2)):
