@@ -23,7 +23,13 @@ from cosim.metrics import sbw as metrics
 from cosim.simulation import open_system, simulate
 from fmus.mrac.model import Mrac
 from fmus.sbw_plant.model import SbwPlant
-from fmus.sbw_sensors.model import EncoderVelocity, SbwSensors, limit_command, quantise_sensor
+from fmus.sbw_sensors.model import (
+    EncoderVelocity,
+    LevelCrossingEstimator,
+    SbwSensors,
+    limit_command,
+    quantise_sensor,
+)
 
 Q = 2.0 * math.pi / 72_000  # one encoder count, rad
 PLAIN_LAW = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.T_1_limit": 1e12,
@@ -47,6 +53,62 @@ def test_the_rig_uses_the_sensor_model() -> None:
         previous = mine
     for value in rng.normal(0.0, 4.0, 200):
         assert rig_quantise(float(value), (5.0, 0.1)) == quantise_sensor(float(value), (5.0, 0.1))
+
+
+def test_level_crossings_estimate_the_torque_within_the_readings_cell() -> None:
+    """The slalom's driver torque through the 0.1 N.m sensor: the estimate never leaves the reading's
+    cell (so it is never further from the torque than q), it is exact at the crossings, and where the
+    torque moves (|slope| > half its peak) it is closer to the torque than the reading is."""
+    q, h = 0.1, 1e-3
+    t = np.arange(0.0, 10.0, h)
+    torque = 0.8 * np.sin(5 * t) * (1 - np.exp(-3 * t))
+    reading = np.array([quantise_sensor(x, (5.0, q)) for x in torque])
+    estimator = LevelCrossingEstimator(q)
+    estimate = np.array([estimator.update(r, h) for r in reading])
+    assert np.max(np.abs(estimate - reading)) <= q / 2 + 1e-12
+    moving = (np.abs(np.cos(5 * t)) > 0.5) & (t > 1.0)
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x[moving] ** 2)))
+
+    assert rms(estimate - torque) < 0.7 * rms(reading - torque)  # measured 0.018 vs 0.029 N.m
+    # at a change of the reading the estimate starts from the boundary crossed (half a cycle ago, at
+    # the slope of the last crossings: at most 4 N.m/s here)
+    for change in np.flatnonzero(np.diff(reading) != 0)[5:50] + 1:
+        boundary = 0.5 * (reading[change] + reading[change - 1])
+        assert abs(estimate[change] - boundary) <= 4.0 * h / 2 + 1e-12
+    # an ideal sensor (resolution 0): the reading itself
+    ideal = LevelCrossingEstimator(0.0)
+    assert [ideal.update(x, h) for x in torque[:50]] == list(torque[:50])
+
+
+def test_noise_aware_dead_zone_grows_with_the_noise_and_holds_the_estimates() -> None:
+    """The MRAC at rest on the reference (e = 0) with white velocity noise like the rig's (uniform,
+    +-0.06 rad/s): the zones grow to noise_factor x the noise left after the zone filter, and the
+    estimates stay where the fixed zones let them random-walk.  Without noise the zones are the
+    fixed ones."""
+    rng = np.random.default_rng(3)
+    rest = dict(theta_sw=0.01, dtheta_sw=0.0, ddtheta_sw=0.0, theta_1=0.01, theta_2=0.01,
+                tau_sw_meas=0.3, tau_road_meas=-4.0)
+    noise = rng.uniform(-0.06, 0.06, size=(3000, 2))
+    moved = {}
+    for factor in (6.0, 0.0):
+        ctl = Mrac({"noise_factor": factor})
+        for k, (n_1, n_2) in enumerate(noise):
+            ctl.step(k * 1e-3, 1e-3, dict(rest, dtheta_1=n_1, dtheta_2=n_2))
+        moved[factor] = max(abs(p) for p in ctl.phi1_hat + ctl.phi2_hat)
+        if factor:
+            sigma_2 = ctl.noise()[1]
+            assert sigma_2 == pytest.approx(math.sqrt(2) * 0.06 / math.sqrt(3), rel=0.15)  # de_2 = n_1 - n_2
+            a = 1e-3 / (1.0 / (2 * math.pi * 50.0) + 1e-3)
+            assert ctl.zones()[1] == pytest.approx(factor * sigma_2 * math.sqrt(a / (2 - a)), rel=1e-12)
+            assert ctl.zones()[1] > 2 * ctl.gains.dead_zone_2
+    assert moved[6.0] < 1e-3 * moved[0.0]
+    quiet = Mrac()
+    for k in range(500):
+        quiet.step(k * 1e-3, 1e-3, dict(rest, theta_sw=0.01 + 1e-4 * math.sin(k * 1e-2), dtheta_1=0.0,
+                                        dtheta_2=0.0))
+    assert quiet.zones() == (quiet.gains.dead_zone_1, quiet.gains.dead_zone_2)
 
 
 def test_sensors_quantise_and_estimate_velocity_from_counts() -> None:
@@ -159,22 +221,20 @@ def _after(res, name: str, t0: float = 1.0) -> float:
 
 @pytest.mark.parametrize("case", ["circle", "slalom"])
 def test_default_gains_on_the_emulated_rig(case: str) -> None:
-    """10 s through ``--rig emulated`` with the MRAC's defaults (no [controller.set] any more).
+    """10 s through ``--rig emulated`` with the MRAC's defaults (no [controller.set]): no safety fault,
+    every rig claim met (errors within max(2 % of peak, 3 counts), estimates settled).
 
-    Measured (docs/design/rig_mrac.md): circle e_1 1.2, e_2 2.0 counts (claim 31 counts), worst
-    settling 4.98 %; slalom e_1 8.3, e_2 10 counts against a claim of 4.3 counts (NOT met: the
-    reference's column-friction transitions kick e_1 on the quantised torque), estimates bounded.
+    Measured (docs/design/rig_mrac.md): circle e_1 1.2, e_2 6 counts (claim 34), settling 3.0 %;
+    slalom e_1 3.7, e_2 4 counts (claim 4.7), settling 0.
     """
     res, system = emulated_rig_run(f"sbw_{case}", 10.0)
     assert np.max(res["sbw_plant.safety_fault"]) == 0.0
     m = metrics.compute(res, system)
     est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
     assert est < 200.0  # bounded (the thesis law on this rig: COMMAND_SATURATED after 0.34 s)
-    if case == "circle":
-        assert not m.violations, m.violations
-        assert _after(res, "mrac.e_1") <= 3 * Q and _after(res, "mrac.e_2") <= 3 * Q
-    else:
-        assert _after(res, "mrac.e_1") <= 12 * Q and _after(res, "mrac.e_2") <= 12 * Q
+    assert not m.violations, m.violations
+    claim = max(0.02 * m.values["theta_sw_peak"], 3 * Q)
+    assert _after(res, "mrac.e_1") <= claim and _after(res, "mrac.e_2") <= claim
 
 
 def test_the_rig_claim_is_in_counts() -> None:

@@ -243,6 +243,7 @@ class Mrac:
         #: the noise estimate: last r_i and the running mean of (r_i[k] - r_i[k-1])^2; r_i low-passed
         self.r_last: list[float] | None = None
         self.dr2 = [0.0, 0.0]
+        self.dr2_weight = 0.0  # 1 - (1 - a)^n after n differences
         self.r_filtered: list[float] | None = None
         self.dt = 1e-3  # the last step size (the zones' filter gain between steps)
 
@@ -319,7 +320,10 @@ class Mrac:
         change per sample adds (dr/dt*h)^2, which is negligible at the rig's 1 kHz: in the thesis
         cases the estimate is 1e-6 .. 3e-5 rad/s, on the emulated rig 0.017 .. 0.033 rad/s.
         """
-        return math.sqrt(0.5 * self.dr2[0]), math.sqrt(0.5 * self.dr2[1])
+        if not self.dr2_weight:
+            return 0.0, 0.0
+        w = 0.5 / self.dr2_weight  # the running mean's start-up bias removed (weights summing to 1)
+        return math.sqrt(w * self.dr2[0]), math.sqrt(w * self.dr2[1])
 
     def _filter_gain(self, dt: float) -> tuple[float, float]:
         """The decision low-pass's factor a = h/(tau + h) and its white-noise gain sqrt(a/(2 - a))."""
@@ -353,6 +357,7 @@ class Mrac:
             d_1, d_2 = r_1 - self.r_last[0], r_2 - self.r_last[1]
             m_1, m_2 = self.dr2
             self.dr2 = [m_1 + a * (d_1 * d_1 - m_1), m_2 + a * (d_2 * d_2 - m_2)]
+            self.dr2_weight += a * (1.0 - self.dr2_weight)
         self.r_last = [r_1, r_2]
         if self.r_filtered is None:
             self.r_filtered = [r_1, r_2]
