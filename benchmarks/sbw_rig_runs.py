@@ -2,6 +2,7 @@
 
     python benchmarks/sbw_rig_runs.py              # sbw_*_rig.ssp through plain cosim (fast)
     python benchmarks/sbw_rig_runs.py --emulated   # cosim run sbw_*.ssp --rig emulated (real time)
+    python benchmarks/sbw_rig_runs.py --thesis-sets  # the ideal thesis systems, every parameter set
 
 Prints, per run: safety fault (emulated only), max |e_1|, |e_2| after 1 s in counts against
 max(2 % of peak |theta_sw|, 3 counts), the worst estimate settling and the peak torques.
@@ -41,11 +42,37 @@ def run(case: str, stop: float, emulated: bool):
             system.close()
 
 
+def thesis_sets() -> int:
+    """e_1 / e_2 / settling as fractions of their limits, peak torques, in every parameter set."""
+    failed = 0
+    for case in ("circle", "slalom"):
+        for name in (None, "high_boost", "low_boost", "stiff_column", "stiction"):
+            system, owned = open_system(f"sbw_{case}.ssp")
+            try:
+                res = simulate(system, stop_time=10.0, parameter_set=name, quiet=True)
+                m = metrics.compute(res, system)
+            finally:
+                if owned:
+                    system.close()
+            v = m.values
+            limit = 0.02 * v["theta_sw_peak"]
+            failed += bool(m.violations)
+            print(f"{case:6s} {name or 'default':12s}: e_1 {v['e1_max_after_1s'] / limit:.3f}, e_2 "
+                  f"{v['e2_max_after_1s'] / limit:.3f}, settling {v['estimate_drift_max'] / 0.05:.3f} of the "
+                  f"limits; peak T {v['T1_peak']:.3f} / {v['T2_peak']:.2f} N.m: "
+                  f"{'PASS' if not m.violations else 'FAIL'}", flush=True)
+    return 1 if failed else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--emulated", action="store_true", help="through the emulated rig over CAN")
     parser.add_argument("--stop", type=float, nargs="*", default=[10.0, 60.0])
+    parser.add_argument("--thesis-sets", action="store_true",
+                        help="the ideal sbw_circle / sbw_slalom in every parameter set: claims as fractions")
     args = parser.parse_args(argv)
+    if args.thesis_sets:
+        return thesis_sets()
     for case in ("circle", "slalom"):
         for stop in args.stop:
             res, system = run(case, stop, args.emulated)

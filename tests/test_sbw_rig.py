@@ -32,7 +32,8 @@ from fmus.sbw_sensors.model import (
 )
 
 Q = 2.0 * math.pi / 72_000  # one encoder count, rad
-PLAIN_LAW = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.T_1_limit": 1e12,
+PLAIN_LAW = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.noise_factor": 0.0,
+             "mrac.zone_filter_hz": 0.0, "mrac.T_1_limit": 1e12,
              "mrac.T_2_limit": 1e12}
 
 
