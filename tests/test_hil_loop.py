@@ -146,21 +146,22 @@ def slack_for_a_shared_machine(cfg):
     return cfg
 
 
-@pytest.mark.parametrize("dead_zone_2", [None, 0.145])
-def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_stops_it(dead_zone_2) -> None:
+@pytest.mark.parametrize(("case", "dead_zone_2"), [("slalom", None), ("circle", 0.145)])
+def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_stops_it(case, dead_zone_2) -> None:
     """Why the default drive regressor is not the thesis's: with it the drive loop diverges on the rig.
 
     None: the MRAC's default dead zone (dead_zone_2 = 0.035 rad/s).  0.145 rad/s: a dead
     zone above the unquantised floor (0.035) plus the worst-case quantisation
     error of r_2 (hil.velocity: (alpha/h + mu_2/2) * q per encoder = 0.110
-    rad/s): it only delays the ratchet.  Measured: COMMAND_SATURATED at 0.34 s
-    and 1.5 s.  The pure loop with the same gains runs (the ``pure`` fixture).
+    rad/s): it only delays the ratchet.  Measured: COMMAND_SATURATED within 2 s in both cases (in
+    the slalom with the 0.145 zone the rig's level-crossing torque estimate keeps r_2 inside the
+    zone: no divergence within 6 s, so the circle shows it).  The pure loop with the same gains runs (the ``pure`` fixture).
     """
     from cosim.errors import SimulationError
 
     cfg = slack_for_a_shared_machine(load_config("emulated"))
     cfg.controller_set = {}
-    system, owned = open_system("sbw_slalom.ssp")
+    system, owned = open_system(f"sbw_{case}.ssp")
     units = units_for(cfg, system, verbose=False)
     # the thesis law: measured regressors, no clamp in the controller (the safety layer clamps)
     sets = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.noise_factor": 0.0,
