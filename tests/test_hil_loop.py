@@ -147,7 +147,8 @@ def slack_for_a_shared_machine(cfg):
 
 
 @pytest.mark.parametrize(("case", "dead_zone_2"), [("slalom", None), ("circle", 0.145)])
-def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_stops_it(case, dead_zone_2) -> None:
+def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_stops_it(case: str,
+                                                                                      dead_zone_2) -> None:
     """Why the default drive regressor is not the thesis's: with it the drive loop diverges on the rig.
 
     None: the MRAC's default dead zone (dead_zone_2 = 0.035 rad/s).  0.145 rad/s: a dead
@@ -155,7 +156,8 @@ def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_st
     error of r_2 (hil.velocity: (alpha/h + mu_2/2) * q per encoder = 0.110
     rad/s): it only delays the ratchet.  Measured: COMMAND_SATURATED within 2 s in both cases (in
     the slalom with the 0.145 zone the rig's level-crossing torque estimate keeps r_2 inside the
-    zone: no divergence within 6 s, so the circle shows it).  The pure loop with the same gains runs (the ``pure`` fixture).
+    zone: no divergence within 6 s, so the circle shows it).  The pure loop with the same gains runs
+    (the ``pure`` fixture).
     """
     from cosim.errors import SimulationError
 
