@@ -7,7 +7,8 @@
 * the default MRAC on the rig: no safety fault, estimates bounded, errors as docs/design/rig_mrac.md
   reports them;
 * driver-torque steps: commands within the motor limits, no windup; the plain thesis law winds up;
-* a hypothesis property test over driver torques and plant parameters.
+* hypothesis property tests over driver torques and plant parameters, on the plain closed loop and
+  on the rig system (sensors, bus, safety layer).
 """
 
 from __future__ import annotations
@@ -331,3 +332,37 @@ def test_bounded_driver_torques_and_plants_keep_commands_and_estimates_bounded(l
             values = np.asarray(run[name])
             assert np.all(np.isfinite(values)) and np.max(np.abs(values)) <= 1.001 * bound, (name, bound)
     assert np.max(np.abs(run["phi1_hat"])) < 1e3 and np.max(np.abs(run["phi2_hat"])) < 1e4
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(levels=st.lists(st.floats(-4.0, 4.0), min_size=3, max_size=3),
+       scales=st.lists(st.floats(0.7, 1.3), min_size=10, max_size=10))
+def test_the_rig_path_keeps_commands_states_and_estimates_bounded(levels, scales) -> None:
+    """The same property on the rig itself (``sbw_circle_rig.ssp``: quantised encoders, velocity from
+    counts, torque sensors, the safety layer's clamp and rate limit, the default MRAC): random held
+    driver torques within +-4 N.m (a table profile, each level ramped in over 50 ms) and the rig's
+    true plant within +-30 % of its nominal parameters."""
+    from cosim.tuning.sbw_gains import PLANT_PARAMETERS
+
+    plant = {name: value * s for (name, value), s in zip(PLANT_PARAMETERS.items(), scales, strict=True)}
+    times, torques = [0.0], [0.0]
+    for i, level in enumerate(levels):
+        times += [0.2 * i + 0.05, 0.2 * i + 0.2]
+        torques += [level, level]
+    sets = {"driver.profile": "table", "driver.table_points": len(times),
+            **{f"driver.table_time[{i}]": x for i, x in enumerate(times, start=1)},
+            **{f"driver.table_torque[{i}]": x for i, x in enumerate(torques, start=1)},
+            **{f"sbw_plant.{k}": v for k, v in plant.items()}}
+    stop = 0.6
+    res = simulate("sbw_circle_rig.ssp", stop_time=stop, set_values=sets)
+    for name, limit in (("mrac.T_1", 5.0), ("mrac.T_2", 70.0), ("sbw_bus.T_1", 5.0), ("sbw_bus.T_2", 70.0)):
+        assert np.max(np.abs(res[name])) <= limit * (1 + 1e-12), name
+    road = float(np.max(np.abs(res["sbw_bus.road_load"])))  # the road torque on the drive
+    drive = {1: 5.0 + plant["alpha1"] * 4.0, 2: 70.0 + plant["alpha2"] * road}
+    for i in (1, 2):
+        w_max = drive[i] / plant[f"B{i}"]
+        for name, bound in ((f"sbw_plant.dtheta_{i}", w_max), (f"sbw_plant.theta_{i}", w_max * stop)):
+            values = np.asarray(res[name])
+            assert np.all(np.isfinite(values)) and np.max(np.abs(values)) <= 1.001 * bound, (name, bound)
+    est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
+    assert est < 1e4
