@@ -16,32 +16,8 @@ _PHI2_UNITS = ("N.m.s/rad", "N.m/rad", "N.m", "1", "1", "N.m.s/rad", "N.m/rad", 
 class mrac(ShellSlave):
     description = (
         "Model-reference adaptive controller of the steer-by-wire haptic interface (thesis eqs. 4.11-4.20, "
-        "appendix E; spec section 5): e_1 = theta_sw - theta_1, e_2 = theta_1 - theta_2, r_i = de_i + "
-        "mu_i*e_i, T_1 = k_1*r_1 + Y_1.phi1_hat (computed first, enters Y_2), T_2 = k_2*r_2 + Y_2.phi2_hat, "
-        "d(phi_hat)/dt = Gamma*Y^T*r with diagonal Gamma, all estimates starting at phi1_hat_0/phi2_hat_0 "
-        "(default 0). Robust modification: an adaptation dead zone on the filtered errors (Slotine & Li, "
-        "Applied Nonlinear Control, sec. 8.7; Ioannou & Sun, Robust Adaptive Control, ch. 8): phi_i_hat "
-        "adapts only while |r_i| > dead_zone_i (dead_zone_1 = dead_zone_2 = 0: the plain thesis law). "
-        "Chosen over sigma-leakage (which made the estimates follow the periodic slalom excitation: worst "
-        "movement 28-96 % of the swing) because inside the zone the estimate part of the Lyapunov function "
-        "stays constant and outside it decreases as in the thesis. Sampled at the macro step: reads the "
-        "measurements, outputs T (direct feedthrough), holds it over the step and advances the estimates by "
-        "one explicit Euler step; sgn is the plain sign of the measured velocity. Default gains from "
-        "cosim/tuning/sbw_gains.py: k_i = 0.26*I_i/h (k_1 = 3, k_2 = 61 N.m.s/rad: the sampled pole "
-        "1 - k*h/I well inside the unit circle at h = 1 ms), mu_i = 0.15/h = 150 1/s (error poles at damping "
-        "0.66); Gamma_i = c_i*k/mean(Y_i^2) (the regressor's mean square in the thesis case that excites it "
-        "most) with rates c = 1 1/s for the drive entries, 20 1/s for its angle-proportional entries "
-        "(theta_1, theta_2, tau_road: they carry the circle's quasi-static road torque), 0.01 for "
-        "sgn(dtheta_2) (a negative Tsc2 estimate makes the drive stick), 0.04 1/s for the feedback entries; "
-        "dead zones 1.2 x the floor of |r_i| after 1 s that adaptation cannot remove: dead_zone_2 = 0.035 "
-        "rad/s (the floor with the true plant parameters held fixed: sampling, held torque, tanh friction), "
-        "dead_zone_1 = 0.084 rad/s (the PD-only floor: the reference's velocity jumps at its column-friction "
-        "transitions, on which the plain law only ratchets the phi1 estimates; so phi1_hat stays at its "
-        "start in the thesis cases and adapts only for larger errors; raised to 0.15 rad/s, above a rig's "
-        "encoder noise on r_1). On the rig (docs/design/rig_mrac.md): commands clamped to "
-        "T_1_limit/T_2_limit, "
-        "adaptation frozen while clamped (anti_windup), drive regressors on the reference trajectory "
-        "(regressor='mixed'; 'measured' is the thesis's)."
+        "spec section 5) with the rig's modifications: clamped commands with frozen adaptation, the mixed "
+        "regressor and noise-aware dead zones (docs/design/rig_mrac.md; the thesis law is one --set away)."
     )
 
     VARIABLES = (
@@ -79,6 +55,15 @@ class mrac(ShellSlave):
             "|r_1| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_1"]),
         Var("dead_zone_2", "parameter", "rad/s", "adaptation dead zone: phi2_hat adapts only while "
             "|r_2| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_2"]),
+        Var("noise_factor", "parameter", "1", "noise-aware dead zones: zone_i = max(dead_zone_i, "
+            "noise_factor*noise_i), noise_i the measurement noise of r_i estimated online (0: fixed zones)",
+            start=DEFAULT_GAINS["noise_factor"]),
+        Var("noise_window", "parameter", "s", "averaging time of the noise estimate",
+            start=DEFAULT_GAINS["noise_window"]),
+        Var("zone_filter_hz", "parameter", "Hz", "the dead zones decide on r_i through this low-pass "
+            "(0: on r_i); the update uses r_i", start=DEFAULT_GAINS["zone_filter_hz"]),
+        Var("zone_1", "output", "rad/s", "dead zone of phi1_hat in force (noise-aware)"),
+        Var("zone_2", "output", "rad/s", "dead zone of phi2_hat in force (noise-aware)"),
         Var("normalisation_1", "parameter", "N.m.s/rad", "normalised update of phi1_hat: each step "
             "divided by m^2 = 1 + h*Y_1^T Gamma_1 Y_1/normalisation_1 (0: off, the plain law)",
             start=DEFAULT_GAINS["normalisation_1"]),
