@@ -88,7 +88,8 @@ def radau(torques: list[tuple[float, float]]) -> np.ndarray:
 
 def plant_run(torques: list[tuple[float, float]],
               params: dict) -> tuple[np.ndarray, float, tuple[float, float]]:
-    plant = SbwPlant(dict(params, alpha1=1.0, alpha2=1.0))
+    # u_i = T_i (alpha = 1, tau = 0), the motor limits off: the integrators alone, as Radau sees them
+    plant = SbwPlant(dict(params, alpha1=1.0, alpha2=1.0, T_1_max=math.inf, T_2_max=math.inf))
     rows = np.empty((len(torques), 4))
     start = time.process_time()
     for k, (u1, u2) in enumerate(torques):

@@ -223,6 +223,24 @@ def test_structured_ros2_step_equals_dense_ros2(x: list[float]) -> None:
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("slopes_from", [None, *range(len(STATES))])
+@pytest.mark.parametrize("params", [{}, {"Tv": 0.3, "tire_spin": 20.0}, {"tolerance": 0.0}])
+def test_written_out_ros2_substep_is_the_readable_one_bit_for_bit(params: dict,
+                                                                 slopes_from: int | None) -> None:
+    """The hot-loop ROS2 step (everything inline) against its readable form: the same state,
+    stage-2 point, piece code and error estimate to the last bit, with the start's Jacobian and
+    with one whose table slopes come from another state (the step beyond a kink)."""
+    for x in STATES:
+        slopes_at = None if slopes_from is None else STATES[slopes_from]
+        fast, slow = SbwReference(params), SbwReference(params)
+        bounds = fast._piece_bounds(x)
+        for h, tau0, tau1 in ((2e-4, 0.4, 0.45), (1e-3, -0.9, -0.9), (6.25e-5, 0.0, 1.5)):
+            got, want = list(x), list(x)
+            code = fast._ros2_substep(got, h, tau0, tau1, slopes_at, bounds)
+            assert code == slow._ros2_substep_readable(want, h, tau0, tau1, slopes_at, bounds)
+            assert got == want and fast.stage2 == slow.stage2 and fast._error == slow._error
+
+
 # -- agreement with a tight Radau solution -------------------------------------------------------
 CASES = {"slalom": Driver({"profile": "slalom"}), "circle": Driver({"profile": "circle"})}
 

@@ -240,6 +240,7 @@ class SbwReference:
         )
         self._error = 0.0
         self._h_next = self.max_substep
+        self._constants = self._substep_constants()
         self.rejected_steps = 0
 
     # -- the equations ----------------------------------------------------------
@@ -315,7 +316,7 @@ class SbwReference:
         return J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77
 
     # -- the integrator -----------------------------------------------------------
-    def _ros2_substep(
+    def _ros2_substep_readable(
         self,
         x: list[float],
         h: float,
@@ -326,11 +327,13 @@ class SbwReference:
     ) -> int:
         """One ROS2 step of size ``h`` in place; ``tau0``/``tau1`` the input at its start/end.
 
-        The Jacobian is evaluated at the start state, or with the table slopes
-        taken at ``slopes_at`` (a predicted state) when given.  Returns 0 if
-        the stage-2 point and the end lie inside ``bounds`` (the linear pieces
-        of the four tables, see :meth:`_piece_bounds`), 1 if the end left
-        them, 2 if only the stage-2 point did (kept in ``self.stage2``).
+        The readable form of :meth:`_ros2_substep` (which is this step written out, bit for bit
+        the same: ``tests/test_sbw_reference.py`` checks it).  The Jacobian is evaluated at the
+        start state, or with the table slopes taken at ``slopes_at`` (a predicted state) when
+        given (and then with that state's theta_sp, see the NOTE below).  Returns 0 if the
+        stage-2 point and the end lie inside ``bounds`` (the linear pieces of the four tables, see
+        :meth:`_piece_bounds`), 1 if the end left them, 2 if only the stage-2 point did (kept in
+        ``self.stage2``).
         """
         g = ROS2_GAMMA * h
         gg = g * g
@@ -338,6 +341,10 @@ class SbwReference:
         f1, f2, f3, f4, f5, f6, f7, a, b, c, d, dtfb = self._rhs(th, w, sp, y, u, rw, wrw, tau0)[:12]
         if slopes_at is not None:
             a, b, c, d, dtfb = self._slopes(slopes_at)
+            # NOTE: from here on the step uses the slope state's theta_sp, not x's (the stage-2
+            # point, the result, the error scale), as it always has.  Starting at x's instead is
+            # the cleaner ROS2 step and no less accurate against Radau, but it re-draws the rig
+            # systems' quantised figures (docs/performance.md, "sbw_reference"), so it is kept.
             sp = slopes_at[2]
         (J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77) = self._jacobian_entries(
             sp, a, b, c, d, dtfb
@@ -413,6 +420,165 @@ class SbwReference:
             return 1
         return 2 if stage2_out else 0
 
+    def _substep_constants(self) -> tuple[float, ...]:
+        """The parameter products :meth:`_ros2_substep` uses, each formed as the readable form forms it."""
+        Isw, Bsc, Ksc, KT, Rp = self.Isw, self.Bsc, self.Ksc, self.KT, self.Rp
+        M, NL, KL, Iw = self.Mrack, self.NL, self.KL, self.Iw
+        mz0, mz1, mz2, mz3 = self.Mz
+        return (
+            Isw, Bsc, Ksc, KT, Rp, M, NL, KL, Iw, self.Brack, self.Bw, self.Tv, self.spin_stiffness,
+            KT / Rp, 2.0 * KL / NL, Bsc * Isw, Ksc + KT, Ksc / Bsc, -(Ksc + KT) / Bsc, KT / (Rp * Bsc),
+            Rp * M, 2.0 * KL / (NL * NL * M), 2.0 * KL / (NL * M), KL / (NL * Iw),
+            self.mz_per_rad, self.mz_sign, mz0, mz1, mz2, mz3, 3.0 * mz3, 2.0 * mz2,
+            # each table's piece through 0 (OddTable.value_and_slope's fast path, inline)
+            self.sc_friction.x1, self.sc_friction.k1, self.boost.x1, self.boost.k1,
+            self.rack_friction.x1, self.rack_friction.k1, self.kp_friction.x1, self.kp_friction.k1,
+        )
+
+    def _ros2_substep(
+        self,
+        x: list[float],
+        h: float,
+        tau0: float,
+        tau1: float,
+        slopes_at: Sequence[float] | None,
+        bounds: tuple[float, ...],
+    ) -> int:
+        """:meth:`_ros2_substep_readable` written out (the hot loop: ``_rhs``, the Jacobian and the
+        two back-substitutions inline, the parameters as locals); the same operations in the same
+        order, so the same result to the last bit.  Returns 0, 1 or 2 as that method does."""
+        (Isw, Bsc, Ksc, KT, Rp, M, NL, KL, Iw, Brack, Bw, Tv, spin,
+         KT_Rp, KL2_NL, BscIsw, KscKT, J31, J33, J34, RpM, KL2_NNM, J56, J74,
+         mzk, mzs, mz0, mz1, mz2, mz3, mz3_3, mz2_2,
+         sc_x1, sc_k1, bo_x1, bo_k1, ra_x1, ra_k1, kp_x1, kp_k1) = self._constants
+        sc, boost, rack, kp = self.sc_friction, self.boost, self.rack_friction, self.kp_friction
+        g = ROS2_GAMMA * h
+        gg = g * g
+        th, w, sp, y, u, rw, wrw = x
+        # the right-hand side at the start (_rhs)
+        tb = sp - y / Rp
+        s = w + (Ksc * (th - sp) - KT * tb) / Bsc
+        if -sc_x1 < s < sc_x1:
+            fsc, a = sc_k1 * s, sc_k1
+        else:
+            fsc, a = sc.value_and_slope(s)
+        if -bo_x1 < tb < bo_x1:
+            fb, b = bo_k1 * tb, bo_k1
+        else:
+            fb, b = boost.value_and_slope(tb)
+        if -ra_x1 < u < ra_x1:
+            frk, c = ra_k1 * u, ra_k1
+        else:
+            frk, c = rack.value_and_slope(u)
+        if -kp_x1 < wrw < kp_x1:
+            fkp, d = kp_k1 * wrw, kp_k1
+        else:
+            fkp, d = kp.value_and_slope(wrw)
+        am = rw * mzk
+        tfb = mzs * (((mz3 * am - mz2) * am - mz1) * am + mz0)
+        dtfb = mzs * ((mz3_3 * am - mz2_2) * am - mz1) * mzk
+        twist_l = y / NL - rw
+        f1 = w
+        f2 = (tau0 - KT * tb - fsc + Tv * sp * abs(sp)) / Isw
+        f3 = s
+        f4 = u
+        f5 = (KT_Rp * tb - Brack * u - KL2_NL * twist_l - frk + fb) / M
+        f6 = wrw
+        f7 = (KL * twist_l - Bw * wrw - fkp - tfb - spin * rw) / Iw
+        if slopes_at is not None:
+            a, b, c, d, dtfb = self._slopes(slopes_at)
+            sp = slopes_at[2]  # as _ros2_substep_readable (see the NOTE there)
+        # the Jacobian (_jacobian_entries)
+        J21 = -a * Ksc / BscIsw
+        J22 = -a / Isw
+        J23 = (-KT + a * KscKT / Bsc + 2.0 * Tv * abs(sp)) / Isw
+        J24 = KT_Rp * (1.0 - a / Bsc) / Isw
+        J53 = (KT_Rp + b) / M
+        J54 = -(KT_Rp + b) / RpM - KL2_NNM
+        J55 = -(Brack + c) / M
+        J76 = -(KL + dtfb + spin) / Iw
+        J77 = -(Bw + d) / Iw
+        # elimination of (I - g*J) k = r (as _ros2_substep_readable)
+        D7 = 1.0 - g * J77 - gg * J76
+        q7 = gg * J74 / D7
+        D5 = 1.0 - g * J55 - gg * J54 - gg * J56 * q7
+        q5 = g * J53 / D5
+        A22 = 1.0 - g * J22 - gg * J21
+        B23 = -g * J23 - gg * J24 * q5
+        A32 = -g - gg * J31
+        B33 = 1.0 - g * J33 - gg * J34 * q5
+        inv_det = 1.0 / (A22 * B33 - B23 * A32)
+        gJ21, gJ24, gJ31, gJ34 = g * J21, g * J24, g * J31, g * J34
+        gJ54, gJ56, gJ74, gJ76 = g * J54, g * J56, g * J74, g * J76
+        ggJ24, ggJ34, ggJ56 = gg * J24, gg * J34, gg * J56
+        # stage 1
+        p7 = (f7 + gJ74 * f4 + gJ76 * f6) / D7
+        p5 = (f5 + gJ54 * f4 + gJ56 * f6 + ggJ56 * p7) / D5
+        S2 = f2 + gJ21 * f1 + gJ24 * f4 + ggJ24 * p5
+        S3 = f3 + gJ31 * f1 + gJ34 * f4 + ggJ34 * p5
+        k2 = (S2 * B33 - B23 * S3) * inv_det
+        k3 = (A22 * S3 - A32 * S2) * inv_det
+        k5 = p5 + q5 * k3
+        k7 = p7 + q7 * k5
+        k1, k4, k6 = f1 + g * k2, f4 + g * k5, f6 + g * k7
+        # stage 2: the right-hand side at the stage point (values only)
+        th2, w2, sp2, y2, u2, rw2, wrw2 = stage2 = (
+            th + h * k1, w + h * k2, sp + h * k3, y + h * k4, u + h * k5, rw + h * k6, wrw + h * k7)
+        self.stage2 = stage2
+        tb2 = sp2 - y2 / Rp
+        s2 = w2 + (Ksc * (th2 - sp2) - KT * tb2) / Bsc
+        am = rw2 * mzk
+        twist_l = y2 / NL - rw2
+        fsc = sc_k1 * s2 if -sc_x1 < s2 < sc_x1 else sc.value_and_slope(s2)[0]
+        fb = bo_k1 * tb2 if -bo_x1 < tb2 < bo_x1 else boost.value_and_slope(tb2)[0]
+        frk = ra_k1 * u2 if -ra_x1 < u2 < ra_x1 else rack.value_and_slope(u2)[0]
+        fkp = kp_k1 * wrw2 if -kp_x1 < wrw2 < kp_x1 else kp.value_and_slope(wrw2)[0]
+        r1 = w2 - 2.0 * k1
+        r2 = (tau1 - KT * tb2 - fsc + Tv * sp2 * abs(sp2)) / Isw - 2.0 * k2
+        r3 = s2 - 2.0 * k3
+        r4 = u2 - 2.0 * k4
+        r5 = (KT_Rp * tb2 - Brack * u2 - KL2_NL * twist_l - frk + fb) / M - 2.0 * k5
+        r6 = wrw2 - 2.0 * k6
+        r7 = (KL * twist_l - Bw * wrw2 - fkp - mzs * (((mz3 * am - mz2) * am - mz1) * am + mz0)
+              - spin * rw2) / Iw - 2.0 * k7
+        s_lo, s_hi, tb_lo, tb_hi, u_lo, u_hi, w_lo, w_hi = bounds
+        stage2_out = not (s_lo <= s2 < s_hi and tb_lo <= tb2 < tb_hi
+                          and u_lo <= u2 < u_hi and w_lo <= wrw2 < w_hi)
+        p7 = (r7 + gJ74 * r4 + gJ76 * r6) / D7
+        p5 = (r5 + gJ54 * r4 + gJ56 * r6 + ggJ56 * p7) / D5
+        S2 = r2 + gJ21 * r1 + gJ24 * r4 + ggJ24 * p5
+        S3 = r3 + gJ31 * r1 + gJ34 * r4 + ggJ34 * p5
+        l2 = (S2 * B33 - B23 * S3) * inv_det
+        l3 = (A22 * S3 - A32 * S2) * inv_det
+        l5 = p5 + q5 * l3
+        l7 = p7 + q7 * l5
+        l1, l4, l6 = r1 + g * l2, r4 + g * l5, r6 + g * l7
+        h1, h2 = 1.5 * h, 0.5 * h
+        x0 = x[0] = th + h1 * k1 + h2 * l1
+        x1 = x[1] = w + h1 * k2 + h2 * l2
+        x2 = x[2] = sp + h1 * k3 + h2 * l3
+        x3 = x[3] = y + h1 * k4 + h2 * l4
+        x4 = x[4] = u + h1 * k5 + h2 * l5
+        x[5] = rw + h1 * k6 + h2 * l6
+        x6 = x[6] = wrw + h1 * k7 + h2 * l7
+        if self.tolerance > 0.0:
+            # local error of the embedded linearly implicit Euler solution x + h*k1, per state scale
+            e0, e1, e2, e3, e4, e5, e6 = self._error_scale
+            r = self.rtol
+            e = 0.5 * h * max(
+                abs(k1 + l1) / (e0 + r * abs(th)), abs(k2 + l2) / (e1 + r * abs(w)),
+                abs(k3 + l3) / (e2 + r * abs(sp)), abs(k4 + l4) / (e3 + r * abs(y)),
+                abs(k5 + l5) / (e4 + r * abs(u)), abs(k6 + l6) / (e5 + r * abs(rw)),
+                abs(k7 + l7) / (e6 + r * abs(wrw)),
+            )
+            if e > self._error:
+                self._error = e
+        tb = x2 - x3 / Rp
+        s = x1 + (Ksc * (x0 - x2) - KT * tb) / Bsc
+        if not (s_lo <= s < s_hi and tb_lo <= tb < tb_hi and u_lo <= x4 < u_hi and w_lo <= x6 < w_hi):
+            return 1
+        return 2 if stage2_out else 0
+
     def _slopes(self, x: Sequence[float]) -> tuple[float, float, float, float, float]:
         th, w, sp, y, u, rw, wrw = x
         tb = sp - y / self.Rp
@@ -472,12 +638,17 @@ class SbwReference:
         ``self._bounds`` holds the pieces of the current state (or of
         ``slopes_at``) and is kept up to date.
         """
-        bounds = self._bounds
         start = x[:]
+        code = self._ros2_substep(x, h, tau0, tau1, slopes_at, self._bounds)
+        if code:
+            self._past_kink(x, start, code, h, tau0, tau1, budget, slopes_at)
+
+    def _past_kink(self, x: list[float], start: list[float], code: int, h: float, tau0: float, tau1: float,
+                   budget: int, slopes_at: Sequence[float] | None) -> None:
+        """The rest of :meth:`_kinked_substep` after its first try from ``start`` left the pieces of
+        ``self._bounds`` (``code`` 1 or 2; ``x`` holds that try): bisect, step to the kink, go on."""
+        bounds = self._bounds
         ros2 = self._ros2_substep
-        code = ros2(x, h, tau0, tau1, slopes_at, bounds)
-        if code == 0:
-            return
         if budget <= 0 or self.kink_bisections <= 0:  # kink handling exhausted or switched off
             self._bounds = self._piece_bounds(x)
             return
@@ -540,7 +711,7 @@ class SbwReference:
         done = 0.0
         h = min(self._h_next, self.max_substep, dt)
         h_min = min(self.min_substep, dt)
-        sub = self._kinked_substep
+        ros2 = self._ros2_substep
         while done < dt:
             left = dt - done
             if h >= left or left - h < 0.01 * h:
@@ -548,7 +719,11 @@ class SbwReference:
             start = x[:]
             bounds = self._bounds
             self._error = 0.0
-            sub(x, h, tau0 + slope * done, tau0 + slope * (done + h))
+            # _kinked_substep(x, h, ...), its first try inline
+            t0, t1 = tau0 + slope * done, tau0 + slope * (done + h)
+            code = ros2(x, h, t0, t1, None, bounds)
+            if code:
+                self._past_kink(x, start, code, h, t0, t1, 3, None)
             error = self._error
             factor = 0.9 * error ** -0.5 if error > 0.0 else 5.0
             # a last piece under 1.01*h_min is taken whole (h = left above): rejecting it would only
