@@ -21,9 +21,14 @@ def underdamped(t: float, I: float, B: float, K: float, theta0: float, omega0: f
     return math.exp(-zeta * wn * t) * (theta0 * math.cos(wd * t) + sine * math.sin(wd * t))
 
 
-def test_free_decay_matches_closed_form_without_friction() -> None:
+@pytest.mark.parametrize(("scheme", "bound"), [({}, 1e-12), (dict(tol_theta=0.0), 1e-7)])
+def test_free_decay_matches_closed_form_without_friction(scheme: dict, bound: float) -> None:
+    """Without friction each axis is linear: the default takes the exact 2x2 step (rounding only,
+    measured 5e-15 rad); the fixed grid, TR-BDF2 at 0.1 ms, is second order (errors ~ (h*lambda)^2
+    relative, measured 2.4e-9 rad)."""
     # drive assembly (table 5.1: I2, B2, K2 give zeta = 0.62) and a feedback assembly without spring
-    plant = SbwPlant(dict(Tsc1=0.0, Tsc2=0.0, theta_1_0=0.1, dtheta_1_0=1.0, theta_2_0=0.3, dtheta_2_0=-0.5))
+    plant = SbwPlant(dict(Tsc1=0.0, Tsc2=0.0, theta_1_0=0.1, dtheta_1_0=1.0, theta_2_0=0.3, dtheta_2_0=-0.5,
+                          **scheme))
     p = plant.params
     worst_1 = worst_2 = 0.0
     for k in range(5000):
@@ -34,9 +39,8 @@ def test_free_decay_matches_closed_form_without_friction() -> None:
         exact_2 = underdamped(t, p.I2, p.B2, p.K2, 0.3, -0.5)
         worst_1 = max(worst_1, abs(plant.feedback.theta - exact_1))
         worst_2 = max(worst_2, abs(plant.drive.theta - exact_2))
-    # TR-BDF2 at 0.1 ms sub-steps is second order: errors ~ (h*lambda)^2 relative, far below 1e-6 rad
-    assert worst_1 < 1e-7
-    assert worst_2 < 1e-7
+    assert worst_1 < bound
+    assert worst_2 < bound
     assert abs(plant.drive.theta) < 0.3 * math.exp(-0.5 * p.B2 / p.I2 * 5.0) * 3  # it really decayed
 
 
