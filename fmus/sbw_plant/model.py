@@ -325,6 +325,8 @@ class CoulombAxis:
             # no friction: the axis is linear everywhere (and the step above is exact)
             exact = self._exact.get(dt)
             if exact is None:
+                if len(self._exact) > 8:  # a master with varying step sizes: keep the cache small
+                    self._exact.clear()
                 exact = self._exact[dt] = _expm_affine(0.0, 1.0, -K / I, -B / I, dt)
             p11, p12, p21, p22, g1, g2 = exact
             f = u / I
