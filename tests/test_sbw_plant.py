@@ -21,9 +21,14 @@ def underdamped(t: float, I: float, B: float, K: float, theta0: float, omega0: f
     return math.exp(-zeta * wn * t) * (theta0 * math.cos(wd * t) + sine * math.sin(wd * t))
 
 
-def test_free_decay_matches_closed_form_without_friction() -> None:
+@pytest.mark.parametrize(("scheme", "bound"), [({}, 1e-12), (dict(tol_theta=0.0), 1e-7)])
+def test_free_decay_matches_closed_form_without_friction(scheme: dict, bound: float) -> None:
+    """Without friction each axis is linear: the default takes the exact 2x2 step (rounding only,
+    measured 5e-15 rad); the fixed grid, TR-BDF2 at 0.1 ms, is second order (errors ~ (h*lambda)^2
+    relative, measured 2.4e-9 rad)."""
     # drive assembly (table 5.1: I2, B2, K2 give zeta = 0.62) and a feedback assembly without spring
-    plant = SbwPlant(dict(Tsc1=0.0, Tsc2=0.0, theta_1_0=0.1, dtheta_1_0=1.0, theta_2_0=0.3, dtheta_2_0=-0.5))
+    plant = SbwPlant(dict(Tsc1=0.0, Tsc2=0.0, theta_1_0=0.1, dtheta_1_0=1.0, theta_2_0=0.3, dtheta_2_0=-0.5,
+                          **scheme))
     p = plant.params
     worst_1 = worst_2 = 0.0
     for k in range(5000):
@@ -34,9 +39,8 @@ def test_free_decay_matches_closed_form_without_friction() -> None:
         exact_2 = underdamped(t, p.I2, p.B2, p.K2, 0.3, -0.5)
         worst_1 = max(worst_1, abs(plant.feedback.theta - exact_1))
         worst_2 = max(worst_2, abs(plant.drive.theta - exact_2))
-    # TR-BDF2 at 0.1 ms sub-steps is second order: errors ~ (h*lambda)^2 relative, far below 1e-6 rad
-    assert worst_1 < 1e-7
-    assert worst_2 < 1e-7
+    assert worst_1 < bound
+    assert worst_2 < bound
     assert abs(plant.drive.theta) < 0.3 * math.exp(-0.5 * p.B2 / p.I2 * 5.0) * 3  # it really decayed
 
 
@@ -67,7 +71,7 @@ def test_sign_friction_sticks_below_and_slips_above_the_coulomb_level() -> None:
 
 def test_tanh_friction_is_the_stiff_case_and_substeps_converge() -> None:
     def run(max_substep: float) -> np.ndarray:
-        plant = SbwPlant(dict(max_substep=max_substep))
+        plant = SbwPlant(dict(max_substep=max_substep, tol_theta=0.0))  # the fixed grid
         rows = []
         for k in range(1500):
             t = k * H
@@ -157,3 +161,123 @@ def test_written_out_substep_is_the_reference_tr_bdf2_bit_for_bit() -> None:
                 assert (fast.theta, fast.omega) == (slow.theta, slow.omega), (sign, K, k)
                 peak = max(peak, abs(fast.omega))
             assert peak > 0.1  # the axis slid, not only stuck
+
+
+
+def _held_torque_cases() -> dict[str, list[tuple[int, float, float]]]:
+    """Axis torques as segments (macro steps of 1 ms, u1, u2), each held over its segment: the
+    sinusoid of the convergence test sampled every 4 ms, torque steps across and below the
+    Coulomb levels, and a slow triangle that sticks, breaks away, slides and stops (5 ms samples).
+    (Held for several macro steps so that the Radau reference restarts only where a torque jumps.)"""
+    levels = ((0.15, 0.8), (0.05, 0.3), (-0.15, -1.2), (0.0, 0.0), (0.3, 2.0), (-0.08, -0.45))
+
+    def triangle(t: float) -> float:
+        return 2.0 * abs((t / 0.75) % 2.0 - 1.0) - 1.0
+
+    return {
+        "sine": [(4, 0.1 * 0.05 + 0.12 * math.sin(4 * t), 1.5 * math.sin(3 * t))
+                 for t in np.arange(0.0, 1.0, 4 * H)],
+        "steps": [(150, u1, u2) for u1, u2 in levels],
+        "stick_slip": [(5, 0.13 * triangle(t), 0.65 * triangle(t) + 0.5 * math.sin(2 * t))
+                       for t in np.arange(0.0, 0.75, 5 * H)],
+    }
+
+
+def _radau_reference(segments: list[tuple[int, float, float]]) -> np.ndarray:
+    """Both axes (tanh friction, table 5.1) by scipy's Radau, restarted at every torque jump:
+    the states at the end of each segment."""
+    from scipy.integrate import solve_ivp
+
+    p = PlantParameters()
+    axes = ((p.I1, p.B1, p.K1, p.Tsc1), (p.I2, p.B2, p.K2, p.Tsc2))
+
+    def rhs(t: float, y: np.ndarray, u1: float, u2: float) -> list[float]:
+        out = []
+        for (I, B, K, Tsc), u, (theta, omega) in zip(axes, (u1, u2), (y[:2], y[2:]), strict=True):
+            out += [omega, (u - B * omega - K * theta - Tsc * math.tanh(omega / p.v_eps)) / I]
+        return out
+
+    def jac(t: float, y: np.ndarray, u1: float, u2: float) -> np.ndarray:
+        j = np.zeros((4, 4))
+        for i, (I, B, K, Tsc) in enumerate(axes):
+            sech2 = 1.0 - math.tanh(y[2 * i + 1] / p.v_eps) ** 2
+            j[2 * i, 2 * i + 1] = 1.0
+            j[2 * i + 1, 2 * i] = -K / I
+            j[2 * i + 1, 2 * i + 1] = -(B + Tsc * sech2 / p.v_eps) / I
+        return j
+
+    y = np.zeros(4)
+    rows = []
+    for n, u1, u2 in segments:
+        y = solve_ivp(rhs, (0.0, n * H), y, method="Radau", rtol=1e-10, atol=1e-14, jac=jac,
+                      args=(u1, u2)).y[:, -1]
+        rows.append(y)
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("case", ["sine", "steps", "stick_slip"])
+def test_error_controlled_substeps_are_at_least_as_accurate_as_the_fixed_grid(case: str) -> None:
+    """The default (error-controlled sub-steps, exact steps where the friction saturates) against
+    scipy's Radau: per state, the largest error is no larger than the fixed 10 x 0.1 ms grid's."""
+    segments = _held_torque_cases()[case]
+    reference = _radau_reference(segments)
+
+    def run(params: dict) -> tuple[np.ndarray, SbwPlant]:
+        plant = SbwPlant(dict(params, alpha1=1.0, alpha2=1.0))  # u_i = T_i (tau = 0)
+        rows, k = [], 0
+        for n, u1, u2 in segments:
+            for _ in range(n):
+                plant.step(k * H, H, {"T_1": u1, "T_2": u2})
+                k += 1
+            rows.append((plant.feedback.theta, plant.feedback.omega, plant.drive.theta, plant.drive.omega))
+        return np.array(rows), plant
+
+    controlled, plant = run({})
+    fixed, _ = run(dict(tol_theta=0.0))
+    scale = np.max(np.abs(reference), axis=0)
+    err_controlled = np.max(np.abs(controlled - reference), axis=0) / scale
+    err_fixed = np.max(np.abs(fixed - reference), axis=0) / scale
+    assert np.all(err_fixed < 1e-3), err_fixed  # the reference integrates the same model
+    assert np.all(err_controlled <= err_fixed), (err_controlled, err_fixed)
+    # and cheaper than the grid's 10 TR-BDF2 steps per axis and macro step
+    steps = sum(n for n, _, _ in segments)
+    assert plant.feedback.tr_bdf2_steps + plant.drive.tr_bdf2_steps < 20 * steps
+
+
+#: the motor limits off: a huge command reaches the integrator as it is
+_UNLIMITED = dict(T_1_max=math.inf, T_2_max=math.inf)
+
+
+@pytest.mark.parametrize("params", [{}, dict(tol_theta=0.0), dict(theta_1_0=0.1, dtheta_1_0=2.0)])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, 1e308])
+def test_non_finite_torque_is_a_step_error_not_a_hang(params: dict, bad: float) -> None:
+    """Without the motor limits, a torque the integrator cannot carry ends the step with an error
+    (the controlled loop must not shrink its sub-step forever on a NaN error estimate)."""
+    from fmus.shell import UnitStepError
+
+    plant = SbwPlant({**params, **_UNLIMITED})
+    with pytest.raises(UnitStepError, match="not finite"):
+        plant.step(0.0, H, {"T_1": bad, "T_2": 0.1})
+
+
+@pytest.mark.parametrize("params", [{}, dict(tol_theta=0.0)])
+def test_nan_command_is_a_step_error_even_through_the_motor_clamp(params: dict) -> None:
+    from fmus.shell import UnitStepError
+
+    plant = SbwPlant(params)
+    with pytest.raises(UnitStepError, match="not finite"):
+        plant.step(0.0, H, {"T_1": math.nan, "T_2": 0.1})
+
+
+@pytest.mark.parametrize("params", [{}, dict(tol_theta=0.0)])
+@pytest.mark.parametrize("bad", [math.inf, 1e308])
+def test_huge_command_is_clamped_by_the_motor_and_the_plant_stays_bounded(params: dict, bad: float) -> None:
+    """With the motor limits (default 5 / 70 N.m) an infinite or huge command acts as the limit:
+    from rest, |omega_i| stays below T_i_max/B_i (the viscous bound), both integrators alike."""
+    p = PlantParameters()
+    plant = SbwPlant(params)
+    for k in range(200):
+        plant.step(k * H, H, {"T_1": bad, "T_2": -bad})
+        assert plant.applied == (p.T_1_max, -p.T_2_max)
+    assert 0.0 < plant.feedback.omega < p.T_1_max / p.B1
+    assert -p.T_2_max / p.B2 < plant.drive.omega < 0.0
