@@ -144,12 +144,15 @@ class PathTable:
                 f"path table covers s in [0, {self.s_end:.4g}], less than one lap ({self.period:.4g})"
             )
         self.lap_start = self.s_end - self.period
-        # plain lists for the O(1) lookup hot path
-        self._r = [tuple(row) for row in self.r.tolist()]
-        self._dr = [tuple(row) for row in self.dr.tolist()]
-        self._ddr = [tuple(row) for row in self.ddr.tolist()]
-        self._dddr = [tuple(row) for row in self.dddr.tolist()]
-        self._psi = [tuple(row) for row in self.psi.tolist()]
+        # flat lists of floats (row i at [i*dim, (i+1)*dim)) for the O(1) lookup hot path: the same
+        # numbers as the arrays, without a tuple per row (building 300 000 of those was a third of a
+        # run's start-up)
+        self._r = self.r.ravel().tolist()
+        self._dr = self.dr.ravel().tolist()
+        self._ddr = self.ddr.ravel().tolist()
+        self._dddr = self.dddr.ravel().tolist()
+        self._psi = self.psi.ravel().tolist()
+        self._psi_width = self.psi.shape[1] if self.psi.ndim == 2 else 1
         self._last = len(r) - 2
         end = np.array(self.lookup(self.s_end).r)
         self.periodic_mismatch = float(np.linalg.norm(end - np.array(self.lookup(self.lap_start).r)))
@@ -223,26 +226,33 @@ class PathTable:
         h10 = (t3 - 2.0 * t2 + t) * h
         h01 = -2.0 * t3 + 3.0 * t2
         h11 = (t3 - t2) * h
-        r0, r1 = self._r[i], self._r[i + 1]
-        d0, d1 = self._dr[i], self._dr[i + 1]
-        a0, a1 = self._ddr[i], self._ddr[i + 1]
-        j0, j1 = self._dddr[i], self._dddr[i + 1]
         if self.dim == 2:
-            r = (h00 * r0[0] + h10 * d0[0] + h01 * r1[0] + h11 * d1[0],
-                 h00 * r0[1] + h10 * d0[1] + h01 * r1[1] + h11 * d1[1])
-            dr = (h00 * d0[0] + h10 * a0[0] + h01 * d1[0] + h11 * a1[0],
-                  h00 * d0[1] + h10 * a0[1] + h01 * d1[1] + h11 * a1[1])
-            ddr = (h00 * a0[0] + h10 * j0[0] + h01 * a1[0] + h11 * j1[0],
-                   h00 * a0[1] + h10 * j0[1] + h01 * a1[1] + h11 * j1[1])
-            dddr = (j0[0] + t * (j1[0] - j0[0]), j0[1] + t * (j1[1] - j0[1]))
+            k = 2 * i
+            r0x, r0y, r1x, r1y = self._r[k:k + 4]
+            d0x, d0y, d1x, d1y = self._dr[k:k + 4]
+            a0x, a0y, a1x, a1y = self._ddr[k:k + 4]
+            j0x, j0y, j1x, j1y = self._dddr[k:k + 4]
+            r = (h00 * r0x + h10 * d0x + h01 * r1x + h11 * d1x,
+                 h00 * r0y + h10 * d0y + h01 * r1y + h11 * d1y)
+            dr = (h00 * d0x + h10 * a0x + h01 * d1x + h11 * a1x,
+                  h00 * d0y + h10 * a0y + h01 * d1y + h11 * a1y)
+            ddr = (h00 * a0x + h10 * j0x + h01 * a1x + h11 * j1x,
+                   h00 * a0y + h10 * j0y + h01 * a1y + h11 * j1y)
+            dddr = (j0x + t * (j1x - j0x), j0y + t * (j1y - j0y))
         else:
+            k = 3 * i
+            r0, r1 = self._r[k:k + 3], self._r[k + 3:k + 6]
+            d0, d1 = self._dr[k:k + 3], self._dr[k + 3:k + 6]
+            a0, a1 = self._ddr[k:k + 3], self._ddr[k + 3:k + 6]
+            j0, j1 = self._dddr[k:k + 3], self._dddr[k + 3:k + 6]
             rng = range(3)
             r = tuple([h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng])
             dr = tuple([h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng])
             ddr = tuple([h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng])
             dddr = tuple([j0[k] + t * (j1[k] - j0[k]) for k in rng])
         u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
-        m0, m1 = self._psi[i], self._psi[i + 1]
+        w = self._psi_width
+        m0, m1 = self._psi[w * i:w * i + 4], self._psi[w * (i + 1):w * (i + 1) + 4]
         return PathPoint(
             s_run, r, dr, ddr, dddr, u, p, b, kappa, tau, speed,
             m0[0] + t * (m1[0] - m0[0]), m0[1] + t * (m1[1] - m0[1]),
@@ -253,7 +263,8 @@ class PathTable:
     def frames(self) -> dict[str, np.ndarray]:
         """u, p, b, kappa, tau, speed at every node (arrays)."""
         cols: dict[str, list] = {k: [] for k in ("u", "p", "b", "kappa", "tau", "speed")}
-        for dr, ddr, dddr in zip(self._dr, self._ddr, self._dddr, strict=True):
+        rows = [[tuple(row) for row in a.tolist()] for a in (self.dr, self.ddr, self.dddr)]
+        for dr, ddr, dddr in zip(*rows, strict=True):
             u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
             cols["u"].append(u)
             cols["p"].append(p)
