@@ -374,3 +374,14 @@ def test_path_table_does_not_import_the_planner():
     imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
     imported |= {a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names}
     assert not any(name and name.split(".")[-1] == "planner" for name in imported)
+
+
+@pytest.mark.parametrize("arm_name", ARMS)
+def test_values_q_are_the_values_of_measures_q_bit_for_bit(arm_name: str) -> None:
+    """The controller's psi outputs come from values_q (no gradients): the very numbers of measures_q,
+    inside and outside the joint limits and the obstacles."""
+    arm, sc = make_arm(arm_name), scenario(arm_name)
+    field = MeasureField(arm, sc)
+    rng = np.random.default_rng(16)
+    for q in rng.uniform(-4.0, 4.0, size=(500, arm.n)).tolist():
+        assert field.values_q(q) == field.measures_q(q)[:3]

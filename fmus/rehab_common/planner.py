@@ -243,6 +243,25 @@ class MeasureField:
                 terms.append((f, g))
         return terms
 
+    def values_q(self, q: Sequence[float]) -> tuple[float, float, float]:
+        """psi1, psi2, psi3 of a joint configuration, without the gradients: the values
+        :meth:`measures_q` returns, computed by the same operations in the same order."""
+        psi1 = self.arm.manipulability_t(q)[0]
+        psi2 = 1.0
+        for i, alpha, q_min, q_max in self._limits:
+            psi2 *= self._limit_factor(alpha, q_min, q_max, q[i])[0]
+        psi3 = 1.0
+        if self._obstacles:
+            points = self.arm.link_points_t(q)
+            for center, r2 in self._obstacles:
+                for p in points:
+                    f = 0.0  # sum(d_k * d_k) as sum() adds: 0.0 + d_0 d_0 + d_1 d_1 ...
+                    for pk, ck in zip(p, center, strict=True):
+                        d = pk - ck
+                        f += d * d
+                    psi3 *= f - r2
+        return psi1, psi2, psi3
+
     def measures_q(
         self, q: Sequence[float]
     ) -> tuple[float, float, float, list[float], list[float], list[float]]:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from operator import mul
 from typing import Any
 
 
@@ -53,14 +54,15 @@ def tracking_errors(
 
 def transpose_times(jac: Any, vec: Sequence[float]) -> list[float]:
     """J^T vec for a dim x n Jacobian given as nested sequences or a numpy array."""
-    rows = len(jac)
+    rows = range(len(jac))
     cols = len(jac[0])
-    return [sum(float(jac[i][j]) * vec[i] for i in range(rows)) for j in range(cols)]
+    # sums of lists, not of generators: the same additions in the same order, faster
+    return [sum([float(jac[i][j]) * vec[i] for i in rows]) for j in range(cols)]
 
 
 def times(jac: Any, vec: Sequence[float]) -> list[float]:
     """J vec."""
-    return [sum(float(a) * b for a, b in zip(row, vec, strict=False)) for row in jac]
+    return [sum(map(mul, map(float, row), vec)) for row in jac]
 
 
 class RobustController:

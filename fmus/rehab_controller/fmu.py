@@ -184,7 +184,7 @@ class ArmMeasures:
         key = tuple(q)
         if key == self._last_q:
             return self._last
-        psi1, psi2, psi3, *_ = self.field.measures_q(q)
+        psi1, psi2, psi3 = self.field.values_q(q)
         gap = clearance(self.arm, self.scenario, q) if self.scenario.obstacles else 1e6
         self._last_q, self._last = key, (psi1, psi2, psi3, gap)
         return self._last

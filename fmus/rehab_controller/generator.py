@@ -60,6 +60,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from operator import mul
 from typing import Protocol
 
 import numpy as np
@@ -92,7 +93,8 @@ class Contour(Protocol):
 
 
 def _dot(a: Sequence[float], b: Sequence[float]) -> float:
-    return sum(x * y for x, y in zip(a, b, strict=False))
+    # sum(x * y for x, y in zip(a, b)) without the generator: the same additions in the same order
+    return sum(map(mul, a, b))
 
 
 def _exp_segment(
@@ -186,12 +188,13 @@ class TrajectoryGenerator:
         if self.mode == "full":
             return self.w
         frame = frame or self.frame()
-        return tuple(self.v_d1 * ui for ui in frame.u)
+        v = self.v_d1
+        return tuple([v * ui for ui in frame.u])
 
     def frenet_velocity(self, frame: ContourFrame | None = None) -> tuple[float, ...]:
         """v_d: the velocity in Frenet components (u, p[, b])."""
         if self.mode == "constrained":
-            return (self.v_d1,) + tuple(0.0 for _ in range(self.dim - 1))
+            return (self.v_d1,) + (0.0,) * (self.dim - 1)
         frame = frame or self.frame()
         axes = (frame.u, frame.p, frame.b)[: self.dim]
         return tuple(_dot(a, self.w) for a in axes)
@@ -232,7 +235,7 @@ class TrajectoryGenerator:
 
     def step(self, dt: float, force: Sequence[float]) -> None:
         """Advance by ``dt`` with the inertial user force ``force`` held constant."""
-        force = tuple(float(f) for f in force[: self.dim])
+        force = tuple(map(float, force[: self.dim]))
         t_left = dt
         count = 0
         x_start = self.x_d

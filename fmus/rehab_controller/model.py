@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from operator import mul
 from typing import Any
 
 from ..rehab_common.arms import _solve
@@ -37,8 +38,10 @@ def _unit(values: Sequence[float]) -> list[float]:
 
 
 def _pad(values: Sequence[float], size: int = SIZE) -> list[float]:
-    out = [float(v) for v in values[:size]]
-    return out + [0.0] * (size - len(out))
+    out = list(map(float, values[:size]))
+    if len(out) < size:
+        out += [0.0] * (size - len(out))
+    return out
 
 
 class TableContour:
@@ -70,17 +73,18 @@ class TableContour:
 
     def _make_frame(self, s: float) -> ContourFrame:
         pt = self.point(s)
-        u = tuple(float(x) for x in pt.u)
-        p = tuple(float(x) for x in pt.p)
+        u = tuple(map(float, pt.u))
+        p = tuple(map(float, pt.p))
         if self.dim == 2:
             b: tuple[float, ...] = ()
         else:
-            b = tuple(float(x) for x in pt.b)
+            b = tuple(map(float, pt.b))
         if self.orthonormal:
             u, p, b = _orthonormal(u, p, b)
         speed = float(getattr(pt, "speed", 0.0)) or math.sqrt(sum(float(x) ** 2 for x in pt.dr))
-        dspeed = sum(float(a) * float(c) for a, c in zip(u, pt.ddr, strict=False)) if speed > 0 else 0.0
-        return ContourFrame(r=tuple(float(x) for x in pt.r), speed=speed, u=u, p=p, b=b,
+        # sum(float(a) * float(c) for a, c in zip(u, ddr)) without the generator: the same bits
+        dspeed = sum(map(mul, map(float, u), map(float, pt.ddr))) if speed > 0 else 0.0
+        return ContourFrame(r=tuple(map(float, pt.r)), speed=speed, u=u, p=p, b=b,
                             kappa=float(pt.kappa), tau=float(getattr(pt, "tau", 0.0) or 0.0),
                             dspeed=dspeed)
 
@@ -203,9 +207,9 @@ class RehabController:
         return measured
 
     def _measure_now(self, inputs: dict[str, Any]) -> dict[str, Any]:
-        q = [float(v) for v in inputs["q"][: self.n]]
-        dq = [float(v) for v in inputs["dq"][: self.n]]
-        force = [float(v) for v in inputs["F_meas"][: self.dim]]
+        q = list(map(float, inputs["q"][: self.n]))
+        dq = list(map(float, inputs["dq"][: self.n]))
+        force = list(map(float, inputs["F_meas"][: self.dim]))
         x = list(self._fk(q))
         jac = self._jacobian(q)
         dx = times(jac, dq)
