@@ -402,7 +402,7 @@ class ShellSlave(Fmi2Slave):
             size = computed.get(name)
             if size is None:
                 continue
-            stored[name] = value if size == 0 else [float(x) for x in value]
+            stored[name] = value if size == 0 else list(map(float, value))
 
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
         self._time = float(start_time)
