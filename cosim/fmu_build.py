@@ -45,6 +45,7 @@ import threading
 import uuid
 import warnings
 import zipfile
+from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -133,13 +134,33 @@ def _relative_import_targets(py_file: Path, package_parts: Sequence[str]) -> set
     return targets
 
 
+#: the fields of a node that hold statements (bodies, branches, handlers, match cases)
+_BLOCK_FIELDS = frozenset(("body", "orelse", "finalbody", "handlers", "cases"))
+
+
+def _statements(tree: ast.AST) -> Iterable[ast.AST]:
+    """The statements of ``tree`` (with their handlers and match cases) in the order ``ast.walk``
+    visits them, without descending into expressions: imports are statements, and a walk over every
+    expression node cost most of the up-to-date check that every ``cosim run`` of a bundled system
+    makes."""
+    queue = deque([tree])
+    while queue:
+        node = queue.popleft()
+        yield node
+        for name in node._fields:
+            if name in _BLOCK_FIELDS:
+                block = getattr(node, name, None)
+                if isinstance(block, list):
+                    queue.extend(block)
+
+
 def _parse_import_targets(py_file: Path, package_parts: Sequence[str]) -> set[str]:
     try:
         tree = ast.parse(py_file.read_text(encoding="utf-8"), filename=str(py_file))
     except SyntaxError as exc:
         raise BuildError(f"{py_file}: syntax error: {exc}") from None
     targets: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _statements(tree):
         if isinstance(node, ast.ImportFrom):
             if node.level == 0:
                 top = (node.module or "").split(".")[0]
@@ -482,13 +503,12 @@ def build_unit(
 
 def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, validate: bool,
                 standalone: bool) -> Path:
-    from pythonfmu.builder import FmuBuilder
-
     bundle = collect_bundle(unit_dir, fmus_dir, standalone=standalone)
     dest = fmu_path(bundle.unit, out_dir)
     stamp = read_stamp(dest)
     if not force and stamp and stamp.get("hash") == bundle.content_hash:
         return dest
+    from pythonfmu.builder import FmuBuilder  # only when building (the up-to-date check is every run's)
 
     with tempfile.TemporaryDirectory(prefix=f"hc_build_{bundle.unit}_") as tmp:
         stage_dir = Path(tmp) / "stage"

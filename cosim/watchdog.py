@@ -64,6 +64,8 @@ class Watchdog:
         self._thread: threading.Thread | None = None
         self._main: int | None = None  # the thread running the steps
         self._socks: tuple[socket.socket, socket.socket] | None = None
+        #: (read, write) ends the run's end writes to, so the thread's select() returns at once
+        self._wake: tuple[socket.socket, socket.socket] | None = None
         self._old_wakeup: int | None = None
 
     # -- the run tells the watchdog where it is --------------------------------------
@@ -89,16 +91,22 @@ class Watchdog:
                 r, w = socket.socketpair()
                 r.setblocking(False)
                 w.setblocking(False)
+                wake = socket.socketpair()
                 self._old_wakeup = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
-                self._socks = (r, w)
+                self._socks, self._wake = (r, w), wake
             except (ValueError, OSError):
-                self._socks = None
+                self._socks = self._wake = None
         self._thread = threading.Thread(target=self._watch, name="cosim-watchdog", daemon=True)
         self._thread.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
+        if self._wake is not None:
+            try:  # end the thread's select() now, not at its next POLL (up to 50 ms of every run)
+                self._wake[1].send(b"\0")
+            except OSError:
+                pass
         if self._thread is not None:
             self._thread.join(timeout=1.0)
         if self.expired is not None and self._main is not None:  # drop an exception not yet raised
@@ -108,9 +116,9 @@ class Watchdog:
                 signal.set_wakeup_fd(self._old_wakeup if self._old_wakeup is not None else -1)
             except (ValueError, OSError):
                 pass
-            for s in self._socks:
+            for s in self._socks + (self._wake or ()):
                 s.close()
-            self._socks = None
+            self._socks = self._wake = None
 
     # -- the thread ---------------------------------------------------------------------
     def _expire(self, reason: str, now: float) -> None:
@@ -124,8 +132,9 @@ class Watchdog:
     def _watch(self) -> None:
         while not self._stop.is_set():
             if self._socks is not None:
-                ready, _, _ = select.select([self._socks[0]], [], [], POLL)
-                if ready:
+                waiting = [self._socks[0]] + ([self._wake[0]] if self._wake is not None else [])
+                ready, _, _ = select.select(waiting, [], [], POLL)
+                if self._socks[0] in ready:
                     try:
                         data = self._socks[0].recv(64)
                     except OSError:

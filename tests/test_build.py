@@ -407,3 +407,30 @@ def test_state_capabilities_declared_only_when_they_work(tmp_path: Path) -> None
         name="no_state", extra="    CAN_GET_AND_SET_FMU_STATE = False"))
     md = read_model_description(str(build_unit(opt_out, tmp_path / "out")))
     assert not md.coSimulation.canGetAndSetFMUstate and not md.coSimulation.canSerializeFMUstate
+
+
+def test_import_scan_sees_every_import_in_ast_walk_order() -> None:
+    """The up-to-date check visits statements only; it must find the imports ast.walk finds, in the
+    same order (the first bad import is the one an error names), at any nesting."""
+    import ast
+
+    from cosim.fmu_build import FMUS_DIR, _statements
+
+    nested = (
+        "import a\n"
+        "def f():\n    from . import b\n    class C:\n        import c\n"
+        "try:\n    import d\nexcept ImportError:\n    import e\nelse:\n    import f\nfinally:\n    import g\n"
+        "match x:\n    case 1:\n        import h\n"
+        "with w:\n    for i in y:\n        import j\n    else:\n        import k\n"
+        "while z:\n    import m\n"
+        "if q:\n    import n\nelif r:\n    import o\n"
+        "async def g():\n    async with u:\n        import p\n"
+    )
+    sources = [nested] + [p.read_text() for p in sorted(FMUS_DIR.rglob("*.py"))]
+    found = 0
+    for text in sources:
+        tree = ast.parse(text)
+        expected = [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
+        assert [n for n in _statements(tree) if isinstance(n, ast.Import | ast.ImportFrom)] == expected
+        found += len(expected)
+    assert found > 100

@@ -79,9 +79,11 @@ def parse_assignments(items: list[str]) -> dict[str, str]:
 
 def parameter_file_values(paths: list[str]) -> dict[str, str]:
     """``--parameters FILE.ssv``: ``{"instance.variable": value text}`` like ``--set``."""
+    values: dict[str, str] = {}
+    if not paths:
+        return values
     from ..identification.parameter_file import read_ssv_values
 
-    values: dict[str, str] = {}
     for path in paths:
         for name, value in read_ssv_values(path).items():
             if "." not in name:
