@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from . import fmu_bytecode
 from .component import Reader, Unit, Variable, Writer
 from .errors import InputError, SimulationError
 from .fmu_unit import FmuFile, FmuUnit, FmuValueAccess
@@ -77,6 +78,7 @@ def choose_direct(fmu: FmuFile, loader: str) -> bool:
 def _slave_class(fmu: FmuFile, module_name: str) -> type:
     """The Fmi2Slave subclass the FMU's entry module defines, imported as pythonfmu's binary does."""
     resources = str(Path(fmu.unzip_dir) / "resources")
+    fmu_bytecode.install(resources)  # the same code, not compiled again in every run
     if resources not in sys.path:
         sys.path.insert(0, resources)  # pythonfmu's fmi2Instantiate does the same
     try:
@@ -230,7 +232,7 @@ class DirectFmuUnit(FmuValueAccess):
 
         if vtype == "Real":
             def read_real() -> list[Any]:
-                values = [float(x) for x in fetch()]  # PyFloat_AsDouble
+                values = list(map(float, fetch()))  # PyFloat_AsDouble
                 total = sum(values)
                 if total - total != 0.0:  # NaN or Inf somewhere
                     bad = [name for name, x in zip(label, values, strict=True) if not math.isfinite(x)]
@@ -262,7 +264,7 @@ class DirectFmuUnit(FmuValueAccess):
             try:
                 if prepared[0] is not slave:
                     prepared[:] = [slave, _prepared_call(slave, "prepare_set", method_name, vrs)]
-                prepared[1]([convert(v) for v in values])
+                prepared[1](list(map(convert, values)))
             except Exception as exc:  # noqa: BLE001
                 raise unit._fail(FmuUnit.call_label(f"fmi2Set{vtype}", label), "Error",
                                  f"{type(exc).__name__}: {exc}") from exc
