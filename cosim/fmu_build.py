@@ -51,6 +51,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from . import fmu_bytecode
 from .errors import InputError
 from .libpython_link import LinkError, link_fmu_members, link_signature, link_standalone_members
 from .model_description import ModelDescriptionError, patch_model_description
@@ -129,7 +130,17 @@ def _relative_import_targets(py_file: Path, package_parts: Sequence[str]) -> set
     known = _IMPORT_TARGETS.get(key)
     if known is not None and known[:2] == (st.st_size, st.st_mtime_ns):
         return set(known[2])
-    targets = _parse_import_targets(py_file, package_parts)
+    # across processes: by the file's content (a file whose scan failed is scanned again, and fails)
+    source = py_file.read_bytes()
+    entry = "imports-" + hashlib.sha256(repr(tuple(package_parts)).encode() + b"\0" + source).hexdigest()
+    stored = fmu_bytecode.read_entry(entry)
+    try:
+        targets = set(json.loads(stored)) if stored is not None else None
+    except (ValueError, TypeError):
+        targets = None
+    if targets is None:
+        targets = _parse_import_targets(py_file, package_parts)
+        fmu_bytecode.write_entry(entry, json.dumps(sorted(targets)).encode())
     _IMPORT_TARGETS[key] = (st.st_size, st.st_mtime_ns, frozenset(targets))
     return targets
 

@@ -11,8 +11,12 @@ value turns the cache off).  The code is the one ``compile`` makes of those byte
 file name is set to the module's path, as Python does for a ``.pyc``), so a unit runs
 the same code whether it was compiled now or read back.
 
+The up-to-date check of the bundled systems' FMUs (:mod:`cosim.fmu_build`) keeps its
+scan of each source's relative imports there too (:func:`read_entry`, :func:`write_entry`,
+keyed by the source's content): parsing them was most of that check.
+
 An entry carries the SHA-256 of its payload and is checked before it is read; a
-damaged entry is compiled again.  Nothing is written when Python is told not to write
+damaged entry is compiled (or scanned) again.  Nothing is written when Python is told not to write
 bytecode (``PYTHONDONTWRITEBYTECODE``, ``-B``) or the folder cannot be written.
 """
 
@@ -78,6 +82,27 @@ class CachedSourceLoader(machinery.SourceFileLoader):
         if not sys.dont_write_bytecode:
             _write_entry(folder, entry, marshal.dumps(code))
         return code
+
+
+def read_entry(name: str) -> bytes | None:
+    """The payload of the cache entry ``name`` if it is there and intact (else None)."""
+    folder = cache_folder()
+    if folder is None:
+        return None
+    try:
+        data = (folder / name).read_bytes()
+    except OSError:
+        return None
+    if len(data) > 32 and hashlib.sha256(data[32:]).digest() == data[:32]:
+        return data[32:]
+    return None
+
+
+def write_entry(name: str, payload: bytes) -> None:
+    """Keep ``payload`` as the entry ``name`` (not when Python writes no bytecode, or cannot)."""
+    folder = cache_folder()
+    if folder is not None and not sys.dont_write_bytecode:
+        _write_entry(folder, folder / name, payload)
 
 
 def _write_entry(folder: Path, entry: Path, payload: bytes) -> None:

@@ -90,3 +90,21 @@ def test_other_folders_keep_the_standard_loader(tmp_path, cache) -> None:
     with pytest.raises(ImportError):
         fmu_bytecode._finder_for(str(tmp_path / "elsewhere"))
     shutil.rmtree(tmp_path / "registered", ignore_errors=True)
+
+
+def test_import_scan_is_kept_by_content_and_bad_imports_still_fail(tmp_path, cache) -> None:
+    from cosim import fmu_build
+
+    unit = tmp_path / "fmus" / "unit_x"
+    unit.mkdir(parents=True)
+    source = unit / "model.py"
+    source.write_text("from ..shell import ShellSlave\nfrom ..sbw_common import tables\n")
+    parts = ["fmus", "unit_x"]
+    first = fmu_build._relative_import_targets(source, parts)
+    fmu_build._IMPORT_TARGETS.clear()  # as a new process
+    assert [p.name for p in cache.iterdir() if p.name.startswith("imports-")], "the scan is kept"
+    assert fmu_build._relative_import_targets(source, parts) == first == {"shell", "sbw_common"}
+    source.write_text("from cosim.master import Master\n")  # another content: scanned, refused
+    fmu_build._IMPORT_TARGETS.clear()
+    with pytest.raises(fmu_build.BuildError, match="absolute import"):
+        fmu_build._relative_import_targets(source, parts)
