@@ -151,7 +151,6 @@ def check_output(output: Path, inputs: list[str | None]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import metrics
     from ..observers import summary_lines
     from ..simulation import open_system, simulate
 
@@ -188,6 +187,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"metrics: not computed ({values} recorded values, more than {MAX_METRIC_VALUES}; "
                   f"`cosim report {args.system} --results {results.csv_path}` works from the file)")
         elif args.metrics:
+            from .. import metrics  # not imported by a run that computes none (--no-metrics)
+
             evaluation = metrics.evaluate(system, results)
             for line in evaluation.lines:
                 print(line)
