@@ -35,8 +35,10 @@ class ArmPlantError(RuntimeError):
 
 
 def _pad(values: Sequence[float]) -> list[float]:
-    out = [float(v) for v in values]
-    return out + [0.0] * (SIZE - len(out))
+    out = list(map(float, values))
+    if len(out) < SIZE:
+        out += [0.0] * (SIZE - len(out))
+    return out
 
 
 class ArmPlant:
@@ -73,7 +75,8 @@ class ArmPlant:
         arm = self.arm
         x = arm.fk_t(self.q)
         J = arm.jacobian_t(self.q)
-        dx = [sum(J[i][j] * self.dq[j] for j in range(arm.n)) for i in range(arm.dim)]
+        dq, joints = self.dq, range(arm.n)
+        dx = [sum([J[i][j] * dq[j] for j in joints]) for i in range(arm.dim)]  # list sums: the same bits
         force = inputs.get("F", [0.0] * SIZE)
         return {
             "q": _pad(self.q),
