@@ -79,9 +79,11 @@ def parse_assignments(items: list[str]) -> dict[str, str]:
 
 def parameter_file_values(paths: list[str]) -> dict[str, str]:
     """``--parameters FILE.ssv``: ``{"instance.variable": value text}`` like ``--set``."""
+    values: dict[str, str] = {}
+    if not paths:
+        return values
     from ..identification.parameter_file import read_ssv_values
 
-    values: dict[str, str] = {}
     for path in paths:
         for name, value in read_ssv_values(path).items():
             if "." not in name:
@@ -149,7 +151,6 @@ def check_output(output: Path, inputs: list[str | None]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import metrics
     from ..observers import summary_lines
     from ..simulation import open_system, simulate
 
@@ -186,6 +187,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"metrics: not computed ({values} recorded values, more than {MAX_METRIC_VALUES}; "
                   f"`cosim report {args.system} --results {results.csv_path}` works from the file)")
         elif args.metrics:
+            from .. import metrics  # not imported by a run that computes none (--no-metrics)
+
             evaluation = metrics.evaluate(system, results)
             for line in evaluation.lines:
                 print(line)
