@@ -175,17 +175,15 @@ def check_against_jacobi(ecos_res: dict[str, np.ndarray], ours: Any, system: Any
     assert compared > 20 and not failures, failures
 
 
-#: known disagreements, asserted as such (strict: the day Ecos agrees, the marker must go).  Both came
-#: with this wave's integration and are open: the FMI Enumerations (driver.profile, arm, ...) are bound
-#: as ssv:Integer, which libcosim needs and Ecos does not apply to an Enumeration variable, so a system
-#: whose identity arrives through such a binding runs as the FMUs' defaults in Ecos; and the encoder
-#: counts of sbw_sensors in the *_rig systems differ from the first steps on.
+#: known disagreements, asserted as such (strict: the day Ecos agrees, the marker must go): the FMI
+#: Enumerations (driver.profile, arm, ...) are bound as ssv:Integer, which libcosim needs and Ecos does
+#: not apply to an Enumeration variable, so a system whose identity arrives through such a binding runs
+#: as the FMUs' defaults in Ecos.
 ECOS_KNOWN = {
     "rehab_3link": "Ecos does not apply ssv:Integer to the Enumeration arm (runs the 2-link arm)",
     "rehab_3link_safe": "Ecos does not apply ssv:Integer to the Enumeration arm (runs the 2-link arm)",
     "sbw_slalom": "Ecos's --parameterSet does not apply ssv:Integer to the Enumeration driver.profile",
-    "sbw_slalom_rig": "sbw_sensors counts differ in Ecos (open)",
-    "sbw_circle_rig": "sbw_sensors counts differ in Ecos (open)",
+    "sbw_slalom_rig": "Ecos's --parameterSet does not apply ssv:Integer to the Enumeration driver.profile",
 }
 
 

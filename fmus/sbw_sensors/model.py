@@ -223,6 +223,14 @@ class SensorParameters:
                 raise ValueError(f"sbw_sensors: {name} must be >= 0 and finite, got {getattr(self, name)!r}")
 
 
+#: the inputs the readings are taken of
+SENSED_INPUTS = ("theta_1", "dtheta_1", "theta_2", "dtheta_2", "tau_sw", "tau_road")
+
+
+def _sensed(inputs: dict[str, Any]) -> dict[str, float]:
+    return {name: float(inputs[name]) for name in SENSED_INPUTS if name in inputs}
+
+
 class SbwSensors:
     """The rig between plant and controller, as a unit (``outputs(t, inputs)`` / ``step(t, dt, inputs)``).
 
@@ -240,6 +248,15 @@ class SbwSensors:
     the requests read at this step (the controller's output of the previous one, which the plant
     holds over the next step, as without the unit; then ``command_delay`` cycles late).  The
     reference gets the filtered torque of the previous cycle's reading (as on the rig).
+
+    The readings are direct feedthrough, as the model description declares: set new plant values
+    after a step and the outputs are the reading that the next step will take of them (the step
+    commits it); with the inputs the step was taken with (or none given), the reading it took.
+    So a host that reads after its exchange (Ecos) sees the same numbers one row early, as for
+    any feedthrough output.  Before the first step they are the reading of the current inputs, velocity 0: the
+    plant's initial state once the host has passed it on (not whatever the inputs held at the
+    host's first read, which left a non-zero initial angle as a one-cycle jump of
+    angle/cycle_time in the velocity).
     """
 
     def __init__(self, params: SensorParameters | dict[str, Any] | None = None) -> None:
@@ -260,6 +277,7 @@ class SbwSensors:
         self.command_line = TransportDelay(p.command_delay, (0.0, 0.0))
         self._limited = (0.0, 0.0)  # after the safety layer, before the CAN rounding
         self._measured: dict[str, float] | None = None
+        self._stepped_on: dict[str, float] | None = None  # the sensed inputs of the last step
 
     def _sample(self, inputs: dict[str, Any], commit: bool) -> dict[str, float]:
         """This cycle's readings of the plant (before the measurement delay)."""
@@ -291,11 +309,19 @@ class SbwSensors:
         self._measured = sample
 
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, float]:
-        if self._measured is None:  # initialization: the plant's initial state
-            self._first_reading(inputs)
-        assert self._measured is not None
+        if self._stepped_on is None:  # initialization: the reading of the inputs as they are now
+            self._first_reading(inputs)  # (the plant's initial state, once the host has passed it on)
+            measured = self._measured
+        else:
+            sensed = {**self._stepped_on, **_sensed(inputs)}  # one not given: as at the step
+            if sensed == self._stepped_on or not all(map(math.isfinite, sensed.values())):
+                measured = self._measured  # the reading the step took (a bad value: the step says so)
+            else:  # inputs set since the step (direct feedthrough): the reading the next step takes
+                assert self.delay is not None
+                measured = self.delay.peek(self._sample(sensed, commit=False))
+        assert measured is not None
         tau_f, dtau_f = self.torque.output()
-        return {**self._measured, "tau_sw_filtered": tau_f, "dtau_sw_filtered": dtau_f,
+        return {**measured, "tau_sw_filtered": tau_f, "dtau_sw_filtered": dtau_f,
                 "T_1": self.commands[0], "T_2": self.commands[1], "road_load": self.road_load(inputs)}
 
     def road_load(self, inputs: dict[str, Any]) -> float:
@@ -312,6 +338,7 @@ class SbwSensors:
         if self.delay is None:
             self._first_reading({})
         assert self.delay is not None
+        self._stepped_on = {name: float(inputs.get(name, 0.0)) for name in SENSED_INPUTS}
         sample = self._sample(inputs, commit=True)
         self._measured = self.delay.push(sample)
         # the driver torque reading of this cycle reaches the reference at the next step
