@@ -12,20 +12,17 @@ Enumeration variable type not supported, variable ... will be ignored"), so an S
 that sets one (``driver.profile``, ``sbw_reference.input_hold``) would run with the
 FMU's start value there.  :func:`libcosim_view` hands libcosim a copy whose FMUs
 declare those variables as Integers of the same value reference and range
-(:func:`cosim.model_description.enumerations_as_integers`); the binaries are the
-same, and libcosim sets them by their integer value (``ssv:Integer``, as our
-writer writes them, or ``CosimExecution.integer_initial_value``).
+(:func:`cosim.ssp.integer_enumerations.integer_enumeration_view`, which Ecos needs
+as well); the binaries are the same, and libcosim sets them by their integer value
+(``ssv:Integer``, as our writer writes them, or ``CosimExecution.integer_initial_value``).
 """
 
 from __future__ import annotations
 
-import io
-import shutil
 import subprocess
 import sys
 import tempfile
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -33,52 +30,13 @@ import numpy as np
 from .errors import SimulationError
 
 
-def _fmu_for_libcosim(data: bytes) -> bytes | None:
-    """The FMU archive ``data`` with its Enumerations declared as Integers (None: none to change)."""
-    from .model_description import enumerations_as_integers
-
-    with zipfile.ZipFile(io.BytesIO(data)) as fmu:
-        xml = fmu.read("modelDescription.xml")
-        if b"<Enumeration" not in xml:
-            return None
-        out = io.BytesIO()
-        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dest:
-            for info in fmu.infolist():
-                body = fmu.read(info)
-                if info.filename == "modelDescription.xml":
-                    body = enumerations_as_integers(body)
-                dest.writestr(info, body)
-    return out.getvalue()
-
-
 def libcosim_view(ssp: str | Path, folder: str | Path) -> Path:
     """``ssp`` (archive or folder) as libcosim 0.x can set it: a copy in ``folder`` whose FMUs
     declare their Enumeration variables as Integers (see the module docstring), or ``ssp``
     itself when no FMU in it has one."""
-    source, folder = Path(ssp), Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    if source.is_dir():
-        fmus = sorted(source.rglob("*.fmu"))
-        changed = {f: _fmu_for_libcosim(f.read_bytes()) for f in fmus}
-        if not any(v is not None for v in changed.values()):
-            return source
-        target = folder / source.name
-        shutil.copytree(source, target)
-        for f, data in changed.items():
-            if data is not None:
-                (target / f.relative_to(source)).write_bytes(data)
-        return target
-    with zipfile.ZipFile(source) as archive:
-        members = {info.filename: (info, archive.read(info)) for info in archive.infolist()}
-    changed = {name: _fmu_for_libcosim(body) for name, (_, body) in members.items() if name.endswith(".fmu")}
-    if not any(v is not None for v in changed.values()):
-        return source
-    target = folder / source.name
-    with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dest:
-        for name, (info, body) in members.items():
-            new = changed.get(name)
-            dest.writestr(info, body if new is None else new)
-    return target
+    from .ssp.integer_enumerations import integer_enumeration_view
+
+    return integer_enumeration_view(ssp, folder)
 
 
 def _record(ssp: str, stop: float, out: str) -> None:

@@ -21,8 +21,10 @@ from __future__ import annotations
 import csv
 import importlib.util
 import os
+import re
 import shutil
 import subprocess
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +33,7 @@ import pytest
 
 from cosim.simulation import simulate
 from cosim.ssp import load_ssp
+from cosim.ssp.integer_enumerations import integer_enumeration_view
 from cosim.systems import build_system, list_systems
 
 STOP = {"sbw": 1.0, "rehab": 0.2}  # simulated seconds: short (rehab plans its path at start)
@@ -56,7 +59,8 @@ def _stop(system: str) -> float:
 
 
 def run_ecos(exe: Path, ssp: Path, stop: float, step: float, workdir: Path,
-             parameter_set: str | None = None) -> dict[str, np.ndarray]:
+             parameter_set: str | None = None) -> tuple[dict[str, np.ndarray], str]:
+    """(Real columns by ``instance.variable``, what Ecos logged)."""
     workdir.mkdir(parents=True, exist_ok=True)
     cmd = [str(exe), "simulate", "--path", str(Path(ssp).resolve()), "--stopTime", repr(stop),
            "--stepSize", repr(step)]
@@ -75,7 +79,20 @@ def run_ecos(exe: Path, ssp: Path, stop: float, step: float, workdir: Path,
             continue
         inst, var = h[: -len("[REAL]")].split("::", 1)
         out[f"{inst}.{var}"] = np.array([float(r[j]) for r in rows[1:]])
-    return out
+    return out, proc.stdout + proc.stderr
+
+
+def unapplied(log: str) -> set[str]:
+    """``instance.variable`` of every parameter-set value Ecos did not apply (it warns "No variable
+    named 'profile' of type int registered for instance 'driver'")."""
+    return {f"{m.group(2)}.{m.group(1)}" for m in
+            re.finditer(r"No variable named '([^']+)' of type \w+ registered for instance '([^']+)'", log)}
+
+
+def enumeration_parameters(system: Any, set_name: str) -> set[str]:
+    """The set's values that go to FMI Enumeration variables."""
+    return {f"{i}.{v}" for (i, v) in system.parameter_values(set_name)
+            if system.components[i].fmu.variables[v].type == "Enumeration"}
 
 
 def feedthrough_outputs(system: Any) -> set[str]:
@@ -175,20 +192,7 @@ def check_against_jacobi(ecos_res: dict[str, np.ndarray], ours: Any, system: Any
     assert compared > 20 and not failures, failures
 
 
-#: known disagreements, asserted as such (strict: the day Ecos agrees, the marker must go): the FMI
-#: Enumerations (driver.profile, arm, ...) are bound as ssv:Integer, which libcosim needs and Ecos does
-#: not apply to an Enumeration variable, so a system whose identity arrives through such a binding runs
-#: as the FMUs' defaults in Ecos.
-ECOS_KNOWN = {
-    "rehab_3link": "Ecos does not apply ssv:Integer to the Enumeration arm (runs the 2-link arm)",
-    "rehab_3link_safe": "Ecos does not apply ssv:Integer to the Enumeration arm (runs the 2-link arm)",
-    "sbw_slalom": "Ecos's --parameterSet does not apply ssv:Integer to the Enumeration driver.profile",
-    "sbw_slalom_rig": "Ecos's --parameterSet does not apply ssv:Integer to the Enumeration driver.profile",
-}
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=ECOS_KNOWN[n]))
-                                  if n in ECOS_KNOWN else n for n in sorted(list_systems())])
+@pytest.mark.parametrize("name", sorted(list_systems()))
 def test_ecos_runs_the_bundled_ssp_without_parameter_set(name: str, ecos: Path, tmp_path: Path) -> None:
     ssp, _ = build_system(list_systems()[name])
     stop = _stop(name)
@@ -197,11 +201,52 @@ def test_ecos_runs_the_bundled_ssp_without_parameter_set(name: str, ecos: Path, 
         defaults = system.parameter_values()
         starts = fmu_start_values(system)
         residual = {k: v for k, v in starts.items() if defaults[tuple(k.split(".", 1))] != v}
-        ecos_res = run_ecos(ecos, ssp, stop, step, tmp_path / "plain")
+        ecos_res, log = run_ecos(ecos, ssp, stop, step, tmp_path / "plain")
+        assert not unapplied(log), log[-2000:]  # no set applied, so none refused
         ours = simulate(system, algorithm="jacobi", stop_time=stop, set_values=residual, record=["*"])
         check_against_jacobi(ecos_res, ours, system)
-        if residual:  # the FMUs' own defaults cannot carry the whole system: select the set by name
+        if residual:  # the FMUs' own defaults cannot carry the whole system: select the set by name,
+            # in the SSP whose FMUs declare their Enumerations as Integers (Ecos cannot set an FMI
+            # Enumeration: test_ecos_cannot_set_an_enumeration), and every value must be applied
             set_name = next(n for n in system.parameter_set_names if system.parameter_values(n) == defaults)
-            ecos_res = run_ecos(ecos, ssp, stop, step, tmp_path / "named", parameter_set=set_name)
+            view = integer_enumeration_view(ssp, tmp_path / "view")
+            ecos_res, log = run_ecos(ecos, view, stop, step, tmp_path / "named", parameter_set=set_name)
+            assert not unapplied(log), sorted(unapplied(log))
             ours = simulate(system, algorithm="jacobi", stop_time=stop, record=["*"])
             check_against_jacobi(ecos_res, ours, system)
+
+
+def test_ecos_cannot_set_an_enumeration(ecos: Path, tmp_path: Path) -> None:
+    """Why the named sets run on the Integer view: Ecos 0.7 drops FMI 2.0 Enumeration variables
+    (src/fmilibcpp/fmi2/fmi2_model_description.cpp), so it applies every value of a set but those,
+    and it refuses the SSP 1.0 encoding ``ssv:Enumeration`` outright.  The day either changes, this
+    fails, and the bundled SSPs can be run as they are (docs/other_tools.md, Ecos)."""
+    ssp, _ = build_system(list_systems()["sbw_slalom"])
+    with load_ssp(ssp) as system:
+        step = system.experiment.step_size
+        expected = enumeration_parameters(system, "default")
+        bound = system.parameter_values()
+    assert {"driver.profile", "sbw_reference.input_hold"} <= expected
+    # 10 steps: Ecos 0.7.2 dies of SIGFPE (exit -8) on a run of fewer steps
+    _, log = run_ecos(ecos, ssp, 10 * step, step, tmp_path / "bundled", parameter_set="default")
+    assert unapplied(log) == expected, log[-2000:]
+    view = integer_enumeration_view(ssp, tmp_path / "view")
+    _, log = run_ecos(ecos, view, 10 * step, step, tmp_path / "view_run", parameter_set="default")
+    assert not unapplied(log), log[-2000:]
+
+    standard = tmp_path / "standard" / ssp.name  # the driver's profile as SSP 1.0 writes an Enumeration
+    standard.parent.mkdir()
+    with zipfile.ZipFile(ssp) as source, zipfile.ZipFile(standard, "w") as dest:
+        for info in source.infolist():
+            body = source.read(info)
+            if info.filename == "resources/parameters/default/driver.ssv":
+                assert b'<ssv:Integer value="1"/>' in body  # profile = slalom (1)
+                body = body.replace(b'<ssv:Integer value="1"/>', b'<ssv:Enumeration value="slalom"/>')
+            dest.writestr(info, body)
+    with load_ssp(standard) as system:  # our reader takes it, as the same value
+        assert system.parameter_values() == bound
+    cmd = [str(ecos), "simulate", "--path", str(standard), "--stopTime", repr(10 * step),
+           "--stepSize", repr(step)]
+    proc = subprocess.run(cmd, cwd=standard.parent, capture_output=True, text=True, timeout=300,
+                          env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    assert "Unknown XML node in ssv:Parameter" in proc.stdout + proc.stderr, proc.stdout[-2000:]
