@@ -5,12 +5,17 @@ with its own start values.  docs/parameter_sets.md: the units' defaults equal th
 defaults wherever no other bundled system needs another value, so for most systems that *is* the
 system; where it cannot be (sbw_slalom's driver profile, rehab_3link's arm), the test runs
 ``cosim run --algorithm jacobi`` with the FMUs' start values as the reference and then Ecos with
-``--parameterSet <the default set>`` against the system itself.
+``--parameterSet <the default set>`` against the system itself.  That set holds FMI Enumerations
+(driver.profile, arm, ...), which Ecos 0.7 cannot set in any SSV encoding (it drops Enumeration
+variables; test_ecos_cannot_set_an_enumeration): the named run is on the SSP whose FMUs declare them
+as Integers (cosim.ssp.integer_enumerations, the binaries unchanged), and Ecos must apply every value.
 
 Ecos's CSV (6 decimals) against our Jacobi master to 1e-6 absolute: states and outputs without direct
 feedthrough row by row; Ecos logs a direct-feedthrough output after the step's exchange, with the new
 inputs, i.e. one row early (its known one-step shift): an unconnected one is compared with our next
 row, a connected one through the input it feeds, which both tools log with the value transferred.
+(An output declared feedthrough must be one: sbw_sensors' readings once were only sampled in the
+step, so Ecos logged them row for row with us, not one row early, and the unconnected counts showed it.)
 A system whose feedthrough chain is as long as its unit count (rehab: 4 links, 3 units) leaves Ecos's
 initialization one link short of ours and libcosim's (check_against_jacobi says how): there the start is
 compared, and the first step's inputs are asserted to be the only difference.
