@@ -139,7 +139,7 @@ class Unit(abc.ABC):
         set/get ...                   # output propagation through feedthrough chains
         exit_initialization()
         loop: set(inputs); step(t, dt); get(outputs)
-        terminate(); close()
+        terminate(); close()          # or reset() (when can_reset) and setup(...) again
 
     ``real_time`` is True for a unit bound to the wall clock (hardware); the
     master then paces the run even without ``--real-time``.
@@ -147,6 +147,8 @@ class Unit(abc.ABC):
 
     name: str
     real_time: bool = False
+    #: :meth:`reset` is available: the instance can run again (a sweep's next sample) without being made anew
+    can_reset: bool = False
 
     @property
     @abc.abstractmethod
@@ -184,6 +186,14 @@ class Unit(abc.ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release every resource (idempotent)."""
+
+    def reset(self) -> None:
+        """Back to the state just after construction, ready for the next ``setup`` (FMI 2.0 ``fmi2Reset``:
+        "the FMU goes into the same state as if fmi2Instantiate would have been called"): parameters and
+        start values at their start values, no state of the previous run.  Only where :attr:`can_reset`
+        is True; :class:`cosim.unit_pool.UnitPool` makes a unit that cannot reset anew instead.
+        """
+        raise NotImplementedError(f"{type(self).__name__} {self.name!r} cannot be reset")
 
     # -- values -----------------------------------------------------------------
     @abc.abstractmethod

@@ -159,13 +159,20 @@ class DirectFmuUnit(FmuValueAccess):
         return result
 
     # -- life cycle -------------------------------------------------------------
-    def setup(self, start_time: float, stop_time: float | None) -> None:
-        self.time = start_time
+    def _new_slave(self, call: str) -> None:
+        """A slave object from the FMU's class, as pythonfmu's fmi2Instantiate and fmi2Reset make one."""
+        self._slave = None
         try:
             self._slave = self._cls(instance_name=self.name, resources=self._resources, visible=False,
                                     logger=0)
         except Exception as exc:  # noqa: BLE001 - as fmi2Instantiate returning NULL
-            raise self._fail("fmi2Instantiate", "NULL", f"{type(exc).__name__}: {exc}") from exc
+            raise self._fail(call, "NULL" if call == "fmi2Instantiate" else "Error",
+                             f"{type(exc).__name__}: {exc}") from exc
+
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        self.time = start_time
+        if self._slave is None:
+            self._new_slave("fmi2Instantiate")
         self._call("fmi2SetupExperiment", self._slave.setup_experiment, float(start_time),
                    None if stop_time is None else float(stop_time), None)
 
@@ -193,6 +200,16 @@ class DirectFmuUnit(FmuValueAccess):
         if self._slave is not None and not self._terminated:
             self._terminated = True
             self._call("fmi2Terminate", self._slave.terminate)
+
+    can_reset = True
+
+    def reset(self) -> None:
+        """What pythonfmu's ``fmi2Reset`` does: a new slave object from the class (every variable at its
+        start value, no model), the module and resources kept."""
+        self.time = 0.0
+        self._terminated = False
+        self._messages.clear()
+        self._new_slave("fmi2Reset")
 
     def close(self) -> None:
         self._slave = None

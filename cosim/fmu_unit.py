@@ -324,7 +324,11 @@ class FmuUnit(FmuValueAccess):
     # -- life cycle -------------------------------------------------------------
     def setup(self, start_time: float, stop_time: float | None) -> None:
         self.time = start_time
+        if not self._instantiated:
+            self._instantiate_with_logger()
+        self._guard("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
 
+    def _instantiate_with_logger(self) -> None:
         def logger(component: Any, instance: Any, status: int, category: Any, message: bytes) -> None:
             text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
             self._messages.append(text)
@@ -340,7 +344,6 @@ class FmuUnit(FmuValueAccess):
         self._callbacks = callbacks
         self._guard("fmi2Instantiate", self._instantiate, callbacks)
         self._instantiated = True
-        self._guard("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
 
     def _instantiate(self, callbacks: Any) -> None:
         self._slave.instantiate(callbacks=callbacks, loggingOn=self._logging)
@@ -362,6 +365,20 @@ class FmuUnit(FmuValueAccess):
         if self._instantiated and not self._terminated and not self._fatal:
             self._terminated = True
             self._guard("fmi2Terminate", self._slave.terminate)
+
+    can_reset = True
+
+    def reset(self) -> None:
+        """``fmi2Reset``: the instance (loaded binary, FMPy's bindings, the FMU's instance) stays, its state
+        goes back to that after ``fmi2Instantiate`` (pythonfmu builds a new slave object from its class);
+        the next :meth:`setup` calls ``fmi2SetupExperiment`` only."""
+        if self._fatal:
+            raise self._fail("fmi2Reset", 4, "the instance returned fmi2Fatal before: it cannot be reset")
+        if self._instantiated:
+            self.time = 0.0
+            self._guard("fmi2Reset", self._slave.reset)
+        self._terminated = False
+        self._messages.clear()
 
     def close(self) -> None:
         if self._instantiated and self._fatal:

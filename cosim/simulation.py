@@ -36,6 +36,7 @@ from .observers import MemoryRecorder, ProgressBar, csv_writer, units_path
 from .realtime import Pacer
 from .results_csv import read_header, read_numbers
 from .system import System
+from .unit_pool import UnitPool
 from .watchdog import WallClockExceeded, Watchdog
 
 #: bounds on a run's time axis (docs/reliability.md)
@@ -255,6 +256,7 @@ def simulate(
     max_wall_time: float | None = None,
     max_step_wall_time: float | None = None,
     hard_stop: str | None = None,
+    unit_pool: UnitPool | None = None,
 ) -> Results:
     """Run ``system`` and return its :class:`Results` (see the module docstring).
 
@@ -264,12 +266,21 @@ def simulate(
     the run and for one macro step (off by default), see :mod:`cosim.watchdog`.  ``hard_stop``
     (the command line's name, e.g. ``"cosim run"``): a unit that does not return within the grace
     time after a limit or SIGTERM ends the process (valid CSV, temporary folders removed).
+    ``unit_pool`` (a :class:`~cosim.unit_pool.UnitPool` of this very ``system``): the units come from it,
+    reset from an earlier run, and go back to it (discarded when the run fails); its loader is the run's.
     """
     for label, limit in (("--max-wall-time", max_wall_time), ("--max-step-wall-time", max_step_wall_time)):
         if limit is not None and not (limit > 0 and math.isfinite(limit)):
             raise InputError(f"{label} {limit!r}: must be a positive number of seconds")
     sys_obj, owned = open_system(system)
-    options = _Options(in_memory, max_wall_time, max_step_wall_time, hard_stop, sys_obj if owned else None)
+    if unit_pool is not None and (unit_pool.system is not sys_obj or replace_units
+                                  or unit_loader not in ("auto", unit_pool.unit_loader)):
+        if owned:
+            sys_obj.close()
+        raise ValueError("unit_pool: a pool of the System object being run, with the run's unit loader, "
+                         "and no replace_units")
+    options = _Options(in_memory, max_wall_time, max_step_wall_time, hard_stop, sys_obj if owned else None,
+                       unit_pool)
     try:
         return _run(sys_obj, stop_time, step_size, start_time, algorithm, parameter_set, set_values, output,
                     record, quiet, real_time, replace_units, output_interval, step_multiples, options,
@@ -283,12 +294,14 @@ class _Options:
     """The run's resource options (memory, wall-clock limits, hard stop)."""
 
     def __init__(self, in_memory: bool | None, max_wall_time: float | None, max_step_wall_time: float | None,
-                 hard_stop: str | None, owned_system: System | None) -> None:
+                 hard_stop: str | None, owned_system: System | None,
+                 unit_pool: UnitPool | None = None) -> None:
         self.in_memory = in_memory
         self.max_wall_time = max_wall_time
         self.max_step_wall_time = max_step_wall_time
         self.hard_stop = hard_stop
         self.owned_system = owned_system
+        self.unit_pool = unit_pool
 
 
 def _run(system: System, stop_time: float | None, step_size: float | None, start_time: float | None,
@@ -332,9 +345,14 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
         if name not in system.components:
             raise InputError(f"replace_units: no component {name!r} in {where}")
     units: dict[str, Unit] = {}
+    pool = options.unit_pool if options is not None else None
+    completed = False
     try:
-        for name, comp in system.components.items():
-            units[name] = replace[name] if name in replace else comp.make_unit(unit_loader)
+        if pool is not None:
+            units = pool.acquire()
+        else:
+            for name, comp in system.components.items():
+                units[name] = replace[name] if name in replace else comp.make_unit(unit_loader)
         master = Master(system, units, step, algorithm, record, dict(step_multiples or {}))
         for (inst, vname) in values:
             if vname not in units[inst].variables:
@@ -343,12 +361,17 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
                 hint = did_you_mean(vname, units[inst].variables)
                 raise InputError(f"--set/parameter {inst}.{vname}: component {inst!r} has no "
                                  f"variable {vname!r}{hint}")
-        return _loop(system, master, units, start, stop, step, values, output, quiet, real_time,
-                     output_interval, options or _Options(None, None, None, None, None))
+        results = _loop(system, master, units, start, stop, step, values, output, quiet, real_time,
+                        output_interval, options or _Options(None, None, None, None, None))
+        completed = True
+        return results
     finally:
-        for name, unit in units.items():
-            if name not in replace:
-                unit.close()
+        if pool is not None:
+            pool.release(units, reusable=completed)  # a failed run's instances are not used again
+        else:
+            for name, unit in units.items():
+                if name not in replace:
+                    unit.close()
 
 
 def _loop(system: System, master: Master, units: dict[str, Unit], start: float, stop: float, step: float,

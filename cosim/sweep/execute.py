@@ -3,7 +3,10 @@
 :func:`execute_run` is what every dask task calls: it loads the system once
 per process (cached by the SSP's content digest, so the FMUs are extracted
 once per worker, not once per run), runs :func:`cosim.simulation.simulate`
-with the run's parameter values as ``set_values``, and computes the metrics:
+with the run's parameter values as ``set_values`` on the units the process
+keeps for that system (:class:`cosim.unit_pool.UnitPool`: instantiated once,
+reset by ``fmi2Reset`` between runs, made anew after a failed run; off with
+``reuse_units=False``), and computes the metrics:
 the system's own end-of-run figures (``cosim.metrics.evaluate``) and the
 user's expressions.  Any error becomes the run's status: a failed run never
 stops the sweep.
@@ -69,6 +72,8 @@ class RunSettings:
     record: tuple[str, ...] | None = None
     max_wall_time: float | None = None  # wall-clock limit of one run [s] (cosim sweep: on by default)
     max_step_wall_time: float | None = None  # of one macro step [s]
+    unit_loader: str = "auto"  # auto | binary | python (cosim run --unit-loader)
+    reuse_units: bool = True  # keep the units alive across the runs of a worker, reset between runs
 
 
 #: the sweep's default limits per sample: a hung unit fails its run, not the sweep
@@ -77,11 +82,23 @@ SAMPLE_MAX_STEP_WALL_TIME = 60.0
 
 
 _SYSTEMS: dict[str, Any] = {}
+_POOLS: dict[tuple[str, str], Any] = {}  # (system key, unit loader) -> cosim.unit_pool.UnitPool
+
+
+def close_pools() -> None:
+    """Free the unit instances kept for the cached systems."""
+    while _POOLS:
+        _, pool = _POOLS.popitem()
+        try:
+            pool.close()
+        except Exception:  # noqa: BLE001 - best effort
+            pass
 
 
 @atexit.register
 def close_systems() -> None:
-    """Remove the extraction folders of the cached systems when the process ends."""
+    """Free the kept units and remove the extraction folders of the cached systems when the process ends."""
+    close_pools()
     while _SYSTEMS:
         _, system = _SYSTEMS.popitem()
         try:
@@ -105,9 +122,13 @@ def _ssp_path(ref: SystemRef) -> Path:
     return target
 
 
+def _system_key(ref: SystemRef, bindings: str) -> str:
+    return ref.digest if bindings == "ssp" else f"{ref.digest}:{bindings}"
+
+
 def load_system(ref: SystemRef, bindings: str = "ssp") -> Any:
     """The system, loaded once per process (and reading of its parameter bindings)."""
-    key = ref.digest if bindings == "ssp" else f"{ref.digest}:{bindings}"
+    key = _system_key(ref, bindings)
     system = _SYSTEMS.get(key)
     if system is None:
         from ..simulation import open_system
@@ -115,6 +136,17 @@ def load_system(ref: SystemRef, bindings: str = "ssp") -> Any:
         system, _ = open_system(_ssp_path(ref), bindings)
         _SYSTEMS[key] = system
     return system
+
+
+def unit_pool(ref: SystemRef, bindings: str = "ssp", loader: str = "auto") -> Any:
+    """The :class:`~cosim.unit_pool.UnitPool` of the system in this process (one per unit loader)."""
+    key = (_system_key(ref, bindings), loader)
+    pool = _POOLS.get(key)
+    if pool is None:
+        from ..unit_pool import UnitPool
+
+        pool = _POOLS[key] = UnitPool(load_system(ref, bindings), loader)
+    return pool
 
 
 def system_metrics(system: Any, results: Any) -> dict[str, float]:
@@ -159,6 +191,8 @@ def execute_run(settings: RunSettings, index: int, parameters: dict[str, Any]) -
     trajectory = None
     try:
         system = load_system(settings.system, settings.parameter_bindings)
+        pool = (unit_pool(settings.system, settings.parameter_bindings, settings.unit_loader)
+                if settings.reuse_units else None)
         values = dict(settings.fixed)
         values.update(parameters)
         if settings.trajectories:
@@ -173,7 +207,8 @@ def execute_run(settings: RunSettings, index: int, parameters: dict[str, Any]) -
                            max_step_wall_time=settings.max_step_wall_time,
                            # a unit stuck in native code cannot be interrupted: in a dask worker the
                            # watchdog ends the worker process (dask restarts it; the run fails)
-                           hard_stop="cosim sweep worker" if _in_dask_worker() else None)
+                           hard_stop="cosim sweep worker" if _in_dask_worker() else None,
+                           unit_loader=settings.unit_loader, unit_pool=pool)
         metrics = system_metrics(system, results) if settings.system_metrics else {}
         columns = {name: results[name] for name in results.names}
         columns["time"] = results.time
