@@ -65,6 +65,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="wall-clock limit of one run (default 3600; the run fails, the sweep goes on)")
     parser.add_argument("--max-step-wall-time", type=float, default=None, metavar="SECONDS",
                         help="wall-clock limit of one macro step of a run (default 60: a hung unit)")
+    parser.add_argument("--unit-loader", choices=("auto", "binary", "python"), default=None,
+                        help="how FMUs are run, as in cosim run (default auto: our own Python FMUs directly)")
+    parser.add_argument("--no-reuse", action="store_true",
+                        help="make every run's units anew instead of keeping them per worker and resetting "
+                             "them (fmi2Reset) between runs: for a third-party FMU whose reset is unreliable")
     parser.add_argument("--fresh", action="store_true", help="overwrite the results file instead of resuming")
     parser.add_argument("--retry-failed", action="store_true", help="on resume, run failed runs again")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -160,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
         trajectories=trajectories, record=args.record or options.get("record"),
         max_wall_time=pick("max_wall_time", SAMPLE_MAX_WALL_TIME),
         max_step_wall_time=pick("max_step_wall_time", SAMPLE_MAX_STEP_WALL_TIME),
+        unit_loader=pick("unit_loader", "auto"),
+        reuse_units=not args.no_reuse and options.get("reuse_units", True) is not False,
     )
     scheduler = args.scheduler
     if scheduler is None and not args.serial and args.workers is None:

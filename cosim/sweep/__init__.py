@@ -146,9 +146,18 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
             fixed: Mapping[str, Any] | None = None, metrics: Mapping[str, str] | None = None,
             system_metrics: bool = True, trajectories: str | Path | None = None,
             record: list[str] | None = None, max_wall_time: float | None = SAMPLE_MAX_WALL_TIME,
-            max_step_wall_time: float | None = SAMPLE_MAX_STEP_WALL_TIME) -> tuple[Design, RunSettings]:
-    """The design and the per-run settings of a sweep (checks names against the system)."""
+            max_step_wall_time: float | None = SAMPLE_MAX_STEP_WALL_TIME, unit_loader: str = "auto",
+            reuse_units: bool = True) -> tuple[Design, RunSettings]:
+    """The design and the per-run settings of a sweep (checks names against the system).
+
+    ``unit_loader``: auto | binary | python (``cosim run --unit-loader``); ``reuse_units``: every worker
+    keeps the system's units across its runs, reset between them (:mod:`cosim.unit_pool`).
+    """
+    from ..direct_unit import LOADERS
     from .expressions import Expression
+
+    if unit_loader not in LOADERS:
+        raise InputError(f"--unit-loader {unit_loader!r}: choose from {', '.join(LOADERS)}")
 
     path = system_path(system)
     fixed = dict(fixed or {})
@@ -190,6 +199,7 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
         expressions=tuple((metrics or {}).items()), system_metrics=system_metrics,
         trajectories=str(trajectories) if trajectories else None, record=tuple(record) if record else None,
         max_wall_time=max_wall_time, max_step_wall_time=max_step_wall_time,
+        unit_loader=unit_loader, reuse_units=bool(reuse_units),
     )
     return design, settings
 

@@ -101,8 +101,13 @@ class Progress:
 
 
 def _serial(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], None]) -> None:
-    for run in runs:
-        on_outcome(execute_run(settings, run.index, run.parameters))
+    from .execute import close_pools
+
+    try:
+        for run in runs:
+            on_outcome(execute_run(settings, run.index, run.parameters))
+    finally:
+        close_pools()  # this process goes on after the sweep: it does not keep the units
 
 
 def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], None], workers: int,
@@ -132,7 +137,7 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
         # every worker imports the engine and loads (extracts) the system once, before the runs
         try:
             client.run(warm_up, shipped if shipped is not None else settings.system,
-                       settings.parameter_bindings)
+                       settings.parameter_bindings, settings.unit_loader if settings.reuse_units else None)
         except Exception:  # noqa: BLE001 - a worker that cannot load the system fails its runs instead
             pass
         summary.cluster_time = time.perf_counter() - t0
@@ -184,11 +189,18 @@ def connect(scheduler: str) -> Any:
                          f"{' '.join(str(exc).split())[:200]})") from None
 
 
-def warm_up(ref: object, bindings: str = "ssp") -> None:
-    """Load the system on a worker (``client.run``), so the first run does not pay for it."""
-    from .execute import load_system
+def warm_up(ref: object, bindings: str = "ssp", unit_loader: str | None = None) -> None:
+    """Load the system on a worker (``client.run``), and with ``unit_loader`` make the units the worker
+    keeps (:mod:`cosim.unit_pool`) and import the metrics, so the first run pays for none of it."""
+    from .execute import load_system, unit_pool
 
     load_system(ref, bindings)  # type: ignore[arg-type]
+    if unit_loader is not None:
+        unit_pool(ref, bindings, unit_loader).prepare()  # type: ignore[arg-type]
+        try:
+            from .. import metrics  # noqa: F401 - imported once here, not in the first run
+        except ImportError:
+            pass
 
 
 def _execute_with_ref(settings: RunSettings, ref: object, index: int, parameters: dict) -> Outcome:
@@ -283,6 +295,9 @@ def provenance(design: Design, settings: RunSettings) -> dict[str, Any]:
         "parameter_set": settings.parameter_set,
         "parameter_bindings": settings.parameter_bindings,
         "record": list(settings.record) if settings.record else None,
+        # how the runs were executed (the same numbers either way: not compared on resume)
+        "unit_loader": settings.unit_loader,
+        "reuse_units": settings.reuse_units,
         "units": dict(design.units),
         "metric_units": dict(design.metric_units),
     }

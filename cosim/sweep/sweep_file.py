@@ -11,6 +11,8 @@
     workers = 2                        # or scheduler = "tcp://host:8786"
     trajectories = "runs"              # optional: one results CSV per run in this folder
     system_metrics = true              # the system's own end-of-run figures
+    unit_loader = "auto"               # auto | binary | python, as cosim run --unit-loader
+    reuse_units = true                 # keep each worker's units across runs (fmi2Reset between them)
 
     [vary]                             # SPEC strings as on the command line, or TOML values
     "sbw_plant.I1" = "±30%"
@@ -38,7 +40,7 @@ from ..errors import InputError
 _KEYS = {"system", "samples", "seed", "stop_time", "start_time", "step_size", "algorithm", "parameter_set",
          "parameter_bindings",
          "output", "workers", "scheduler", "trajectories", "system_metrics", "vary", "set", "metrics",
-         "description", "record"}
+         "description", "record", "unit_loader", "reuse_units"}
 
 
 @dataclass
@@ -81,6 +83,10 @@ def load_sweep_file(path: str | Path) -> SweepFile:
     for table in ("vary", "set", "metrics"):
         if table in raw and not isinstance(raw[table], dict):
             raise InputError(f"{path}: [{table}] must be a table")
+    if "reuse_units" in raw and not isinstance(raw["reuse_units"], bool):
+        raise InputError(f"{path}: reuse_units must be true or false, got {raw['reuse_units']!r}")
+    if "unit_loader" in raw and raw["unit_loader"] not in ("auto", "binary", "python"):
+        raise InputError(f"{path}: unit_loader {raw['unit_loader']!r}: choose from auto, binary, python")
     if not raw.get("vary"):
         raise InputError(f"{path}: [vary] names no parameter")
     system = raw["system"]
