@@ -124,6 +124,9 @@ class DirectFmuUnit(FmuValueAccess):
         self._cls = _slave_class(fmu, module_name)
         self._resources = str(Path(fmu.unzip_dir) / "resources")
         self._slave: Any = None
+        self._fresh_state: Any = None
+        #: a slave of our shell (its FMU state is complete): reset restores the state it was made with
+        self._restorable = any(base.__name__ == "ShellSlave" for base in self._cls.__mro__[1:])
         self._logging = logging
         self._messages: list[str] = []
         self.time = 0.0
@@ -162,9 +165,12 @@ class DirectFmuUnit(FmuValueAccess):
     def _new_slave(self, call: str) -> None:
         """A slave object from the FMU's class, as pythonfmu's fmi2Instantiate and fmi2Reset make one."""
         self._slave = None
+        self._fresh_state = None
         try:
             self._slave = self._cls(instance_name=self.name, resources=self._resources, visible=False,
                                     logger=0)
+            if self._restorable:
+                self._fresh_state = self._slave._get_fmu_state()  # the state fmi2Reset returns to
         except Exception as exc:  # noqa: BLE001 - as fmi2Instantiate returning NULL
             raise self._fail(call, "NULL" if call == "fmi2Instantiate" else "Error",
                              f"{type(exc).__name__}: {exc}") from exc
@@ -204,11 +210,24 @@ class DirectFmuUnit(FmuValueAccess):
     can_reset = True
 
     def reset(self) -> None:
-        """What pythonfmu's ``fmi2Reset`` does: a new slave object from the class (every variable at its
-        start value, no model), the module and resources kept."""
+        """What pythonfmu's ``fmi2Reset`` does: the slave as a new object from the class has it (every
+        variable at its start value, no model), the module and resources kept.
+
+        A slave of our shell (``fmus/shell.py``: its FMU state holds every value *and* the model) gets
+        the state it had when it was made back (``_set_fmu_state``, a deep copy: a fraction of the
+        cost of building the object and registering its variables again); any other slave is made anew.
+        """
         self.time = 0.0
         self._terminated = False
         self._messages.clear()
+        slave, fresh = self._slave, self._fresh_state
+        if slave is not None and fresh is not None:
+            try:
+                slave._set_fmu_state(fresh)
+                slave.log_queue.clear()
+                return
+            except Exception:  # noqa: BLE001 - a slave that cannot take the state back: a new one
+                pass
         self._new_slave("fmi2Reset")
 
     def close(self) -> None:

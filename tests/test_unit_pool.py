@@ -7,7 +7,8 @@
   a parameter equals a run on new units;
 * a run that fails (a unit error) leaves its instances discarded: the next run gets new
   ones and equals a run in a fresh process state;
-* a unit that cannot reset (a Python stand-in) is made anew for every run.
+* a unit that cannot reset (a Python stand-in) is made anew for every run;
+* every unit of ``fmus/`` runs again on its reset instance as on a new one (direct path).
 """
 
 from __future__ import annotations
@@ -171,3 +172,23 @@ def test_cli_sweep_takes_the_unit_loader_and_no_reuse(msd_ssp, tmp_path, capsys)
     with pytest.raises(SystemExit) as exited:  # argparse's choices: exit 2 with the allowed loaders
         main(["sweep", str(msd_ssp), "--vary", "spring.k=3,5", "--unit-loader", "fast", "--serial"])
     assert exited.value.code == 2 and "choose from 'auto', 'binary', 'python'" in capsys.readouterr().err
+
+
+#: every unit of fmus/ once: the SBW units with the rig's sensors, the rehab arm, patient and controller
+#: (the *_safe systems run the same units with other parameters)
+SYSTEMS = ["sbw_circle_rig", "sbw_slalom", "rehab_2link"]
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_every_unit_runs_again_on_reset_instances_as_on_new_ones(name):
+    # the direct path resets a slave of our shell by restoring the FMU state it was made with: the
+    # second run on the kept units (after a first one that moved every state) equals a run on new units
+    from cosim.systems import resolve_system
+
+    stop = 0.2
+    with load_ssp(resolve_system(name + ".ssp")) as system, UnitPool(system, "python") as pool:
+        simulate(system, stop_time=stop / 2, unit_pool=pool)
+        again = simulate(system, stop_time=stop, unit_pool=pool)
+        fresh = simulate(system, stop_time=stop, unit_loader="python")
+        assert pool.counts.created == len(system.components) and pool.counts.reset > 0
+    assert _same(again, fresh)

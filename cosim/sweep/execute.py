@@ -198,6 +198,7 @@ def execute_run(settings: RunSettings, index: int, parameters: dict[str, Any]) -
         if settings.trajectories:
             Path(settings.trajectories).mkdir(parents=True, exist_ok=True)
             trajectory = str(Path(settings.trajectories) / f"run_{index:05d}.csv")
+        simulating = time.perf_counter()
         results = simulate(system, stop_time=settings.stop_time, step_size=settings.step_size,
                            start_time=settings.start_time, algorithm=settings.algorithm,
                            parameter_set=settings.parameter_set, set_values=values, output=trajectory,
@@ -209,12 +210,16 @@ def execute_run(settings: RunSettings, index: int, parameters: dict[str, Any]) -
                            # watchdog ends the worker process (dask restarts it; the run fails)
                            hard_stop="cosim sweep worker" if _in_dask_worker() else None,
                            unit_loader=settings.unit_loader, unit_pool=pool)
+        measuring = time.perf_counter()
         metrics = system_metrics(system, results) if settings.system_metrics else {}
         columns = {name: results[name] for name in results.names}
         columns["time"] = results.time
         for name, text in settings.expressions:
             metrics[name] = Expression(name, text).evaluate(columns)
-        return Outcome(index, dict(parameters), "ok", metrics, time.perf_counter() - started, trajectory)
+        done = time.perf_counter()
+        split = {"stepping": results.stats.wall_time, "initialization": results.stats.init_wall_time,
+                 "simulate": measuring - simulating, "metrics": done - measuring}
+        return Outcome(index, dict(parameters), "ok", metrics, done - started, trajectory, split)
     except CosimError as exc:
         status = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # noqa: BLE001 - any failure of a run is recorded, not raised

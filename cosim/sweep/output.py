@@ -36,6 +36,10 @@ class Outcome:
     metrics: dict[str, float] = field(default_factory=dict)
     wall_time: float = 0.0
     trajectory: str | None = None
+    #: where the run's wall time went in its worker [s] (not written to the file): "stepping" (the
+    #: simulation's step loop), "initialization" (setup and initialization of the units), "simulate"
+    #: (the whole simulate() call: units made or reset, master built, results), "metrics"
+    split: dict[str, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
