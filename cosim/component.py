@@ -149,6 +149,8 @@ class Unit(abc.ABC):
     real_time: bool = False
     #: :meth:`reset` is available: the instance can run again (a sweep's next sample) without being made anew
     can_reset: bool = False
+    #: set before the first ``setup`` when the unit will be reset (it may keep what it needs for that)
+    will_reset: bool = False
 
     @property
     @abc.abstractmethod

@@ -124,6 +124,8 @@ class DirectFmuUnit(FmuValueAccess):
         self._cls = _slave_class(fmu, module_name)
         self._resources = str(Path(fmu.unzip_dir) / "resources")
         self._slave: Any = None
+        #: set before the first setup by a caller that will reset the unit (cosim.unit_pool)
+        self.will_reset = False
         self._fresh_state: Any = None
         #: a slave of our shell (its FMU state is complete): reset restores the state it was made with
         self._restorable = any(base.__name__ == "ShellSlave" for base in self._cls.__mro__[1:])
@@ -169,7 +171,7 @@ class DirectFmuUnit(FmuValueAccess):
         try:
             self._slave = self._cls(instance_name=self.name, resources=self._resources, visible=False,
                                     logger=0)
-            if self._restorable:
+            if self._restorable and self.will_reset:
                 self._fresh_state = self._slave._get_fmu_state()  # the state fmi2Reset returns to
         except Exception as exc:  # noqa: BLE001 - as fmi2Instantiate returning NULL
             raise self._fail(call, "NULL" if call == "fmi2Instantiate" else "Error",
@@ -213,9 +215,11 @@ class DirectFmuUnit(FmuValueAccess):
         """What pythonfmu's ``fmi2Reset`` does: the slave as a new object from the class has it (every
         variable at its start value, no model), the module and resources kept.
 
-        A slave of our shell (``fmus/shell.py``: its FMU state holds every value *and* the model) gets
-        the state it had when it was made back (``_set_fmu_state``, a deep copy: a fraction of the
-        cost of building the object and registering its variables again); any other slave is made anew.
+        A slave of our shell (``fmus/shell.py``: its FMU state holds every value *and* the model) of a
+        unit told it :attr:`will_reset` before its first setup gets the state it had when it was made
+        back (``_set_fmu_state``, a deep copy: a fraction of the cost of building the object and
+        registering its variables again), as the binary path does (:meth:`FmuUnit.reset`); any other
+        slave is made anew.
         """
         self.time = 0.0
         self._terminated = False

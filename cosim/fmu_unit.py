@@ -268,6 +268,9 @@ class FmuUnit(FmuValueAccess):
         self._instantiated = False
         self._terminated = False
         self._fatal = False
+        #: set before the first setup by a caller that will reset the unit (cosim.unit_pool)
+        self.will_reset = False
+        self._fresh_state: Any = None  # the FMU state taken right after fmi2Instantiate
         try:
             binary = Path(self.fmu_file.unzip_dir) / "binaries" / _platform_folder() / (
                 self.fmu_file.model_identifier + _library_suffix())
@@ -344,6 +347,17 @@ class FmuUnit(FmuValueAccess):
         self._callbacks = callbacks
         self._guard("fmi2Instantiate", self._instantiate, callbacks)
         self._instantiated = True
+        if self.will_reset and self._reset_by_state():
+            self._fresh_state = self._guard("fmi2GetFMUstate", self._slave.getFMUstate)
+
+    def _reset_by_state(self) -> bool:
+        """Whether :meth:`reset` restores the state taken after fmi2Instantiate instead of fmi2Reset: for
+        an FMU this project built (its shell's FMU state holds every value and the model, and it says
+        canGetAndSetFMUstate)."""
+        from .direct_unit import built_by_this_project
+
+        return bool(self.fmu_file.model_description.coSimulation.canGetAndSetFMUstate) and \
+            built_by_this_project(self.fmu_file)
 
     def _instantiate(self, callbacks: Any) -> None:
         self._slave.instantiate(callbacks=callbacks, loggingOn=self._logging)
@@ -369,14 +383,21 @@ class FmuUnit(FmuValueAccess):
     can_reset = True
 
     def reset(self) -> None:
-        """``fmi2Reset``: the instance (loaded binary, FMPy's bindings, the FMU's instance) stays, its state
-        goes back to that after ``fmi2Instantiate`` (pythonfmu builds a new slave object from its class);
-        the next :meth:`setup` calls ``fmi2SetupExperiment`` only."""
+        """Back to the state after ``fmi2Instantiate``; the instance (loaded binary, FMPy's bindings, the
+        FMU's instance) stays, and the next :meth:`setup` calls ``fmi2SetupExperiment`` only.
+
+        ``fmi2Reset`` (pythonfmu builds a new slave object from its class), or, for an FMU this project
+        built and a unit told it :attr:`will_reset` before its first setup, ``fmi2SetFMUstate`` with the
+        state taken right after ``fmi2Instantiate`` (the same values, without building the slave and
+        registering its variables again)."""
         if self._fatal:
             raise self._fail("fmi2Reset", 4, "the instance returned fmi2Fatal before: it cannot be reset")
         if self._instantiated:
             self.time = 0.0
-            self._guard("fmi2Reset", self._slave.reset)
+            if self._fresh_state is not None:
+                self._guard("fmi2SetFMUstate", self._slave.setFMUstate, self._fresh_state)
+            else:
+                self._guard("fmi2Reset", self._slave.reset)
         self._terminated = False
         self._messages.clear()
 
@@ -388,6 +409,9 @@ class FmuUnit(FmuValueAccess):
         if self._instantiated:
             self._instantiated = False
             try:
+                if self._fresh_state is not None:
+                    state, self._fresh_state = self._fresh_state, None
+                    self._slave.freeFMUstate(state)
                 self._slave.freeInstance()
             except Exception:  # noqa: BLE001 - best effort on shutdown
                 pass

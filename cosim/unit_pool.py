@@ -10,7 +10,11 @@ them to the next run reset instead (:meth:`cosim.component.Unit.reset`):
   into the same state as if fmi2InstantiateXXX would have been called"
   (pythonfmu's ``fmi2Reset`` builds a new slave object from the FMU's class:
   every variable back at its start value, no model of the previous run);
-* the direct path does what pythonfmu's ``fmi2Reset`` does, on the same class.
+* for an FMU this project built (its shell's FMU state holds every value and
+  the model; it declares ``canGetAndSetFMUstate``) both paths restore instead
+  the FMU state taken right after instantiation (``fmi2SetFMUstate``; on the
+  direct path the shell's ``_set_fmu_state``): the same state, without
+  building the slave object and registering its variables again.
 
 The run then applies its parameter set and ``--set`` values as on new
 instances, so a run on reset units gives the very same numbers as one on new
@@ -77,13 +81,18 @@ class UnitPool:
     def _make(self) -> dict[str, Unit]:
         units: dict[str, Unit] = {}
         try:
-            for name, comp in self.system.components.items():
-                units[name] = comp.make_unit(self.unit_loader)
-                self.counts.created += 1
+            for name in self.system.components:
+                units[name] = self._new_unit(name)
         except BaseException:
             _close_all(units)
             raise
         return units
+
+    def _new_unit(self, name: str) -> Unit:
+        unit = self.system.components[name].make_unit(self.unit_loader)
+        unit.will_reset = unit.can_reset  # an FMU keeps its state after instantiation to return to
+        self.counts.created += 1
+        return unit
 
     def prepare(self) -> None:
         """Make a set of units now (a worker's warm-up), so the first run does not pay for it."""
@@ -109,8 +118,7 @@ class UnitPool:
                     self.counts.reset += 1
                 else:
                     unit.close()
-                    units[name] = self.system.components[name].make_unit(self.unit_loader)
-                    self.counts.created += 1
+                    units[name] = self._new_unit(name)
         except Exception:  # noqa: BLE001 - a unit that cannot reset: the next run gets new instances
             self.counts.discarded += 1
             _close_all(units)

@@ -79,9 +79,25 @@ def test_a_sweep_on_reused_units_equals_one_on_new_units_bit_for_bit(loader, tmp
                                                                     "run_00001.csv").read_bytes()
 
 
-@pytest.mark.parametrize("loader", ["python", "binary"])
-def test_reset_units_start_from_their_start_values(loader, msd_ssp):
+def _without_build_stamp(system: System, folder: Path) -> None:
+    """The system's FMUs as copies without our build stamp (a third-party FMU to the loaders)."""
+    import zipfile
+
+    folder.mkdir()
+    for comp in system.components.values():
+        copy = folder / Path(comp.source).name
+        with zipfile.ZipFile(comp.source) as src, zipfile.ZipFile(copy, "w") as dst:
+            for item in src.infolist():
+                dst.writestr(item, src.read(item))
+        comp.source, comp.fmu = copy, None
+
+
+@pytest.mark.parametrize("loader, stamped", [("python", True), ("binary", True), ("binary", False)])
+def test_reset_units_start_from_their_start_values(loader, stamped, msd_ssp, tmp_path):
+    # our FMUs restore the FMU state taken after instantiation; another FMU gets fmi2Reset
     with load_ssp(msd_ssp) as system, UnitPool(system, loader) as pool:
+        if not stamped:
+            _without_build_stamp(system, tmp_path / "unstamped")
         fresh = simulate(system, unit_loader=loader)
         fresh_heavy = simulate(system, unit_loader=loader, set_values={"mass.m": 2.0, "spring.k": 9.0})
         heavy = simulate(system, unit_pool=pool, set_values={"mass.m": 2.0, "spring.k": 9.0})
@@ -92,6 +108,7 @@ def test_reset_units_start_from_their_start_values(loader, msd_ssp):
         assert not _same(again, heavy)
         assert pool.counts.created == 2 and pool.counts.discarded == 0  # one set of two units, reused
         assert pool.acquire() is kept  # the very same instances
+        assert all((unit._fresh_state is not None) == stamped for unit in kept.values())
 
 
 @pytest.mark.parametrize("loader", ["python", "binary"])
