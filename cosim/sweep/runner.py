@@ -190,17 +190,25 @@ def connect(scheduler: str) -> Any:
 
 
 def warm_up(ref: object, bindings: str = "ssp", unit_loader: str | None = None) -> None:
-    """Load the system on a worker (``client.run``), and with ``unit_loader`` make the units the worker
-    keeps (:mod:`cosim.unit_pool`) and import the metrics, so the first run pays for none of it."""
+    """Load the system on a worker (``client.run``), so the first run does not pay for it; with
+    ``unit_loader``, also make the units the worker keeps (:mod:`cosim.unit_pool`), take them through
+    one macro step of the system's default experiment (every module the run needs imported, the
+    units reset afterwards as after any run) and import the metrics."""
     from .execute import load_system, unit_pool
 
-    load_system(ref, bindings)  # type: ignore[arg-type]
-    if unit_loader is not None:
-        unit_pool(ref, bindings, unit_loader).prepare()  # type: ignore[arg-type]
-        try:
-            from .. import metrics  # noqa: F401 - imported once here, not in the first run
-        except ImportError:
-            pass
+    system = load_system(ref, bindings)  # type: ignore[arg-type]
+    if unit_loader is None:
+        return
+    pool = unit_pool(ref, bindings, unit_loader)  # type: ignore[arg-type]
+    try:
+        from ..simulation import simulate
+
+        start = float(system.experiment.start_time or 0.0)
+        simulate(system, stop_time=start + float(system.experiment.step_size), start_time=start,
+                 unit_pool=pool, quiet=True, in_memory=True)
+        from .. import metrics  # noqa: F401 - imported once here, not in the first run
+    except Exception:  # noqa: BLE001 - no default experiment, or the defaults fail: the runs will tell
+        pool.prepare()
 
 
 def _execute_with_ref(settings: RunSettings, ref: object, index: int, parameters: dict) -> Outcome:
