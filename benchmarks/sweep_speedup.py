@@ -10,11 +10,14 @@ the 8 plant parameters of ``sbw_slalom`` uniform within ±30 %, seed 1), its fir
   ``simulate()`` + metrics on new units per run (no sweep code), and the sweep's worker
   function on the units it keeps (:mod:`cosim.unit_pool`);
 * serial sweeps (``run_sweep(serial=True)``: design, worker function, CSV rows, progress),
-  with the units kept and reset between samples and with new units per sample: where a
+  with the units kept and reset between samples and with new units per sample, on the direct
+  (``--unit-loader auto``) and on the binary path: where a
   sample's wall time goes (the simulation's step loop, the units' setup and initialization,
   the rest of ``simulate()``: units made or reset, master built; the metrics; outside the
   worker function: results file, progress);
-* LocalCluster with 1 and with 2 worker processes (cluster start-up reported apart).
+* LocalCluster with 1 and with 2 worker processes (cluster start-up reported apart), and
+  60 samples of 0.05 s on one worker: the engine's own cost per sample (scheduling, transfer,
+  results file), its fixed costs spread over many samples.
 
 **Per-sample overhead of the sweep machinery** = a sample's share of the sweep's run phase
 (workers x run-phase wall time / samples) minus the simulation's own step loop: everything
@@ -53,6 +56,8 @@ from cosim.sweep.studies import MRAC_VARY
 ROOT = Path(__file__).resolve().parent.parent
 STUDY_SAMPLES = 200
 STUDY_WORKERS = 2
+#: many short samples on one worker: the engine's own per-sample cost, its fixed costs amortized
+SHORT_SAMPLES, SHORT_STOP = 60, 0.05
 
 
 def _spin(n: int) -> float:
@@ -157,9 +162,12 @@ def main() -> None:
           "the simulation's step loop; goal < 20 ms)")
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
+        binary = replace(settings, unit_loader="binary")
         for label, kw, run_settings in (
                 ("serial, units kept", {"serial": True}, settings),
                 ("serial, new units per run", {"serial": True}, replace(settings, reuse_units=False)),
+                ("binary, units kept", {"serial": True}, binary),
+                ("binary, new units per run", {"serial": True}, replace(binary, reuse_units=False)),
                 ("1 worker, units kept", {"workers": 1}, settings),
                 ("2 workers, units kept", {"workers": 2}, settings)):
             out = Path(tmp) / f"{label.replace(' ', '_').replace(',', '')}.csv"
@@ -170,11 +178,29 @@ def main() -> None:
         serial_summary, _, (serial_share, serial_stepping, serial_overhead) = results["serial, units kept"]
         metrics = _mean(serial_summary.outcomes, "metrics")
         _, _, (_, _, new_overhead) = results["serial, new units per run"]
-        one_summary, _, (_, _, dask_overhead) = results["1 worker, units kept"]
+        _, _, (_, _, binary_overhead) = results["binary, units kept"]
+        _, _, (_, _, binary_new_overhead) = results["binary, new units per run"]
+        _, _, (_, _, dask_overhead) = results["1 worker, units kept"]
         print(f"per-sample overhead of the sweep machinery: {1e3 * serial_overhead:.1f} ms serial "
               f"({1e3 * (serial_overhead - metrics):.1f} ms without the metrics; new units per sample: "
-              f"{1e3 * new_overhead:.1f} ms), {1e3 * dask_overhead:.1f} ms with a 1-worker LocalCluster "
-              f"(goal < 20 ms); against {serial_stepping:.3f} s of simulation per sample")
+              f"{1e3 * new_overhead:.1f} ms; binary path {1e3 * binary_overhead:.1f} ms, new units "
+              f"{1e3 * binary_new_overhead:.1f} ms), {1e3 * dask_overhead:.1f} ms with a 1-worker "
+              f"LocalCluster (goal < 20 ms); against {serial_stepping:.3f} s of simulation per sample")
+
+    # the engine's own cost per task: many short samples on one worker (fixed costs amortized)
+    short_design, short_settings = prepare(args.system, vary, samples=SHORT_SAMPLES, seed=args.seed,
+                                           stop_time=SHORT_STOP)
+    with tempfile.TemporaryDirectory() as tmp:
+        short = run_sweep(short_design, short_settings, Path(tmp) / "short.csv", fresh=True, progress=False,
+                          workers=1)
+    short_phase = short.wall_time - short.cluster_time
+    per_task = (short_phase - short.run_time) / SHORT_SAMPLES
+    short_steps = _mean(short.outcomes, "stepping")
+    short_overhead = short_phase / SHORT_SAMPLES - short_steps
+    print(f"1 worker, {SHORT_SAMPLES} samples of {SHORT_STOP:g} s: "
+          f"{1e3 * short_phase / SHORT_SAMPLES:.1f} ms per sample = stepping {1e3 * short_steps:.1f} ms + "
+          f"overhead {1e3 * short_overhead:.1f} ms, of which "
+          f"{1e3 * per_task:.1f} ms outside the worker function (dask: scheduling, transfer, results file)")
 
     print()
     for label in ("1 worker, units kept", "2 workers, units kept"):

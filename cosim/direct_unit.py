@@ -235,7 +235,7 @@ class DirectFmuUnit(FmuValueAccess):
         self._new_slave("fmi2Reset")
 
     def close(self) -> None:
-        self._slave = None
+        self._slave = self._fresh_state = None
 
     # -- values -----------------------------------------------------------------
     @staticmethod
