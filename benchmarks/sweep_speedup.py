@@ -221,7 +221,8 @@ def main() -> None:
     print(f"\nMRAC study ({STUDY_SAMPLES} samples, {STUDY_WORKERS} workers): serial per-sample time "
           f"{serial_share:.3f} s (stepping {serial_stepping:.3f} s + overhead {1e3 * serial_overhead:.1f} ms)"
           + (f", {args.stop_time:g} s runs" if args.stop_time != 10.0 else "")
-          + f"; projected {projected:.0f} s = {projected / 60:.2f} min with 2 free cores (goal <= 4 min)")
+          + f"; projected {projected:.0f} s = {projected / 60:.2f} min if each of the 2 workers runs as fast "
+            "as the serial sweep did (two free cores; goal <= 4 min)")
     if args.study:
         with tempfile.TemporaryDirectory() as tmp:
             wall, lines = _study(Path(tmp))
