@@ -126,6 +126,11 @@ class DirectFmuUnit(FmuValueAccess):
         self._cls = _slave_class(fmu, module_name)
         self._resources = str(Path(fmu.unzip_dir) / "resources")
         self._slave: Any = None
+        #: set before the first setup by a caller that will reset the unit (cosim.unit_pool)
+        self.will_reset = False
+        self._fresh_state: Any = None
+        #: a slave of our shell (its FMU state is complete): reset restores the state it was made with
+        self._restorable = any(base.__name__ == "ShellSlave" for base in self._cls.__mro__[1:])
         self._logging = logging
         self._messages: list[str] = []
         self.time = 0.0
@@ -161,13 +166,23 @@ class DirectFmuUnit(FmuValueAccess):
         return result
 
     # -- life cycle -------------------------------------------------------------
-    def setup(self, start_time: float, stop_time: float | None) -> None:
-        self.time = start_time
+    def _new_slave(self, call: str) -> None:
+        """A slave object from the FMU's class, as pythonfmu's fmi2Instantiate and fmi2Reset make one."""
+        self._slave = None
+        self._fresh_state = None
         try:
             self._slave = self._cls(instance_name=self.name, resources=self._resources, visible=False,
                                     logger=0)
+            if self._restorable and self.will_reset:
+                self._fresh_state = self._slave._get_fmu_state()  # the state fmi2Reset returns to
         except Exception as exc:  # noqa: BLE001 - as fmi2Instantiate returning NULL
-            raise self._fail("fmi2Instantiate", "NULL", f"{type(exc).__name__}: {exc}") from exc
+            raise self._fail(call, "NULL" if call == "fmi2Instantiate" else "Error",
+                             f"{type(exc).__name__}: {exc}") from exc
+
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        self.time = start_time
+        if self._slave is None:
+            self._new_slave("fmi2Instantiate")
         self._call("fmi2SetupExperiment", self._slave.setup_experiment, float(start_time),
                    None if stop_time is None else float(stop_time), None)
 
@@ -196,8 +211,33 @@ class DirectFmuUnit(FmuValueAccess):
             self._terminated = True
             self._call("fmi2Terminate", self._slave.terminate)
 
+    can_reset = True
+
+    def reset(self) -> None:
+        """What pythonfmu's ``fmi2Reset`` does: the slave as a new object from the class has it (every
+        variable at its start value, no model), the module and resources kept.
+
+        A slave of our shell (``fmus/shell.py``: its FMU state holds every value *and* the model) of a
+        unit told it :attr:`will_reset` before its first setup gets the state it had when it was made
+        back (``_set_fmu_state``, a deep copy: a fraction of the cost of building the object and
+        registering its variables again), as the binary path does (:meth:`FmuUnit.reset`); any other
+        slave is made anew.
+        """
+        self.time = 0.0
+        self._terminated = False
+        self._messages.clear()
+        slave, fresh = self._slave, self._fresh_state
+        if slave is not None and fresh is not None:
+            try:
+                slave._set_fmu_state(fresh)
+                slave.log_queue.clear()
+                return
+            except Exception:  # noqa: BLE001 - a slave that cannot take the state back: a new one
+                pass
+        self._new_slave("fmi2Reset")
+
     def close(self) -> None:
-        self._slave = None
+        self._slave = self._fresh_state = None
 
     # -- values -----------------------------------------------------------------
     @staticmethod

@@ -268,6 +268,9 @@ class FmuUnit(FmuValueAccess):
         self._instantiated = False
         self._terminated = False
         self._fatal = False
+        #: set before the first setup by a caller that will reset the unit (cosim.unit_pool)
+        self.will_reset = False
+        self._fresh_state: Any = None  # the FMU state taken right after fmi2Instantiate
         try:
             binary = Path(self.fmu_file.unzip_dir) / "binaries" / _platform_folder() / (
                 self.fmu_file.model_identifier + _library_suffix())
@@ -324,7 +327,11 @@ class FmuUnit(FmuValueAccess):
     # -- life cycle -------------------------------------------------------------
     def setup(self, start_time: float, stop_time: float | None) -> None:
         self.time = start_time
+        if not self._instantiated:
+            self._instantiate_with_logger()
+        self._guard("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
 
+    def _instantiate_with_logger(self) -> None:
         def logger(component: Any, instance: Any, status: int, category: Any, message: bytes) -> None:
             text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
             self._messages.append(text)
@@ -340,7 +347,17 @@ class FmuUnit(FmuValueAccess):
         self._callbacks = callbacks
         self._guard("fmi2Instantiate", self._instantiate, callbacks)
         self._instantiated = True
-        self._guard("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
+        if self.will_reset and self._reset_by_state():
+            self._fresh_state = self._guard("fmi2GetFMUstate", self._slave.getFMUstate)
+
+    def _reset_by_state(self) -> bool:
+        """Whether :meth:`reset` restores the state taken after fmi2Instantiate instead of fmi2Reset: for
+        an FMU this project built (its shell's FMU state holds every value and the model, and it says
+        canGetAndSetFMUstate)."""
+        from .direct_unit import built_by_this_project
+
+        return bool(self.fmu_file.model_description.coSimulation.canGetAndSetFMUstate) and \
+            built_by_this_project(self.fmu_file)
 
     def _instantiate(self, callbacks: Any) -> None:
         self._slave.instantiate(callbacks=callbacks, loggingOn=self._logging)
@@ -363,6 +380,27 @@ class FmuUnit(FmuValueAccess):
             self._terminated = True
             self._guard("fmi2Terminate", self._slave.terminate)
 
+    can_reset = True
+
+    def reset(self) -> None:
+        """Back to the state after ``fmi2Instantiate``; the instance (loaded binary, FMPy's bindings, the
+        FMU's instance) stays, and the next :meth:`setup` calls ``fmi2SetupExperiment`` only.
+
+        ``fmi2Reset`` (pythonfmu builds a new slave object from its class), or, for an FMU this project
+        built and a unit told it :attr:`will_reset` before its first setup, ``fmi2SetFMUstate`` with the
+        state taken right after ``fmi2Instantiate`` (the same values, without building the slave and
+        registering its variables again)."""
+        if self._fatal:
+            raise self._fail("fmi2Reset", 4, "the instance returned fmi2Fatal before: it cannot be reset")
+        if self._instantiated:
+            self.time = 0.0
+            if self._fresh_state is not None:
+                self._guard("fmi2SetFMUstate", self._slave.setFMUstate, self._fresh_state)
+            else:
+                self._guard("fmi2Reset", self._slave.reset)
+        self._terminated = False
+        self._messages.clear()
+
     def close(self) -> None:
         if self._instantiated and self._fatal:
             # FMI 2.0: after fmi2Fatal no function may be called; freeing a Python FMU in that
@@ -371,6 +409,9 @@ class FmuUnit(FmuValueAccess):
         if self._instantiated:
             self._instantiated = False
             try:
+                if self._fresh_state is not None:
+                    state, self._fresh_state = self._fresh_state, None
+                    self._slave.freeFMUstate(state)
                 self._slave.freeInstance()
             except Exception:  # noqa: BLE001 - best effort on shutdown
                 pass
