@@ -60,7 +60,8 @@ GAINS = dict(k_1=3.0, k_2=60.0, mu_1=50.0, mu_2=50.0, Gamma_1=[100.0, 100.0, 10.
              dead_zone_1=0.0, dead_zone_2=0.0,
              normalisation_1=0.0, normalisation_2=0.0,
              # the plain thesis law: measured regressors, no clamp
-             regressor="measured", anti_windup="none", T_1_limit=math.inf, T_2_limit=math.inf)
+             regressor="measured", anti_windup="none", T_1_limit=math.inf, T_2_limit=math.inf,
+             T_1_rate=math.inf, T_2_rate=math.inf)
 
 
 #: the reference steering-wheel angle sum A*(1 - cos(w*t)): bounded, several frequencies
@@ -301,7 +302,7 @@ def test_discrete_identity_breaks_with_a_wrong_regressor_sign() -> None:
 def test_control_law_and_regressors_by_hand() -> None:
     gains = dict(k_1=2.0, k_2=30.0, mu_1=5.0, mu_2=7.0, phi1_hat_0=[1, 2, 3, 4, 5],
                  phi2_hat_0=[1, 2, 3, 4, 5, 6, 7, 8, 9, 10], regressor="measured", T_1_limit=math.inf,
-                 T_2_limit=math.inf)
+                 T_2_limit=math.inf, T_1_rate=math.inf, T_2_rate=math.inf)
     ctl = Mrac(gains)
     x = dict(theta_sw=0.3, dtheta_sw=0.2, ddtheta_sw=-1.0, theta_1=0.1, dtheta_1=-0.4, theta_2=0.05,
              dtheta_2=0.0, tau_sw_meas=0.7, tau_road_meas=-2.0)
@@ -337,7 +338,7 @@ def test_dead_zone_switches_each_loop_by_its_own_filtered_error() -> None:
              dtheta_2=-0.3, tau_sw_meas=0.7, tau_road_meas=-2.0)
     r_1 = 0.6 + 5 * 0.2  # de_1 + mu_1*e_1 = 1.6
     r_2 = -0.1 + 7 * 0.05  # de_2 + mu_2*e_2 = 0.25
-    base = dict(k_1=2.0, k_2=30.0, mu_1=5.0, mu_2=7.0)
+    base = dict(k_1=2.0, k_2=30.0, mu_1=5.0, mu_2=7.0, T_1_rate=math.inf, T_2_rate=math.inf)
     for zone_1, zone_2, moves_1, moves_2 in ((0.0, 0.0, True, True), (1.0, 0.3, True, False),
                                              (r_1, 0.2, False, True), (2.0, 0.3, False, False)):
         ctl = Mrac(dict(base, dead_zone_1=zone_1, dead_zone_2=zone_2))
@@ -372,7 +373,7 @@ def test_fmu_equals_the_plain_model(tmp_path: Path) -> None:
     x = dict(theta_sw=0.2, dtheta_sw=0.1, ddtheta_sw=0.5, theta_1=0.15, dtheta_1=0.05, theta_2=0.1,
              dtheta_2=-0.02, tau_sw_meas=0.6, tau_road_meas=-5.0)
     # the commands' clamp off (these inputs ask for 450 N.m: clamped, the update would freeze)
-    unclamped = {"T_1_limit": 1e12, "T_2_limit": 1e12}
+    unclamped = {"T_1_limit": 1e12, "T_2_limit": 1e12, "T_1_rate": 1e12, "T_2_rate": 1e12}
     result = fmpy.simulate_fmu(str(fmu), stop_time=0.01, step_size=1e-3, output_interval=1e-3,
                                start_values={**x, **unclamped})
     ctl = Mrac(unclamped)

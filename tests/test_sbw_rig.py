@@ -27,7 +27,7 @@ from fmus.sbw_sensors.model import EncoderVelocity, SbwSensors, limit_command, q
 
 Q = 2.0 * math.pi / 72_000  # one encoder count, rad
 PLAIN_LAW = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.T_1_limit": 1e12,
-             "mrac.T_2_limit": 1e12}
+             "mrac.T_2_limit": 1e12, "mrac.T_1_rate": 1e12, "mrac.T_2_rate": 1e12}
 
 
 # -- the model pieces ------------------------------------------------------------------------------
@@ -108,12 +108,20 @@ def test_plant_motor_limits_and_lag_in_closed_form() -> None:
 def test_mrac_clamps_its_commands_and_freezes_while_clamped() -> None:
     x = dict(theta_sw=0.3, dtheta_sw=2.0, ddtheta_sw=50.0, theta_1=0.2, dtheta_1=0.0, theta_2=0.0,
              dtheta_2=0.0, tau_sw_meas=0.9, tau_road_meas=-5.0)
-    ctl = Mrac()
+    ctl = Mrac({"T_1_rate": 1e12, "T_2_rate": 1e12})
     out = ctl.outputs(0.0, x)
     assert out["T_1"] == 5.0 and out["T_2"] == 70.0  # r_1 = 17 rad/s, r_2 = 30 rad/s: far beyond
     assert out["saturated_1"] == 1.0 and out["saturated_2"] == 1.0
     ctl.step(0.0, 1e-3, x)
     assert ctl.phi1_hat == [0.0] * 5 and ctl.phi2_hat == [0.0] * 10  # frozen: no windup
+    # the defaults know the rig's rate limit (0.5 / 7 N.m per cycle): from rest the first command is
+    # one rate step, and the feedback part is bounded to inertia*rate/(k*h) (1.93 / 27.0 N.m)
+    rig = Mrac()
+    rig.step(0.0, 1e-3, x)
+    out = rig.outputs(1e-3, x)
+    assert (out["T_1"], out["T_2"]) == pytest.approx((0.5, 7.0))
+    assert rig.pd_bound == pytest.approx((1.16e-2 * 0.5 / 3e-3, 0.235 * 7.0 / 61e-3))
+    assert rig.phi1_hat == [0.0] * 5 and rig.phi2_hat == [0.0] * 10  # clamped and bounded: frozen
     plain = Mrac({"anti_windup": "none"})
     plain.step(0.0, 1e-3, x)
     assert any(p != 0.0 for p in plain.phi2_hat)

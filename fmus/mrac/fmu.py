@@ -95,6 +95,14 @@ class mrac(ShellSlave):
             start=DEFAULT_GAINS["T_1_rate"]),
         Var("T_2_rate", "parameter", "N.m", "T_2 rate limited to T_2_rate per sample (1e12: off)",
             start=DEFAULT_GAINS["T_2_rate"]),
+        Var("pd_rate_margin", "parameter", "1", "k_i*r_i bounded to pd_rate_margin*inertia_i*T_i_rate/"
+            "(k_i*h) (1e12: off)", start=DEFAULT_GAINS["pd_rate_margin"]),
+        Var("command_delay", "parameter", "1", "cycles from command to motor the law predicts over",
+            start=DEFAULT_GAINS["command_delay"], type="Integer"),
+        Var("measurement_delay", "parameter", "1", "cycles of measurement delay the law predicts over",
+            start=DEFAULT_GAINS["measurement_delay"], type="Integer"),
+        Var("predictor_cutoff_hz", "parameter", "Hz", "low-pass of the commands the predictor subtracts",
+            start=DEFAULT_GAINS["predictor_cutoff_hz"]),
         enumeration_parameter("anti_windup", (
             ("freeze", "estimates held while a command is clamped"),
             ("augmented", "augmented error (Karason & Annaswamy)"),

@@ -46,6 +46,8 @@ Run-time deps: stdlib only.
 from __future__ import annotations
 
 import math
+import os
+from collections import deque
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -74,8 +76,19 @@ DEFAULT_GAINS: dict[str, Any] = {
     "normalisation_2": 24.0,  # N.m.s/rad
     "T_1_limit": 5.0,  # N.m, the rig's feedback motor
     "T_2_limit": 70.0,  # N.m, the rig's drive motor
-    "T_1_rate": 1e12,  # N.m per sample (off; the rig's safety layer: 0.5, see docs/design/rig_mrac.md)
-    "T_2_rate": 1e12,  # N.m per sample (off; the rig: 7)
+    # N.m per sample: the rig's safety layer (hil/configs/*.toml t1_rate, t2_rate); in the thesis cases
+    # the commands change by at most 0.10 / 0.81 N.m per sample, so the rate limit never acts there
+    "T_1_rate": 0.5,
+    "T_2_rate": 7.0,
+    # the feedback part k_i*r_i bounded to pd_rate_margin * inertia_i * T_i_rate / (k_i*h): the torque
+    # the rate limit delivers within the loop's time constant inertia_i/k_i (docs/design/rig_mrac.md,
+    # "Rate limits"); 1.93 / 27 N.m with the defaults, against at most 0.21 / 2.4 N.m in the thesis cases
+    "pd_rate_margin": 1.0,
+    # cycles between the command and the motor, and of the measurements (the rig's CAN path); > 0: the
+    # law acts on the states predicted over that delay with the commands in flight
+    "command_delay": 0,
+    "measurement_delay": 0,
+    "predictor_cutoff_hz": 5.0,  # Hz, low-pass of the commands: the load the predictor leaves out
     "anti_windup": "freeze",
     "regressor": "mixed",
     #: projection bounds of the estimates (Ioannou & Sun ch. 8), off by default (+-1e12: no bound;
@@ -128,6 +141,12 @@ class MracGains:
     #: N.m per sample, commands rate limited (the rig's safety layer; 1e12: off)
     T_1_rate: float = DEFAULT_GAINS["T_1_rate"]
     T_2_rate: float = DEFAULT_GAINS["T_2_rate"]
+    #: the feedback part k_i*r_i bounded to pd_rate_margin*inertia_i*T_i_rate/(k_i*h) (1e12: off)
+    pd_rate_margin: float = DEFAULT_GAINS["pd_rate_margin"]
+    #: cycles of transport delay the law predicts over (0: none, the thesis law)
+    command_delay: int = DEFAULT_GAINS["command_delay"]
+    measurement_delay: int = DEFAULT_GAINS["measurement_delay"]
+    predictor_cutoff_hz: float = DEFAULT_GAINS["predictor_cutoff_hz"]
     #: adaptation while a command is clamped: "freeze" (no update of that loop), "augmented" (the
     #: update driven by r_i minus the error the clamp caused, Karason & Annaswamy 1994), "none"
     anti_windup: str = DEFAULT_GAINS["anti_windup"]
@@ -156,11 +175,17 @@ class MracGains:
         for name in ("k_1", "k_2", "mu_1", "mu_2"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"mrac: {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("T_1_limit", "T_2_limit", "T_1_rate", "T_2_rate", "inertia_1", "inertia_2"):
+        for name in ("T_1_limit", "T_2_limit", "T_1_rate", "T_2_rate", "inertia_1", "inertia_2",
+                     "pd_rate_margin", "predictor_cutoff_hz"):
             value = float(getattr(self, name))
             if not value > 0.0:  # also rejects NaN; inf turns a limit off
                 raise ValueError(f"mrac: {name} must be > 0 (a limit may be inf), got {value!r}")
             setattr(self, name, value)
+        for name in ("command_delay", "measurement_delay"):
+            value = getattr(self, name)
+            if not (float(value) >= 0.0 and float(value) == int(value)):
+                raise ValueError(f"mrac: {name} must be a whole number of cycles >= 0, got {value!r}")
+            setattr(self, name, int(value))
         if self.anti_windup not in ANTI_WINDUP:
             raise ValueError(f"mrac: anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
         if self.regressor not in REGRESSORS:
@@ -202,6 +227,10 @@ def _limit(previous: float, request: float, limit: float, rate: float) -> float:
     return value
 
 
+def _clip(value: float, bound: float) -> float:
+    return bound if value > bound else (-bound if value < -bound else value)
+
+
 def project(values: list[float], lower: list[float], upper: list[float]) -> list[float]:
     """Each estimate clipped to its bounds (the projection for a diagonal Gamma and box bounds)."""
     return [lo if x < lo else (hi if x > hi else x) for x, lo, hi in zip(values, lower, upper, strict=True)]
@@ -225,10 +254,54 @@ class Mrac:
         self.T_sent = (0.0, 0.0)
         #: augmented errors (anti_windup = "augmented"): I_i*de_a/dt = -k_i*e_a - (T_i - T_i_unclamped)
         self.e_aug = [0.0, 0.0]
+        #: the sample time (known from the first step; the PD bound and the predictor need it)
+        self.h: float | None = None
+        self.pd_bound = (math.inf, math.inf)
+        #: the commands in flight (oldest first) and their low-pass (the load the predictor leaves out)
+        self.in_flight: deque[tuple[float, float]] = deque([(0.0, 0.0)] * (gains.command_delay
+                                                                           + gains.measurement_delay))
+        self.T_mean = [0.0, 0.0]
+
+    def _set_sample_time(self, h: float) -> None:
+        g = self.gains
+        self.h = h
+        self.pd_bound = tuple(g.pd_rate_margin * inertia * rate / (k * h) for inertia, rate, k in
+                              ((g.inertia_1, g.T_1_rate, g.k_1), (g.inertia_2, g.T_2_rate, g.k_2)))
+
+    def predicted(self, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The measurements propagated over the loop's transport delay (a Smith predictor).
+
+        The assemblies over ``measurement_delay + command_delay`` cycles with the commands in flight
+        (their deviation from the commands' low-pass: the rest of the torque, which the low-pass
+        balances, is left out), the reference over ``command_delay`` cycles with its derivatives.
+        """
+        g = self.gains
+        h = self.h
+        if h is None or not self.in_flight:
+            return inputs
+        out = dict(inputs)
+        get = inputs.get
+        for i, inertia in ((1, g.inertia_1), (2, g.inertia_2)):
+            theta = float(get(f"theta_{i}", 0.0))
+            omega = float(get(f"dtheta_{i}", 0.0))
+            mean = self.T_mean[i - 1]
+            for command in self.in_flight:
+                a = (command[i - 1] - mean) / inertia
+                theta += h * omega + 0.5 * h * h * a
+                omega += h * a
+            out[f"theta_{i}"], out[f"dtheta_{i}"] = theta, omega
+        ahead = g.command_delay * h
+        acc = float(get("ddtheta_sw", 0.0))
+        dtheta_sw = float(get("dtheta_sw", 0.0))
+        out["theta_sw"] = float(get("theta_sw", 0.0)) + ahead * dtheta_sw + 0.5 * ahead * ahead * acc
+        out["dtheta_sw"] = dtheta_sw + ahead * acc
+        return out
 
     def evaluate(self, inputs: dict[str, Any]) -> dict[str, Any]:
         """Errors, regressors and torques for one sample of the measurements."""
         g = self.gains
+        if self.in_flight:
+            inputs = self.predicted(inputs)
         get = inputs.get
         theta_sw = float(get("theta_sw", 0.0))
         dtheta_sw = float(get("dtheta_sw", 0.0))
@@ -257,7 +330,8 @@ class Mrac:
             Y_1 = (dtheta_1, theta_1, s1, -tau_sw, ddtheta_sw + g.mu_1 * de_1)
         p1 = self.phi1_hat
         ff_1 = Y_1[0] * p1[0] + Y_1[1] * p1[1] + Y_1[2] * p1[2] + Y_1[3] * p1[3] + Y_1[4] * p1[4]
-        T_1u = g.k_1 * r_1 + ff_1
+        pd_1 = _clip(g.k_1 * r_1, self.pd_bound[0])  # the feedback part, bounded (rate limits)
+        T_1u = pd_1 + ff_1
         base_1, base_2 = self.T_base
         T_1 = _limit(base_1, T_1u, g.T_1_limit, g.T_1_rate)
         if g.regressor == "desired":
@@ -269,10 +343,14 @@ class Mrac:
         else:
             Y_2 = (-dtheta_1, -theta_1, -s1, tau_sw, T_1, dtheta_2, theta_2, sgn(dtheta_2), -tau_road,
                    g.mu_2 * de_2)
-        T_2u = g.k_2 * r_2 + sum(y * p for y, p in zip(Y_2, self.phi2_hat, strict=True))
+        ff_2 = sum(y * p for y, p in zip(Y_2, self.phi2_hat, strict=True))
+        pd_2 = _clip(g.k_2 * r_2, self.pd_bound[1])
+        T_2u = pd_2 + ff_2
         T_2 = _limit(base_2, T_2u, g.T_2_limit, g.T_2_rate)
         return {"T_1": T_1, "T_2": T_2, "e_1": e_1, "e_2": e_2, "r_1": r_1, "r_2": r_2,
-                "Y_1": Y_1, "Y_2": Y_2, "dT_1": T_1 - T_1u, "dT_2": T_2 - T_2u}
+                "Y_1": Y_1, "Y_2": Y_2, "dT_1": T_1 - T_1u, "dT_2": T_2 - T_2u, "pd_1": pd_1, "pd_2": pd_2,
+                "clamp_1": _clip(T_1u, g.T_1_limit) - T_1u, "clamp_2": _clip(T_2u, g.T_2_limit) - T_2u,
+                "bounded_1": pd_1 != g.k_1 * r_1, "bounded_2": pd_2 != g.k_2 * r_2}
 
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
         values = self.evaluate(inputs)
@@ -300,10 +378,13 @@ class Mrac:
         scales = []
         r_1, r_2 = self.adaptation_errors(values)
         freeze = g.anti_windup == "freeze"
-        loops = ((r_1, g.dead_zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"], values["dT_1"]),
-                 (r_2, g.dead_zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"], values["dT_2"]))
-        for r, zone, c, gamma, y, clamped in loops:
-            if freeze and clamped != 0.0:
+        rate_freeze = bool(os.environ.get("MRAC_RATE_FREEZE"))
+        loops = ((r_1, g.dead_zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"],
+                  values["dT_1"] if rate_freeze else values["clamp_1"], values["bounded_1"]),
+                 (r_2, g.dead_zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"],
+                  values["dT_2"] if rate_freeze else values["clamp_2"], values["bounded_2"]))
+        for r, zone, c, gamma, y, clamped, bounded in loops:
+            if freeze and (clamped != 0.0 or bounded):
                 scales.append(0.0)  # the command is clamped: this loop's estimates hold
             elif not abs(r) > zone:
                 scales.append(0.0)
@@ -317,7 +398,14 @@ class Mrac:
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
         if not dt > 0.0:
             raise UnitStepError(f"step size must be > 0, got {dt!r}")
+        if self.h != dt:
+            self._set_sample_time(dt)
         self.T_base = self.T_sent  # this sample's command starts from the last one sent
+        if self.in_flight:  # the command of the last sample is now on its way
+            self.in_flight.popleft()
+            self.in_flight.append(self.T_sent)
+            a = 1.0 - math.exp(-2.0 * math.pi * self.gains.predictor_cutoff_hz * dt)
+            self.T_mean = [m + a * (t - m) for m, t in zip(self.T_mean, self.T_sent, strict=True)]
         values = self.evaluate(inputs)
         g = self.gains
         r_1, r_2 = self.adaptation_errors(values)
