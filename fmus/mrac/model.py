@@ -46,7 +46,6 @@ Run-time deps: stdlib only.
 from __future__ import annotations
 
 import math
-import os
 from collections import deque
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -378,11 +377,12 @@ class Mrac:
         scales = []
         r_1, r_2 = self.adaptation_errors(values)
         freeze = g.anti_windup == "freeze"
-        rate_freeze = bool(os.environ.get("MRAC_RATE_FREEZE"))
-        loops = ((r_1, g.dead_zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"],
-                  values["dT_1"] if rate_freeze else values["clamp_1"], values["bounded_1"]),
-                 (r_2, g.dead_zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"],
-                  values["dT_2"] if rate_freeze else values["clamp_2"], values["bounded_2"]))
+        # freeze: while the command is clamped to its limit (not for a rate-limited sample alone: the
+        # rig's velocity noise makes single ones), or while the rate-aware bound of k_i*r_i acts
+        loops = ((r_1, g.dead_zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"], values["clamp_1"],
+                  values["bounded_1"]),
+                 (r_2, g.dead_zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"], values["clamp_2"],
+                  values["bounded_2"]))
         for r, zone, c, gamma, y, clamped, bounded in loops:
             if freeze and (clamped != 0.0 or bounded):
                 scales.append(0.0)  # the command is clamped: this loop's estimates hold
