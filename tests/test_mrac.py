@@ -84,6 +84,7 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
                         dead_zones: tuple[float, float] = (0.0, 0.0),
                         normalisations: tuple[float, float] = (0.0, 0.0),
                         limits: tuple[float, float] = (math.inf, math.inf),
+                        rates: tuple[float, float] = (math.inf, math.inf),
                         anti_windup: str = "none") -> dict[str, np.ndarray]:
     """The loop of the module docstring; returns V, the bound terms and the signals per sample.
 
@@ -94,14 +95,15 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
     p = PLANT
     ctl = Mrac(dict(GAINS, dead_zone_1=dead_zones[0], dead_zone_2=dead_zones[1],
                     normalisation_1=normalisations[0], normalisation_2=normalisations[1],
-                    T_1_limit=limits[0], T_2_limit=limits[1], anti_windup=anti_windup))
+                    T_1_limit=limits[0], T_2_limit=limits[1], T_1_rate=rates[0], T_2_rate=rates[1],
+                    anti_windup=anti_windup))
     phi1, phi2 = true_parameters(**p)
     g1, g2 = GAINS["Gamma_1"], GAINS["Gamma_2"]
     th_sw = om_sw = th1 = om1 = th2 = om2 = 0.0
     n = int(round(stop_time / h))
     rows = {k: np.empty(n + 1) for k in ("V", "V_estimates", "Vdot_h", "Q", "W", "W_bound", "inside_1",
                                           "inside_2", "e_1", "e_2", "r_1", "r_2", "m2_1", "m2_2", "S",
-                                          "clamped_1", "clamped_2")}
+                                          "clamped_1", "clamped_2", "bounded_1", "bounded_2", "rS")}
     est = np.empty((n + 1, 15))
     for k in range(n + 1):
         t = k * h
@@ -110,6 +112,9 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
         tau_road = road_torque(th2)
         inputs = dict(theta_sw=th_sw, dtheta_sw=om_sw, ddtheta_sw=a_sw, theta_1=th1, dtheta_1=om1,
                       theta_2=th2, dtheta_2=om2, tau_sw_meas=tau_sw, tau_road_meas=tau_road)
+        # the values the update of this sample uses (step() starts the rate limit from the last
+        # command sent, as here), so the torque applied below is the one the identity sees
+        ctl.T_base = ctl.T_sent
         v = ctl.evaluate(inputs)
         r1, r2 = v["r_1"], v["r_2"]
         f1 = [a - b for a, b in zip(phi1, ctl.phi1_hat, strict=True)]
@@ -122,8 +127,9 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
         mismatch_2 = sum(y * x for y, x in zip(v["Y_2"], f2, strict=True))
         # the clamp's torque deficit dT_i = T_i - T_i_unclamped enters the error dynamics:
         # I_i*dr_i/dt = Y_i.phi_tilde_i - k_i*r_i - dT_i
-        dr1 = (mismatch_1 - GAINS["k_1"] * r1 - v["dT_1"]) / p["I1"]
-        dr2 = (mismatch_2 - GAINS["k_2"] * r2 - v["dT_2"]) / p["I2"]
+        # (the feedback part pd_i = k_i*r_i, or its rate-aware bound)
+        dr1 = (mismatch_1 - v["pd_1"] - v["dT_1"]) / p["I1"]
+        dr2 = (mismatch_2 - v["pd_2"] - v["dT_2"]) / p["I2"]
         rows["S"][k] = -(r1 * v["dT_1"] + r2 * v["dT_2"])  # the saturation term of dV/dt
         rows["clamped_1"][k], rows["clamped_2"][k] = v["dT_1"] != 0.0, v["dT_2"] != 0.0
         inside_1 = abs(r1) <= dead_zones[0]
@@ -135,8 +141,12 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
         m2_1 = 1.0 + q1 / normalisations[0] if normalisations[0] > 0 else 1.0
         m2_2 = 1.0 + q2 / normalisations[1] if normalisations[1] > 0 else 1.0
         rows["m2_1"][k], rows["m2_2"][k] = m2_1, m2_2
-        s1 = 0.0 if inside_1 or (anti_windup == "freeze" and v["dT_1"] != 0.0) else 1.0 / m2_1
-        s2 = 0.0 if inside_2 or (anti_windup == "freeze" and v["dT_2"] != 0.0) else 1.0 / m2_2
+        # freeze: while a command is clamped to its limit or its feedback part is bounded
+        held_1 = anti_windup == "freeze" and (v["clamp_1"] != 0.0 or v["bounded_1"])
+        held_2 = anti_windup == "freeze" and (v["clamp_2"] != 0.0 or v["bounded_2"])
+        rows["bounded_1"][k], rows["bounded_2"][k] = v["bounded_1"], v["bounded_2"]
+        s1 = 0.0 if inside_1 or held_1 else 1.0 / m2_1
+        s2 = 0.0 if inside_2 or held_2 else 1.0 / m2_2
         assert (s1, s2) == pytest.approx(ctl.adaptation_scale(h, v), rel=1e-12)
         rows["Q"][k] = 0.5 * (p["I1"] * dr1 * dr1 + p["I2"] * dr2 * dr2
                               + s1 * s1 * sum(g * (y * r1) ** 2 for g, y in zip(g1, v["Y_1"], strict=True))
@@ -148,7 +158,7 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
                                  (1.0 - s2) * abs(r2 * mismatch_2)))
         rows["V_phi1"] = rows.get("V_phi1", np.empty(n + 1))
         rows["V_phi1"][k] = 0.5 * sum(x * x / g for x, g in zip(f1, g1, strict=True))
-        rows["Vdot_h"][k] = -h * (GAINS["k_1"] * r1 * r1 + GAINS["k_2"] * r2 * r2)
+        rows["Vdot_h"][k] = -h * (r1 * v["pd_1"] + r2 * v["pd_2"])  # -h*(k_1*r_1^2 + k_2*r_2^2) unbounded
         rows["e_1"][k], rows["e_2"][k] = v["e_1"], v["e_2"]
         rows["r_1"][k], rows["r_2"][k] = r1, r2
         est[k] = list(ctl.phi1_hat) + list(ctl.phi2_hat)
@@ -441,3 +451,31 @@ def test_the_clamp_without_anti_windup_winds_the_estimates_up() -> None:
     clamped = run["clamped_1"][:-1] > 0
     moved = np.diff(run["V_phi1"])[clamped]
     assert np.count_nonzero(moved) > 0.5 * clamped.sum()
+
+
+#: per-sample rates (at h = 0.1 ms) small enough that the rate limit and the rate-aware bound of the
+#: feedback part both act on part of the run
+RATES = (3e-3, 3e-2)  # measured: bounded 41 % / 4 % of the samples, rate-limited 7 %
+
+
+def test_lyapunov_bound_with_the_rate_limit_and_the_bounded_feedback() -> None:
+    """Rate-limited commands and the rate-aware PD: k_i*r_i bounded to L_i = inertia_i*rate_i/(k_i*h).
+
+    The feedback part pd_i = sat(k_i*r_i, L_i) replaces k_i*r_i in the identity, so its term is
+    -h*(r_1*pd_1 + r_2*pd_2) <= 0 (the bounded feedback still only takes energy out); the rate
+    limit's deficit enters S_k as the clamp's does; the estimates hold while a loop is bounded.
+    """
+    h = 1e-4
+    run = exact_regressor_run(h=h, stop_time=2.0, dead_zones=DEAD_ZONES, rates=RATES, anti_windup="freeze")
+    V, Q, W, S = run["V"], run["Q"], run["W"], run["S"]
+    bounded_1, bounded_2 = run["bounded_1"][:-1] > 0, run["bounded_2"][:-1] > 0
+    limited = (run["clamped_1"][:-1] > 0) | (run["clamped_2"][:-1] > 0)  # dT != 0: here the rate limit
+    assert 0.01 < bounded_1.mean() < 0.99 and 0.01 < bounded_2.mean() < 0.99 and limited.mean() > 0.01
+    dV = np.diff(V)
+    assert np.allclose(dV, run["Vdot_h"][:-1] + h * W[:-1] + h * S[:-1] + h * h * Q[:-1], rtol=0,
+                       atol=1e-11 * V[0])
+    assert np.all(run["Vdot_h"] <= 0.0)  # the bounded feedback is dissipative
+    assert np.all(np.diff(run["V_phi1"])[bounded_1] == 0.0)  # held while bounded
+    per_step = h * run["W_bound"][:-1] + h * np.abs(S[:-1]) + h * h * Q[:-1]
+    assert np.all(V <= V[0] + np.concatenate([[0.0], np.cumsum(per_step)]) + 1e-12 * V[0])
+    assert np.all(np.isfinite(run["estimates"]))

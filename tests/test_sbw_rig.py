@@ -206,7 +206,7 @@ def step_run(system: str, amplitude: float, extra: dict | None = None, stop: flo
 
 def test_step_0p9_on_the_ideal_circle_within_the_motors_and_the_claim() -> None:
     res = step_run("sbw_circle.ssp", 0.9)
-    assert np.max(np.abs(res["mrac.T_1"])) <= 5.0 and np.max(np.abs(res["mrac.T_2"])) <= 70.0
+    _within_the_rig(res)
     assert np.max(np.abs(res["sbw_plant.T_2_motor"])) <= 70.0
     m = metrics.compute(res, None)
     limit = m.values["e_limit"]
@@ -214,19 +214,56 @@ def test_step_0p9_on_the_ideal_circle_within_the_motors_and_the_claim() -> None:
     assert m.values["estimate_drift_max"] < metrics.DRIFT_FRACTION
 
 
+def _within_the_rig(res) -> None:
+    """Commands within the motors and the rig's rate limit (0.5 / 7 N.m per cycle) at every step."""
+    for name, limit, rate in (("mrac.T_1", 5.0, 0.5), ("mrac.T_2", 70.0, 7.0)):
+        command = np.asarray(res[name])
+        assert np.max(np.abs(command)) <= limit and np.max(np.abs(np.diff(command))) <= rate + 1e-9, name
+
+
+def test_step_0p9_on_the_rig_meets_the_claims_with_the_rate_limit() -> None:
+    """The rig's safety layer rate limits the commands (7 N.m per cycle on T_2).  The MRAC knows that
+    rate (its defaults) and bounds its feedback part to inertia*rate/(k*h): the 0.9 N.m step on
+    sbw_circle_rig then meets every claim (measured: e_1 1.0, e_2 2.0 counts from 1 s after the step,
+    settling 4.6 %).  With the plain rate clamp (bound off) the drive loop falls into a limit cycle
+    (T_2 between +-70 N.m, e_2 of thousands of counts within the first second)."""
+    res = step_run("sbw_circle_rig.ssp", 0.9)
+    _within_the_rig(res)
+    system, owned = open_system("sbw_circle_rig.ssp")
+    m = metrics.compute(res, system)
+    if owned:
+        system.close()
+    limit = m.values["e_limit"]
+    assert _after(res, "mrac.e_1", 1.1) <= limit and _after(res, "mrac.e_2", 1.1) <= limit
+    assert _after(res, "mrac.e_2", 1.1) <= 3 * Q
+    assert m.values["estimate_drift_max"] < metrics.DRIFT_FRACTION
+    clamp = step_run("sbw_circle_rig.ssp", 0.9, {"mrac.pd_rate_margin": 1e12}, stop=1.0)
+    assert _after(clamp, "mrac.e_2", 0.5) > 100 * Q and np.max(np.abs(clamp["mrac.T_2"])) == 70.0
+
+
+@pytest.mark.parametrize("system", ["sbw_circle.ssp", "sbw_circle_rig.ssp"])
 @pytest.mark.parametrize("amplitude", [2.0, -2.0, 4.0])
-def test_larger_steps_stay_within_the_motors_without_windup(amplitude: float) -> None:
-    """2 and 4 N.m: the reference's aligning torque exceeds the 70 N.m drive motor, so theta_2 cannot
-    follow (no controller can); what the MRAC must do is keep its commands within the limits and its
-    estimates bounded.  The plain thesis law on the same plant (clamped at 5 / 70 N.m) winds up."""
-    res = step_run("sbw_circle.ssp", amplitude, stop=4.0)
-    assert np.max(np.abs(res["mrac.T_1"])) <= 5.0 and np.max(np.abs(res["mrac.T_2"])) <= 70.0
+def test_larger_steps_stay_within_the_motors_without_windup(system: str, amplitude: float) -> None:
+    """2 and 4 N.m: the reference's aligning torque exceeds the 70 N.m drive motor (92 N.m at 10 s for
+    2 N.m), so theta_2 cannot follow (no controller can); what the MRAC must do is keep its commands
+    within the limits at every step and its estimates bounded and settled by the end of 10 s."""
+    res = step_run(system, amplitude)
+    _within_the_rig(res)
     est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
-    assert est < 500.0
+    assert est < 500.0  # measured: at most 22
+    drift = max(metrics.estimate_drift(res.time, np.asarray(res[n])) for n in metrics.ESTIMATES)
+    assert drift < metrics.DRIFT_FRACTION
     # the road torque the drive motor would have to hold
     assert np.max(np.abs(res["sbw_reference.tau_road"])) > 70.0
+
+
+@pytest.mark.parametrize("amplitude", [2.0, -2.0, 4.0])
+def test_the_plain_law_winds_up_on_the_larger_steps(amplitude: float) -> None:
+    """The plain thesis law on the same plant (which clamps at 5 / 70 N.m) winds its estimates up."""
+    res = step_run("sbw_circle.ssp", amplitude, stop=4.0)
+    est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
     plain_est = _plain_law_estimates(amplitude)
-    assert plain_est > 10 * est, (plain_est, est)  # measured over 4 s: 3.5e3 vs 84 (2 N.m); 10 s: 4.9e6
+    assert plain_est > 10 * est, (plain_est, est)  # measured over 4 s: 3.5e3 vs 7 (2 N.m); 10 s: 4.9e6
 
 
 def _plain_law_estimates(amplitude: float) -> float:
@@ -246,6 +283,44 @@ def test_plain_law_asks_beyond_the_motors_on_the_0p9_step() -> None:
     res = step_run("sbw_circle.ssp", 0.9, PLAIN_LAW, stop=2.0)
     assert np.max(np.abs(res["mrac.T_1"])) > 5.0 and np.max(np.abs(res["mrac.T_2"])) > 70.0
     assert np.max(np.abs(res["sbw_plant.T_2_motor"])) <= 70.0  # the plant saturates
+
+
+# -- transport delay -------------------------------------------------------------------------------
+
+def test_the_predictor_propagates_the_states_with_the_commands_in_flight() -> None:
+    """command_delay = 1: the law acts on the assemblies one cycle ahead, moved by the command sent last
+    cycle (less its low-pass, the part that balances the load), and on the reference one cycle ahead."""
+    h, u = 1e-3, (0.4, 12.0)
+    ctl = Mrac({"command_delay": 1, "predictor_cutoff_hz": 5.0})
+    ctl.step(0.0, h, {})
+    ctl.T_sent = u  # as if these had been sent at the last sample
+    ctl.step(h, h, {})
+    a = 1.0 - math.exp(-2.0 * math.pi * 5.0 * h)
+    x = dict(theta_sw=0.2, dtheta_sw=0.5, ddtheta_sw=3.0, theta_1=0.1, dtheta_1=0.3, theta_2=0.05,
+             dtheta_2=-0.2)
+    out = ctl.predicted(x)
+    for i, inertia in ((1, 1.16e-2), (2, 0.235)):
+        acc = (u[i - 1] - a * u[i - 1]) / inertia
+        assert out[f"dtheta_{i}"] == pytest.approx(x[f"dtheta_{i}"] + h * acc, rel=1e-12)
+        assert out[f"theta_{i}"] == pytest.approx(x[f"theta_{i}"] + h * x[f"dtheta_{i}"] + 0.5 * h * h * acc,
+                                                  rel=1e-12)
+    assert out["theta_sw"] == pytest.approx(0.2 + h * 0.5 + 0.5 * h * h * 3.0, rel=1e-12)
+    assert out["dtheta_sw"] == pytest.approx(0.5 + h * 3.0, rel=1e-12)
+    assert Mrac().predicted(x) == x  # no delay: the thesis law on the measurements
+    with pytest.raises(ValueError, match="command_delay"):
+        Mrac({"command_delay": 0.5})
+
+
+def test_one_cycle_of_command_delay_on_the_slalom_rig_stays_bounded() -> None:
+    """A drive that latches the command at the next SYNC (sbw_bus.command_delay = 1) and the MRAC told
+    so (mrac.command_delay = 1, its predictor).  Measured over 10 s: e_1 11.1, e_2 11.8 counts (without
+    the delay 8.3 / 10), estimates bounded; before the rate-aware bound the loop diverged (e_2 of
+    7,865 counts)."""
+    res = simulate("sbw_slalom_rig.ssp", stop_time=4.0,
+                   set_values={"sbw_bus.command_delay": 1, "mrac.command_delay": 1})
+    _within_the_rig(res)
+    assert _after(res, "mrac.e_1") <= 15 * Q and _after(res, "mrac.e_2") <= 15 * Q
+    assert max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES) < 200.0
 
 
 # -- property test -------------------------------------------------------------------------------

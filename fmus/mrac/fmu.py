@@ -41,7 +41,9 @@ class mrac(ShellSlave):
         "encoder noise on r_1). On the rig (docs/design/rig_mrac.md): commands clamped to "
         "T_1_limit/T_2_limit, "
         "adaptation frozen while clamped (anti_windup), drive regressors on the reference trajectory "
-        "(regressor='mixed'; 'measured' is the thesis's)."
+        "(regressor='mixed'; 'measured' is the thesis's), rate limited to T_1_rate/T_2_rate with the "
+        "feedback part bounded to what that rate delivers (pd_rate_margin), and a predictor over "
+        "command_delay/measurement_delay cycles."
     )
 
     VARIABLES = (
