@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -199,6 +200,12 @@ def test_the_rig_claim_is_in_counts() -> None:
 
 # -- driver-torque steps -------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=6)
+def _default_step(system: str, amplitude: float):
+    """10 s of a step with the default MRAC (shared by the larger-step tests)."""
+    return step_run(system, amplitude)
+
+
 def step_run(system: str, amplitude: float, extra: dict | None = None, stop: float = 10.0):
     sets = {"driver.profile": "step", "driver.step_amplitude": amplitude, **(extra or {})}
     return simulate(system, stop_time=stop, set_values=sets)
@@ -247,7 +254,7 @@ def test_larger_steps_stay_within_the_motors_without_windup(system: str, amplitu
     """2 and 4 N.m: the reference's aligning torque exceeds the 70 N.m drive motor (92 N.m at 10 s for
     2 N.m), so theta_2 cannot follow (no controller can); what the MRAC must do is keep its commands
     within the limits at every step and its estimates bounded and settled by the end of 10 s."""
-    res = step_run(system, amplitude)
+    res = _default_step(system, amplitude)
     _within_the_rig(res)
     est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
     assert est < 500.0  # measured: at most 22
@@ -260,8 +267,9 @@ def test_larger_steps_stay_within_the_motors_without_windup(system: str, amplitu
 @pytest.mark.parametrize("amplitude", [2.0, -2.0, 4.0])
 def test_the_plain_law_winds_up_on_the_larger_steps(amplitude: float) -> None:
     """The plain thesis law on the same plant (which clamps at 5 / 70 N.m) winds its estimates up."""
-    res = step_run("sbw_circle.ssp", amplitude, stop=4.0)
-    est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
+    res = _default_step("sbw_circle.ssp", amplitude)
+    first = res.time <= 4.0 + 1e-9
+    est = max(float(np.max(np.abs(np.asarray(res[n])[first]))) for n in metrics.ESTIMATES)
     plain_est = _plain_law_estimates(amplitude)
     assert plain_est > 10 * est, (plain_est, est)  # measured over 4 s: 3.5e3 vs 7 (2 N.m); 10 s: 4.9e6
 
