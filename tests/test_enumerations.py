@@ -287,7 +287,8 @@ def test_toml_item_names_are_written_as_ssv_integers(tmp_path: Path) -> None:
 # -- against main's String parameters ---------------------------------------------------------------
 #: the MRAC law and the unlimited motors of main (where the reference CSVs were made)
 MAIN_SBW_LAW = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.T_1_limit": 1e12,
-                "mrac.T_2_limit": 1e12, "mrac.dead_zone_1": 0.084, "sbw_plant.T_1_max": "inf",
+                "mrac.T_2_limit": 1e12, "mrac.T_1_rate": 1e12, "mrac.T_2_rate": 1e12,
+                "mrac.dead_zone_1": 0.084, "sbw_plant.T_1_max": "inf",
                 "sbw_plant.T_2_max": "inf"}
 
 

@@ -164,7 +164,7 @@ def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_st
     units = units_for(cfg, system, verbose=False)
     # the thesis law: measured regressors, no clamp in the controller (the safety layer clamps)
     sets = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.T_1_limit": 1e12,
-            "mrac.T_2_limit": 1e12}
+            "mrac.T_2_limit": 1e12, "mrac.T_1_rate": 1e12, "mrac.T_2_rate": 1e12}
     if dead_zone_2 is not None:
         sets["mrac.dead_zone_2"] = dead_zone_2
     try:

@@ -159,7 +159,7 @@ def test_steering_feel_changes_theta_sw_as_physics_says_and_the_plant_follows() 
 
 #: motors without limits (sbw_plant's T_i_max and the MRAC's T_i_limit off): what these tests study is
 #: the sampled adaptation on a step, not the motors (steps on the 5 / 70 N.m rig: tests/test_sbw_rig.py)
-UNLIMITED = {"T_1_limit": 1e12, "T_2_limit": 1e12}
+UNLIMITED = {"T_1_limit": 1e12, "T_2_limit": 1e12, "T_1_rate": 1e12, "T_2_rate": 1e12}
 
 
 def _step_run(amplitude: float, gains: dict, stop_time: float = 10.0):
