@@ -40,6 +40,14 @@ the adaptation law (``phi_hat += h * Gamma * Y^T * r``, evaluated at the
 sample).  ``de_1 = dtheta_sw - dtheta_1`` and ``de_2 = dtheta_1 - dtheta_2``
 come from the measured velocities; ``sgn`` is the plain sign (sgn(0) = 0).
 
+On the rig (docs/design/rig_mrac.md): the commands are clamped to ``T_i_limit`` and rate limited to
+``T_i_rate`` per sample (defaults: the rig's motors and safety layer), the feedback part ``k_i*r_i`` is
+bounded to ``pd_rate_margin*inertia_i*T_i_rate/(k_i*h)`` (the torque the rate limit delivers within
+the loop's time constant ``inertia_i/k_i``; beyond it a rate-limited loop overshoots into a growing
+limit cycle), each loop's estimates hold while its command is clamped or its feedback part bounded,
+and with ``command_delay``/``measurement_delay`` > 0 the law acts on the states predicted over that
+delay with the commands still in flight (a Smith-style predictor).
+
 Run-time deps: stdlib only.
 """
 
@@ -405,7 +413,7 @@ class Mrac:
             self.in_flight.popleft()
             self.in_flight.append(self.T_sent)
             a = 1.0 - math.exp(-2.0 * math.pi * self.gains.predictor_cutoff_hz * dt)
-            self.T_mean = [m + a * (t - m) for m, t in zip(self.T_mean, self.T_sent, strict=True)]
+            self.T_mean = [m + a * (c - m) for m, c in zip(self.T_mean, self.T_sent, strict=True)]
         values = self.evaluate(inputs)
         g = self.gains
         r_1, r_2 = self.adaptation_errors(values)
