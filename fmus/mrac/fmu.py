@@ -16,8 +16,9 @@ _PHI2_UNITS = ("N.m.s/rad", "N.m/rad", "N.m", "1", "1", "N.m.s/rad", "N.m/rad", 
 class mrac(ShellSlave):
     description = (
         "Model-reference adaptive controller of the steer-by-wire haptic interface (thesis eqs. 4.11-4.20, "
-        "spec section 5) with the rig's modifications: clamped commands with frozen adaptation, the mixed "
-        "regressor and noise-aware dead zones (docs/design/rig_mrac.md; the thesis law is one --set away)."
+        "spec section 5) with the rig's modifications: clamped, rate-limited commands with frozen "
+        "adaptation, the mixed regressor, noise-aware dead zones and a predictor over the CAN delay "
+        "(docs/design/rig_mrac.md; the thesis law is one --set away)."
     )
 
     VARIABLES = (
@@ -80,6 +81,14 @@ class mrac(ShellSlave):
             start=DEFAULT_GAINS["T_1_rate"]),
         Var("T_2_rate", "parameter", "N.m", "T_2 rate limited to T_2_rate per sample (1e12: off)",
             start=DEFAULT_GAINS["T_2_rate"]),
+        Var("pd_rate_margin", "parameter", "1", "k_i*r_i bounded to pd_rate_margin*inertia_i*T_i_rate/"
+            "(k_i*h) (1e12: off)", start=DEFAULT_GAINS["pd_rate_margin"]),
+        Var("command_delay", "parameter", "1", "cycles from command to motor the law predicts over",
+            start=DEFAULT_GAINS["command_delay"], type="Integer"),
+        Var("measurement_delay", "parameter", "1", "cycles of measurement delay the law predicts over",
+            start=DEFAULT_GAINS["measurement_delay"], type="Integer"),
+        Var("predictor_cutoff_hz", "parameter", "Hz", "low-pass of the commands the predictor subtracts",
+            start=DEFAULT_GAINS["predictor_cutoff_hz"]),
         enumeration_parameter("anti_windup", (
             ("freeze", "estimates held while a command is clamped"),
             ("augmented", "augmented error (Karason & Annaswamy)"),
