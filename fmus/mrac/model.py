@@ -387,7 +387,8 @@ class Mrac:
             "e_1": values["e_1"], "e_2": values["e_2"],
             "r_1": values["r_1"], "r_2": values["r_2"],
             "phi1_hat": list(self.phi1_hat), "phi2_hat": list(self.phi2_hat),
-            "saturated_1": float(values["dT_1"] != 0.0), "saturated_2": float(values["dT_2"] != 0.0),
+            # clamped to the limit (what freezes the adaptation); a rate-limited sample alone is not
+            "saturated_1": float(values["clamp_1"] != 0.0), "saturated_2": float(values["clamp_2"] != 0.0),
             "zone_1": zones[0], "zone_2": zones[1],
         }
 
