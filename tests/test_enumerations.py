@@ -49,7 +49,7 @@ ENUMERATIONS = {
     "rehab_controller": {"arm", "mode"},
     "sbw_plant": {"friction", "tau_road_source", "mz_angle_unit"},
     "sbw_reference": {"mz_angle_unit", "input_hold"},
-    "sbw_sensors": set(),
+    "sbw_sensors": {"torque_estimator"},
 }
 #: the free strings (file names, expressions), which stay String
 FREE_STRINGS = {
@@ -93,6 +93,7 @@ def test_fixed_choices_are_enumerations_and_free_strings_stay_strings(fmus: dict
     from fmus.patient.model import PROFILES as PATIENT_PROFILES
     from fmus.sbw_plant.model import FRICTION_MODELS, TAU_ROAD_SOURCES
     from fmus.sbw_reference.model import INPUT_HOLDS
+    from fmus.sbw_sensors.model import TORQUE_ESTIMATORS
 
     expected_items = {
         ("driver", "profile"): DRIVER_PROFILES, ("patient", "profile"): PATIENT_PROFILES,
@@ -103,6 +104,7 @@ def test_fixed_choices_are_enumerations_and_free_strings_stay_strings(fmus: dict
         ("rehab_controller", "mode"): ("constrained", "full"),
         ("driver", "chirp_sweep"): ("linear", "exponential"),
         ("mrac", "anti_windup"): ANTI_WINDUP, ("mrac", "regressor"): REGRESSORS,
+        ("sbw_sensors", "torque_estimator"): TORQUE_ESTIMATORS,
     }
     for unit, path in fmus.items():
         md = read_model_description(str(path))

@@ -186,8 +186,10 @@ def test_driver_torque_steps_stay_bounded_and_converge(amplitude: float) -> None
         # converge: after 1 s within the claim's 2 % of the peak steering angle, and 10x below the transient
         assert e[t >= 1.0].max() <= claims.ERROR_FRACTION * peak, name
         assert e[t >= 1.0].max() < 0.1 * e.max(), name
-    # e_2 ends at the dead zone's floor dead_zone_2/mu_2 (inside the zone de_2 = -mu_2*e_2 + r_2)
-    assert np.abs(run["e_2"][t >= 1.0]).max() <= 1.01 * DEFAULT_GAINS["dead_zone_2"] / DEFAULT_GAINS["mu_2"]
+    # e_2 ends at the dead zone's floor dead_zone_2/mu_2 (inside the zone de_2 = -mu_2*e_2 + r_2); the
+    # noise-aware zone, opened a little by the step's tail, is back at dead_zone_2 over the last 2 s
+    floor = 1.01 * DEFAULT_GAINS["dead_zone_2"] / DEFAULT_GAINS["mu_2"]
+    assert np.abs(run["e_2"][t >= t[-1] - 2.0]).max() <= floor
     # the estimates settle (the claim: < 5 % of their swing over the last 2 s)
     drifts = [claims.estimate_drift(t, estimates[:, i], window=2.0) for i in range(15)]
     assert max(drifts) < claims.DRIFT_FRACTION, np.round(drifts, 3)

@@ -112,6 +112,9 @@ DEFAULT_GAINS: dict[str, Any] = {
     "phi2_hat_max": (1e12,) * 10,
 }
 ANTI_WINDUP = ("freeze", "augmented", "none")
+#: the noise estimate takes a sample while |LP(r_i)| <= NOISE_GATE * zone_i (noise alone stays near
+#: zone_i / noise_factor; a larger decision signal is a real error, e.g. a driver-torque step)
+NOISE_GATE = 3.0
 REGRESSORS = ("desired", "measured", "mixed")
 
 
@@ -279,7 +282,7 @@ class Mrac:
         #: the noise estimate: last r_i and the running mean of (r_i[k] - r_i[k-1])^2; r_i low-passed
         self.r_last: list[float] | None = None
         self.dr2 = [0.0, 0.0]
-        self.dr2_weight = 0.0  # 1 - (1 - a)^n after n differences
+        self.dr2_weight = [0.0, 0.0]  # 1 - (1 - a)^n after n differences taken
         self.r_filtered: list[float] | None = None
         #: the sample time (known from the first step; the PD bound and the predictor need it)
         self.h: float | None = None
@@ -405,10 +408,8 @@ class Mrac:
         change per sample adds (dr/dt*h)^2, which is negligible at the rig's 1 kHz: in the thesis
         cases the estimate is 1e-6 .. 3e-5 rad/s, on the emulated rig 0.017 .. 0.033 rad/s.
         """
-        if not self.dr2_weight:
-            return 0.0, 0.0
-        w = 0.5 / self.dr2_weight  # the running mean's start-up bias removed (weights summing to 1)
-        return math.sqrt(w * self.dr2[0]), math.sqrt(w * self.dr2[1])
+        return tuple(math.sqrt(0.5 * m / w) if w else 0.0  # the start-up bias removed
+                     for m, w in zip(self.dr2, self.dr2_weight, strict=True))
 
     def _filter_gain(self, dt: float) -> tuple[float, float]:
         """The decision low-pass's factor a = h/(tau + h) and its white-noise gain sqrt(a/(2 - a))."""
@@ -439,11 +440,16 @@ class Mrac:
         """One sample of the noise estimate (a running mean over noise_window of the squared
         sample-to-sample differences of r_i) and of the decision low-pass."""
         if self.r_last is not None:
+            # a sample counts while the decision signal is within NOISE_GATE zones: a real transient (a
+            # driver-torque step: r_i of rad/s) is signal, not noise, and would hold the zones open
             a = 1.0 - math.exp(-dt / self.gains.noise_window)
-            d_1, d_2 = r_1 - self.r_last[0], r_2 - self.r_last[1]
-            m_1, m_2 = self.dr2
-            self.dr2 = [m_1 + a * (d_1 * d_1 - m_1), m_2 + a * (d_2 * d_2 - m_2)]
-            self.dr2_weight += a * (1.0 - self.dr2_weight)
+            zones = self.zones(dt)
+            filtered = self.r_filtered or [r_1, r_2]
+            for i, (r, last) in enumerate(((r_1, self.r_last[0]), (r_2, self.r_last[1]))):
+                if abs(filtered[i]) <= NOISE_GATE * zones[i]:
+                    d = r - last
+                    self.dr2[i] += a * (d * d - self.dr2[i])
+                    self.dr2_weight[i] += a * (1.0 - self.dr2_weight[i])
         self.r_last = [r_1, r_2]
         if self.r_filtered is None:
             self.r_filtered = [r_1, r_2]
