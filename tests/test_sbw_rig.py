@@ -295,7 +295,7 @@ def test_step_0p9_on_the_rig_meets_the_claims_with_the_rate_limit() -> None:
     rate (its defaults) and bounds its feedback part to inertia*rate/(k*h): the 0.9 N.m step on
     sbw_circle_rig then meets every claim (measured: e_1 1.0, e_2 7.0 counts from 1 s after the step,
     against a claim of 28 counts, settling 2.5 %).  With the plain rate clamp (bound off) the drive
-    loop falls into a limit cycle (T_2 between +-70 N.m, e_2 of thousands of counts within the first second)."""
+    loop falls into a limit cycle (T_2 between +-70 N.m, e_2 of thousands of counts within 1 s)."""
     res = step_run("sbw_circle_rig.ssp", 0.9)
     _within_the_rig(res)
     system, owned = open_system("sbw_circle_rig.ssp")
