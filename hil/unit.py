@@ -15,8 +15,10 @@ they replace:
   ``T_2_bus``) and the latched ``safety_fault`` code.  No output has direct
   feedthrough: everything comes from the last state frames.
 * ``driver`` (:class:`RigDriverUnit`): ``tau_sw`` is the torque sensor
-  reading through a first-order low-pass (``torque_filter_hz``, default
-  20 Hz; 0 = raw), ``dtau_sw`` the filter's exact slope, so the reference
+  reading, reconstructed from its level crossings (``torque_estimator``,
+  ``fmus.sbw_sensors.model.LevelCrossingEstimator``), through a first-order
+  low-pass (``torque_filter_hz``, default 20 Hz; 0 = raw), ``dtau_sw`` the
+  filter's exact slope, so the reference
   model sees a smooth torque: a raw 0.1 N.m sensor step kicks the
   reference's stiff steering column (ddtheta_sw of several hundred rad/s2)
   and the feedback motor, rate limited, cannot follow.  The plant unit's
