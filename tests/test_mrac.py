@@ -479,3 +479,36 @@ def test_lyapunov_bound_with_the_rate_limit_and_the_bounded_feedback() -> None:
     per_step = h * run["W_bound"][:-1] + h * np.abs(S[:-1]) + h * h * Q[:-1]
     assert np.all(V <= V[0] + np.concatenate([[0.0], np.cumsum(per_step)]) + 1e-12 * V[0])
     assert np.all(np.isfinite(run["estimates"]))
+
+
+def test_outputs_after_a_step_reuse_its_evaluation_bit_for_bit() -> None:
+    """``outputs`` right after ``step`` on the same input objects reuses step's evaluation of the command
+    it sent; any other inputs (even equal ones such as -0.0 for 0.0) are evaluated anew.  Either way the
+    outputs are those of a fresh evaluation, to the bit, with the rig's noise zones, rate limits and
+    the predictor in play."""
+    import copy
+
+    rng = np.random.default_rng(7)
+    names = ("theta_sw", "dtheta_sw", "ddtheta_sw", "theta_1", "dtheta_1", "theta_2", "dtheta_2",
+             "tau_sw_meas", "tau_road_meas")
+    for gains in ({}, {"command_delay": 1, "measurement_delay": 1}):
+        model = Mrac(gains)
+        hits = 0
+        for k in range(300):
+            inputs = {n: float(x) for n, x in zip(names, rng.normal(0.0, 0.3, len(names)), strict=True)}
+            if k % 7 == 0:
+                inputs["theta_sw"] = inputs["theta_1"] = 0.0
+            model.step(k * 1e-3, 1e-3, inputs)
+            fresh = copy.deepcopy(model)
+            fresh._last_evaluation = None  # no reuse: evaluate() from scratch
+            expected = repr(fresh.outputs((k + 1) * 1e-3, inputs))
+            hits += model._last_evaluation is not None
+            assert repr(model.outputs((k + 1) * 1e-3, inputs)) == expected
+            if k % 7 == 0:  # an equal, not identical input: evaluated anew (e_1's sign of zero)
+                signed = dict(inputs, theta_sw=-0.0)  # == inputs, but e_1 = -0.0 - 0.0 = -0.0
+                fresh2 = copy.deepcopy(model)
+                fresh2._last_evaluation = None
+                assert repr(model.outputs(0.0, signed)) == repr(fresh2.outputs(0.0, signed))
+                if not gains:  # (the predictor moves theta_1 off 0)
+                    assert math.copysign(1.0, model.outputs(0.0, signed)["e_1"]) == -1.0
+        assert hits == 300

@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field, fields
+from operator import is_
 from typing import Any
 
 from ..shell import UnitStepError
@@ -252,6 +253,15 @@ def _limit(previous: float, request: float, limit: float, rate: float) -> float:
     return value
 
 
+_FLOAT = {float}
+
+
+def _same_objects(names: tuple[str, ...], values: tuple[Any, ...], inputs: dict[str, Any]) -> bool:
+    """Whether ``inputs`` holds ``names`` with the very same objects ``values`` (identity, not equality:
+    ``0.0 == -0.0``)."""
+    return tuple(inputs) == names and all(map(is_, values, inputs.values()))
+
+
 def _clip(value: float, bound: float) -> float:
     return bound if value > bound else (-bound if value < -bound else value)
 
@@ -291,6 +301,10 @@ class Mrac:
         self.in_flight: deque[tuple[float, float]] = deque([(0.0, 0.0)] * (gains.command_delay
                                                                            + gains.measurement_delay))
         self.T_mean = [0.0, 0.0]
+        #: (the inputs' names and objects, step's last evaluation on them), (dt, the decision filter's gains)
+        self._last_evaluation: tuple[tuple[str, ...], tuple[Any, ...], dict[str, Any]] | None = None
+        self._filter_gains: tuple[float | None, tuple[float, float]] = (None, (1.0, 1.0))
+        self._noise_gain: tuple[float | None, float] = (None, 0.0)  # (dt, 1 - exp(-dt/noise_window))
 
     def _set_sample_time(self, h: float) -> None:
         g = self.gains
@@ -373,7 +387,10 @@ class Mrac:
         else:
             Y_2 = (-dtheta_1, -theta_1, -s1, tau_sw, T_1, dtheta_2, theta_2, sgn(dtheta_2), -tau_road,
                    g.mu_2 * de_2)
-        ff_2 = sum(y * p for y, p in zip(Y_2, self.phi2_hat, strict=True))
+        p2 = self.phi2_hat
+        # sum(y * p for y, p in zip(Y_2, p2)) written out: the same additions, from 0.0, in the same order
+        ff_2 = (0.0 + Y_2[0] * p2[0] + Y_2[1] * p2[1] + Y_2[2] * p2[2] + Y_2[3] * p2[3] + Y_2[4] * p2[4]
+                + Y_2[5] * p2[5] + Y_2[6] * p2[6] + Y_2[7] * p2[7] + Y_2[8] * p2[8] + Y_2[9] * p2[9])
         pd_2 = _clip(g.k_2 * r_2, self.pd_bound[1])
         T_2u = pd_2 + ff_2
         T_2 = _limit(base_2, T_2u, g.T_2_limit, g.T_2_rate)
@@ -383,7 +400,11 @@ class Mrac:
                 "bounded_1": pd_1 != g.k_1 * r_1, "bounded_2": pd_2 != g.k_2 * r_2}
 
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
-        values = self.evaluate(inputs)
+        last = self._last_evaluation
+        if last is not None and _same_objects(last[0], last[1], inputs):
+            values = last[2]  # step's evaluation of the command it sent, on these very inputs
+        else:
+            values = self.evaluate(inputs)
         zones = self.zones()
         return {
             "T_1": values["T_1"], "T_2": values["T_2"],
@@ -408,16 +429,22 @@ class Mrac:
         change per sample adds (dr/dt*h)^2, which is negligible at the rig's 1 kHz: in the thesis
         cases the estimate is 1e-6 .. 3e-5 rad/s, on the emulated rig 0.017 .. 0.033 rad/s.
         """
-        return tuple(math.sqrt(0.5 * m / w) if w else 0.0  # the start-up bias removed
-                     for m, w in zip(self.dr2, self.dr2_weight, strict=True))
+        (m_1, m_2), (w_1, w_2) = self.dr2, self.dr2_weight  # the start-up bias removed (/ w)
+        return (math.sqrt(0.5 * m_1 / w_1) if w_1 else 0.0), (math.sqrt(0.5 * m_2 / w_2) if w_2 else 0.0)
 
     def _filter_gain(self, dt: float) -> tuple[float, float]:
         """The decision low-pass's factor a = h/(tau + h) and its white-noise gain sqrt(a/(2 - a))."""
+        cached = self._filter_gains
+        if cached[0] == dt:
+            return cached[1]
         fc = self.gains.zone_filter_hz
         if not fc:
-            return 1.0, 1.0
-        a = dt / (1.0 / (2.0 * math.pi * fc) + dt)
-        return a, math.sqrt(a / (2.0 - a))
+            gains = 1.0, 1.0
+        else:
+            a = dt / (1.0 / (2.0 * math.pi * fc) + dt)
+            gains = a, math.sqrt(a / (2.0 - a))
+        self._filter_gains = (dt, gains)
+        return gains
 
     def zones(self, dt: float | None = None) -> tuple[float, float]:
         """The dead zones in force: ``max(dead_zone_i, noise_factor * noise_i * filter gain)``, the
@@ -442,14 +469,23 @@ class Mrac:
         if self.r_last is not None:
             # a sample counts while the decision signal is within NOISE_GATE zones: a real transient (a
             # driver-torque step: r_i of rad/s) is signal, not noise, and would hold the zones open
-            a = 1.0 - math.exp(-dt / self.gains.noise_window)
-            zones = self.zones(dt)
+            cached = self._noise_gain
+            if cached[0] == dt:
+                a = cached[1]
+            else:
+                a = 1.0 - math.exp(-dt / self.gains.noise_window)
+                self._noise_gain = (dt, a)
+            zone_1, zone_2 = self.zones(dt)
             filtered = self.r_filtered or [r_1, r_2]
-            for i, (r, last) in enumerate(((r_1, self.r_last[0]), (r_2, self.r_last[1]))):
-                if abs(filtered[i]) <= NOISE_GATE * zones[i]:
-                    d = r - last
-                    self.dr2[i] += a * (d * d - self.dr2[i])
-                    self.dr2_weight[i] += a * (1.0 - self.dr2_weight[i])
+            dr2, weight = self.dr2, self.dr2_weight
+            if abs(filtered[0]) <= NOISE_GATE * zone_1:
+                d = r_1 - self.r_last[0]
+                dr2[0] += a * (d * d - dr2[0])
+                weight[0] += a * (1.0 - weight[0])
+            if abs(filtered[1]) <= NOISE_GATE * zone_2:
+                d = r_2 - self.r_last[1]
+                dr2[1] += a * (d * d - dr2[1])
+                weight[1] += a * (1.0 - weight[1])
         self.r_last = [r_1, r_2]
         if self.r_filtered is None:
             self.r_filtered = [r_1, r_2]
@@ -522,7 +558,9 @@ class Mrac:
             self.phi2_hat = project([p + a2 * gamma * y for p, gamma, y in
                                      zip(self.phi2_hat, g.Gamma_2, values["Y_2"], strict=True)],
                                     g.phi2_hat_min, g.phi2_hat_max)
-        if not all(abs(p) < 1e12 for p in self.phi1_hat + self.phi2_hat):
+        estimates = self.phi1_hat + self.phi2_hat
+        # the sum bounds every |estimate| (and is NaN with one); only when it does not, look closer
+        if not sum(map(abs, estimates)) < 1e12 and not all(abs(p) < 1e12 for p in estimates):
             # name the estimate that left the bound (the message used to show phi1_hat only, even
             # when it was phi2_hat that diverged)
             worst = [(f"phi{k}_hat[{i}]", p) for k, est in ((1, self.phi1_hat), (2, self.phi2_hat))
@@ -531,3 +569,8 @@ class Mrac:
             raise UnitStepError(f"estimates diverged at t={t + dt:.9g}: {listed} (|estimate| >= 1e12)")
         after = self.evaluate(inputs)  # the command sent for this sample (new estimates)
         self.T_sent = (after["T_1"], after["T_2"])
+        # outputs() right after this step, on the same input objects, evaluates exactly this again;
+        # floats only: a float cannot change in place, a list could
+        values = tuple(inputs.values())
+        self._last_evaluation = ((tuple(inputs), values, after) if set(map(type, values)) <= _FLOAT
+                                 else None)
