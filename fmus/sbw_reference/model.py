@@ -225,6 +225,7 @@ class SbwReference:
         self._tau_end = 0.0  # the held input at the end of the last step
         self._input_slope = 0.0
         self.kink_splits = 0
+        self.kink_trials = 0  # trial steps that located the kinks
         self.stage2: tuple[float, ...] = tuple(self.x)
         self._bounds = self._piece_bounds(self.x)
         self.kink_bisections = int(p["kink_bisections"])
@@ -646,26 +647,85 @@ class SbwReference:
     def _past_kink(self, x: list[float], start: list[float], code: int, h: float, tau0: float, tau1: float,
                    budget: int, slopes_at: Sequence[float] | None) -> None:
         """The rest of :meth:`_kinked_substep` after its first try from ``start`` left the pieces of
-        ``self._bounds`` (``code`` 1 or 2; ``x`` holds that try): bisect, step to the kink, go on."""
+        ``self._bounds`` (``code`` 1 or 2; ``x`` holds that try): locate the crossing, step to the
+        kink, go on.
+
+        The crossing is bracketed on the step length, ``[lo, hi]`` (fractions of ``h``: a trial
+        step of length ``lo*h`` stays on the start's pieces, one of ``hi*h`` does not), down to a
+        width of ``2**-kink_bisections``, as plain bisection would.  Each trial is placed by
+        regula falsi on the distance of the left piece's table argument (at the trial's stage-2
+        point or end, whichever is further out) beyond its kink: the arguments vary smoothly with
+        the step length, so the estimate is close.  Safeguards: the Illinois variant (an end kept
+        twice has its distance halved), every trial at least half the target width inside the
+        bracket (so an estimate next to the crossing closes the bracket with the next trial), a
+        bisection after two trials that did not halve the bracket, and a start already beyond
+        the kink (a restart that turns back) tries the shortest step first.
+        """
         bounds = self._bounds
         ros2 = self._ros2_substep
-        if budget <= 0 or self.kink_bisections <= 0:  # kink handling exhausted or switched off
+        n = self.kink_bisections
+        if budget <= 0 or n <= 0:  # kink handling exhausted or switched off
             self._bounds = self._piece_bounds(x)
             return
         self.kink_splits += 1
         beyond: Sequence[float] = x[:] if code == 1 else self.stage2
+        args = self._table_arguments
+
+        def excess(end: Sequence[float], stage2: Sequence[float]) -> list[float]:
+            # per bound of the pieces, how far beyond it the end or the stage-2 point lies (>= 0: out)
+            out = []
+            for k, (v, w) in enumerate(zip(args(end), args(stage2), strict=True)):
+                out.append(bounds[2 * k] - (v if v < w else w))
+                out.append((v if v > w else w) - bounds[2 * k + 1])
+            return out
+
+        def left(e: list[float]) -> int:  # the bound a trial left by the most (in its own units)
+            return max(range(8), key=lambda k: e[k] if e[k] >= 0.0 else -math.inf)
+
+        e_lo = excess(start, start)
+        e_hi = excess(x, self.stage2)
+        j = left(e_hi)
+        f_lo, f_hi = e_lo[j], e_hi[j]
         lo, hi = 0.0, 1.0
         x_lo: list[float] = start
         dtau = tau1 - tau0
-        for _ in range(self.kink_bisections):
-            mid = 0.5 * (lo + hi)
+        width = 0.5 ** n
+        side = 0
+        slow = 0  # consecutive trials that did not halve the bracket
+        while hi - lo > width:
+            before = hi - lo
+            if lo == 0.0 and not f_lo < 0.0:
+                # the start is beyond that kink already (a restart just before a kink, and a
+                # trial from it left the pieces beyond): bisect as far as 1/8 (is a longer step
+                # back on them?), then try the shortest step (where bisection ends if none is)
+                mid = 0.5 * hi if hi > 0.125 else width
+            elif slow < 2 and f_lo < 0.0 < f_hi:
+                mid = lo + (hi - lo) * f_lo / (f_lo - f_hi)
+                mid = min(max(mid, lo + 0.5 * width), hi - 0.5 * width)
+            else:
+                mid = 0.5 * (lo + hi)
             trial = start[:]
             code = ros2(trial, mid * h, tau0, tau0 + dtau * mid, slopes_at, bounds)
+            self.kink_trials += 1
+            e = excess(trial, self.stage2)
             if code == 0:
-                lo, x_lo = mid, trial
+                lo, x_lo, e_lo = mid, trial, e
+                f_lo = e[j]
+                if side == -1:
+                    f_hi *= 0.5
+                side = -1
             else:
                 hi = mid
                 beyond = trial if code == 1 else self.stage2
+                e_hi = e
+                if not e[j] >= 0.0:  # this trial left another piece: follow that kink
+                    j = left(e)
+                    f_lo, side = e_lo[j], 0
+                f_hi = e[j]
+                if side == 1:
+                    f_lo *= 0.5
+                side = 1
+            slow = slow + 1 if hi - lo > 0.5 * before else 0
         x[:] = x_lo
         self._bounds = self._piece_bounds(beyond)
         self._kinked_substep(x, (1.0 - lo) * h, tau0 + dtau * lo, tau1, budget - 1, beyond)
