@@ -7,8 +7,8 @@ atol 1e-13, the analytic Jacobian, ``max_step`` 1 ms) of the same equations driv
 held input (the line between consecutive samples; the first step holds its sample), so the
 difference is the integration error alone, not the input hold's.  Printed per case: the largest
 and the rms error of theta_sw (in encoder counts of 2*pi/72000 rad), dtheta_sw, y_rack and
-theta_rw; the sub-steps, rejected steps, kink splits and ROS2 calls (every trial counted) per
-10 s; the plain model's CPU time per macro step (median, p90).
+theta_rw; the sub-steps, rejected steps, kink splits, the trial steps that located the kinks
+and the ROS2 calls (every trial counted) per 10 s; the plain model's CPU time per macro step (median, p90).
 
 ``--model-root`` imports the model from another checkout (e.g. a worktree of main), for an A/B
 of two versions of the integrator (run the script once per root; the Radau solutions are the
@@ -68,7 +68,7 @@ def run_model(tau: np.ndarray) -> tuple[np.ndarray, dict[str, float], list[int]]
         cpu.append(time.process_time_ns() - c0)
         states[k + 1] = m.x
     counts = {"substeps": m.substeps_taken, "rejected": m.rejected_steps, "kink_splits": m.kink_splits,
-              "ros2_calls": calls[0]}
+              "kink_trials": getattr(m, "kink_trials", "-"), "ros2_calls": calls[0]}
     return states, counts, cpu
 
 

@@ -49,8 +49,9 @@ the column friction's linear zone with the Jacobian of the saturated side
 treats the -1.8e5 1/s eigenvalue explicitly, is pushed back out, and the
 solution misses a stick phase (errors of several 1e-3 rad).  So a sub-step
 whose stage-2 point or end lies on another linear piece of any table than
-its start is redone: the crossing is found by bisection on the step length,
-the step goes up to just before the kink and the rest of it is taken with
+its start is redone: the crossing is located on the step length (to
+``2**-kink_bisections`` of it, by bisection sped up with regula falsi), the
+step goes up to just before the kink and the rest of it is taken with
 the slopes of the piece beyond (see :meth:`SbwReference._kinked_substep`).
 
 Input hold.  A co-simulation unit sees ``tau_sw`` only at the macro-step
@@ -628,8 +629,8 @@ class SbwReference:
         (a step that only *probes* the zone at its second stage is pushed
         back out, and the solution misses the stick phase altogether).  So
         when the stage-2 point or the end of a step lies on another linear
-        piece of any table than the start, the crossing is located by
-        bisection on the step length (``kink_bisections`` halvings), the step
+        piece of any table than the start, the crossing is located on the
+        step length to ``2**-kink_bisections`` of it (:meth:`_past_kink`), the step
         is taken up to just before the kink, and the rest is taken with the
         table slopes of the piece beyond it (ROS2 is a W-method: second order
         for any Jacobian, so this choice only decides stability).  At most
@@ -652,14 +653,19 @@ class SbwReference:
 
         The crossing is bracketed on the step length, ``[lo, hi]`` (fractions of ``h``: a trial
         step of length ``lo*h`` stays on the start's pieces, one of ``hi*h`` does not), down to a
-        width of ``2**-kink_bisections``, as plain bisection would.  Each trial is placed by
-        regula falsi on the distance of the left piece's table argument (at the trial's stage-2
-        point or end, whichever is further out) beyond its kink: the arguments vary smoothly with
-        the step length, so the estimate is close.  Safeguards: the Illinois variant (an end kept
-        twice has its distance halved), every trial at least half the target width inside the
-        bracket (so an estimate next to the crossing closes the bracket with the next trial), a
-        bisection after two trials that did not halve the bracket, and a start already beyond
-        the kink (a restart that turns back) tries the shortest step first.
+        width of ``2**-kink_bisections``, on the grid of that width where bisection's trials lie.
+        The first two trials are bisection's; then each trial is placed by regula falsi on the
+        distance of the left piece's table argument (at the trial's stage-2 point or end,
+        whichever is further out) beyond its kink, rounded to the grid and at least one grid
+        step inside the bracket (so an estimate next to the crossing closes the bracket with the
+        next trial); the Illinois variant (an end kept twice has its distance halved); a
+        bisection after two trials that did not halve the bracket; while no trial is on the
+        pieces from a start that is off them (a restart just before a kink whose trial left the
+        pieces beyond), bisection.  The later trials' error estimates are not counted.  The
+        result: the kink that bisection finds, with the same trial lengths to the bit, so the
+        same sub-steps to the bit (checked on every bundled driver case and parameter set, and a
+        runaway beyond the aligning-torque peak), with 8.5 trials per kink on the slalom instead
+        of 12.
         """
         bounds = self._bounds
         ros2 = self._ros2_substep
@@ -683,39 +689,53 @@ class SbwReference:
             return max(range(8), key=lambda k: e[k] if e[k] >= 0.0 else -math.inf)
 
         e_lo = excess(start, start)
+        start_out = any(e_lo[k] > 0.0 if k % 2 == 0 else e_lo[k] >= 0.0 for k in range(8))
         e_hi = excess(x, self.stage2)
         j = left(e_hi)
         f_lo, f_hi = e_lo[j], e_hi[j]
-        lo, hi = 0.0, 1.0
+        # the bracket in steps of the grid 2**-n, where a bisection's trials lie: the same trial
+        # lengths to the bit, so the same kink found gives the same sub-steps to the bit
+        grid = 1 << n
+        width = 1.0 / grid
+        lo, hi = 0, grid
         x_lo: list[float] = start
         dtau = tau1 - tau0
-        width = 0.5 ** n
         side = 0
         slow = 0  # consecutive trials that did not halve the bracket
-        while hi - lo > width:
+        trials = 0
+        error = self._error
+        while hi - lo > 1:
             before = hi - lo
-            if lo == 0.0 and not f_lo < 0.0:
-                # the start is beyond that kink already (a restart just before a kink, and a
-                # trial from it left the pieces beyond): bisect as far as 1/8 (is a longer step
-                # back on them?), then try the shortest step (where bisection ends if none is)
-                mid = 0.5 * hi if hi > 0.125 else width
+            if trials == 2:
+                # the error estimates of the later trials do not count: bisection's (the first two
+                # trials are its own) never raised the sub-step's estimate (measured: the slalom and
+                # circle cases, all parameter sets of the bundled systems), and a trial is thrown away
+                error = self._error
+            if trials < 2:
+                k = (lo + hi) // 2
+            elif lo == 0 and start_out:
+                # the start is off the pieces already (a restart just before a kink, and a trial
+                # from it left the pieces beyond): halve as bisection does until a trial is on them
+                # (bisection ends at the shortest step if none is)
+                k = hi // 2
             elif slow < 2 and f_lo < 0.0 < f_hi:
-                mid = lo + (hi - lo) * f_lo / (f_lo - f_hi)
-                mid = min(max(mid, lo + 0.5 * width), hi - 0.5 * width)
+                k = lo + min(max(round((hi - lo) * f_lo / (f_lo - f_hi)), 1), hi - lo - 1)
             else:
-                mid = 0.5 * (lo + hi)
+                k = (lo + hi) // 2
+            mid = k * width
             trial = start[:]
             code = ros2(trial, mid * h, tau0, tau0 + dtau * mid, slopes_at, bounds)
             self.kink_trials += 1
+            trials += 1
             e = excess(trial, self.stage2)
             if code == 0:
-                lo, x_lo, e_lo = mid, trial, e
+                lo, x_lo, e_lo = k, trial, e
                 f_lo = e[j]
                 if side == -1:
                     f_hi *= 0.5
                 side = -1
             else:
-                hi = mid
+                hi = k
                 beyond = trial if code == 1 else self.stage2
                 e_hi = e
                 if not e[j] >= 0.0:  # this trial left another piece: follow that kink
@@ -725,7 +745,10 @@ class SbwReference:
                 if side == 1:
                     f_lo *= 0.5
                 side = 1
-            slow = slow + 1 if hi - lo > 0.5 * before else 0
+            slow = slow + 1 if 2 * (hi - lo) > before else 0
+        if trials > 2:
+            self._error = error
+        lo = lo * width
         x[:] = x_lo
         self._bounds = self._piece_bounds(beyond)
         self._kinked_substep(x, (1.0 - lo) * h, tau0 + dtau * lo, tau1, budget - 1, beyond)
