@@ -688,17 +688,38 @@ class SbwReference:
         def left(e: list[float]) -> int:  # the bound a trial left by the most (in its own units)
             return max(range(8), key=lambda k: e[k] if e[k] >= 0.0 else -math.inf)
 
+        Rp, Ksc, KT, Bsc = self.Rp, self.Ksc, self.KT, self.Bsc
+
+        def distance(end: Sequence[float], stage2: Sequence[float]) -> float:
+            # excess(end, stage2)[j] alone (the hot part: once per trial)
+            if i == 0:
+                tb = end[2] - end[3] / Rp
+                v = end[1] + (Ksc * (end[0] - end[2]) - KT * tb) / Bsc
+                tb = stage2[2] - stage2[3] / Rp
+                w = stage2[1] + (Ksc * (stage2[0] - stage2[2]) - KT * tb) / Bsc
+            elif i == 1:
+                v, w = end[2] - end[3] / Rp, stage2[2] - stage2[3] / Rp
+            elif i == 2:
+                v, w = end[4], stage2[4]
+            else:
+                v, w = end[6], stage2[6]
+            if upper:
+                return (v if v > w else w) - kink
+            return kink - (v if v < w else w)
+
         e_lo = excess(start, start)
         start_out = any(e_lo[k] > 0.0 if k % 2 == 0 else e_lo[k] >= 0.0 for k in range(8))
         e_hi = excess(x, self.stage2)
         j = left(e_hi)
+        i, upper, kink = j >> 1, j & 1, bounds[j]
         f_lo, f_hi = e_lo[j], e_hi[j]
+        x_lo: list[float] = start
+        s_lo: Sequence[float] = start  # the stage-2 point of the trial at lo
         # the bracket in steps of the grid 2**-n, where a bisection's trials lie: the same trial
         # lengths to the bit, so the same kink found gives the same sub-steps to the bit
         grid = 1 << n
         width = 1.0 / grid
         lo, hi = 0, grid
-        x_lo: list[float] = start
         dtau = tau1 - tau0
         side = 0
         slow = 0  # consecutive trials that did not halve the bracket
@@ -727,21 +748,21 @@ class SbwReference:
             code = ros2(trial, mid * h, tau0, tau0 + dtau * mid, slopes_at, bounds)
             self.kink_trials += 1
             trials += 1
-            e = excess(trial, self.stage2)
+            f = distance(trial, self.stage2)
             if code == 0:
-                lo, x_lo, e_lo = k, trial, e
-                f_lo = e[j]
+                lo, x_lo, s_lo, f_lo = k, trial, self.stage2, f
                 if side == -1:
                     f_hi *= 0.5
                 side = -1
             else:
                 hi = k
                 beyond = trial if code == 1 else self.stage2
-                e_hi = e
-                if not e[j] >= 0.0:  # this trial left another piece: follow that kink
+                if not f >= 0.0:  # this trial left another piece: follow that kink
+                    e = excess(trial, self.stage2)
                     j = left(e)
-                    f_lo, side = e_lo[j], 0
-                f_hi = e[j]
+                    i, upper, kink = j >> 1, j & 1, bounds[j]
+                    f, f_lo, side = e[j], excess(x_lo, s_lo)[j], 0
+                f_hi = f
                 if side == 1:
                     f_lo *= 0.5
                 side = 1
