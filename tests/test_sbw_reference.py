@@ -241,48 +241,27 @@ def test_written_out_ros2_substep_is_the_readable_one_bit_for_bit(params: dict,
             assert got == want and fast.stage2 == slow.stage2 and fast._error == slow._error
 
 
-class _BisectingReference(SbwReference):
-    """The kink location as it was: plain bisection, ``kink_bisections`` halvings."""
 
-    def _past_kink(self, x, start, code, h, tau0, tau1, budget, slopes_at):  # type: ignore[no-untyped-def]
-        bounds = self._bounds
-        if budget <= 0 or self.kink_bisections <= 0:
-            self._bounds = self._piece_bounds(x)
-            return
-        self.kink_splits += 1
-        beyond = x[:] if code == 1 else self.stage2
-        lo, hi, x_lo, dtau = 0.0, 1.0, start, tau1 - tau0
-        for _ in range(self.kink_bisections):
-            mid = 0.5 * (lo + hi)
-            trial = start[:]
-            code = self._ros2_substep(trial, mid * h, tau0, tau0 + dtau * mid, slopes_at, bounds)
-            if code == 0:
-                lo, x_lo = mid, trial
-            else:
-                hi = mid
-                beyond = trial if code == 1 else self.stage2
-        x[:] = x_lo
-        self._bounds = self._piece_bounds(beyond)
-        self._kinked_substep(x, (1.0 - lo) * h, tau0 + dtau * lo, tau1, budget - 1, beyond)
-
-
-@pytest.mark.parametrize("params", [{"input_hold": "interpolate"}, {"tolerance": 0.0, "max_substep": 5e-4},
-                                    {"boost_scale": 1.5, "input_hold": "interpolate"}])
-def test_kink_location_finds_what_bisection_finds_bit_for_bit(params: dict) -> None:
-    """The regula-falsi kink location (fewer trial steps) against plain bisection over the slalom's
-    10 s: the same kinks, the same trajectory to the last bit (with the high-boost feel that
-    holds only if the first two trials are bisection's, whose error estimates count)."""
+def test_pieces_kept_from_the_last_step_are_the_states_and_follow_a_set_state() -> None:
+    """A step takes the table pieces of its start from the last step's end (not recomputed):
+    over the slalom's slip phases they are the pieces of the state every step, and a state set
+    from outside (a restore, a test) is looked up afresh: a model given another's state mid-run
+    then follows it to the last bit."""
     driver = CASES["slalom"]
-    fast, plain = SbwReference(params), _BisectingReference(params)
-    for k in range(10000):
-        t = k * 1e-3
-        inputs = {"tau_sw": driver.value(t + 1e-3)[0]}
-        fast.step(t, 1e-3, inputs)
-        plain.step(t, 1e-3, inputs)
-        assert fast.x == plain.x, f"t = {t + 1e-3:.3f} s"
-    assert fast.kink_splits == plain.kink_splits > 100
-    assert fast.kink_trials < 0.8 * plain.kink_bisections * plain.kink_splits
-
+    m = SbwReference({"input_hold": "interpolate"})
+    for k in range(1500):
+        m.step(k * 1e-3, 1e-3, {"tau_sw": driver.value((k + 1) * 1e-3)[0]})
+        assert m._bounds == m._piece_bounds(m.x), f"t = {(k + 1) * 1e-3:.3f} s"
+    assert m.kink_splits > 10  # the slip phases were crossed
+    other = SbwReference({"input_hold": "interpolate"})
+    other.x = m.x[:]
+    other.held_input(1.499, 1e-3, {"tau_sw": driver.value(1.5)[0]})  # the same input history
+    other._h_next = m._h_next
+    for k in range(1500, 2500):
+        inputs = {"tau_sw": driver.value((k + 1) * 1e-3)[0]}
+        m.step(k * 1e-3, 1e-3, inputs)
+        other.step(k * 1e-3, 1e-3, inputs)
+        assert other.x == m.x, f"t = {(k + 1) * 1e-3:.3f} s"
 
 # -- agreement with a tight Radau solution -------------------------------------------------------
 CASES = {"slalom": Driver({"profile": "slalom"}), "circle": Driver({"profile": "circle"})}

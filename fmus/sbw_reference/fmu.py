@@ -111,8 +111,7 @@ class sbw_reference(ShellSlave):
         _param("tolerance", "rad", "local error tolerance of the sub-steps on angles (0: fixed sub-steps)"),
         _param("rtol", "1", "relative part of the sub-steps' local error tolerance"),
         _param("min_substep", "s", "smallest error-controlled sub-step (bounds the work per macro step)"),
-        _param("kink_bisections", "1",
-               "a table kink in a sub-step is located to 2**-kink_bisections of it (0: off)",
+        _param("kink_bisections", "1", "bisections locating a table kink in a sub-step (0: off)",
                "Integer"),
     )
 

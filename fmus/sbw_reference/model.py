@@ -49,9 +49,8 @@ the column friction's linear zone with the Jacobian of the saturated side
 treats the -1.8e5 1/s eigenvalue explicitly, is pushed back out, and the
 solution misses a stick phase (errors of several 1e-3 rad).  So a sub-step
 whose stage-2 point or end lies on another linear piece of any table than
-its start is redone: the crossing is located on the step length (to
-``2**-kink_bisections`` of it, by bisection sped up with regula falsi), the
-step goes up to just before the kink and the rest of it is taken with
+its start is redone: the crossing is found by bisection on the step length,
+the step goes up to just before the kink and the rest of it is taken with
 the slopes of the piece beyond (see :meth:`SbwReference._kinked_substep`).
 
 Input hold.  A co-simulation unit sees ``tau_sw`` only at the macro-step
@@ -226,9 +225,10 @@ class SbwReference:
         self._tau_end = 0.0  # the held input at the end of the last step
         self._input_slope = 0.0
         self.kink_splits = 0
-        self.kink_trials = 0  # trial steps that located the kinks
+        self.kink_trials = 0  # the bisection's trial steps
         self.stage2: tuple[float, ...] = tuple(self.x)
         self._bounds = self._piece_bounds(self.x)
+        self._bounds_at = self.x[:]  # the state self._bounds belongs to
         self.kink_bisections = int(p["kink_bisections"])
         self.tolerance = float(p["tolerance"])
         self.rtol = float(p["rtol"])
@@ -629,8 +629,8 @@ class SbwReference:
         (a step that only *probes* the zone at its second stage is pushed
         back out, and the solution misses the stick phase altogether).  So
         when the stage-2 point or the end of a step lies on another linear
-        piece of any table than the start, the crossing is located on the
-        step length to ``2**-kink_bisections`` of it (:meth:`_past_kink`), the step
+        piece of any table than the start, the crossing is located by
+        bisection on the step length (``kink_bisections`` halvings), the step
         is taken up to just before the kink, and the rest is taken with the
         table slopes of the piece beyond it (ROS2 is a W-method: second order
         for any Jacobian, so this choice only decides stability).  At most
@@ -648,128 +648,27 @@ class SbwReference:
     def _past_kink(self, x: list[float], start: list[float], code: int, h: float, tau0: float, tau1: float,
                    budget: int, slopes_at: Sequence[float] | None) -> None:
         """The rest of :meth:`_kinked_substep` after its first try from ``start`` left the pieces of
-        ``self._bounds`` (``code`` 1 or 2; ``x`` holds that try): locate the crossing, step to the
-        kink, go on.
-
-        The crossing is bracketed on the step length, ``[lo, hi]`` (fractions of ``h``: a trial
-        step of length ``lo*h`` stays on the start's pieces, one of ``hi*h`` does not), down to a
-        width of ``2**-kink_bisections``, on the grid of that width where bisection's trials lie.
-        The first two trials are bisection's; then each trial is placed by regula falsi on the
-        distance of the left piece's table argument (at the trial's stage-2 point or end,
-        whichever is further out) beyond its kink, rounded to the grid and at least one grid
-        step inside the bracket (so an estimate next to the crossing closes the bracket with the
-        next trial); the Illinois variant (an end kept twice has its distance halved); a
-        bisection after two trials that did not halve the bracket; while no trial is on the
-        pieces from a start that is off them (a restart just before a kink whose trial left the
-        pieces beyond), bisection.  The later trials' error estimates are not counted.  The
-        result: the kink that bisection finds, with the same trial lengths to the bit, so the
-        same sub-steps to the bit (checked on every bundled driver case and parameter set, and a
-        runaway beyond the aligning-torque peak), with 8.5 trials per kink on the slalom instead
-        of 12.
-        """
+        ``self._bounds`` (``code`` 1 or 2; ``x`` holds that try): bisect, step to the kink, go on."""
         bounds = self._bounds
         ros2 = self._ros2_substep
-        n = self.kink_bisections
-        if budget <= 0 or n <= 0:  # kink handling exhausted or switched off
+        if budget <= 0 or self.kink_bisections <= 0:  # kink handling exhausted or switched off
             self._bounds = self._piece_bounds(x)
             return
         self.kink_splits += 1
         beyond: Sequence[float] = x[:] if code == 1 else self.stage2
-        args = self._table_arguments
-
-        def excess(end: Sequence[float], stage2: Sequence[float]) -> list[float]:
-            # per bound of the pieces, how far beyond it the end or the stage-2 point lies (>= 0: out)
-            out = []
-            for k, (v, w) in enumerate(zip(args(end), args(stage2), strict=True)):
-                out.append(bounds[2 * k] - (v if v < w else w))
-                out.append((v if v > w else w) - bounds[2 * k + 1])
-            return out
-
-        def left(e: list[float]) -> int:  # the bound a trial left by the most (in its own units)
-            return max(range(8), key=lambda k: e[k] if e[k] >= 0.0 else -math.inf)
-
-        Rp, Ksc, KT, Bsc = self.Rp, self.Ksc, self.KT, self.Bsc
-
-        def distance(end: Sequence[float], stage2: Sequence[float]) -> float:
-            # excess(end, stage2)[j] alone (the hot part: once per trial)
-            if i == 0:
-                tb = end[2] - end[3] / Rp
-                v = end[1] + (Ksc * (end[0] - end[2]) - KT * tb) / Bsc
-                tb = stage2[2] - stage2[3] / Rp
-                w = stage2[1] + (Ksc * (stage2[0] - stage2[2]) - KT * tb) / Bsc
-            elif i == 1:
-                v, w = end[2] - end[3] / Rp, stage2[2] - stage2[3] / Rp
-            elif i == 2:
-                v, w = end[4], stage2[4]
-            else:
-                v, w = end[6], stage2[6]
-            if upper:
-                return (v if v > w else w) - kink
-            return kink - (v if v < w else w)
-
-        e_lo = excess(start, start)
-        start_out = any(e_lo[k] > 0.0 if k % 2 == 0 else e_lo[k] >= 0.0 for k in range(8))
-        e_hi = excess(x, self.stage2)
-        j = left(e_hi)
-        i, upper, kink = j >> 1, j & 1, bounds[j]
-        f_lo, f_hi = e_lo[j], e_hi[j]
+        lo, hi = 0.0, 1.0
         x_lo: list[float] = start
-        s_lo: Sequence[float] = start  # the stage-2 point of the trial at lo
-        # the bracket in steps of the grid 2**-n, where a bisection's trials lie: the same trial
-        # lengths to the bit, so the same kink found gives the same sub-steps to the bit
-        grid = 1 << n
-        width = 1.0 / grid
-        lo, hi = 0, grid
         dtau = tau1 - tau0
-        side = 0
-        slow = 0  # consecutive trials that did not halve the bracket
-        trials = 0
-        error = self._error
-        while hi - lo > 1:
-            before = hi - lo
-            if trials == 2:
-                # the error estimates of the later trials do not count: bisection's (the first two
-                # trials are its own) never raised the sub-step's estimate (measured: the slalom and
-                # circle cases, all parameter sets of the bundled systems), and a trial is thrown away
-                error = self._error
-            if trials < 2:
-                k = (lo + hi) // 2
-            elif lo == 0 and start_out:
-                # the start is off the pieces already (a restart just before a kink, and a trial
-                # from it left the pieces beyond): halve as bisection does until a trial is on them
-                # (bisection ends at the shortest step if none is)
-                k = hi // 2
-            elif slow < 2 and f_lo < 0.0 < f_hi:
-                k = lo + min(max(round((hi - lo) * f_lo / (f_lo - f_hi)), 1), hi - lo - 1)
-            else:
-                k = (lo + hi) // 2
-            mid = k * width
+        for _ in range(self.kink_bisections):
+            mid = 0.5 * (lo + hi)
             trial = start[:]
             code = ros2(trial, mid * h, tau0, tau0 + dtau * mid, slopes_at, bounds)
             self.kink_trials += 1
-            trials += 1
-            f = distance(trial, self.stage2)
             if code == 0:
-                lo, x_lo, s_lo, f_lo = k, trial, self.stage2, f
-                if side == -1:
-                    f_hi *= 0.5
-                side = -1
+                lo, x_lo = mid, trial
             else:
-                hi = k
+                hi = mid
                 beyond = trial if code == 1 else self.stage2
-                if not f >= 0.0:  # this trial left another piece: follow that kink
-                    e = excess(trial, self.stage2)
-                    j = left(e)
-                    i, upper, kink = j >> 1, j & 1, bounds[j]
-                    f, f_lo, side = e[j], excess(x_lo, s_lo)[j], 0
-                f_hi = f
-                if side == 1:
-                    f_lo *= 0.5
-                side = 1
-            slow = slow + 1 if 2 * (hi - lo) > before else 0
-        if trials > 2:
-            self._error = error
-        lo = lo * width
         x[:] = x_lo
         self._bounds = self._piece_bounds(beyond)
         self._kinked_substep(x, (1.0 - lo) * h, tau0 + dtau * lo, tau1, budget - 1, beyond)
@@ -856,7 +755,10 @@ class SbwReference:
         tau0, slope = self.held_input(t, dt, inputs)
         x = self.x
         speed_before = x[1]
-        self._bounds = self._piece_bounds(x)
+        if x != self._bounds_at:
+            # else the pieces of the last step's end are still in self._bounds: a sub-step leaves
+            # the pieces of its end there (or of the state beyond a kink, which its end lies in)
+            self._bounds = self._piece_bounds(x)
         sub = self._kinked_substep
         if self.tolerance <= 0.0:
             n = max(1, math.ceil(dt / self.max_substep - 1e-9))
@@ -873,6 +775,7 @@ class SbwReference:
         for v in x:
             if not -1e6 < v < 1e6:  # also catches NaN
                 raise FloatingPointError(self._blow_up_message(t + dt, tau0 + slope * dt))
+        self._bounds_at = x[:]
 
     # -- diagnosis of a blow-up ------------------------------------------------------
     def wheel_restoring_range(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
