@@ -189,6 +189,8 @@ STATES = [
     [0.01, 0.02, 0.008, 5e-5, 1e-3, 4e-4, 2e-3],  # column friction in its linear zone
     [0.1, 0.4, 0.09, 6e-4, 3e-3, 5e-3, 8e-3],  # saturated column friction, boost in a steep piece
     [-0.05, -0.3, -0.04, -3e-4, -0.01, -2e-3, -0.03],  # every friction saturated
+    [0.01, 0.25, 0.008, 5e-5, 1e-3, 4e-4, 2e-3],  # column friction on its second piece (a slip), +
+    [-0.01, -0.25, -0.008, -5e-5, -1e-3, -4e-4, -2e-3],  # and -
 ]
 
 

@@ -435,7 +435,17 @@ class SbwReference:
             # each table's piece through 0 (OddTable.value_and_slope's fast path, inline)
             self.sc_friction.x1, self.sc_friction.k1, self.boost.x1, self.boost.k1,
             self.rack_friction.x1, self.rack_friction.k1, self.kp_friction.x1, self.kp_friction.k1,
+            # and the column friction's second piece (where a slip runs), as value_and_slope has it
+            *self._second_piece(self.sc_friction),
         )
+
+    @staticmethod
+    def _second_piece(table: OddTable) -> tuple[float, float, float]:
+        """``(x2, y1, k2)``: the end, start value and slope of the piece from ``x1`` (an empty
+        piece, ``x2 = x1``, for a table of two points: beyond ``x1`` it is held)."""
+        if len(table.x) < 3:
+            return table.x1, 0.0, 0.0
+        return table.x[2], table.y[1], table.slopes[2]
 
     def _ros2_substep(
         self,
@@ -452,7 +462,7 @@ class SbwReference:
         (Isw, Bsc, Ksc, KT, Rp, M, NL, KL, Iw, Brack, Bw, Tv, spin,
          KT_Rp, KL2_NL, BscIsw, KscKT, J31, J33, J34, RpM, KL2_NNM, J56, J74,
          mzk, mzs, mz0, mz1, mz2, mz3, mz3_3, mz2_2,
-         sc_x1, sc_k1, bo_x1, bo_k1, ra_x1, ra_k1, kp_x1, kp_k1) = self._constants
+         sc_x1, sc_k1, bo_x1, bo_k1, ra_x1, ra_k1, kp_x1, kp_k1, sc_x2, sc_y1, sc_k2) = self._constants
         sc, boost, rack, kp = self.sc_friction, self.boost, self.rack_friction, self.kp_friction
         g = ROS2_GAMMA * h
         gg = g * g
@@ -462,6 +472,10 @@ class SbwReference:
         s = w + (Ksc * (th - sp) - KT * tb) / Bsc
         if -sc_x1 < s < sc_x1:
             fsc, a = sc_k1 * s, sc_k1
+        elif sc_x1 <= s < sc_x2:  # OddTable.value_and_slope on the second piece, inline
+            fsc, a = sc_y1 + sc_k2 * (s - sc_x1), sc_k2
+        elif -sc_x2 < s <= -sc_x1:
+            fsc, a = -(sc_y1 + sc_k2 * (-s - sc_x1)), sc_k2
         else:
             fsc, a = sc.value_and_slope(s)
         if -bo_x1 < tb < bo_x1:
@@ -531,7 +545,14 @@ class SbwReference:
         s2 = w2 + (Ksc * (th2 - sp2) - KT * tb2) / Bsc
         am = rw2 * mzk
         twist_l = y2 / NL - rw2
-        fsc = sc_k1 * s2 if -sc_x1 < s2 < sc_x1 else sc.value_and_slope(s2)[0]
+        if -sc_x1 < s2 < sc_x1:
+            fsc = sc_k1 * s2
+        elif sc_x1 <= s2 < sc_x2:
+            fsc = sc_y1 + sc_k2 * (s2 - sc_x1)
+        elif -sc_x2 < s2 <= -sc_x1:
+            fsc = -(sc_y1 + sc_k2 * (-s2 - sc_x1))
+        else:
+            fsc = sc.value_and_slope(s2)[0]
         fb = bo_k1 * tb2 if -bo_x1 < tb2 < bo_x1 else boost.value_and_slope(tb2)[0]
         frk = ra_k1 * u2 if -ra_x1 < u2 < ra_x1 else rack.value_and_slope(u2)[0]
         fkp = kp_k1 * wrw2 if -kp_x1 < wrw2 < kp_x1 else kp.value_and_slope(wrw2)[0]
