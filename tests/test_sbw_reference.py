@@ -189,6 +189,8 @@ STATES = [
     [0.01, 0.02, 0.008, 5e-5, 1e-3, 4e-4, 2e-3],  # column friction in its linear zone
     [0.1, 0.4, 0.09, 6e-4, 3e-3, 5e-3, 8e-3],  # saturated column friction, boost in a steep piece
     [-0.05, -0.3, -0.04, -3e-4, -0.01, -2e-3, -0.03],  # every friction saturated
+    [0.01, 0.25, 0.008, 5e-5, 1e-3, 4e-4, 2e-3],  # column friction on its second piece (a slip), +
+    [-0.01, -0.25, -0.008, -5e-5, -1e-3, -4e-4, -2e-3],  # and -
 ]
 
 
@@ -240,6 +242,28 @@ def test_written_out_ros2_substep_is_the_readable_one_bit_for_bit(params: dict,
             assert code == slow._ros2_substep_readable(want, h, tau0, tau1, slopes_at, bounds)
             assert got == want and fast.stage2 == slow.stage2 and fast._error == slow._error
 
+
+
+def test_pieces_kept_from_the_last_step_are_the_states_and_follow_a_set_state() -> None:
+    """A step takes the table pieces of its start from the last step's end (not recomputed):
+    over the slalom's slip phases they are the pieces of the state every step, and a state set
+    from outside (a restore, a test) is looked up afresh: a model given another's state mid-run
+    then follows it to the last bit."""
+    driver = CASES["slalom"]
+    m = SbwReference({"input_hold": "interpolate"})
+    for k in range(1500):
+        m.step(k * 1e-3, 1e-3, {"tau_sw": driver.value((k + 1) * 1e-3)[0]})
+        assert m._bounds == m._piece_bounds(m.x), f"t = {(k + 1) * 1e-3:.3f} s"
+    assert m.kink_splits > 10  # the slip phases were crossed
+    other = SbwReference({"input_hold": "interpolate"})
+    other.x = m.x[:]
+    other.held_input(1.499, 1e-3, {"tau_sw": driver.value(1.5)[0]})  # the same input history
+    other._h_next = m._h_next
+    for k in range(1500, 2500):
+        inputs = {"tau_sw": driver.value((k + 1) * 1e-3)[0]}
+        m.step(k * 1e-3, 1e-3, inputs)
+        other.step(k * 1e-3, 1e-3, inputs)
+        assert other.x == m.x, f"t = {(k + 1) * 1e-3:.3f} s"
 
 # -- agreement with a tight Radau solution -------------------------------------------------------
 CASES = {"slalom": Driver({"profile": "slalom"}), "circle": Driver({"profile": "circle"})}
