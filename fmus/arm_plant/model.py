@@ -167,77 +167,194 @@ def _substeps_2(
     arm: Any, q: list[float], dq: list[float], tau: list[float], force: list[float], h: float,
     substeps: int,
 ) -> tuple[list[float], list[float], float]:
-    """:func:`_substeps_any` for 2 joints in the plane, written out (the same bits)."""
-    accel = arm.acceleration_t
-    jacobian = arm.jacobian_t
+    """:func:`_substeps_any` for the 2-link arm, with :meth:`PlanarArm2.acceleration_t` inlined
+    into each stage (the same operations in the same order, so the same bits; the products of
+    parameters only are taken once: ``m2 * l1 * l2 * s2`` is ``((m2 * l1) * l2) * s2``), and the
+    sine and cosine of q1 shared by the Jacobian of the work monitor and the next stage."""
+    m1, m2, l1, l2 = arm.m1, arm.m2, arm.l1, arm.l2
+    nl1, nl2 = -l1, -l2
+    k = m2 * l1 * l2  # h = k sin q2, M12 = M22 + k cos q2
+    m22 = m2 * l2 * l2
+    m11_0 = (m1 + m2) * l1 * l1 + m22  # M11 = m11_0 + m11_c cos q2
+    m11_c = 2.0 * m2 * l1 * l2
     t0, t1 = tau
-    f0, f1 = force
+    fx, fy = force
     half = 0.5 * h
     sixth = h / 6.0
+    sin, cos = math.sin, math.cos
     p0, p1 = q
     v0, v1 = dq
-    (j00, j01), (j10, j11) = jacobian((p0, p1))
-    power = (0.0 + v0 * t0 + v1 * t1) + (0.0 + (0.0 + j00 * v0 + j01 * v1) * f0
-                                         + (0.0 + j10 * v0 + j11 * v1) * f1)
+    s1, c1 = sin(p0), cos(p0)
+    s12j, c12j = sin(p0 + p1), cos(p0 + p1)  # the Jacobian's sin(q1 + q2), cos(q1 + q2)
+    j00, j01, j10, j11 = nl1 * s1 - l2 * s12j, nl2 * s12j, l1 * c1 + l2 * c12j, l2 * c12j
+    power = (0.0 + v0 * t0 + v1 * t1) + (0.0 + (0.0 + j00 * v0 + j01 * v1) * fx
+                                         + (0.0 + j10 * v0 + j11 * v1) * fy)
     work = 0.0
     for _ in range(substeps):
-        a10, a11 = accel((p0, p1), (v0, v1), tau, force)
+        # stage 1 at (p, v): PlanarArm2.acceleration_t written out
+        s2, c2 = sin(p1), cos(p1)
+        s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
+        hh = k * s2
+        jt1 = (nl1 * s1 - l2 * s12) * fx + (l1 * c1 + l2 * c12) * fy
+        jt2 = nl2 * s12 * fx + l2 * c12 * fy
+        b1 = t0 + jt1 + hh * (2.0 * v0 * v1 + v1 * v1)
+        b2 = t1 + jt2 - hh * v0 * v0
+        m12 = m22 + k * c2
+        m11 = m11_0 + m11_c * c2
+        det = m11 * m22 - m12 * m12
+        a10, a11 = (m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det
+        # stage 2 at (p + h/2 v, v + h/2 a1)
         w20, w21 = v0 + half * a10, v1 + half * a11
-        a20, a21 = accel((p0 + half * v0, p1 + half * v1), (w20, w21), tau, force)
+        x0, x1 = p0 + half * v0, p1 + half * v1
+        s2, c2 = sin(x1), cos(x1)
+        sa, ca = sin(x0), cos(x0)
+        s12, c12 = sa * c2 + ca * s2, ca * c2 - sa * s2
+        hh = k * s2
+        jt1 = (nl1 * sa - l2 * s12) * fx + (l1 * ca + l2 * c12) * fy
+        jt2 = nl2 * s12 * fx + l2 * c12 * fy
+        b1 = t0 + jt1 + hh * (2.0 * w20 * w21 + w21 * w21)
+        b2 = t1 + jt2 - hh * w20 * w20
+        m12 = m22 + k * c2
+        m11 = m11_0 + m11_c * c2
+        det = m11 * m22 - m12 * m12
+        a20, a21 = (m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det
+        # stage 3 at (p + h/2 w2, v + h/2 a2)
         w30, w31 = v0 + half * a20, v1 + half * a21
-        a30, a31 = accel((p0 + half * w20, p1 + half * w21), (w30, w31), tau, force)
+        x0, x1 = p0 + half * w20, p1 + half * w21
+        s2, c2 = sin(x1), cos(x1)
+        sa, ca = sin(x0), cos(x0)
+        s12, c12 = sa * c2 + ca * s2, ca * c2 - sa * s2
+        hh = k * s2
+        jt1 = (nl1 * sa - l2 * s12) * fx + (l1 * ca + l2 * c12) * fy
+        jt2 = nl2 * s12 * fx + l2 * c12 * fy
+        b1 = t0 + jt1 + hh * (2.0 * w30 * w31 + w31 * w31)
+        b2 = t1 + jt2 - hh * w30 * w30
+        m12 = m22 + k * c2
+        m11 = m11_0 + m11_c * c2
+        det = m11 * m22 - m12 * m12
+        a30, a31 = (m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det
+        # stage 4 at (p + h w3, v + h a3)
         w40, w41 = v0 + h * a30, v1 + h * a31
-        a40, a41 = accel((p0 + h * w30, p1 + h * w31), (w40, w41), tau, force)
+        x0, x1 = p0 + h * w30, p1 + h * w31
+        s2, c2 = sin(x1), cos(x1)
+        sa, ca = sin(x0), cos(x0)
+        s12, c12 = sa * c2 + ca * s2, ca * c2 - sa * s2
+        hh = k * s2
+        jt1 = (nl1 * sa - l2 * s12) * fx + (l1 * ca + l2 * c12) * fy
+        jt2 = nl2 * s12 * fx + l2 * c12 * fy
+        b1 = t0 + jt1 + hh * (2.0 * w40 * w41 + w41 * w41)
+        b2 = t1 + jt2 - hh * w40 * w40
+        m12 = m22 + k * c2
+        m11 = m11_0 + m11_c * c2
+        det = m11 * m22 - m12 * m12
+        a40, a41 = (m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det
         p0 = p0 + sixth * (v0 + 2.0 * w20 + 2.0 * w30 + w40)
         p1 = p1 + sixth * (v1 + 2.0 * w21 + 2.0 * w31 + w41)
         v0 = v0 + sixth * (a10 + 2.0 * a20 + 2.0 * a30 + a40)
         v1 = v1 + sixth * (a11 + 2.0 * a21 + 2.0 * a31 + a41)
-        (j00, j01), (j10, j11) = jacobian((p0, p1))
-        power_end = (0.0 + v0 * t0 + v1 * t1) + (0.0 + (0.0 + j00 * v0 + j01 * v1) * f0
-                                                 + (0.0 + j10 * v0 + j11 * v1) * f1)
+        # the work monitor's Jacobian at the new state (PlanarArm2.jacobian_t); s1, c1 serve the next stage 1
+        s1, c1 = sin(p0), cos(p0)
+        s12j, c12j = sin(p0 + p1), cos(p0 + p1)
+        j00, j01, j10, j11 = nl1 * s1 - l2 * s12j, nl2 * s12j, l1 * c1 + l2 * c12j, l2 * c12j
+        power_end = (0.0 + v0 * t0 + v1 * t1) + (0.0 + (0.0 + j00 * v0 + j01 * v1) * fx
+                                                 + (0.0 + j10 * v0 + j11 * v1) * fy)
         work += half * (power + power_end)  # trapezoid: a monitor, O(h^2)
         power = power_end
     return [p0, p1], [v0, v1], work
-
-
-def _power_3(jacobian: Any, q: tuple[float, float, float], v0: float, v1: float, v2: float,
-             tau: Sequence[float], force: Sequence[float]) -> float:
-    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jacobian(q)
-    return (0.0 + v0 * tau[0] + v1 * tau[1] + v2 * tau[2]) + (
-        0.0 + (0.0 + j00 * v0 + j01 * v1 + j02 * v2) * force[0]
-        + (0.0 + j10 * v0 + j11 * v1 + j12 * v2) * force[1]
-        + (0.0 + j20 * v0 + j21 * v1 + j22 * v2) * force[2])
 
 
 def _substeps_3(
     arm: Any, q: list[float], dq: list[float], tau: list[float], force: list[float], h: float,
     substeps: int,
 ) -> tuple[list[float], list[float], float]:
-    """:func:`_substeps_any` for 3 joints in space, written out (the same bits)."""
-    accel = arm.acceleration_t
-    jacobian = arm.jacobian_t
+    """:func:`_substeps_any` for the 3-link arm, with :meth:`ElbowArm3.acceleration_t` inlined
+    into each stage (the same bits, see :func:`_substeps_2`); the Jacobian of the work monitor
+    shares the sines and cosines of q1 and q2 with the next stage."""
+    I1, m2, m3, a2, a3, g = arm.I1, arm.m2, arm.m3, arm.a2, arm.a3, arm.g
+    na3 = -a3
+    k_d11 = -2.0 * m2 * a2 * a2  # d11_2 = (k_d11 c2) s2 + (2 m3 rho) drho2
+    two_m3 = 2.0 * m3
+    k_h = m3 * a2 * a3  # h = k_h sin q3
+    k_g3 = m3 * g * a3  # g3 = k_g3 cos(q2 + q3)
+    k_g2 = (m2 + m3) * g * a2
+    k_m11 = m2 * a2 * a2  # M11 = I1 + (k_m11 c2) c2 + (m3 rho) rho; also the first term of M22
+    k_m22 = a2 * a2 + a3 * a3
+    k_m22c = 2.0 * a2 * a3
+    k_m23 = a3 * a3
+    k_m23c = a2 * a3
+    m33 = m3 * a3 * a3
+    t0, t1, t2 = tau
+    fx, fy, fz = force
     half = 0.5 * h
     sixth = h / 6.0
+    sin, cos = math.sin, math.cos
+
+    def accel(s1: float, c1: float, s2: float, c2: float, q3: float, w1: float, w2: float,
+              w3: float) -> tuple[float, float, float]:
+        s3, c3 = sin(q3), cos(q3)
+        s23, c23 = s2 * c3 + c2 * s3, c2 * c3 - s2 * s3
+        rho = a2 * c2 + a3 * c23
+        drho2 = -(a2 * s2 + a3 * s23)
+        drho3 = na3 * s23
+        radial = c1 * fx + s1 * fy
+        jt1 = rho * (c1 * fy - s1 * fx)
+        jt2 = drho2 * radial + rho * fz
+        jt3 = drho3 * radial + a3 * c23 * fz
+        d11_2 = k_d11 * c2 * s2 + two_m3 * rho * drho2
+        d11_3 = two_m3 * rho * drho3
+        hh = k_h * s3
+        cor1 = w1 * (d11_2 * w2 + d11_3 * w3)
+        cor2 = -0.5 * d11_2 * w1 * w1 - 2.0 * hh * w3 * w2 - hh * w3 * w3
+        cor3 = -0.5 * d11_3 * w1 * w1 + hh * w2 * w2
+        g3 = k_g3 * c23
+        g2 = k_g2 * c2 + g3
+        m11 = I1 + k_m11 * c2 * c2 + m3 * rho * rho
+        m22 = k_m11 + m3 * (k_m22 + k_m22c * c3)
+        m23 = m3 * (k_m23 + k_m23c * c3)
+        b2 = t1 + jt2 - cor2 - g2
+        b3 = t2 + jt3 - cor3 - g3
+        det = m22 * m33 - m23 * m23
+        return (t0 + jt1 - cor1) / m11, (m33 * b2 - m23 * b3) / det, (m22 * b3 - m23 * b2) / det
+
+    def power_at(s1: float, c1: float, s2: float, c2: float, q23: float, v0: float, v1: float,
+                 v2: float) -> float:
+        # ElbowArm3.jacobian_t (sin, cos of q2 + q3 themselves, not from the sum formulas)
+        s23, c23 = sin(q23), cos(q23)
+        rho = a2 * c2 + a3 * c23
+        drho2 = -(a2 * s2 + a3 * s23)
+        drho3 = na3 * s23
+        j00, j01, j02 = -s1 * rho, c1 * drho2, c1 * drho3
+        j10, j11, j12 = c1 * rho, s1 * drho2, s1 * drho3
+        j21, j22 = rho, a3 * c23
+        return (0.0 + v0 * t0 + v1 * t1 + v2 * t2) + (
+            0.0 + (0.0 + j00 * v0 + j01 * v1 + j02 * v2) * fx
+            + (0.0 + j10 * v0 + j11 * v1 + j12 * v2) * fy
+            + (0.0 + 0.0 * v0 + j21 * v1 + j22 * v2) * fz)
+
     p0, p1, p2 = q
     v0, v1, v2 = dq
-    power = _power_3(jacobian, (p0, p1, p2), v0, v1, v2, tau, force)
+    s1, c1, s2, c2 = sin(p0), cos(p0), sin(p1), cos(p1)
+    power = power_at(s1, c1, s2, c2, p1 + p2, v0, v1, v2)
     work = 0.0
     for _ in range(substeps):
-        a10, a11, a12 = accel((p0, p1, p2), (v0, v1, v2), tau, force)
+        a10, a11, a12 = accel(s1, c1, s2, c2, p2, v0, v1, v2)
         w20, w21, w22 = v0 + half * a10, v1 + half * a11, v2 + half * a12
-        a20, a21, a22 = accel((p0 + half * v0, p1 + half * v1, p2 + half * v2), (w20, w21, w22), tau, force)
+        x0, x1 = p0 + half * v0, p1 + half * v1
+        a20, a21, a22 = accel(sin(x0), cos(x0), sin(x1), cos(x1), p2 + half * v2, w20, w21, w22)
         w30, w31, w32 = v0 + half * a20, v1 + half * a21, v2 + half * a22
-        a30, a31, a32 = accel((p0 + half * w20, p1 + half * w21, p2 + half * w22), (w30, w31, w32), tau,
-                              force)
+        x0, x1 = p0 + half * w20, p1 + half * w21
+        a30, a31, a32 = accel(sin(x0), cos(x0), sin(x1), cos(x1), p2 + half * w22, w30, w31, w32)
         w40, w41, w42 = v0 + h * a30, v1 + h * a31, v2 + h * a32
-        a40, a41, a42 = accel((p0 + h * w30, p1 + h * w31, p2 + h * w32), (w40, w41, w42), tau, force)
+        x0, x1 = p0 + h * w30, p1 + h * w31
+        a40, a41, a42 = accel(sin(x0), cos(x0), sin(x1), cos(x1), p2 + h * w32, w40, w41, w42)
         p0 = p0 + sixth * (v0 + 2.0 * w20 + 2.0 * w30 + w40)
         p1 = p1 + sixth * (v1 + 2.0 * w21 + 2.0 * w31 + w41)
         p2 = p2 + sixth * (v2 + 2.0 * w22 + 2.0 * w32 + w42)
         v0 = v0 + sixth * (a10 + 2.0 * a20 + 2.0 * a30 + a40)
         v1 = v1 + sixth * (a11 + 2.0 * a21 + 2.0 * a31 + a41)
         v2 = v2 + sixth * (a12 + 2.0 * a22 + 2.0 * a32 + a42)
-        power_end = _power_3(jacobian, (p0, p1, p2), v0, v1, v2, tau, force)
+        s1, c1, s2, c2 = sin(p0), cos(p0), sin(p1), cos(p1)
+        power_end = power_at(s1, c1, s2, c2, p1 + p2, v0, v1, v2)
         work += half * (power + power_end)  # trapezoid: a monitor, O(h^2)
         power = power_end
     return [p0, p1, p2], [v0, v1, v2], work

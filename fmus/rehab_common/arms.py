@@ -72,6 +72,10 @@ class _Arm:
     def jacobian_dot_t(self, q: Sequence[float], dq: Sequence[float]) -> Mat:  # pragma: no cover
         raise NotImplementedError
 
+    def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
+        """``(fk_t(q), jacobian_t(q))`` (the arms write it out with shared sines and cosines)."""
+        return self.fk_t(q), self.jacobian_t(q)
+
     def mass_t(self, q: Sequence[float]) -> Mat:  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -224,6 +228,15 @@ class PlanarArm2(_Arm):
         s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
         return ((-l1 * s1 - l2 * s12, -l2 * s12), (l1 * c1 + l2 * c12, l2 * c12))
 
+    def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
+        """``(fk_t(q), jacobian_t(q))``, the same bits, with the sines and cosines taken once."""
+        q1, q2 = q[0], q[1]
+        l1, l2 = self.l1, self.l2
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+        return ((l1 * c1 + l2 * c12, l1 * s1 + l2 * s12),
+                ((-l1 * s1 - l2 * s12, -l2 * s12), (l1 * c1 + l2 * c12, l2 * c12)))
+
     def jacobian_dot_t(self, q: Sequence[float], dq: Sequence[float]) -> Mat:
         q1, q2 = q[0], q[1]
         w1, w12 = dq[0], dq[0] + dq[1]
@@ -358,6 +371,20 @@ class ElbowArm3(_Arm):
             (c1 * rho, s1 * drho2, s1 * drho3),
             (0.0, rho, a3 * c23),
         )
+
+    def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
+        """``(fk_t(q), jacobian_t(q))``, the same bits, with the sines and cosines taken once."""
+        q1, q2, q3 = q[0], q[1], q[2]
+        a2, a3 = self.a2, self.a3
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        rho = a2 * c2 + a3 * c23
+        drho2 = -(a2 * s2 + a3 * s23)
+        drho3 = -a3 * s23
+        return ((c1 * rho, s1 * rho, self.a1 + a2 * s2 + a3 * s23),
+                ((-s1 * rho, c1 * drho2, c1 * drho3), (c1 * rho, s1 * drho2, s1 * drho3),
+                 (0.0, rho, a3 * c23)))
 
     def jacobian_dot_t(self, q: Sequence[float], dq: Sequence[float]) -> Mat:
         q1, q2, q3 = q[0], q[1], q[2]

@@ -259,6 +259,91 @@ class PathTable:
             m0[2] + t * (m1[2] - m0[2]), m0[3] + t * (m1[3] - m0[3]),
         )
 
+    # -- the generator's look-ups: parts of lookup(s), the same operations ------------------
+    # (the trajectory generator asks 2-4 times per macro step for the frame at some s, and half
+    # of those only for the tangent; a full PathPoint costs several times what it needs.  Each
+    # method below computes its values as :meth:`lookup` does, bit for bit: tests compare them.)
+    def _cell(self, s: float) -> tuple[int, float]:
+        x = self.wrap(s) / self.ds
+        i = int(x)
+        if i > self._last:
+            i = self._last
+        return i, x - i
+
+    def frame_values(self, s: float) -> tuple[Vec, float, Vec, Vec, Vec, float, float, float]:
+        """``(r, |r'|, u, p, b, kappa, tau, d|r'|/ds)`` at s, as :meth:`lookup` gives them (``b`` is
+        ``()`` in the plane; ``d|r'|/ds = u . r''``, summed as ``sum`` does, 0 where ``r' = 0``)."""
+        i, t = self._cell(s)
+        h = self.ds
+        t2, t3 = t * t, t * t * t
+        h00 = 2.0 * t3 - 3.0 * t2 + 1.0
+        h10 = (t3 - 2.0 * t2 + t) * h
+        h01 = -2.0 * t3 + 3.0 * t2
+        h11 = (t3 - t2) * h
+        if self.dim == 2:
+            k = 2 * i
+            r0x, r0y, r1x, r1y = self._r[k:k + 4]
+            d0x, d0y, d1x, d1y = self._dr[k:k + 4]
+            a0x, a0y, a1x, a1y = self._ddr[k:k + 4]
+            j0x, j0y, j1x, j1y = self._dddr[k:k + 4]
+            r = (h00 * r0x + h10 * d0x + h01 * r1x + h11 * d1x,
+                 h00 * r0y + h10 * d0y + h01 * r1y + h11 * d1y)
+            drx = h00 * d0x + h10 * a0x + h01 * d1x + h11 * a1x
+            dry = h00 * d0y + h10 * a0y + h01 * d1y + h11 * a1y
+            ddrx = h00 * a0x + h10 * j0x + h01 * a1x + h11 * j1x
+            ddry = h00 * a0y + h10 * j0y + h01 * a1y + h11 * j1y
+            # frenet() in the plane
+            speed = math.hypot(drx, dry)
+            ux, uy = drx / speed, dry / speed
+            kappa = (drx * ddry - dry * ddrx) / speed**3
+            dspeed = 0.0 + ux * ddrx + uy * ddry if speed > 0 else 0.0
+            return r, speed, (ux, uy), (-uy, ux), (), kappa, 0.0, dspeed
+        k = 3 * i
+        r0, r1 = self._r[k:k + 3], self._r[k + 3:k + 6]
+        d0, d1 = self._dr[k:k + 3], self._dr[k + 3:k + 6]
+        a0, a1 = self._ddr[k:k + 3], self._ddr[k + 3:k + 6]
+        j0, j1 = self._dddr[k:k + 3], self._dddr[k + 3:k + 6]
+        rng = range(3)
+        r = tuple([h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng])
+        dr = tuple([h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng])
+        ddr = tuple([h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng])
+        dddr = tuple([j0[k] + t * (j1[k] - j0[k]) for k in rng])
+        u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
+        dspeed = 0.0 + u[0] * ddr[0] + u[1] * ddr[1] + u[2] * ddr[2] if speed > 0 else 0.0
+        return r, speed, u, p, b or (), kappa, tau or 0.0, dspeed
+
+    def tangent(self, s: float) -> tuple[Vec, float]:
+        """``(u, |r'|)`` at s, as :meth:`lookup` gives them."""
+        i, t = self._cell(s)
+        h = self.ds
+        t2, t3 = t * t, t * t * t
+        h00 = 2.0 * t3 - 3.0 * t2 + 1.0
+        h10 = (t3 - 2.0 * t2 + t) * h
+        h01 = -2.0 * t3 + 3.0 * t2
+        h11 = (t3 - t2) * h
+        if self.dim == 2:
+            k = 2 * i
+            d0x, d0y, d1x, d1y = self._dr[k:k + 4]
+            a0x, a0y, a1x, a1y = self._ddr[k:k + 4]
+            drx = h00 * d0x + h10 * a0x + h01 * d1x + h11 * a1x
+            dry = h00 * d0y + h10 * a0y + h01 * d1y + h11 * a1y
+            speed = math.hypot(drx, dry)
+            return (drx / speed, dry / speed), speed
+        k = 3 * i
+        d0, d1 = self._dr[k:k + 3], self._dr[k + 3:k + 6]
+        a0, a1 = self._ddr[k:k + 3], self._ddr[k + 3:k + 6]
+        dr = [h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in range(3)]
+        speed = math.sqrt(dr[0] * dr[0] + dr[1] * dr[1] + dr[2] * dr[2])
+        return (dr[0] / speed, dr[1] / speed, dr[2] / speed), speed
+
+    def measures(self, s: float) -> tuple[float, float, float, float]:
+        """``(psi1, psi2, psi3, Psi)`` at s, as :meth:`lookup` gives them."""
+        i, t = self._cell(s)
+        w = self._psi_width
+        m0, m1 = self._psi[w * i:w * i + 4], self._psi[w * (i + 1):w * (i + 1) + 4]
+        return (m0[0] + t * (m1[0] - m0[0]), m0[1] + t * (m1[1] - m0[1]),
+                m0[2] + t * (m1[2] - m0[2]), m0[3] + t * (m1[3] - m0[3]))
+
     # -- whole-table views ----------------------------------------------------------
     def frames(self) -> dict[str, np.ndarray]:
         """u, p, b, kappa, tau, speed at every node (arrays)."""

@@ -59,9 +59,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from operator import mul
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -70,9 +69,11 @@ MODES = ("constrained", "full")
 GOVERNOR_STEP = 0.1
 
 
-@dataclass(frozen=True)
-class ContourFrame:
-    """The planned contour at one ``s``: point, speed in s, Frenet frame, curvature."""
+class ContourFrame(NamedTuple):
+    """The planned contour at one ``s``: point, speed in s, Frenet frame, curvature.
+
+    (A named tuple, not a frozen dataclass: the generator builds 2-4 per macro step, and a
+    frozen dataclass's ``__init__`` costs more than the look-up behind it.)"""
 
     r: tuple[float, ...]
     speed: float  # |r_d'(s)|
@@ -91,10 +92,22 @@ class Contour(Protocol):
 
     def frame(self, s: float) -> ContourFrame: ...
 
+    # optional: ``tangent(s) -> (u, |r_d'(s)|)``, the same values as ``frame(s)`` has, cheaper
+
 
 def _dot(a: Sequence[float], b: Sequence[float]) -> float:
     # sum(x * y for x, y in zip(a, b)) without the generator: the same additions in the same order
     return sum(map(mul, a, b))
+
+
+def _exp_travel(v0: float, force: float, damping: float, mass: float, h: float) -> float:
+    """``int v dt`` of :func:`_exp_segment` alone (the same operations)."""
+    if damping <= 0.0:
+        acc = force / mass
+        return v0 * h + 0.5 * acc * h * h
+    lam = damping / mass
+    steady = force / damping
+    return steady * h + (v0 - steady) * -math.expm1(-(lam * h)) / lam
 
 
 def _exp_segment(
@@ -146,6 +159,8 @@ class TrajectoryGenerator:
         if mass <= 0.0:
             raise ValueError(f"virtual mass m_d must be > 0, got {mass}")
         self.contour = contour
+        #: the contour has the cheaper tangent(s) look-up
+        self._has_tangent = callable(getattr(contour, "tangent", None))
         self.dim = contour.dim
         if len(damping) < self.dim:
             raise ValueError(f"damping needs {self.dim} components, got {len(damping)}")
@@ -278,13 +293,17 @@ class TrajectoryGenerator:
         h = self._substep_length(frame, self._speed_bound(self.v_d1, f_u0, b_u), t_left)
         h = self._governor_limit(h, b_u, self.s)
         # predict the midpoint in s, freeze the frame (and B_u) there (second order)
-        _, travel, _ = _exp_segment(self.v_d1, f_u0, b_u, self.mass, 0.5 * h)
+        travel = _exp_travel(self.v_d1, f_u0, b_u, self.mass, 0.5 * h)
         s_mid = self.s + travel / max(frame.speed, 1e-12)
-        mid = self.contour.frame(s_mid)
-        f_u = _dot(force, mid.u)
+        if self._has_tangent:
+            u_mid, speed_mid = self.contour.tangent(s_mid)
+        else:
+            mid = self.contour.frame(s_mid)
+            u_mid, speed_mid = mid.u, mid.speed
+        f_u = _dot(force, u_mid)
         b_u = self.tangential_damping(s_mid, self.v_d1)
         v1, travel, square = _exp_segment(self.v_d1, f_u, b_u, self.mass, h)
-        s_new = self.s + travel / max(mid.speed, 1e-12)
+        s_new = self.s + travel / max(speed_mid, 1e-12)
         if s_new < self.s_min:
             # pushed backwards past the start of the path: a perfectly inelastic stop there; the
             # work done in this sub-step that is not kinetic energy is lost (damping and impact)

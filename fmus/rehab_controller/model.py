@@ -33,14 +33,15 @@ SIZE = 3
 UNIT_NOISE = 1e-10
 
 
+#: the planar arm's binormal
+_E_Z = (0.0, 0.0, 1.0)
+
+
 def _unit(values: Sequence[float]) -> list[float]:
-    return [0.0 if abs(v) < UNIT_NOISE else v for v in _pad(values)]
-
-
-def _pad(values: Sequence[float], size: int = SIZE) -> list[float]:
-    out = list(map(float, values[:size]))
-    if len(out) < size:
-        out += [0.0] * (size - len(out))
+    """A unit vector padded to SIZE, round-off of an exact zero reported as 0."""
+    out = [0.0 if abs(v) < UNIT_NOISE else float(v) for v in values[:SIZE]]
+    if len(out) < SIZE:
+        out += [0.0] * (SIZE - len(out))
     return out
 
 
@@ -56,6 +57,9 @@ class TableContour:
         self._frame: ContourFrame | None = None
         self._point_s: float | None = None
         self._point: Any = None
+        # a PathTable's fused look-ups (frame_values, tangent, measures: lookup's values, in parts)
+        self._fused = (not orthonormal and getattr(table, "dim", None) == dim
+                       and callable(getattr(table, "frame_values", None)))
 
     def point(self, s: float) -> Any:
         if s == self._point_s:
@@ -67,9 +71,29 @@ class TableContour:
     def frame(self, s: float) -> ContourFrame:
         if s == self._frame_s and self._frame is not None:
             return self._frame
-        frame = self._make_frame(s)
+        if self._fused:
+            frame = ContourFrame(*self.table.frame_values(s))
+        else:
+            frame = self._make_frame(s)
         self._frame_s, self._frame = s, frame
         return frame
+
+    def tangent(self, s: float) -> tuple[tuple[float, ...], float]:
+        """``(u, |r_d'|)`` at s: ``frame(s).u, frame(s).speed``, without the rest of the frame."""
+        if s == self._frame_s and self._frame is not None:
+            return self._frame.u, self._frame.speed
+        if self._fused:
+            return self.table.tangent(s)
+        frame = self.frame(s)
+        return frame.u, frame.speed
+
+    def measures(self, s: float) -> tuple[float, float, float]:
+        """psi1, psi2, psi3 of the planned contour at s (0 where the table has none)."""
+        if self._fused:
+            return self.table.measures(s)[:3]
+        point = self.point(s)
+        return (float(getattr(point, "psi1", 0.0)), float(getattr(point, "psi2", 0.0)),
+                float(getattr(point, "psi3", 0.0)))
 
     def _make_frame(self, s: float) -> ContourFrame:
         pt = self.point(s)
@@ -191,28 +215,48 @@ class RehabController:
         # the arms' plain-tuple methods are much faster than their numpy API
         self._fk = getattr(arm, "fk_t", arm.fk)
         self._jacobian = getattr(arm, "jacobian_t", arm.jacobian)
+        self._kinematics = getattr(arm, "kinematics_t", None)  # (fk, jacobian) in one
+        #: zeros that pad a dim-vector to the interface's SIZE
+        self._tail = [0.0] * (SIZE - self.dim)
         self._steps = 0
-        self._measured_key: tuple[Any, ...] | None = None
+        # the measurement of the last inputs, and the errors at the last generator state
+        self._arm_key: tuple[Any, ...] | None = None
+        self._arm: tuple[Any, ...] = ()
+        self._measured_steps = -1
         self._measured: dict[str, Any] = {}
 
     # -- measurement -------------------------------------------------------------------
     def _measure(self, inputs: dict[str, Any]) -> dict[str, Any]:
-        """Measurement and errors for these inputs now (memoized: outputs, then the step, ask
-        for the same inputs at the same state)."""
-        key = (tuple(inputs["q"]), tuple(inputs["dq"]), tuple(inputs["F_meas"]), self._steps)
-        if key == self._measured_key:
-            return self._measured
-        measured = self._measure_now(inputs)
-        self._measured_key, self._measured = key, measured
+        """Measurement and errors for these inputs now.  Memoized in two parts: the arm's
+        kinematics by the inputs (a macro step asks for them after the step too, with the same
+        inputs and the generator moved on), the errors also by the generator's step count
+        (outputs, then the step, ask for the same inputs at the same state)."""
+        key = (tuple(inputs["q"]), tuple(inputs["dq"]), tuple(inputs["F_meas"]))
+        if key == self._arm_key:
+            if self._measured_steps == self._steps:
+                return self._measured
+        else:
+            self._arm = self._measure_arm(inputs)
+            self._arm_key = key
+        measured = self._measure_errors(self._arm)
+        self._measured_steps, self._measured = self._steps, measured
         return measured
 
-    def _measure_now(self, inputs: dict[str, Any]) -> dict[str, Any]:
+    def _measure_arm(self, inputs: dict[str, Any]) -> tuple[Any, ...]:
+        """(q, dq, force, x, dx, jac) of the inputs."""
         q = list(map(float, inputs["q"][: self.n]))
         dq = list(map(float, inputs["dq"][: self.n]))
         force = list(map(float, inputs["F_meas"][: self.dim]))
-        x = list(self._fk(q))
-        jac = self._jacobian(q)
-        dx = times(jac, dq)
+        if self._kinematics is not None:
+            x, jac = self._kinematics(q)
+            x = list(x)
+        else:
+            x = list(self._fk(q))
+            jac = self._jacobian(q)
+        return q, dq, force, x, times(jac, dq), jac
+
+    def _measure_errors(self, measured_arm: tuple[Any, ...]) -> dict[str, Any]:
+        q, dq, force, x, dx, jac = measured_arm
         gen = self.generator
         frame = gen.frame()
         x_d = list(gen.x_d)
@@ -231,39 +275,45 @@ class RehabController:
             tau_q = [a + w for a, w in zip(tau_q, self.walls.torque(m["q"], m["dq"]), strict=True)]
         if self.feedforward:
             tau_q = [a + f for a, f in zip(tau_q, self._feedforward(m), strict=True)]
-        b = frame.b if self.dim == 3 else (0.0, 0.0, 1.0)
-        point = self.contour.point(gen.s)
+        s = gen.s
+        tail = self._tail
+        if self.dim == 3:
+            b = frame.b
+        else:
+            b = _E_Z
+        psi1_d, psi2_d, psi3_d = self.contour.measures(s)
         kinetic = gen.kinetic_energy()
         if self.arm_measures is not None:
             psi1, psi2, psi3, clearance = self.arm_measures(m["q"])
         else:
             psi1 = psi2 = psi3 = clearance = 0.0
+        # the vectors padded to SIZE (their elements are floats already)
         return {
-            "s": gen.s,
-            "v_d": _pad(gen.frenet_velocity(frame)),
-            "x_d": _pad(m["x_d"]),
-            "dx_d": _pad(m["dx_d"]),
+            "s": s,
+            "v_d": [*gen.frenet_velocity(frame), *tail],
+            "x_d": m["x_d"] + tail,
+            "dx_d": m["dx_d"] + tail,
             "u": _unit(frame.u),
             "p": _unit(frame.p),
             "b": _unit(b),
             "kappa": frame.kappa,
-            "e_1": _pad(m["e1"]),
-            "e_2": _pad(m["e2"]),
-            "tau_bar": _pad(tau_bar),
-            "tau_q": _pad(tau_q),
+            "e_1": m["e1"] + tail,
+            "e_2": m["e2"] + tail,
+            "tau_bar": tau_bar + tail,
+            "tau_q": tau_q + tail,
             "W": self.observer.value(m["x"]),
             "W_d": gen.work,
             "V_d": kinetic,
             "D_d": gen.dissipated,
             "energy_residual": gen.energy_residual(),
-            "psi1_d": float(getattr(point, "psi1", 0.0)),
-            "psi2_d": float(getattr(point, "psi2", 0.0)),
-            "psi3_d": float(getattr(point, "psi3", 0.0)),
+            "psi1_d": psi1_d,
+            "psi2_d": psi2_d,
+            "psi3_d": psi3_d,
             "psi1": psi1,
             "psi2": psi2,
             "psi3": psi3,
             "clearance": clearance,
-            "lap": float(math.floor(gen.s / self.period)) if self.period > 0 else 0.0,
+            "lap": float(math.floor(s / self.period)) if self.period > 0 else 0.0,
         }
 
     def _feedforward(self, m: dict[str, Any]) -> list[float]:
