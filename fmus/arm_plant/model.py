@@ -34,11 +34,8 @@ class ArmPlantError(RuntimeError):
     """The arm's state went non-finite (torques far too large for the step)."""
 
 
-def _pad(values: Sequence[float]) -> list[float]:
-    out = list(map(float, values))
-    if len(out) < SIZE:
-        out += [0.0] * (SIZE - len(out))
-    return out
+#: zeros that pad a vector to SIZE (and the inputs' defaults)
+_ZEROS = (0.0,) * SIZE
 
 
 class ArmPlant:
@@ -66,6 +63,7 @@ class ArmPlant:
             raise ValueError(f"tau_max must be finite and >= 0 (0 = no limit), got {limits}")
         #: actuator torque limits per joint (0: none)
         self.tau_max = limits
+        self._limited = any(v > 0.0 for v in limits)
         #: the torque that acted over the last macro step
         self.tau_applied = [0.0] * n
         self.work_in = 0.0  # integral of dq.tau + dx.F: energy put in through the ports
@@ -73,19 +71,27 @@ class ArmPlant:
     # -- the shell's model protocol -------------------------------------------
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, list[float]]:
         arm = self.arm
-        x = arm.fk_t(self.q)
-        J = arm.jacobian_t(self.q)
-        dq, joints = self.dq, range(arm.n)
-        dx = [sum([J[i][j] * dq[j] for j in joints]) for i in range(arm.dim)]  # list sums: the same bits
-        force = inputs.get("F", [0.0] * SIZE)
+        q, dq = self.q, self.dq
+        x, J = arm.kinematics_t(q)
+        n, dim = arm.n, arm.dim
+        if n == 2 and dim == 2:
+            (j00, j01), (j10, j11) = J
+            v0, v1 = dq
+            # sum([J[i][j] * dq[j] for j in joints]): 0.0 + ... in this order, the same bits
+            dx = [0.0 + j00 * v0 + j01 * v1, 0.0 + j10 * v0 + j11 * v1]
+        else:
+            joints = range(n)
+            dx = [sum([J[i][j] * dq[j] for j in joints]) for i in range(dim)]  # list sums: the same bits
+        force = inputs.get("F", _ZEROS)
+        tail = _ZEROS[dim:]
         return {
-            "q": _pad(self.q),
-            "dq": _pad(self.dq),
-            "x": _pad(x),
-            "dx": _pad(dx),
-            "F_meas": _pad(force[: arm.dim]),
-            "tau_applied": _pad(self.tau_applied),
-            "energy": arm.energy(self.q, self.dq),
+            "q": [*q, *_ZEROS[n:]],
+            "dq": [*dq, *_ZEROS[n:]],
+            "x": [*x, *tail],
+            "dx": [*dx, *tail],
+            "F_meas": [*map(float, force[:dim]), *tail],
+            "tau_applied": [*self.tau_applied, *_ZEROS[n:]],
+            "energy": arm.energy(q, dq),
             "work_in": self.work_in,
         }
 
@@ -97,13 +103,13 @@ class ArmPlant:
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
         arm = self.arm
         n = arm.n
-        tau = [float(v) for v in inputs.get("tau_q", [0.0] * SIZE)[:n]]
-        if not all(math.isfinite(v) for v in tau):
+        tau = list(map(float, inputs.get("tau_q", _ZEROS)[:n]))
+        if not _all_finite(tau):
             raise ArmPlantError(f"non-finite input at t = {t:g}: tau_q = {tau}")
-        tau = self.saturate(tau)
+        tau = self.saturate(tau) if self._limited else tau
         self.tau_applied = tau
-        force = [float(v) for v in inputs.get("F", [0.0] * SIZE)[: arm.dim]]
-        if not all(math.isfinite(v) for v in tau + force):
+        force = list(map(float, inputs.get("F", _ZEROS)[: arm.dim]))
+        if not _all_finite(force):
             raise ArmPlantError(f"non-finite input at t = {t:g}: tau_q = {tau}, F = {force}")
         substeps = max(1, math.ceil(dt / self.max_substep - 1e-9))
         h = dt / substeps
@@ -113,10 +119,15 @@ class ArmPlant:
             q, dq, work = substep_fn(arm, q, dq, tau, force, h, substeps)
         except (ValueError, OverflowError, ZeroDivisionError) as exc:
             raise ArmPlantError(f"arm state non-finite in the step from t = {t:g}: {exc}") from None
-        if not all(math.isfinite(v) for v in q + dq):
+        if not (_all_finite(q) and _all_finite(dq)):
             raise ArmPlantError(f"arm state non-finite after t = {t + dt:g} (tau_q = {tau}, F = {force})")
         self.q, self.dq = q, dq
         self.work_in += work
+
+
+def _all_finite(values: list[float]) -> bool:
+    """Whether every value is finite (their sum is, unless it overflows: then one by one)."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
 # -- the RK4 sub-steps ------------------------------------------------------------

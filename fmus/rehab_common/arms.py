@@ -181,9 +181,11 @@ class _Arm:
     def energy(self, q: Sequence[float], dq: Sequence[float]) -> float:
         """Total energy 1/2 dq^T M dq + V(q)."""
         M = self.mass_t(q)
-        n = self.n
-        kinetic = 0.5 * sum(dq[i] * M[i][j] * dq[j] for i in range(n) for j in range(n))
-        return kinetic + self.potential(q)
+        kinetic = 0.0  # sum(dq_i M_ij dq_j over i, j) as sum() adds: 0.0 + ... in this order
+        for dq_i, row in zip(dq, M):  # noqa: B905 - dq may be longer than n (padded)
+            for m_ij, dq_j in zip(row, dq):  # noqa: B905
+                kinetic += dq_i * m_ij * dq_j
+        return 0.5 * kinetic + self.potential(q)
 
     def acceleration(
         self, q: Sequence[float], dq: Sequence[float], tau: Sequence[float], force: Sequence[float]

@@ -243,16 +243,19 @@ class MeasureField:
                 terms.append((f, g))
         return terms
 
-    def values_q(self, q: Sequence[float]) -> tuple[float, float, float]:
+    def values_q(self, q: Sequence[float], points: Sequence[Vec] | None = None) -> tuple[float, float, float]:
         """psi1, psi2, psi3 of a joint configuration, without the gradients: the values
-        :meth:`measures_q` returns, computed by the same operations in the same order."""
+        :meth:`measures_q` returns, computed by the same operations in the same order
+        (``points``: ``arm.link_points_t(q)`` if the caller has them)."""
         psi1 = self.arm.manipulability_t(q)[0]
         psi2 = 1.0
-        for i, alpha, q_min, q_max in self._limits:
-            psi2 *= self._limit_factor(alpha, q_min, q_max, q[i])[0]
+        for i, alpha, q_min, q_max in self._limits:  # _limit_factor's value, written out
+            qi = q[i] % TWO_PI
+            psi2 *= alpha * (1.0 - qi / q_max) * (qi / q_min - 1.0)
         psi3 = 1.0
         if self._obstacles:
-            points = self.arm.link_points_t(q)
+            if points is None:
+                points = self.arm.link_points_t(q)
             for center, r2 in self._obstacles:
                 for p in points:
                     f = 0.0  # sum(d_k * d_k) as sum() adds: 0.0 + d_0 d_0 + d_1 d_1 ...
@@ -433,8 +436,13 @@ def plan(
 
 def clearance(arm: Arm, scenario: Scenario, q: Sequence[float]) -> float:
     """Smallest distance of any link end point to any obstacle surface (negative: inside)."""
+    return points_clearance(arm.link_points_t(q), scenario)
+
+
+def points_clearance(points: Sequence[Sequence[float]], scenario: Scenario) -> float:
+    """:func:`clearance` of the link end points ``points``."""
     best = math.inf
-    for point in arm.link_points_t(q):
+    for point in points:
         for obstacle in scenario.obstacles:
             d = math.dist(point, obstacle.center) - obstacle.radius
             best = min(best, d)

@@ -19,7 +19,7 @@ from ..rehab_common.fmu_parameters import (
 )
 from ..rehab_common.path_smoothing import safe_table
 from ..rehab_common.path_table import PathTable
-from ..rehab_common.planner import MeasureField, clearance, planned_table
+from ..rehab_common.planner import MeasureField, planned_table, points_clearance
 from ..shell import ShellSlave, UnitStepError, Var, enumeration_parameter
 from .model import RehabController
 from .walls import ProtectiveWalls
@@ -184,8 +184,13 @@ class ArmMeasures:
         key = tuple(q)
         if key == self._last_q:
             return self._last
-        psi1, psi2, psi3 = self.field.values_q(q)
-        gap = clearance(self.arm, self.scenario, q) if self.scenario.obstacles else 1e6
+        if self.scenario.obstacles:
+            points = self.arm.link_points_t(q)  # once for psi3 and the clearance
+            psi1, psi2, psi3 = self.field.values_q(q, points)
+            gap = points_clearance(points, self.scenario)
+        else:
+            psi1, psi2, psi3 = self.field.values_q(q)
+            gap = 1e6
         self._last_q, self._last = key, (psi1, psi2, psi3, gap)
         return self._last
 

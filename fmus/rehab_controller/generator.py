@@ -288,22 +288,26 @@ class TrajectoryGenerator:
         return max(abs(v0), steady, 1e-9)
 
     def _constrained_substep(self, frame: ContourFrame, force: tuple[float, ...], t_left: float) -> float:
-        b_u = self.tangential_damping(self.s, self.v_d1)
+        s, v0, mass = self.s, self.v_d1, self.mass
+        constant = self.damping_u is None  # B_u constant: no governor limit
+        b_u = self.damping[0] if constant else self.tangential_damping(s, v0)
         f_u0 = _dot(force, frame.u)
-        h = self._substep_length(frame, self._speed_bound(self.v_d1, f_u0, b_u), t_left)
-        h = self._governor_limit(h, b_u, self.s)
+        h = self._substep_length(frame, self._speed_bound(v0, f_u0, b_u), t_left)
+        if not constant:
+            h = self._governor_limit(h, b_u, s)
         # predict the midpoint in s, freeze the frame (and B_u) there (second order)
-        travel = _exp_travel(self.v_d1, f_u0, b_u, self.mass, 0.5 * h)
-        s_mid = self.s + travel / max(frame.speed, 1e-12)
+        travel = _exp_travel(v0, f_u0, b_u, mass, 0.5 * h)
+        s_mid = s + travel / max(frame.speed, 1e-12)
         if self._has_tangent:
             u_mid, speed_mid = self.contour.tangent(s_mid)
         else:
             mid = self.contour.frame(s_mid)
             u_mid, speed_mid = mid.u, mid.speed
         f_u = _dot(force, u_mid)
-        b_u = self.tangential_damping(s_mid, self.v_d1)
-        v1, travel, square = _exp_segment(self.v_d1, f_u, b_u, self.mass, h)
-        s_new = self.s + travel / max(speed_mid, 1e-12)
+        if not constant:
+            b_u = self.tangential_damping(s_mid, v0)
+        v1, travel, square = _exp_segment(v0, f_u, b_u, mass, h)
+        s_new = s + travel / max(speed_mid, 1e-12)
         if s_new < self.s_min:
             # pushed backwards past the start of the path: a perfectly inelastic stop there; the
             # work done in this sub-step that is not kinetic energy is lost (damping and impact)

@@ -223,6 +223,8 @@ class RehabController:
         self._arm_key: tuple[Any, ...] | None = None
         self._arm: tuple[Any, ...] = ()
         self._measured_steps = -1
+        self._desired_steps = -1
+        self._desired_now: tuple[Any, ...] = ()
         self._measured: dict[str, Any] = {}
 
     # -- measurement -------------------------------------------------------------------
@@ -255,12 +257,19 @@ class RehabController:
             jac = self._jacobian(q)
         return q, dq, force, x, times(jac, dq), jac
 
+    def _desired(self) -> tuple[ContourFrame, list[float], list[float]]:
+        """(frame, x_d, dx_d) at the generator's state (memoized by its step count: the step
+        asks at the state the last outputs saw, with new inputs)."""
+        if self._desired_steps != self._steps:
+            gen = self.generator
+            frame = gen.frame()
+            self._desired_now = (frame, list(gen.x_d), list(gen.velocity(frame)))
+            self._desired_steps = self._steps
+        return self._desired_now
+
     def _measure_errors(self, measured_arm: tuple[Any, ...]) -> dict[str, Any]:
         q, dq, force, x, dx, jac = measured_arm
-        gen = self.generator
-        frame = gen.frame()
-        x_d = list(gen.x_d)
-        dx_d = list(gen.velocity(frame))
+        frame, x_d, dx_d = self._desired()
         e1, e2 = tracking_errors(x_d, dx_d, x, dx, self.lam)
         return dict(q=q, dq=dq, force=force, x=x, dx=dx, jac=jac, frame=frame,
                     x_d=x_d, dx_d=dx_d, e1=e1, e2=e2)
