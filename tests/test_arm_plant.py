@@ -102,6 +102,38 @@ def test_substep_refinement_converges():
     assert err_default < err_coarse / 10  # RK4: 4x shorter steps, ~256x smaller error
 
 
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_written_out_substeps_are_the_generic_ones_bit_for_bit(kind):
+    """The written-out sub-steps (the arm's dynamics inlined) give the generic RK4's bits."""
+    from fmus.arm_plant import model
+
+    arm = make_arm(kind)
+    n = arm.n
+    written_out = model._SUBSTEPS[(n, arm.dim)]
+    rng = np.random.default_rng(16)
+    for _ in range(300):
+        q, dq = rng.uniform(-3.5, 3.5, n).tolist(), rng.uniform(-30.0, 30.0, n).tolist()
+        tau, force = rng.uniform(-500.0, 500.0, n).tolist(), rng.uniform(-20.0, 20.0, n).tolist()
+        substeps = int(rng.integers(1, 5))
+        expected = model._substeps_any(arm, q, dq, tau, force, 2.5e-4, substeps)
+        assert written_out(arm, q, dq, tau, force, 2.5e-4, substeps) == expected
+
+
+def test_outputs_are_the_arms_kinematics_and_energy():
+    """The plant's outputs: fk, J dq and the energy through the arm's own (numpy) methods."""
+    for kind in ("2link", "3link"):
+        plant = run_model(kind, INPUTS[kind], 0.05)
+        arm, out = plant.arm, plant.outputs(0.05, INPUTS[kind])
+        n, dim = arm.n, arm.dim
+        assert out["x"][:dim] == pytest.approx(arm.fk(plant.q), abs=1e-15)
+        assert out["dx"][:dim] == pytest.approx(arm.jacobian(plant.q) @ np.array(plant.dq), abs=1e-13)
+        dq = np.array(plant.dq)
+        assert out["energy"] == pytest.approx(0.5 * dq @ arm.mass(plant.q) @ dq + arm.potential(plant.q),
+                                              rel=1e-14)
+        assert out["q"][n:] == out["x"][dim:] == [0.0] * (3 - n)
+        assert out["F_meas"] == [*INPUTS[kind]["F"][:dim], *[0.0] * (3 - dim)]
+
+
 def test_bad_values_are_named():
     with pytest.raises(ValueError):
         ArmPlant(make_arm("2link"), [0.1, 0.2], [0.0, 0.0], max_substep=0.0)

@@ -180,6 +180,21 @@ def test_2link_sharp_turns_as_the_spec_describes(tables):
         assert 150 < turn < 180
 
 
+def test_generator_lookups_are_lookups_bit_for_bit(tables):
+    """frame_values, tangent and measures: parts of lookup(s), the same bits (also past the
+    end, where the table repeats its last lap, and before the start, where it clamps)."""
+    rng = np.random.default_rng(16)
+    for table in tables.values():
+        for s in [-0.5, 0.0, table.s_end, *rng.uniform(0.0, 1.5 * table.s_end, 400)]:
+            pt = table.lookup(s)
+            r, speed, u, p, b, kappa, tau, dspeed = table.frame_values(s)
+            assert (r, speed, u, p, kappa, tau) == (pt.r, pt.speed, pt.u, pt.p, pt.kappa, pt.tau)
+            assert b == (pt.b if pt.b is not None else ())
+            assert dspeed == sum(a * c for a, c in zip(pt.u, pt.ddr, strict=True))
+            assert table.tangent(s) == (pt.u, pt.speed)
+            assert table.measures(s) == (pt.psi1, pt.psi2, pt.psi3, pt.Psi)
+
+
 def test_lookup_derivatives_are_consistent(tables):
     """Finite differences of lookup(s).r, .dr, .ddr give .dr, .ddr, .dddr (smooth interpolation)."""
     for table in tables.values():

@@ -300,33 +300,6 @@ def _substeps_3(
     sixth = h / 6.0
     sin, cos = math.sin, math.cos
 
-    def accel(s1: float, c1: float, s2: float, c2: float, q3: float, w1: float, w2: float,
-              w3: float) -> tuple[float, float, float]:
-        s3, c3 = sin(q3), cos(q3)
-        s23, c23 = s2 * c3 + c2 * s3, c2 * c3 - s2 * s3
-        rho = a2 * c2 + a3 * c23
-        drho2 = -(a2 * s2 + a3 * s23)
-        drho3 = na3 * s23
-        radial = c1 * fx + s1 * fy
-        jt1 = rho * (c1 * fy - s1 * fx)
-        jt2 = drho2 * radial + rho * fz
-        jt3 = drho3 * radial + a3 * c23 * fz
-        d11_2 = k_d11 * c2 * s2 + two_m3 * rho * drho2
-        d11_3 = two_m3 * rho * drho3
-        hh = k_h * s3
-        cor1 = w1 * (d11_2 * w2 + d11_3 * w3)
-        cor2 = -0.5 * d11_2 * w1 * w1 - 2.0 * hh * w3 * w2 - hh * w3 * w3
-        cor3 = -0.5 * d11_3 * w1 * w1 + hh * w2 * w2
-        g3 = k_g3 * c23
-        g2 = k_g2 * c2 + g3
-        m11 = I1 + k_m11 * c2 * c2 + m3 * rho * rho
-        m22 = k_m11 + m3 * (k_m22 + k_m22c * c3)
-        m23 = m3 * (k_m23 + k_m23c * c3)
-        b2 = t1 + jt2 - cor2 - g2
-        b3 = t2 + jt3 - cor3 - g3
-        det = m22 * m33 - m23 * m23
-        return (t0 + jt1 - cor1) / m11, (m33 * b2 - m23 * b3) / det, (m22 * b3 - m23 * b2) / det
-
     def power_at(s1: float, c1: float, s2: float, c2: float, q23: float, v0: float, v1: float,
                  v2: float) -> float:
         # ElbowArm3.jacobian_t (sin, cos of q2 + q3 themselves, not from the sum formulas)
@@ -348,16 +321,107 @@ def _substeps_3(
     power = power_at(s1, c1, s2, c2, p1 + p2, v0, v1, v2)
     work = 0.0
     for _ in range(substeps):
-        a10, a11, a12 = accel(s1, c1, s2, c2, p2, v0, v1, v2)
+        # stage 1 at (p, v): ElbowArm3.acceleration_t written out
+        s3, c3 = sin(p2), cos(p2)
+        s23, c23 = s2 * c3 + c2 * s3, c2 * c3 - s2 * s3
+        rho = a2 * c2 + a3 * c23
+        drho2 = -(a2 * s2 + a3 * s23)
+        drho3 = na3 * s23
+        radial = c1 * fx + s1 * fy
+        jt1 = rho * (c1 * fy - s1 * fx)
+        jt2 = drho2 * radial + rho * fz
+        jt3 = drho3 * radial + a3 * c23 * fz
+        d11_2 = k_d11 * c2 * s2 + two_m3 * rho * drho2
+        d11_3 = two_m3 * rho * drho3
+        hh = k_h * s3
+        cor2 = -0.5 * d11_2 * v0 * v0 - 2.0 * hh * v2 * v1 - hh * v2 * v2
+        cor3 = -0.5 * d11_3 * v0 * v0 + hh * v1 * v1
+        g3 = k_g3 * c23
+        m22 = k_m11 + m3 * (k_m22 + k_m22c * c3)
+        m23 = m3 * (k_m23 + k_m23c * c3)
+        b2 = t1 + jt2 - cor2 - (k_g2 * c2 + g3)
+        b3 = t2 + jt3 - cor3 - g3
+        det = m22 * m33 - m23 * m23
+        a10 = (t0 + jt1 - v0 * (d11_2 * v1 + d11_3 * v2)) / (I1 + k_m11 * c2 * c2 + m3 * rho * rho)
+        a11, a12 = (m33 * b2 - m23 * b3) / det, (m22 * b3 - m23 * b2) / det
+        # stage 2 at (p + h/2 v, v + h/2 a1)
         w20, w21, w22 = v0 + half * a10, v1 + half * a11, v2 + half * a12
         x0, x1 = p0 + half * v0, p1 + half * v1
-        a20, a21, a22 = accel(sin(x0), cos(x0), sin(x1), cos(x1), p2 + half * v2, w20, w21, w22)
+        sa, ca, sb, cb = sin(x0), cos(x0), sin(x1), cos(x1)
+        s3, c3 = sin(p2 + half * v2), cos(p2 + half * v2)
+        s23, c23 = sb * c3 + cb * s3, cb * c3 - sb * s3
+        rho = a2 * cb + a3 * c23
+        drho2 = -(a2 * sb + a3 * s23)
+        drho3 = na3 * s23
+        radial = ca * fx + sa * fy
+        jt1 = rho * (ca * fy - sa * fx)
+        jt2 = drho2 * radial + rho * fz
+        jt3 = drho3 * radial + a3 * c23 * fz
+        d11_2 = k_d11 * cb * sb + two_m3 * rho * drho2
+        d11_3 = two_m3 * rho * drho3
+        hh = k_h * s3
+        cor2 = -0.5 * d11_2 * w20 * w20 - 2.0 * hh * w22 * w21 - hh * w22 * w22
+        cor3 = -0.5 * d11_3 * w20 * w20 + hh * w21 * w21
+        g3 = k_g3 * c23
+        m22 = k_m11 + m3 * (k_m22 + k_m22c * c3)
+        m23 = m3 * (k_m23 + k_m23c * c3)
+        b2 = t1 + jt2 - cor2 - (k_g2 * cb + g3)
+        b3 = t2 + jt3 - cor3 - g3
+        det = m22 * m33 - m23 * m23
+        a20 = (t0 + jt1 - w20 * (d11_2 * w21 + d11_3 * w22)) / (I1 + k_m11 * cb * cb + m3 * rho * rho)
+        a21, a22 = (m33 * b2 - m23 * b3) / det, (m22 * b3 - m23 * b2) / det
+        # stage 3 at (p + h/2 w2, v + h/2 a2)
         w30, w31, w32 = v0 + half * a20, v1 + half * a21, v2 + half * a22
         x0, x1 = p0 + half * w20, p1 + half * w21
-        a30, a31, a32 = accel(sin(x0), cos(x0), sin(x1), cos(x1), p2 + half * w22, w30, w31, w32)
+        sa, ca, sb, cb = sin(x0), cos(x0), sin(x1), cos(x1)
+        s3, c3 = sin(p2 + half * w22), cos(p2 + half * w22)
+        s23, c23 = sb * c3 + cb * s3, cb * c3 - sb * s3
+        rho = a2 * cb + a3 * c23
+        drho2 = -(a2 * sb + a3 * s23)
+        drho3 = na3 * s23
+        radial = ca * fx + sa * fy
+        jt1 = rho * (ca * fy - sa * fx)
+        jt2 = drho2 * radial + rho * fz
+        jt3 = drho3 * radial + a3 * c23 * fz
+        d11_2 = k_d11 * cb * sb + two_m3 * rho * drho2
+        d11_3 = two_m3 * rho * drho3
+        hh = k_h * s3
+        cor2 = -0.5 * d11_2 * w30 * w30 - 2.0 * hh * w32 * w31 - hh * w32 * w32
+        cor3 = -0.5 * d11_3 * w30 * w30 + hh * w31 * w31
+        g3 = k_g3 * c23
+        m22 = k_m11 + m3 * (k_m22 + k_m22c * c3)
+        m23 = m3 * (k_m23 + k_m23c * c3)
+        b2 = t1 + jt2 - cor2 - (k_g2 * cb + g3)
+        b3 = t2 + jt3 - cor3 - g3
+        det = m22 * m33 - m23 * m23
+        a30 = (t0 + jt1 - w30 * (d11_2 * w31 + d11_3 * w32)) / (I1 + k_m11 * cb * cb + m3 * rho * rho)
+        a31, a32 = (m33 * b2 - m23 * b3) / det, (m22 * b3 - m23 * b2) / det
+        # stage 4 at (p + h w3, v + h a3)
         w40, w41, w42 = v0 + h * a30, v1 + h * a31, v2 + h * a32
         x0, x1 = p0 + h * w30, p1 + h * w31
-        a40, a41, a42 = accel(sin(x0), cos(x0), sin(x1), cos(x1), p2 + h * w32, w40, w41, w42)
+        sa, ca, sb, cb = sin(x0), cos(x0), sin(x1), cos(x1)
+        s3, c3 = sin(p2 + h * w32), cos(p2 + h * w32)
+        s23, c23 = sb * c3 + cb * s3, cb * c3 - sb * s3
+        rho = a2 * cb + a3 * c23
+        drho2 = -(a2 * sb + a3 * s23)
+        drho3 = na3 * s23
+        radial = ca * fx + sa * fy
+        jt1 = rho * (ca * fy - sa * fx)
+        jt2 = drho2 * radial + rho * fz
+        jt3 = drho3 * radial + a3 * c23 * fz
+        d11_2 = k_d11 * cb * sb + two_m3 * rho * drho2
+        d11_3 = two_m3 * rho * drho3
+        hh = k_h * s3
+        cor2 = -0.5 * d11_2 * w40 * w40 - 2.0 * hh * w42 * w41 - hh * w42 * w42
+        cor3 = -0.5 * d11_3 * w40 * w40 + hh * w41 * w41
+        g3 = k_g3 * c23
+        m22 = k_m11 + m3 * (k_m22 + k_m22c * c3)
+        m23 = m3 * (k_m23 + k_m23c * c3)
+        b2 = t1 + jt2 - cor2 - (k_g2 * cb + g3)
+        b3 = t2 + jt3 - cor3 - g3
+        det = m22 * m33 - m23 * m23
+        a40 = (t0 + jt1 - w40 * (d11_2 * w41 + d11_3 * w42)) / (I1 + k_m11 * cb * cb + m3 * rho * rho)
+        a41, a42 = (m33 * b2 - m23 * b3) / det, (m22 * b3 - m23 * b2) / det
         p0 = p0 + sixth * (v0 + 2.0 * w20 + 2.0 * w30 + w40)
         p1 = p1 + sixth * (v1 + 2.0 * w21 + 2.0 * w31 + w41)
         p2 = p2 + sixth * (v2 + 2.0 * w22 + 2.0 * w32 + w42)
