@@ -54,6 +54,10 @@ def tracking_errors(
 
 def transpose_times(jac: Any, vec: Sequence[float]) -> list[float]:
     """J^T vec for a dim x n Jacobian given as nested sequences or a numpy array."""
+    if type(jac) is tuple and len(jac) == 2 and len(jac[0]) == 2:  # an arm's tuple Jacobian (floats)
+        (a, b), (c, d) = jac
+        v0, v1 = vec
+        return [0.0 + a * v0 + c * v1, 0.0 + b * v0 + d * v1]  # the sums below, the same bits
     rows = range(len(jac))
     cols = len(jac[0])
     # sums of lists, not of generators: the same additions in the same order, faster
@@ -89,7 +93,10 @@ class RobustController:
 
     def task_torque(self, e2: Sequence[float], force: Sequence[float]) -> list[float]:
         """tau_bar = -F_meas + tau_a (eq. 2.27)."""
-        return [a - f for a, f in zip(self.auxiliary(e2), force, strict=False)]
+        start = self.e2_start if self.e2_start is not None else e2
+        gain = self.gain
+        return [gain * (e - e0) + i - f
+                for e, e0, i, f in zip(e2, start, self.integral, force, strict=False)]
 
     def advance(self, dt: float, e2: Sequence[float]) -> None:
         """Latch e_2(t0) on the first call; integrate over one macro step (rectangle rule)."""
