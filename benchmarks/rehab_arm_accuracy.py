@@ -1,0 +1,119 @@
+"""Closed-loop accuracy of the arm plant's RK4 sub-steps against scipy's DOP853 (issue 16).
+
+The plain-model loop of a rehab system (the units' models in the master's Gauss-Seidel order,
+as :mod:`plain_loop`) with ``arm_plant`` integrated by RK4 on sub-steps of at most 0.25, 0.5
+and 1 ms (4, 2 and 1 per macro step of 1 ms), and by DOP853 at rtol 1e-12 (the reference,
+the same held inputs per macro step).  Prints, for each, the largest deviation from the
+reference over the run of the arm's q, dq, x and the controller's tau_q and e_1: the
+closed-loop effect of the plant's integration error, sharp turns and torque spikes included.
+
+    python benchmarks/rehab_arm_accuracy.py [SYSTEM ...] [--stop-time 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SCHEMES = (("2.5e-4", "RK4, 4 sub-steps"), ("5e-4", "RK4, 2 sub-steps"), ("1e-3", "RK4, 1 sub-step"))
+COLUMNS = {"q [rad]": slice(0, 3), "dq [rad/s]": slice(3, 6), "x [m]": slice(6, 9),
+           "tau_q [N.m]": slice(9, 12), "e_1 [m]": slice(12, 15)}
+
+
+def closed_loop(ssp: Path, stop: float, scheme: str) -> np.ndarray:
+    """Per macro step: the arm's q, dq, x, the controller's tau_q, e_1 (3 each)."""
+    from plain_loop import _split
+    from scipy.integrate import solve_ivp
+
+    from cosim.master import Master
+    from cosim.simulation import open_system
+
+    system, _owned = open_system(ssp)
+    step = float(system.experiment.step_size)
+    units = {name: comp.make_unit("python") for name, comp in system.components.items()}
+    try:
+        master = Master(system, units, step, "gauss-seidel", None, {})
+        master.initialize(0.0, stop, system.parameter_values(None))
+        models, inputs = {}, {}
+        for name, unit in units.items():
+            slave = unit._slave
+            models[name] = slave._ensure_model()
+            slave._stepping = True
+            inputs[name] = slave.inputs()
+        plant = models["arm_plant"]
+        if scheme == "dop853":
+            arm, n = plant.arm, plant.arm.n
+
+            def reference_step(t: float, dt: float, ins: dict[str, Any]) -> None:
+                tau = plant.saturate([float(v) for v in ins["tau_q"][:n]])
+                force = [float(v) for v in ins["F"][: arm.dim]]
+                plant.tau_applied = tau
+
+                def rhs(_t: float, y: np.ndarray) -> list[float]:
+                    return [*y[n:], *arm.acceleration_t(y[:n], y[n:], tau, force)]
+
+                sol = solve_ivp(rhs, (0.0, dt), [*plant.q, *plant.dq], method="DOP853",
+                                rtol=1e-12, atol=1e-13)
+                end = sol.y[:, -1]
+                plant.q, plant.dq = [float(v) for v in end[:n]], [float(v) for v in end[n:]]
+            plant.step = reference_step
+        else:
+            plant.max_substep = float(scheme)
+        outputs = {name: models[name].outputs(0.0, inputs[name]) for name in units}
+        feeds: dict[str, list[tuple[Any, ...]]] = {n: [] for n in units}
+        for c in system.connections:
+            tb, ti = _split(c.end[1])
+            sb, si = _split(c.start[1])
+            feeds[c.end[0]].append((tb, ti, c.start[0], sb, si, c.factor, c.offset))
+        rows = []
+        for k in range(int(round(stop / step))):
+            t = k * step
+            for name in master.order:
+                ins = inputs[name]
+                for tb, ti, src, sb, si, factor, offset in feeds[name]:
+                    value = outputs[src][sb] if si is None else outputs[src][sb][si]
+                    value = float(value) * factor + offset
+                    if ti is None:
+                        ins[tb] = value
+                    else:
+                        ins[tb][ti] = value
+                models[name].step(t, step, ins)
+                outputs[name] = models[name].outputs(t + step, ins)
+            arm_out, ctl = outputs["arm_plant"], outputs["rehab_controller"]
+            rows.append([*arm_out["q"], *arm_out["dq"], *arm_out["x"], *ctl["tau_q"], *ctl["e_1"]])
+        return np.array(rows)
+    finally:
+        for unit in units.values():
+            unit.close()
+        system.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("systems", nargs="*", default=["rehab_2link.ssp", "rehab_3link.ssp"])
+    parser.add_argument("--stop-time", type=float, default=10.0)
+    args = parser.parse_args(argv)
+    sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
+    from cosim.systems import resolve_system
+
+    for name in args.systems:
+        ssp = resolve_system(name)
+        reference = closed_loop(ssp, args.stop_time, "dop853")
+        print(f"{Path(name).stem}, {args.stop_time:g} s: largest |deviation| from DOP853 (rtol 1e-12)")
+        print(f"  {'scheme':<20}" + "".join(f"{c:>13}" for c in COLUMNS))
+        for scheme, label in SCHEMES:
+            traj = closed_loop(ssp, args.stop_time, scheme)
+            print(f"  {label:<20}" + "".join(f"{np.abs(traj[:, c] - reference[:, c]).max():13.2e}"
+                                             for c in COLUMNS.values()))
+        print(f"  {'(max |reference|)':<20}" + "".join(f"{np.abs(reference[:, c]).max():13.2e}"
+                                                     for c in COLUMNS.values()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
