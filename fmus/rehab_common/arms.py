@@ -72,6 +72,10 @@ class _Arm:
     def jacobian_dot_t(self, q: Sequence[float], dq: Sequence[float]) -> Mat:  # pragma: no cover
         raise NotImplementedError
 
+    def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
+        """``(fk_t(q), jacobian_t(q))`` (the arms write it out with shared sines and cosines)."""
+        return self.fk_t(q), self.jacobian_t(q)
+
     def mass_t(self, q: Sequence[float]) -> Mat:  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -177,9 +181,11 @@ class _Arm:
     def energy(self, q: Sequence[float], dq: Sequence[float]) -> float:
         """Total energy 1/2 dq^T M dq + V(q)."""
         M = self.mass_t(q)
-        n = self.n
-        kinetic = 0.5 * sum(dq[i] * M[i][j] * dq[j] for i in range(n) for j in range(n))
-        return kinetic + self.potential(q)
+        kinetic = 0.0  # sum(dq_i M_ij dq_j over i, j) as sum() adds: 0.0 + ... in this order
+        for dq_i, row in zip(dq, M):  # noqa: B905 - dq may be longer than n (padded)
+            for m_ij, dq_j in zip(row, dq):  # noqa: B905
+                kinetic += dq_i * m_ij * dq_j
+        return 0.5 * kinetic + self.potential(q)
 
     def acceleration(
         self, q: Sequence[float], dq: Sequence[float], tau: Sequence[float], force: Sequence[float]
@@ -223,6 +229,15 @@ class PlanarArm2(_Arm):
         s1, c1 = math.sin(q1), math.cos(q1)
         s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
         return ((-l1 * s1 - l2 * s12, -l2 * s12), (l1 * c1 + l2 * c12, l2 * c12))
+
+    def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
+        """``(fk_t(q), jacobian_t(q))``, the same bits, with the sines and cosines taken once."""
+        q1, q2 = q[0], q[1]
+        l1, l2 = self.l1, self.l2
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+        return ((l1 * c1 + l2 * c12, l1 * s1 + l2 * s12),
+                ((-l1 * s1 - l2 * s12, -l2 * s12), (l1 * c1 + l2 * c12, l2 * c12)))
 
     def jacobian_dot_t(self, q: Sequence[float], dq: Sequence[float]) -> Mat:
         q1, q2 = q[0], q[1]
@@ -358,6 +373,20 @@ class ElbowArm3(_Arm):
             (c1 * rho, s1 * drho2, s1 * drho3),
             (0.0, rho, a3 * c23),
         )
+
+    def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
+        """``(fk_t(q), jacobian_t(q))``, the same bits, with the sines and cosines taken once."""
+        q1, q2, q3 = q[0], q[1], q[2]
+        a2, a3 = self.a2, self.a3
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        rho = a2 * c2 + a3 * c23
+        drho2 = -(a2 * s2 + a3 * s23)
+        drho3 = -a3 * s23
+        return ((c1 * rho, s1 * rho, self.a1 + a2 * s2 + a3 * s23),
+                ((-s1 * rho, c1 * drho2, c1 * drho3), (c1 * rho, s1 * drho2, s1 * drho3),
+                 (0.0, rho, a3 * c23)))
 
     def jacobian_dot_t(self, q: Sequence[float], dq: Sequence[float]) -> Mat:
         q1, q2, q3 = q[0], q[1], q[2]
