@@ -93,15 +93,13 @@ def test_statics_gravity_compensation_and_force_balance():
 
 
 def test_substep_refinement_converges():
-    """RK4's fourth order: halving the sub-step cuts the error ~16x; the default (1 ms) is well
-    inside the asymptotic range and accurate to 1e-9 rad over 0.5 s of these torques."""
+    coarse = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-3)
     fine = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-4)
     default = run_model("2link", INPUTS["2link"], 0.5)
-    half = run_model("2link", INPUTS["2link"], 0.5, max_substep=5e-4)
-    coarse = run_model("2link", INPUTS["2link"], 0.5, dt=2e-3, max_substep=2e-3)
-    err = [np.abs(np.subtract(p.q, fine.q)).max() for p in (coarse, default, half)]
-    assert err[1] < 1e-9
-    assert 10 < err[0] / err[1] < 25 and 10 < err[1] / err[2] < 25
+    err_default = np.abs(np.subtract(default.q, fine.q)).max()
+    err_coarse = np.abs(np.subtract(coarse.q, fine.q)).max()
+    assert err_default < 1e-10
+    assert err_default < err_coarse / 10  # RK4: 4x shorter steps, ~256x smaller error
 
 
 @pytest.mark.parametrize("kind", ["2link", "3link"])

@@ -34,7 +34,7 @@ class arm_plant(ShellSlave):
         *ARM_VARS,
         Var("q0", "parameter", "rad", "initial joint angles", start=_Q0_2LINK, size=3),
         Var("dq0", "parameter", "rad/s", "initial joint velocities", start=(0.0, 0.0, 0.0), size=3),
-        Var("max_substep", "parameter", "s", "longest RK4 sub-step inside a macro step", start=1e-3),
+        Var("max_substep", "parameter", "s", "longest RK4 sub-step inside a macro step", start=2.5e-4),
         Var("tau_max", "parameter", "N.m", "actuator torque limit per joint (0 = none, thesis)",
             start=(0.0, 0.0, 0.0), size=3),
     )

@@ -3,9 +3,8 @@
 Inputs held constant over a macro step (zero-order hold): joint torques
 ``tau_q`` and the user's force ``F`` at the tip (inertial frame).  The state
 ``(q, dq)`` is integrated with classical RK4 on sub-steps no longer than
-``max_substep`` (default 1 ms: one sub-step per macro step of the bundled systems; their
-closed loops then stay within 3e-10 rad of a DOP853 solution at rtol 1e-12, also through
-the torque spikes at the planned contour's sharp turns: docs/performance.md).
+``max_substep`` (the controller's torques spike at the planned contour's sharp
+turns, so the joint velocities change fast there).
 
 The interface is always 3-vectors (one FMU for both arms): the 2-link arm uses
 elements 1, 2, lies in the plane z = 0, ignores ``tau_q[3]`` and ``F[3]`` and
@@ -47,7 +46,7 @@ class ArmPlant:
         arm: PlanarArm2 | ElbowArm3,
         q0: Sequence[float],
         dq0: Sequence[float],
-        max_substep: float = 1e-3,
+        max_substep: float = 2.5e-4,
         tau_max: Sequence[float] = (),
     ) -> None:
         if not max_substep > 0:
@@ -132,7 +131,7 @@ def _all_finite(values: list[float]) -> bool:
 
 
 # -- the RK4 sub-steps ------------------------------------------------------------
-# One macro step is ceil(dt/max_substep) RK4 sub-steps of 4 stages each: the plant's whole cost.  The generic
+# One macro step is 4 RK4 sub-steps of 4 stages each: the plant's whole cost.  The generic
 # version below works for any arm; the 2- and 3-joint versions are the same arithmetic written
 # out with scalars (operation for operation, in the same order, so bit for bit the same
 # results: ``sum(...)`` over floats is ``0.0 + a + b ...``), without the per-element list
