@@ -54,17 +54,22 @@ def install_line(module: str) -> str | None:
     return f"{sys.executable} -m pip install " + " ".join(f"'{spec}'" for spec in specs.values())
 
 
-def make_parser() -> argparse.ArgumentParser:
+def make_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``cosim`` parser with every subcommand, or (``only``, one of :data:`COMMANDS`) with just
+    that one: what ``cosim run ...`` parses with, so that a run imports and builds no other
+    command's module and options (start-up cost; the chosen command's parser is the same)."""
     parser = OneLineParser(
         prog="cosim",
         description="FMI 2.0 co-simulation of SSP systems (steer-by-wire, rehabilitation robot)",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         try:
             module = importlib.import_module(f".commands.{name}", __package__)
         except ModuleNotFoundError as exc:
             if exc.name and exc.name.endswith(f"commands.{name}"):
+                if only is not None:  # the whole parser says which commands there are
+                    return make_parser()
                 continue  # command not part of this installation
             raise
         module.register(sub)
@@ -121,8 +126,25 @@ def _one_line(exc: BaseException) -> str:
     return text[:2000] if text else type(exc).__name__
 
 
+def _limit_blas_threads() -> None:
+    """One BLAS thread unless the user chose otherwise (``OPENBLAS_NUM_THREADS`` etc. set).
+
+    The units' numpy work is on vectors and 2x2..6x6 matrices, which OpenBLAS computes on one
+    thread anyway; its thread pool only costs start-up (about 0.1 s of wall time to start its
+    threads on a loaded 2-core machine, when numpy is first imported) and competes with the
+    sweep workers for the cores.  Set before numpy is imported, so a no-op in a process that
+    already imported it (a test, a notebook)."""
+    if "numpy" in sys.modules:
+        return
+    names = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    if not any(os.environ.get(name) for name in names):
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
 def _main(argv: list[str] | None) -> int:
-    parser = make_parser()
+    _limit_blas_threads()
+    words = sys.argv[1:] if argv is None else argv
+    parser = make_parser(words[0] if words and words[0] in COMMANDS else None)
     try:
         args = parser.parse_args(argv)
     except KeyboardInterrupt:

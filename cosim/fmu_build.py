@@ -54,7 +54,6 @@ from typing import Any
 from . import fmu_bytecode
 from .errors import InputError
 from .libpython_link import LinkError, link_fmu_members, link_signature, link_standalone_members
-from .model_description import ModelDescriptionError, patch_model_description
 
 log = logging.getLogger(__name__)
 
@@ -496,6 +495,7 @@ def build_unit(
     fmus_dir: Path | str = FMUS_DIR,
     validate: bool = True,
     standalone: bool = False,
+    bundle: Bundle | None = None,
 ) -> Path:
     """Build ``unit_dir`` (``fmus/<unit>`` or a test unit folder) into ``out_dir/<unit>.fmu``.
 
@@ -505,16 +505,18 @@ def build_unit(
     Skips the build when the FMU there already carries the current content hash (unless
     ``force``).  Returns the FMU path.  Raises :class:`BuildError` on any problem.
     Thread-safe (builds are serialised); processes may build into the same folder (the FMU is
-    replaced atomically).
+    replaced atomically).  ``bundle``: ``collect_bundle(unit_dir, fmus_dir, standalone=...)`` if the
+    caller has it already (the up-to-date check of a system hashes each unit's files once).
     """
     with _BUILD_LOCK:
         return _build_unit(Path(unit_dir), Path(out_dir), Path(fmus_dir), force=force, validate=validate,
-                           standalone=standalone)
+                           standalone=standalone, bundle=bundle)
 
 
 def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, validate: bool,
-                standalone: bool) -> Path:
-    bundle = collect_bundle(unit_dir, fmus_dir, standalone=standalone)
+                standalone: bool, bundle: Bundle | None = None) -> Path:
+    if bundle is None:
+        bundle = collect_bundle(unit_dir, fmus_dir, standalone=standalone)
     dest = fmu_path(bundle.unit, out_dir)
     stamp = read_stamp(dest)
     if not force and stamp and stamp.get("hash") == bundle.content_hash:
@@ -580,6 +582,9 @@ def _finish_members(
         for name, data in members.items()
         if "__pycache__" not in name and not name.endswith((".pyc", ".pyo"))
     }
+    # only when building (the up-to-date check, every run's, does not need the patcher)
+    from .model_description import ModelDescriptionError, patch_model_description
+
     guid = "{" + str(uuid.uuid5(_GUID_NAMESPACE, bundle.content_hash)) + "}"
     experiment = getattr(cls, "DEFAULT_EXPERIMENT", None)
     try:

@@ -17,6 +17,7 @@ import atexit
 import ctypes
 import hashlib
 import math
+import os
 import shutil
 import tempfile
 from collections.abc import Sequence
@@ -50,7 +51,14 @@ def _content_key(path: Path) -> str:
     return digest
 
 
-def _extracted(path: Path) -> str:
+#: members of an FMU the direct unit loader never opens: written when a unit first needs them
+#: (:meth:`FmuFile.complete`; the binary loader), checked with the rest at the first extraction
+DEFERRED_MEMBERS = ("binaries/",)
+#: extraction folders whose :data:`DEFERRED_MEMBERS` are not written yet -> their FMU file
+_PARTIAL: dict[str, tuple[Path, str, Path]] = {}
+
+
+def _extracted(path: Path, complete: bool = False) -> str:
     """The folder ``path`` is extracted to, once per process and FMU file version.
 
     Every Python FMU imports its bundled package by name into the one shared
@@ -59,6 +67,9 @@ def _extracted(path: Path) -> str:
     freed.  Deleting that folder would break a later run of the same FMU in
     the same process (its data files vanish), so extractions are kept until
     the process exits, and reused.
+
+    Unless ``complete``, the members under :data:`DEFERRED_MEMBERS` (the binaries) are left in
+    the archive until :func:`_complete` writes them (``complete=True`` does it at once).
     """
     import zipfile
 
@@ -70,6 +81,8 @@ def _extracted(path: Path) -> str:
         raise InputError(f"{path}: cannot read the FMU ({exc.strerror})") from None
     found = _EXTRACTED.get(key)
     if found is not None and Path(found).is_dir():
+        if complete:
+            _complete(found)
         return found
     if not zipfile.is_zipfile(path):
         raise InputError(f"{path}: not an FMU (not a zip archive)")
@@ -81,12 +94,42 @@ def _extracted(path: Path) -> str:
     folder = tempfile.mkdtemp(prefix=path.stem[:40] + "_", dir=_EXTRACT_ROOT[-1])
     try:
         # the same bounds as every other archive (size, ratio, members, paths, links)
-        extract_safely(path, Path(folder))
+        deferred = extract_safely(path, Path(folder), defer=() if complete else DEFERRED_MEMBERS)
+        if deferred:
+            # the archive as it was read, for the deferred members: the file named may change or
+            # vanish (an SSP's extraction folder) before a unit needs them; a hard link when the
+            # file system allows (checked against the content key when used), else a copy
+            kept = Path(folder + ".fmu")
+            try:
+                os.link(path, kept)
+            except OSError:
+                shutil.copyfile(path, kept)
+            _PARTIAL[folder] = (kept, key, path)
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
+        Path(folder + ".fmu").unlink(missing_ok=True)
         raise
     _EXTRACTED[key] = folder
     return folder
+
+
+def _complete(folder: str) -> None:
+    """Write the members :func:`_extracted` deferred into ``folder`` (nothing when there are none)."""
+    entry = _PARTIAL.get(folder)
+    if entry is None:
+        return
+    from .ssp.archive import extract_safely
+
+    kept, key, named = entry
+    try:
+        same = _content_key(kept) == key
+    except OSError:
+        same = False
+    if not same:
+        raise InputError(f"{named}: the FMU file changed or vanished after it was read; load it again")
+    extract_safely(kept, Path(folder), only=DEFERRED_MEMBERS)
+    del _PARTIAL[folder]
+    kept.unlink(missing_ok=True)
 
 
 class FmuFile:
@@ -157,6 +200,12 @@ class FmuFile:
     @property
     def model_identifier(self) -> str:
         return self.model_description.coSimulation.modelIdentifier
+
+    def complete(self) -> None:
+        """Write the members the first extraction deferred (the binaries): what the binary loader
+        calls before it opens the FMU's shared library."""
+        if not self.path.is_dir():
+            _complete(self.unzip_dir)
 
     def cleanup(self) -> None:
         """Nothing to do: extractions live as long as the process (see :func:`_extracted`)."""
@@ -271,6 +320,7 @@ class FmuUnit(FmuValueAccess):
         #: set before the first setup by a caller that will reset the unit (cosim.unit_pool)
         self.will_reset = False
         self._fresh_state: Any = None  # the FMU state taken right after fmi2Instantiate
+        self.fmu_file.complete()
         try:
             binary = Path(self.fmu_file.unzip_dir) / "binaries" / _platform_folder() / (
                 self.fmu_file.model_identifier + _library_suffix())

@@ -24,8 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .fmu_build import FMUS_DIR, build_unit, collect_bundle, discover_units, read_stamp
-from .ssp.writer import write_ssp
+from .fmu_build import FMUS_DIR, Bundle, build_unit, collect_bundle, discover_units, read_stamp
 from .system_source import DEFAULT_SET, ComponentSource, ConnectionSource, SystemSource
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -202,11 +201,13 @@ def _writer_digest() -> str:
     return digest.hexdigest()
 
 
-def _expected_stamp(source: SystemSource) -> dict[str, Any]:
+def _expected_stamp(source: SystemSource, bundles: dict[str, Bundle] | None = None) -> dict[str, Any]:
+    if bundles is None:
+        bundles = {unit: collect_bundle(d) for unit, d in sorted(source.units.items())}
     return {
         "system": source.name,
         "toml": hashlib.sha256(source.path.read_bytes()).hexdigest(),
-        "fmus": {unit: collect_bundle(d).content_hash for unit, d in sorted(source.units.items())},
+        "fmus": {unit: bundles[unit].content_hash for unit in sorted(source.units)},
         "writer": _writer_digest(),
     }
 
@@ -231,11 +232,16 @@ def build_system(
     """
     toml_path, build_dir = Path(toml_path), Path(build_dir)
     source = load_system(toml_path)
-    fmus = {unit: build_unit(d, build_dir / "fmus", force=force) for unit, d in sorted(source.units.items())}
+    # each unit's files hashed once, for its FMU's check and for the SSP's stamp
+    bundles = {unit: collect_bundle(d) for unit, d in sorted(source.units.items())}
+    fmus = {unit: build_unit(d, build_dir / "fmus", force=force, bundle=bundles[unit])
+            for unit, d in sorted(source.units.items())}
     out = ssp_path(toml_path.stem, build_dir)
-    stamp = _expected_stamp(source)
+    stamp = _expected_stamp(source, bundles)
     if not force and read_stamp(out) == stamp:
         return out, False
+    from .ssp.writer import write_ssp  # only when (re)writing: the up-to-date check is every run's
+
     write_ssp(source, fmus, out, stamp=stamp)
     return out, True
 

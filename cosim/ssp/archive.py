@@ -125,13 +125,19 @@ def _check_member(archive: Path, info: zipfile.ZipInfo, dest: Path) -> Path | No
     return target
 
 
-def extract_safely(archive: Path, dest: Path, budget: ExtractionBudget | None = None) -> None:
+def extract_safely(archive: Path, dest: Path, budget: ExtractionBudget | None = None, *,
+                   defer: tuple[str, ...] = (), only: tuple[str, ...] | None = None) -> bool:
     """Extract the zip ``archive`` into the folder ``dest`` with every check above.
 
     ``budget`` (default: the current load's) is charged with the bytes actually written.
+    ``defer``: member name prefixes not written now (an FMU's ``binaries/``, which the direct
+    unit loader never opens); they are checked like the others (names, sizes, ratio, the total)
+    all the same.  ``only``: write just the members with these prefixes (what an earlier call
+    deferred).  Returns whether members were deferred.
     """
     budget = budget or current_budget()
     dest = dest.resolve()
+    deferred = False
     try:
         with zipfile.ZipFile(archive) as zf:
             infos = zf.infolist()
@@ -143,6 +149,11 @@ def extract_safely(archive: Path, dest: Path, budget: ExtractionBudget | None = 
                                  f"{budget.total} bytes for one system ({budget.used} already extracted)")
             for info in infos:
                 target = _check_member(archive, info, dest)
+                if only is not None and not info.filename.startswith(only):
+                    continue
+                if defer and info.filename.startswith(defer):
+                    deferred = True
+                    continue
                 if target is None:
                     parts = PurePosixPath(info.filename.replace("\\", "/")).parts
                     (dest / Path(*parts) if parts else dest).mkdir(parents=True, exist_ok=True)
@@ -167,6 +178,7 @@ def extract_safely(archive: Path, dest: Path, budget: ExtractionBudget | None = 
                              f"{Path(exc.filename or '').name!r})") from None
         # the disk, not the archive (full, a file-size limit): the run fails
         raise SimulationError(f"{archive}: cannot extract to {dest} ({exc.strerror or exc})") from None
+    return deferred
 
 
 def _zip_problem(path: Path) -> str | None:
