@@ -16,6 +16,7 @@ from __future__ import annotations
 import atexit
 import ctypes
 import hashlib
+import json
 import math
 import os
 import shutil
@@ -132,14 +133,138 @@ def _complete(folder: str) -> None:
     kept.unlink(missing_ok=True)
 
 
+def _summary(md: Any) -> dict[str, Any]:
+    """What a run needs of FMPy's ``ModelDescription`` ``md``: the variables, output dependencies,
+    unit definitions, FMI version and co-simulation model identifier (None: no co-simulation)."""
+    from . import units as unitlib
+
+    variables = []
+    for sv in md.modelVariables:
+        unit = sv.unit
+        if unit is None and sv.declaredType is not None:
+            unit = getattr(sv.declaredType, "unit", None)
+        variables.append(Variable(
+            name=sv.name,
+            value_reference=int(sv.valueReference),
+            type=sv.type,
+            causality=sv.causality or "local",
+            variability=sv.variability or ("continuous" if sv.type == "Real" else "discrete"),
+            unit=unit,
+            start=_typed_start(sv.type, sv.start),
+            description=sv.description or "",
+            initial=sv.initial,
+            items=enumeration_items(sv.declaredType) if sv.type == "Enumeration" else (),
+        ))
+    dependencies: dict[str, list[str]] | None = None
+    outputs = md.outputs or []
+    if outputs and all(u.dependencies is not None for u in outputs):
+        dependencies = {
+            u.variable.name: [d.name for d in u.dependencies if d.causality == "input"] for u in outputs
+        }
+    elif outputs:
+        # some outputs declare dependencies: the others depend on every input
+        declared = {u.variable.name: [d.name for d in u.dependencies if d.causality == "input"]
+                    for u in outputs if u.dependencies is not None}
+        dependencies = declared or None
+    unit_definitions: dict[str, tuple[tuple[int, ...], float, float] | None] = {}
+    for ud in md.unitDefinitions or []:
+        if unit_definitions.get(ud.name) is not None:
+            continue  # the first definition of a name with a base unit counts
+        b = ud.baseUnit
+        unit_definitions[ud.name] = None if b is None else (
+            tuple(int(getattr(b, k, 0) or 0) for k in unitlib.BASE), float(b.factor or 1.0),
+            float(b.offset or 0.0))
+    return {"fmiVersion": md.fmiVersion,
+            "modelIdentifier": None if md.coSimulation is None else md.coSimulation.modelIdentifier,
+            "variables": variables, "output_dependencies": dependencies,
+            "unit_definitions": unit_definitions}
+
+
+class ModelSummaryCache:
+    """:func:`_summary` of a model description, kept across runs by the SHA-256 of the
+    ``modelDescription.xml`` bytes (with FMPy's reader and this module), in the cache of
+    :mod:`cosim.fmu_bytecode` (the same folder, switch and integrity check; nothing written when
+    Python writes no bytecode).  The same bytes read the same, so a hit skips importing FMPy and
+    parsing the XML; a model description FMPy cannot read is never kept (it is read, and refused,
+    every time)."""
+
+    REVISION = b"model-summary 1\n"
+
+    def __init__(self) -> None:
+        self._signature: bytes | None = None
+
+    def _reader_signature(self) -> bytes:
+        """Which FMPy reader and which summary code: a change in either is a miss."""
+        if self._signature is None:
+            import importlib.util
+
+            parts = [self.REVISION]
+            spec = importlib.util.find_spec("fmpy")
+            locations = list(spec.submodule_search_locations or []) if spec else []
+            for name in ("model_description.py", "__init__.py"):
+                for folder in locations:
+                    try:
+                        st = os.stat(os.path.join(folder, name))
+                    except OSError:
+                        continue
+                    parts.append(f"{name} {st.st_size} {st.st_mtime_ns}\n".encode())
+            here = Path(__file__)
+            for source in (here, here.parent / "component.py", here.parent / "units.py"):
+                parts.append(hashlib.sha256(source.read_bytes()).digest())
+            self._signature = b"".join(parts)
+        return self._signature
+
+    def _name(self, xml: bytes) -> str:
+        return "md-" + hashlib.sha256(self._reader_signature() + xml).hexdigest()
+
+    def read(self, xml: bytes) -> dict[str, Any] | None:
+        from . import fmu_bytecode
+
+        try:
+            payload = fmu_bytecode.read_entry(self._name(xml))
+        except OSError:
+            return None
+        if payload is None:
+            return None
+        try:
+            data = json.loads(payload)
+            return {
+                "fmiVersion": data["fmiVersion"], "modelIdentifier": data["modelIdentifier"],
+                "variables": [Variable(name=v[0], value_reference=v[1], type=v[2], causality=v[3],
+                                       variability=v[4], unit=v[5], start=v[6], description=v[7],
+                                       initial=v[8], items=tuple((str(n), int(k)) for n, k in v[9]))
+                              for v in data["variables"]],
+                "output_dependencies": data["output_dependencies"],
+                "unit_definitions": {n: None if d is None else (tuple(d[0]), float(d[1]), float(d[2]))
+                                     for n, d in data["unit_definitions"]},
+            }
+        except (ValueError, TypeError, KeyError, IndexError):
+            return None  # an entry of another layout: read the XML
+
+    def write(self, xml: bytes, summary: dict[str, Any]) -> None:
+        from . import fmu_bytecode
+
+        variables = [[v.name, v.value_reference, v.type, v.causality, v.variability, v.unit, v.start,
+                      v.description, v.initial, [list(i) for i in v.items]] for v in summary["variables"]]
+        if not all(isinstance(v[6], str | int | float | bool | None) for v in variables):
+            return
+        data = {"fmiVersion": summary["fmiVersion"], "modelIdentifier": summary["modelIdentifier"],
+                "variables": variables, "output_dependencies": summary["output_dependencies"],
+                "unit_definitions": [[n, None if d is None else [list(d[0]), d[1], d[2]]]
+                                     for n, d in summary["unit_definitions"].items()]}
+        try:
+            fmu_bytecode.write_entry(self._name(xml), json.dumps(data).encode())
+        except (OSError, TypeError, ValueError):
+            pass
+
+
+model_summary_cache = ModelSummaryCache()
+
+
 class FmuFile:
     """One FMU archive: its model description and its extracted folder."""
 
     def __init__(self, path: str | Path) -> None:
-        import zipfile
-
-        from fmpy import read_model_description
-
         from .ssp.safe_xml import MAX_XML_BYTES
 
         self.path = Path(path)
@@ -156,50 +281,53 @@ class FmuFile:
         head = md_file.read_bytes()
         if b"<!DOCTYPE" in head or b"<!ENTITY" in head:
             raise InputError(f"{self.path}: modelDescription.xml declares a DOCTYPE/ENTITY (refused)")
+        self._model_description: Any = None
+        summary = model_summary_cache.read(head)
+        if summary is None:
+            md = self._model_description = self._parse()
+            self._check_kind(md.fmiVersion, md.coSimulation is not None)
+            summary = _summary(md)
+            model_summary_cache.write(head, summary)
+        self._check_kind(summary["fmiVersion"], summary["modelIdentifier"] is not None)
+        self._model_identifier: str = summary["modelIdentifier"]
+        self.variables: dict[str, Variable] = {v.name: v for v in summary["variables"]}
+        self.output_dependencies: dict[str, list[str]] | None = summary["output_dependencies"]
+        #: the model description's unit definitions: name -> (base unit exponents, factor, offset),
+        #: None for a unit without a BaseUnit
+        self.unit_definitions: dict[str, tuple[tuple[int, ...], float, float] | None] = \
+            summary["unit_definitions"]
+
+    def _check_kind(self, fmi_version: str, co_simulation: bool) -> None:
+        if fmi_version != "2.0":
+            raise InputError(f"{self.path}: FMI version {fmi_version} is not supported (FMI 2.0 only)")
+        if not co_simulation:
+            raise InputError(f"{self.path}: the FMU does not support co-simulation")
+
+    def _parse(self) -> Any:
+        """The model description as FMPy reads it (the clear error for one it cannot read)."""
+        import zipfile
+
+        from fmpy import read_model_description
+
         try:
-            self.model_description = read_model_description(self.unzip_dir, validate=False)
+            return read_model_description(self.unzip_dir, validate=False)
         except zipfile.BadZipFile as exc:
             raise InputError(f"{self.path}: not an FMU (not a zip archive: {exc})") from exc
         except Exception as exc:  # fmpy raises plain Exceptions for bad XML
             text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise InputError(f"{self.path}: cannot read modelDescription.xml: {text}") from None
-        md = self.model_description
-        if md.fmiVersion != "2.0":
-            raise InputError(f"{self.path}: FMI version {md.fmiVersion} is not supported (FMI 2.0 only)")
-        if md.coSimulation is None:
-            raise InputError(f"{self.path}: the FMU does not support co-simulation")
-        self.variables: dict[str, Variable] = {}
-        for sv in md.modelVariables:
-            unit = sv.unit
-            if unit is None and sv.declaredType is not None:
-                unit = getattr(sv.declaredType, "unit", None)
-            self.variables[sv.name] = Variable(
-                name=sv.name,
-                value_reference=int(sv.valueReference),
-                type=sv.type,
-                causality=sv.causality or "local",
-                variability=sv.variability or ("continuous" if sv.type == "Real" else "discrete"),
-                unit=unit,
-                start=_typed_start(sv.type, sv.start),
-                description=sv.description or "",
-                initial=sv.initial,
-                items=enumeration_items(sv.declaredType) if sv.type == "Enumeration" else (),
-            )
-        self.output_dependencies: dict[str, list[str]] | None = None
-        outputs = md.outputs or []
-        if outputs and all(u.dependencies is not None for u in outputs):
-            self.output_dependencies = {
-                u.variable.name: [d.name for d in u.dependencies if d.causality == "input"] for u in outputs
-            }
-        elif outputs:
-            # some outputs declare dependencies: the others depend on every input
-            declared = {u.variable.name: [d.name for d in u.dependencies if d.causality == "input"]
-                        for u in outputs if u.dependencies is not None}
-            self.output_dependencies = declared or None
+
+    @property
+    def model_description(self) -> Any:
+        """FMPy's ``ModelDescription`` of the FMU, read when first asked for (a run on the direct
+        path needs only what :func:`_summary` keeps, which may come from the cache)."""
+        if self._model_description is None:
+            self._model_description = self._parse()
+        return self._model_description
 
     @property
     def model_identifier(self) -> str:
-        return self.model_description.coSimulation.modelIdentifier
+        return self._model_identifier
 
     def complete(self) -> None:
         """Write the members the first extraction deferred (the binaries): what the binary loader

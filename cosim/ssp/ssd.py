@@ -427,11 +427,9 @@ class SsdReader:
         if name in self.units:
             return self.units[name]
         if comp is not None and comp.fmu is not None:
-            for ud in comp.fmu.model_description.unitDefinitions or []:
-                if ud.name == name and ud.baseUnit is not None:
-                    b = ud.baseUnit
-                    exps = tuple(int(getattr(b, k, 0) or 0) for k in unitlib.BASE)
-                    return unitlib.Unit(exps, float(b.factor or 1.0), float(b.offset or 0.0))
+            definition = comp.fmu.unit_definitions.get(name)
+            if definition is not None:
+                return unitlib.Unit(*definition)
         try:
             return unitlib.parse(name)
         except unitlib.UnitError:
