@@ -17,6 +17,7 @@ written by all the archives of one load share one :class:`ExtractionBudget`
 from __future__ import annotations
 
 import contextvars
+import os
 import shutil
 import stat
 import tempfile
@@ -101,7 +102,22 @@ class SspSource:
         self.close()
 
 
-def _check_member(archive: Path, info: zipfile.ZipInfo, dest: Path) -> Path | None:
+def _resolved_target(dest: Path, parts: tuple[str, ...], folders: dict[tuple[str, ...], str]) -> Path:
+    """``(dest / *parts).resolve()``, with the folders' resolutions kept in ``folders`` (one
+    extraction's: it writes no links, so a folder resolves the same for all its members).  Only
+    the last component is looked at on disk for each member, instead of every component."""
+    head = parts[:-1]
+    folder = folders.get(head)
+    if folder is None:
+        folder = folders[head] = os.path.realpath(os.path.join(dest, *head))
+    target = os.path.join(folder, parts[-1])
+    if os.path.islink(target):
+        target = os.path.realpath(target)
+    return Path(target)
+
+
+def _check_member(archive: Path, info: zipfile.ZipInfo, dest: Path,
+                  folders: dict[tuple[str, ...], str] | None = None) -> Path | None:
     name = info.filename
     if len(name) > MAX_NAME_LENGTH or "\0" in name:
         raise InputError(f"{archive}: member name {name[:60]!r}... is too long or has a NUL (refused)")
@@ -113,8 +129,14 @@ def _check_member(archive: Path, info: zipfile.ZipInfo, dest: Path) -> Path | No
     mode = info.external_attr >> 16
     if stat.S_ISLNK(mode):
         raise InputError(f"{archive}: member {name!r} is a symbolic link (refused)")
-    target = (dest / Path(*pure.parts)).resolve() if pure.parts else dest
-    if target != dest and dest not in target.parents:
+    if not pure.parts:
+        target = dest
+    elif folders is not None:
+        target = _resolved_target(dest, pure.parts, folders)
+    else:
+        target = (dest / Path(*pure.parts)).resolve()
+    text, root = str(target), str(dest)
+    if text != root and not text.startswith(root if root.endswith(os.sep) else root + os.sep):
         raise InputError(f"{archive}: member {name!r} would be extracted outside the archive folder")
     if info.file_size > MAX_MEMBER_BYTES:
         raise InputError(f"{archive}: member {name!r} is too large ({info.file_size} bytes)")
@@ -138,6 +160,8 @@ def extract_safely(archive: Path, dest: Path, budget: ExtractionBudget | None = 
     budget = budget or current_budget()
     dest = dest.resolve()
     deferred = False
+    folders: dict[tuple[str, ...], str] = {}  # resolved folders of this extraction
+    made: set[Path] = set()  # folders created (or found) by this extraction
     try:
         with zipfile.ZipFile(archive) as zf:
             infos = zf.infolist()
@@ -148,7 +172,7 @@ def extract_safely(archive: Path, dest: Path, budget: ExtractionBudget | None = 
                 raise InputError(f"{archive}: uncompressed size {total} bytes exceeds the bound of "
                                  f"{budget.total} bytes for one system ({budget.used} already extracted)")
             for info in infos:
-                target = _check_member(archive, info, dest)
+                target = _check_member(archive, info, dest, folders)
                 if only is not None and not info.filename.startswith(only):
                     continue
                 if defer and info.filename.startswith(defer):
@@ -158,7 +182,9 @@ def extract_safely(archive: Path, dest: Path, budget: ExtractionBudget | None = 
                     parts = PurePosixPath(info.filename.replace("\\", "/")).parts
                     (dest / Path(*parts) if parts else dest).mkdir(parents=True, exist_ok=True)
                     continue
-                target.parent.mkdir(parents=True, exist_ok=True)
+                if target.parent not in made:
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    made.add(target.parent)
                 written = 0
                 with zf.open(info) as src, open(target, "wb") as out:
                     while chunk := src.read(1 << 20):
