@@ -275,11 +275,7 @@ class DirectFmuUnit(FmuValueAccess):
                 values = list(map(float, fetch()))  # PyFloat_AsDouble
                 total = sum(values)
                 if total - total != 0.0:  # NaN or Inf somewhere
-                    bad = [name for name, x in zip(label, values, strict=True) if not math.isfinite(x)]
-                    if not bad:  # finite values whose sum overflowed
-                        return values
-                    raise SimulationError(f"unit {unit.name!r}: output {bad[0]!r} = "
-                                          f"{values[label.index(bad[0])]!r} at t={unit.time:.9g}")
+                    unit._check_finite(label, values)
                 return values
             return read_real
         if vtype == "Integer":
@@ -287,6 +283,78 @@ class DirectFmuUnit(FmuValueAccess):
         if vtype == "Boolean":
             return lambda: [bool(x) for x in fetch()]
         return lambda: [str(x) for x in fetch()]
+
+    def _check_finite(self, label: list[str], values: list[float]) -> None:
+        """A SimulationError naming the first NaN or Inf output (none: finite values whose sum overflowed)."""
+        bad = [name for name, x in zip(label, values, strict=True) if not math.isfinite(x)]
+        if bad:
+            raise SimulationError(f"unit {self.name!r}: output {bad[0]!r} = "
+                                  f"{values[label.index(bad[0])]!r} at t={self.time:.9g}")
+
+    def fused_step(self, inputs: Sequence[str], outputs: Sequence[str]) -> Any:
+        """One call per macro step for a slave of our shell: ``advance(values, t, h)`` sets ``inputs``
+        to ``values`` (skipped when they are the values set last), steps from ``t`` to ``t + h`` and
+        returns ``outputs``, through the shell's ``prepare_set`` and ``prepare_step`` (fmus/shell.py).
+
+        The same model calls in the same order as the writer, :meth:`step` and the reader make, the
+        same values, the same errors (the failing call named: fmi2SetReal, fmi2DoStep or
+        fmi2GetReal, with the time and the FMU's log; a NaN or Inf output named).  None when the
+        unit cannot: a slave of another class, a variable other than a Real input (``inputs``) or a
+        Real output or local (``outputs``).
+        """
+        if not self._restorable or not hasattr(self._cls, "prepare_step"):
+            return None
+        in_vars = self._lookup(inputs)
+        out_vars = self._lookup(outputs)
+        if any(v.type != "Real" or v.causality != "input" for v in in_vars):
+            return None
+        if any(v.type != "Real" or v.causality not in ("output", "local") for v in out_vars):
+            return None
+        in_vrs = [v.value_reference for v in in_vars]
+        out_vrs = [v.value_reference for v in out_vars]
+        in_label = [v.name for v in in_vars]
+        out_label = [v.name for v in out_vars]
+        unit = self
+        prepared: list[Any] = [None, None, None]  # the slave the calls were prepared for, set, step
+        last: list[Any] = [None]  # the values set last
+
+        def prepare(slave: Any) -> None:
+            set_values = slave.prepare_set(in_vrs) if in_vrs else None
+            prepared[:] = [slave, set_values, slave.prepare_step(out_vrs)]
+            last[0] = None
+
+        def advance(values: Sequence[Any], t: float, h: float) -> list[Any]:
+            slave = unit._slave
+            if prepared[0] is not slave:
+                prepare(slave)
+            unit.time = t
+            if values != last[0] and in_vrs:
+                try:
+                    prepared[1](values)  # float(), as the C layer's double and the shell's cast
+                except Exception as exc:  # noqa: BLE001
+                    raise unit._fail(FmuUnit.call_label("fmi2SetReal", in_label), "Error",
+                                     f"{type(exc).__name__}: {exc}") from exc
+                last[0] = values
+            try:
+                result = prepared[2](t, h)
+            except Exception as exc:  # noqa: BLE001
+                if type(exc).__name__ == "OutputsError":  # the shell's: computing the outputs failed
+                    unit.time = t + h
+                    raise unit._fail(FmuUnit.call_label("fmi2GetReal", out_label), "Error",
+                                     str(exc)) from exc.__cause__
+                raise unit._fail(f"fmi2DoStep(t={t:.9g}, h={h:.9g})", "Error",
+                                 f"{type(exc).__name__}: {exc}") from exc
+            if slave.log_queue:
+                unit._drain_log()
+            if result is None:
+                raise unit._fail(f"fmi2DoStep(t={t:.9g}, h={h:.9g})", "Discard")
+            unit.time = t + h
+            total = sum(result)
+            if total - total != 0.0:  # NaN or Inf somewhere
+                unit._check_finite(out_label, result)
+            return result
+
+        return advance
 
     def writer(self, names: Sequence[str]) -> Writer:
         variables = self._lookup(names)

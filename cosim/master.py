@@ -166,6 +166,12 @@ class _UnitPlan:
     writers: list[tuple[Callable[[Sequence[Any]], None], Callable[[list[Any]], Any], int]] = field(
         default_factory=list)
     time: float = 0.0
+    reader_names: list[list[str]] = field(default_factory=list)
+    writer_names: list[list[str]] = field(default_factory=list)
+    #: the unit's fused step (set inputs, step, get outputs in one call; see :meth:`Master._fuse`):
+    #: (call, gather of its inputs, slice of its outputs in the value table), or None
+    fused: tuple[Callable[[Sequence[Any], float, float], list[Any]], Callable[[list[Any]], Any], int, int] \
+        | None = None
 
 
 class Master:
@@ -198,6 +204,7 @@ class Master:
         self._build_tables()
         self.stats = RunStats()
         self._ns: tuple[int, int] | None = None
+        self._h1 = self.step_size  # the step of a unit with multiple 1 (set again by initialize)
 
     # -- checks -----------------------------------------------------------------
     def variable(self, instance: str, name: str, where: str = "") -> Variable:
@@ -364,6 +371,7 @@ class Master:
                     next_slot += 1
                 start = self.slot[(inst, names[0])]
                 plan.readers.append((unit.reader(names), start, start + len(names)))
+                plan.reader_names.append(list(names))
             self.plans[inst] = plan
         self.values: list[Any] = [0.0] * next_slot
         for inst, unit in self.units.items():
@@ -378,6 +386,7 @@ class Master:
                 writer = _unless_unchanged(unit.writer([c.end[1] for c in conns]))
                 gather = _gather([self.slot[c.start] for c in conns], [(c.factor, c.offset) for c in conns])
                 self.plans[inst].writers.append((writer, gather, period))
+                self.plans[inst].writer_names.append([c.end[1] for c in conns])
         self.recorded = recorded
         self.columns = [f"{i}.{v}" for i, v in recorded]
         self.column_units = {f"{i}.{v}": self.units[i].variables[v].unit for i, v in recorded}
@@ -389,6 +398,30 @@ class Master:
             self.row = itemgetter(*slots)
         else:
             self.row = lambda values: ()
+        if self.algorithm == "gauss-seidel":
+            for plan in self.plans.values():
+                plan.fused = self._fuse(plan)
+        self._slow_plans = [p for p in self.plans.values() if p.multiple > 1]
+
+    def _fuse(self, plan: _UnitPlan) -> Any:
+        """The unit's fused Gauss-Seidel step, when it offers one (``fused_step``, the direct path to our
+        shell's units): one call setting its inputs (skipped when unchanged), stepping and returning its
+        outputs, with the same calls inside as the writers, ``step`` and the readers make.
+
+        Only for a unit stepping every macro step with at most one group of inputs and of outputs
+        (one type each); anything else keeps the separate calls.
+        """
+        make = getattr(plan.unit, "fused_step", None)
+        if make is None or plan.multiple != 1 or len(plan.writers) > 1 or len(plan.readers) > 1:
+            return None
+        inputs = plan.writer_names[0] if plan.writers else []
+        outputs = plan.reader_names[0] if plan.readers else []
+        call = make(inputs, outputs)
+        if call is None:
+            return None
+        gather = plan.writers[0][1] if plan.writers else (lambda values: ())
+        a, b = (plan.readers[0][1], plan.readers[0][2]) if plan.readers else (0, 0)
+        return call, gather, a, b
 
     # -- running ------------------------------------------------------------------
     def _read(self, plan: _UnitPlan) -> None:
@@ -427,6 +460,7 @@ class Master:
         t_wall = _time.perf_counter()
         self.start_time = float(start_time)
         self._ns = _whole_nanoseconds(self.start_time, self.step_size)
+        self._h1 = self.step_of(1)
         self.time = self.start_time
         self.counter = 0
         by_unit: dict[str, dict[str, Any]] = {}
@@ -494,31 +528,48 @@ class Master:
             self._timed(name, lambda p=self.plans[name]: self._write(p))
 
     def step(self) -> float:
-        """One macro step; returns the new time."""
+        """One macro step; returns the new time.
+
+        The time inside each unit (:attr:`RunStats.unit_time`) is measured with one clock reading per
+        unit boundary: a unit's share includes the master's few operations between two units.
+        """
         k = self.counter
-        t = self.time_at(k)
+        ns = self._ns
+        t = (ns[0] + k * ns[1]) / 1e9 if ns is not None else self.start_time + k * self.step_size
         perf = _time.perf_counter
         unit_time = self.stats.unit_time
+        if len(unit_time) != len(self.units):
+            for name in self.units:
+                unit_time.setdefault(name, 0.0)
         values = self.values
         if self.algorithm == "gauss-seidel":
+            before = perf()
             for name in self.order:
                 plan = self.plans[name]
                 m = plan.multiple
                 if k % m:
                     continue
-                t0 = perf()
-                for writer, gather, _period in plan.writers:
-                    writer(gather(values))
-                plan.unit.step(t, self.step_of(m))
-                if m == 1:
-                    for reader, a, b in plan.readers:
-                        values[a:b] = reader()
-                unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+                fused = plan.fused
+                if fused is not None:
+                    call, gather, a, b = fused
+                    values[a:b] = call(gather(values), t, self._h1)
+                else:
+                    for writer, gather, _period in plan.writers:
+                        writer(gather(values))
+                    plan.unit.step(t, self.step_of(m))
+                    if m == 1:
+                        for reader, a, b in plan.readers:
+                            values[a:b] = reader()
+                now = perf()
+                unit_time[name] += now - before
+                before = now
             k += 1
-            for plan in self._slow_finishing(k):
-                t0 = perf()
-                self._read(plan)
-                unit_time[plan.unit.name] = unit_time.get(plan.unit.name, 0.0) + perf() - t0
+            if self._slow_plans:
+                for plan in self._slow_plans:
+                    if k % plan.multiple == 0:
+                        t0 = perf()
+                        self._read(plan)
+                        unit_time[plan.unit.name] += perf() - t0
         else:
             for name in self.order:
                 plan = self.plans[name]
@@ -526,7 +577,7 @@ class Master:
                 if k % m == 0:
                     t0 = perf()
                     plan.unit.step(t, self.step_of(m))
-                    unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+                    unit_time[name] += perf() - t0
             k += 1
             for name in self.order:
                 plan = self.plans[name]
@@ -534,14 +585,14 @@ class Master:
                     t0 = perf()
                     for reader, a, b in plan.readers:
                         values[a:b] = reader()
-                    unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+                    unit_time[name] += perf() - t0
             for name in self.order:
                 plan = self.plans[name]
                 t0 = perf()
                 for writer, gather, period in plan.writers:
                     if k % period == 0:
                         writer(gather(values))
-                unit_time[name] = unit_time.get(name, 0.0) + perf() - t0
+                unit_time[name] += perf() - t0
         self.counter = k
         self.time = self.time_at(k)
         self.stats.steps = k
@@ -564,9 +615,6 @@ class Master:
         if self._ns is not None:
             return (multiple * self._ns[1]) / 1e9
         return multiple * self.step_size
-
-    def _slow_finishing(self, counter: int) -> list[_UnitPlan]:
-        return [p for n, p in self.plans.items() if p.multiple > 1 and counter % p.multiple == 0]
 
     def terminate(self) -> None:
         errors = []

@@ -28,6 +28,7 @@ import base64
 import copy
 import pickle
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import Any, Protocol
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
@@ -156,6 +157,10 @@ class UnitStepError(RuntimeError):
     """Raised by a model when a step cannot be completed (bad input, blow-up)."""
 
 
+class OutputsError(RuntimeError):
+    """Computing the outputs after a fused step (:meth:`ShellSlave.prepare_step`) failed."""
+
+
 class ShellSlave(Fmi2Slave):
     """Base class of every unit's pythonfmu class.
 
@@ -179,6 +184,8 @@ class ShellSlave(Fmi2Slave):
         self._model: Any = None
         self._params_changed = True
         self._outputs_stale = True
+        #: outputs a fused step computed (prepare_step) but did not copy into ``_values`` yet
+        self._pending: dict[str, Any] | None = None
         self._time = 0.0
         self._stepping = False
         for var in self.VARIABLES:
@@ -292,9 +299,60 @@ class ShellSlave(Fmi2Slave):
                 else:
                     stored[name][index] = cast(value)
             self._outputs_stale = True
+            self._pending = None
             if params:
                 self._params_changed = True
         return set_values
+
+    def prepare_step(self, vrs: Any) -> Any:
+        """A call doing ``do_step(t, h)`` and then ``get_real(vrs)``, as a host making the two calls
+        one after the other sees them: the same model calls in the same order, the same casts.
+
+        For Real outputs and locals (a ValueError otherwise).  ``step(t, h)`` returns the values, or
+        None when the step failed (``do_step`` returning False, the reason logged).  An exception
+        computing the outputs is raised as :class:`OutputsError` (the get's failure, not the step's).
+        The model's outputs are not copied into the stored values until something else asks for
+        them (a get, the FMU state): a pending dict, not a round trip per step.  No ``vrs``: the
+        step alone (the outputs are not computed, as a host that gets nothing would not compute them).
+        """
+        slots = self._slots(vrs)
+        if any(cast is not float or not computed for _n, _i, cast, computed, _p in slots):
+            raise ValueError("prepare_step: Real outputs and locals only")
+        names = [name for name, _i, _c, _o, _p in slots]
+        elements = [(name, index) for name, index, _c, _o, _p in slots]
+        pick: Any
+        if any(index >= 0 for _n, index in elements):
+            def pick(out: dict[str, Any]) -> list[Any]:
+                return [out[n] if i < 0 else out[n][i] for n, i in elements]
+        elif len(names) == 1:
+            only = names[0]
+
+            def pick(out: dict[str, Any]) -> tuple[Any, ...]:
+                return (out[only],)
+        elif names:
+            pick = itemgetter(*names)
+        fallback = self.prepare_get(vrs)
+        advance = self._advance
+        input_names = self._input_names
+
+        def step(t: float, h: float) -> list[float] | None:
+            stored = self._values
+            inputs = {name: stored[name] for name in input_names}  # as inputs() makes it
+            if not advance(t, h, inputs):
+                return None
+            if not names:
+                return []
+            try:
+                out = self._model.outputs(self._time, inputs)
+                self._pending = out
+                try:
+                    return list(map(float, pick(out)))
+                except (KeyError, IndexError):  # an output the model leaves out keeps its stored value
+                    return fallback()
+            except Exception as exc:  # noqa: BLE001 - reported as the get's failure
+                raise OutputsError(f"{type(exc).__name__}: {exc}") from exc
+
+        return step
 
     # -- registration ---------------------------------------------------------
     def _make_scalar(self, var: Var, index: int, scalar: str) -> Any:
@@ -360,6 +418,7 @@ class ShellSlave(Fmi2Slave):
 
     def _mark_changed(self, is_param: bool) -> None:
         self._outputs_stale = True
+        self._pending = None
         if is_param:
             self._params_changed = True
 
@@ -393,9 +452,14 @@ class ShellSlave(Fmi2Slave):
     def _refresh_outputs(self) -> None:
         if not self._outputs_stale:
             return
-        model = self._ensure_model()
-        self._outputs_stale = False  # set before the call: no recursion from getters
-        values = model.outputs(self._time, self.inputs())
+        values = self._pending
+        if values is None:
+            model = self._ensure_model()
+            self._outputs_stale = False  # set before the call: no recursion from getters
+            values = model.outputs(self._time, self.inputs())
+        else:  # computed by a fused step already (prepare_step)
+            self._pending = None
+            self._outputs_stale = False
         computed = self._computed
         stored = self._values
         for name, value in values.items():
@@ -412,10 +476,13 @@ class ShellSlave(Fmi2Slave):
         self._stepping = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        return self._advance(current_time, step_size, self.inputs())
+
+    def _advance(self, current_time: float, step_size: float, inputs: dict[str, Any]) -> bool:
         model = self._ensure_model()
         self._stepping = True
         try:
-            model.step(current_time, step_size, self.inputs())
+            model.step(current_time, step_size, inputs)
         except UnitStepError as exc:
             self.log(f"{type(self).__name__} at t={current_time}: {exc}")
             return False
@@ -425,10 +492,13 @@ class ShellSlave(Fmi2Slave):
             return False
         self._time = current_time + step_size
         self._outputs_stale = True
+        self._pending = None
         return True
 
     # -- FMU state: registered values plus the model's hidden state -------------
     def _get_fmu_state(self) -> dict[str, Any]:
+        if self._pending is not None:  # the values as a get would see them
+            self._refresh_outputs()
         return {
             "values": copy.deepcopy(self._values),
             "model": copy.deepcopy(self._model),
@@ -444,6 +514,7 @@ class ShellSlave(Fmi2Slave):
         self._stepping = state["stepping"]
         self._params_changed = state["params_changed"]
         self._outputs_stale = True
+        self._pending = None
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
