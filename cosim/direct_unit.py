@@ -297,8 +297,8 @@ class DirectFmuUnit(FmuValueAccess):
         returns ``outputs``, through the shell's ``prepare_set`` and ``prepare_step`` (fmus/shell.py).
 
         The same model calls in the same order as the writer, :meth:`step` and the reader make, the
-        same values, the same errors (the failing call named: fmi2SetReal, fmi2DoStep or
-        fmi2GetReal, with the time and the FMU's log; a NaN or Inf output named).  None when the
+        same values, the same errors (the failing call named: fmi2DoStep or fmi2GetReal, with the
+        time and the FMU's log; a NaN or Inf output named; setting a Real cannot fail).  None when the
         unit cannot: a slave of another class, a variable other than a Real input (``inputs``) or a
         Real output or local (``outputs``).
         """
@@ -312,36 +312,29 @@ class DirectFmuUnit(FmuValueAccess):
             return None
         in_vrs = [v.value_reference for v in in_vars]
         out_vrs = [v.value_reference for v in out_vars]
-        in_label = [v.name for v in in_vars]
         out_label = [v.name for v in out_vars]
         unit = self
-        prepared: list[Any] = [None, None, None]  # the slave the calls were prepared for, set, step
+        prepared: list[Any] = [None, None]  # the slave the call was prepared for, the call
         last: list[Any] = [None]  # the values set last
-
-        def prepare(slave: Any) -> None:
-            set_values = slave.prepare_set(in_vrs) if in_vrs else None
-            prepared[:] = [slave, set_values, slave.prepare_step(out_vrs)]
-            last[0] = None
 
         def advance(values: Sequence[Any], t: float, h: float) -> list[Any]:
             slave = unit._slave
             if prepared[0] is not slave:
-                prepare(slave)
+                prepared[:] = [slave, slave.prepare_step(out_vrs, in_vrs)]
+                last[0] = None
             unit.time = t
-            if values != last[0] and in_vrs:
-                try:
-                    prepared[1](values)  # float(), as the C layer's double and the shell's cast
-                except Exception as exc:  # noqa: BLE001
-                    raise unit._fail(FmuUnit.call_label("fmi2SetReal", in_label), "Error",
-                                     f"{type(exc).__name__}: {exc}") from exc
-                last[0] = values
+            if values == last[0] or not in_vrs:
+                given = None
+            else:
+                given = last[0] = values
             try:
-                result = prepared[2](t, h)
+                result = prepared[1](given, t, h)
             except Exception as exc:  # noqa: BLE001
                 if type(exc).__name__ == "OutputsError":  # the shell's: computing the outputs failed
                     unit.time = t + h
                     raise unit._fail(FmuUnit.call_label("fmi2GetReal", out_label), "Error",
                                      str(exc)) from exc.__cause__
+                last[0] = None
                 raise unit._fail(f"fmi2DoStep(t={t:.9g}, h={h:.9g})", "Error",
                                  f"{type(exc).__name__}: {exc}") from exc
             if slave.log_queue:

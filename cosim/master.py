@@ -402,6 +402,9 @@ class Master:
             for plan in self.plans.values():
                 plan.fused = self._fuse(plan)
         self._slow_plans = [p for p in self.plans.values() if p.multiple > 1]
+        #: the Gauss-Seidel sequence: (name, plan, step multiple, fused step or None)
+        self._sequence = [(name, self.plans[name], self.plans[name].multiple, self.plans[name].fused)
+                          for name in self.order]
 
     def _fuse(self, plan: _UnitPlan) -> Any:
         """The unit's fused Gauss-Seidel step, when it offers one (``fused_step``, the direct path to our
@@ -543,17 +546,15 @@ class Master:
                 unit_time.setdefault(name, 0.0)
         values = self.values
         if self.algorithm == "gauss-seidel":
+            h = self._h1
             before = perf()
-            for name in self.order:
-                plan = self.plans[name]
-                m = plan.multiple
-                if k % m:
-                    continue
-                fused = plan.fused
+            for name, plan, m, fused in self._sequence:
                 if fused is not None:
                     call, gather, a, b = fused
-                    values[a:b] = call(gather(values), t, self._h1)
+                    values[a:b] = call(gather(values), t, h)
                 else:
+                    if k % m:
+                        continue
                     for writer, gather, _period in plan.writers:
                         writer(gather(values))
                     plan.unit.step(t, self.step_of(m))

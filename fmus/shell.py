@@ -304,20 +304,25 @@ class ShellSlave(Fmi2Slave):
                 self._params_changed = True
         return set_values
 
-    def prepare_step(self, vrs: Any) -> Any:
-        """A call doing ``do_step(t, h)`` and then ``get_real(vrs)``, as a host making the two calls
-        one after the other sees them: the same model calls in the same order, the same casts.
+    def prepare_step(self, vrs: Any, set_vrs: Any = ()) -> Any:
+        """A call doing ``set_real(set_vrs, values)``, ``do_step(t, h)`` and ``get_real(vrs)``, as a host
+        making the three calls one after the other sees them: the same model calls in the same order,
+        the same casts.
 
-        For Real outputs and locals (a ValueError otherwise).  ``step(t, h)`` returns the values, or
-        None when the step failed (``do_step`` returning False, the reason logged).  An exception
-        computing the outputs is raised as :class:`OutputsError` (the get's failure, not the step's).
-        The model's outputs are not copied into the stored values until something else asks for
-        them (a get, the FMU state): a pending dict, not a round trip per step.  No ``vrs``: the
-        step alone (the outputs are not computed, as a host that gets nothing would not compute them).
+        For Real inputs (``set_vrs``) and Real outputs and locals (``vrs``); a ValueError otherwise.
+        ``step(values, t, h)`` (``values`` None: nothing set) returns the output values, or None when
+        the step failed (``do_step`` returning False, the reason logged).  An exception computing the
+        outputs is raised as :class:`OutputsError` (the get's failure, not the step's).  The model's
+        outputs are not copied into the stored values until something else asks for them (a get,
+        the FMU state): a pending dict, not a round trip per step.  No ``vrs``: the step alone (the
+        outputs are not computed, as a host that gets nothing would not compute them).
         """
         slots = self._slots(vrs)
         if any(cast is not float or not computed for _n, _i, cast, computed, _p in slots):
             raise ValueError("prepare_step: Real outputs and locals only")
+        in_slots = self._slots(set_vrs)
+        if any(cast is not float or computed or param for _n, _i, cast, computed, param in in_slots):
+            raise ValueError("prepare_step: Real inputs only")
         names = [name for name, _i, _c, _o, _p in slots]
         elements = [(name, index) for name, index, _c, _o, _p in slots]
         pick: Any
@@ -332,18 +337,44 @@ class ShellSlave(Fmi2Slave):
         elif names:
             pick = itemgetter(*names)
         fallback = self.prepare_get(vrs)
-        advance = self._advance
+        in_names = [name for name, _i, _c, _o, _p in in_slots]
+        scalar_inputs = all(index < 0 for _n, index, _c, _o, _p in in_slots)
+        set_elements = self.prepare_set(set_vrs)
         input_names = self._input_names
+        log = self.log
+        cls_name = type(self).__name__
 
-        def step(t: float, h: float) -> list[float] | None:
+        def step(values: Any, t: float, h: float) -> list[float] | None:
             stored = self._values
+            if values is not None:
+                if scalar_inputs:
+                    stored.update(zip(in_names, map(float, values), strict=True))
+                else:
+                    set_elements(values)
+                self._outputs_stale = True
+                self._pending = None
+            # do_step
+            model = self._model
+            if model is None or (self._params_changed and not self._stepping):
+                model = self._ensure_model()
+            self._stepping = True
             inputs = {name: stored[name] for name in input_names}  # as inputs() makes it
-            if not advance(t, h, inputs):
-                return None
-            if not names:
-                return []
             try:
-                out = self._model.outputs(self._time, inputs)
+                model.step(t, h, inputs)
+            except UnitStepError as exc:
+                log(f"{cls_name} at t={t}: {exc}")
+                return None
+            except Exception as exc:  # noqa: BLE001 - as do_step
+                log(f"{cls_name} at t={t}: {type(exc).__name__}: {exc}")
+                return None
+            self._time = time = t + h
+            self._outputs_stale = True
+            if not names:
+                self._pending = None
+                return []
+            # get_real
+            try:
+                out = model.outputs(time, inputs)
                 self._pending = out
                 try:
                     return list(map(float, pick(out)))
