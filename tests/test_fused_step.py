@@ -1,0 +1,127 @@
+"""The fused Gauss-Seidel step of our shell's units on the direct path (cosim.master, fmus/shell.py).
+
+* every unit of a bundled system is stepped by one fused call; the outputs it returns are the
+  ones a get on the slave returns afterwards, and the FMU state taken after fused steps restores
+  a run that continues bit for bit (the pending outputs are consumed, not lost);
+* the errors name the unit, the call and the time as the separate calls did: a failed step
+  (fmi2DoStep ... Discard, with the FMU log), outputs that cannot be computed (fmi2GetReal), a
+  NaN output (the variable).
+
+Bit-identity with the binary path on every bundled system is tests/test_unit_loader.py.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from cosim.errors import SimulationError
+from cosim.master import Master
+from cosim.simulation import open_system
+from cosim.systems import resolve_system
+
+
+@pytest.fixture()
+def master() -> Iterator[Master]:
+    system, _owned = open_system(resolve_system("sbw_circle.ssp"))
+    units = {name: comp.make_unit("python") for name, comp in system.components.items()}
+    m = Master(system, units, float(system.experiment.step_size))
+    m.initialize(0.0, 1.0, system.parameter_values(None))
+    try:
+        yield m
+    finally:
+        for unit in units.values():
+            unit.close()
+        system.close()
+
+
+def _model(m: Master, name: str) -> Any:
+    return m.units[name]._slave._model  # type: ignore[attr-defined]
+
+
+def test_every_unit_is_fused_and_a_get_sees_the_fused_outputs(master: Master) -> None:
+    assert all(plan.fused is not None for plan in master.plans.values())
+    for _ in range(30):
+        master.step()
+    for name, plan in master.plans.items():
+        unit = master.units[name]
+        names = plan.reader_names[0]
+        vrs = [unit.variables[n].value_reference for n in names]
+        _call, _gather, a, b = plan.fused
+        # the binary path's get: the shell's get_real, consuming the pending outputs
+        assert unit._slave.get_real(vrs) == master.values[a:b], name  # type: ignore[attr-defined]
+        assert any(v != 0.0 for v in master.values[a:b])
+
+
+def test_the_fmu_state_after_fused_steps_continues_bit_for_bit(master: Master) -> None:
+    for _ in range(20):
+        master.step()
+    slaves = {name: unit._slave for name, unit in master.units.items()}  # type: ignore[attr-defined]
+    states = {name: s._get_fmu_state() for name, s in slaves.items()}
+    saved_values, counter, t = list(master.values), master.counter, master.time
+    rows = []
+    for _ in range(15):
+        master.step()
+        rows.append(list(master.values))
+    for name, s in slaves.items():
+        s._set_fmu_state(states[name])
+    master.values[:] = saved_values
+    master.counter, master.time = counter, t
+    for plan in master.plans.values():  # the fused inputs are set again after a state change
+        plan.fused = master._fuse(plan)
+    master._sequence = [(n, p, p.multiple, p.fused) for n, p, _m, _f in master._sequence]
+    again = []
+    for _ in range(15):
+        master.step()
+        again.append(list(master.values))
+    assert again == rows
+
+
+def test_a_failed_step_names_the_unit_the_call_and_the_time(master: Master) -> None:
+    model = _model(master, "sbw_plant")
+
+    def broken(t: float, dt: float, inputs: dict[str, Any]) -> None:
+        raise ValueError("the gearbox jammed")
+
+    for _ in range(3):
+        master.step()
+    model.step = broken
+    with pytest.raises(SimulationError) as info:
+        master.step()
+    text = str(info.value)
+    assert text.startswith("unit 'sbw_plant': fmi2DoStep(t=0.003, h=0.001) returned Discard at t=0.003")
+    assert "the gearbox jammed" in text  # the FMU log
+
+
+def test_outputs_that_cannot_be_computed_are_the_gets_failure(master: Master) -> None:
+    model = _model(master, "mrac")
+
+    def broken(t: float, inputs: dict[str, Any]) -> dict[str, Any]:
+        raise ZeroDivisionError("float division by zero")
+
+    model.outputs = broken
+    with pytest.raises(SimulationError) as info:
+        master.step()
+    text = str(info.value)
+    assert text.startswith("unit 'mrac': fmi2GetReal(")
+    assert "returned Error at t=0.001: ZeroDivisionError: float division by zero" in text
+
+
+def test_a_nan_output_is_named(master: Master) -> None:
+    model = _model(master, "sbw_reference")
+    real = model.outputs
+    first = next(iter(real(0.0, master.units["sbw_reference"]._slave.inputs())))  # type: ignore[attr-defined]
+
+    def poisoned(t: float, inputs: dict[str, Any]) -> dict[str, Any]:
+        out = dict(real(t, inputs))
+        out[first] = math.nan
+        return out
+
+    master.step()
+    model.outputs = poisoned
+    with pytest.raises(SimulationError, match=rf"unit 'sbw_reference': output '{first}(\[1\])?' = nan "
+                                              r"at t=0\.002"):
+        master.step()
