@@ -398,31 +398,34 @@ class Master:
             self.row = itemgetter(*slots)
         else:
             self.row = lambda values: ()
-        if self.algorithm == "gauss-seidel":
-            for plan in self.plans.values():
-                plan.fused = self._fuse(plan)
+        for plan in self.plans.values():
+            plan.fused = self._fuse(plan, with_inputs=self.algorithm == "gauss-seidel")
         self._slow_plans = [p for p in self.plans.values() if p.multiple > 1]
         #: the Gauss-Seidel sequence: (name, plan, step multiple, fused step or None)
         self._sequence = [(name, self.plans[name], self.plans[name].multiple, self.plans[name].fused)
                           for name in self.order]
 
-    def _fuse(self, plan: _UnitPlan) -> Any:
-        """The unit's fused Gauss-Seidel step, when it offers one (``fused_step``, the direct path to our
-        shell's units): one call setting its inputs (skipped when unchanged), stepping and returning its
+    def _fuse(self, plan: _UnitPlan, with_inputs: bool = True) -> Any:
+        """The unit's fused step, when it offers one (``fused_step``, the direct path to our shell's
+        units): one call setting its inputs (skipped when unchanged), stepping and returning its
         outputs, with the same calls inside as the writers, ``step`` and the readers make.
+        ``with_inputs`` False (Jacobi, whose transfer comes after every unit has stepped and been
+        read): the step and the outputs only, the writers kept.
 
         Only for a unit stepping every macro step with at most one group of inputs and of outputs
         (one type each); anything else keeps the separate calls.
         """
         make = getattr(plan.unit, "fused_step", None)
-        if make is None or plan.multiple != 1 or len(plan.writers) > 1 or len(plan.readers) > 1:
+        if make is None or plan.multiple != 1 or len(plan.readers) > 1:
             return None
-        inputs = plan.writer_names[0] if plan.writers else []
+        if with_inputs and len(plan.writers) > 1:
+            return None
+        inputs = plan.writer_names[0] if plan.writers and with_inputs else []
         outputs = plan.reader_names[0] if plan.readers else []
         call = make(inputs, outputs)
         if call is None:
             return None
-        gather = plan.writers[0][1] if plan.writers else (lambda values: ())
+        gather = plan.writers[0][1] if plan.writers and with_inputs else (lambda values: ())
         a, b = (plan.readers[0][1], plan.readers[0][2]) if plan.readers else (0, 0)
         return call, gather, a, b
 
@@ -572,17 +575,23 @@ class Master:
                         self._read(plan)
                         unit_time[plan.unit.name] += perf() - t0
         else:
+            h = self._h1
             for name in self.order:
                 plan = self.plans[name]
                 m = plan.multiple
                 if k % m == 0:
                     t0 = perf()
-                    plan.unit.step(t, self.step_of(m))
+                    fused = plan.fused
+                    if fused is not None:  # step and read at once: no unit sees them before the transfer
+                        call, _gather, a, b = fused
+                        values[a:b] = call((), t, h)
+                    else:
+                        plan.unit.step(t, self.step_of(m))
                     unit_time[name] += perf() - t0
             k += 1
             for name in self.order:
                 plan = self.plans[name]
-                if k % plan.multiple == 0:
+                if plan.fused is None and k % plan.multiple == 0:
                     t0 = perf()
                     for reader, a, b in plan.readers:
                         values[a:b] = reader()

@@ -125,3 +125,21 @@ def test_a_nan_output_is_named(master: Master) -> None:
     with pytest.raises(SimulationError, match=rf"unit 'sbw_reference': output '{first}(\[1\])?' = nan "
                                               r"at t=0\.002"):
         master.step()
+
+
+@pytest.mark.parametrize(("algorithm", "multiples"), [("jacobi", None), ("gauss-seidel", {"mrac": 2})])
+def test_jacobi_and_a_slower_unit_stay_bit_identical_to_the_binary(algorithm: str, multiples: Any,
+                                                                    tmp_path: Any) -> None:
+    # Jacobi fuses step and read (the transfer comes after); a unit with step multiple 2 keeps the
+    # separate calls while the others are fused
+    import numpy as np
+
+    from cosim.simulation import simulate
+
+    runs = {loader: simulate(resolve_system("sbw_circle.ssp"), stop_time=0.3, algorithm=algorithm,
+                             step_multiples=multiples, unit_loader=loader, output=tmp_path / f"{loader}.csv")
+            for loader in ("binary", "python")}
+    assert runs["binary"].names == runs["python"].names
+    for name in runs["binary"].names:
+        assert np.array_equal(runs["binary"][name], runs["python"][name]), name
+    assert (tmp_path / "binary.csv").read_bytes() == (tmp_path / "python.csv").read_bytes()
