@@ -448,7 +448,7 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 recording = waiting = 0.0
                 watched = dog.needed
                 for i in range(n_steps):
-                    if interrupted:
+                    if interrupted.signal is not None:  # the flag's __bool__, without a call per step
                         raise KeyboardInterrupt(signal.Signals(interrupted.signal or 2).name)
                     if watched:
                         if dog.expired:

@@ -143,3 +143,27 @@ def test_jacobi_and_a_slower_unit_stay_bit_identical_to_the_binary(algorithm: st
     for name in runs["binary"].names:
         assert np.array_equal(runs["binary"][name], runs["python"][name]), name
     assert (tmp_path / "binary.csv").read_bytes() == (tmp_path / "python.csv").read_bytes()
+
+
+def test_the_memory_recorder_keeps_the_doubles_the_csv_writes(tmp_path: Any) -> None:
+    # both pack a row in one call (struct); the inline CSV writer formats each value with %.17g
+    import numpy as np
+
+    from cosim.observers import MemoryRecorder
+    from cosim.results_csv import read_header, read_numbers
+    from cosim.simulation import simulate
+
+    ssp = resolve_system("sbw_circle.ssp")
+    memory = simulate(ssp, stop_time=0.2, in_memory=True, output=tmp_path / "run.csv")
+    names, lines = read_header(tmp_path / "run.csv")
+    table = read_numbers(tmp_path / "run.csv", lines, len(names))
+    assert np.array_equal(memory.time, table[:, 0])
+    for i, name in enumerate(names[1:], start=1):
+        assert np.array_equal(memory[name], table[:, i]), name
+    recorder = MemoryRecorder()
+    recorder.start(["a", "b", "c"], {}, ["Real", "Integer", "Real"])
+    recorder.sample(0.0, (0.1, 7, -0.0))
+    recorder.sample(0.5, (math.inf, 2**53 + 1, 1e-310))
+    got = recorder.column_arrays()
+    assert got["a"].tolist() == [0.1, math.inf] and got["b"].tolist() == [7.0, float(2**53 + 1)]
+    assert math.copysign(1.0, got["c"][0]) == -1.0 and got["c"][1] == 1e-310
