@@ -316,6 +316,8 @@ class ShellSlave(Fmi2Slave):
         outputs are not copied into the stored values until something else asks for them (a get,
         the FMU state): a pending dict, not a round trip per step.  No ``vrs``: the step alone (the
         outputs are not computed, as a host that gets nothing would not compute them).
+
+        The step repeats :meth:`do_step` inline (one Python call less per unit and macro step).
         """
         slots = self._slots(vrs)
         if any(cast is not float or not computed for _n, _i, cast, computed, _p in slots):
@@ -507,13 +509,11 @@ class ShellSlave(Fmi2Slave):
         self._stepping = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        return self._advance(current_time, step_size, self.inputs())
-
-    def _advance(self, current_time: float, step_size: float, inputs: dict[str, Any]) -> bool:
+        # prepare_step's fused step makes these calls inline: keep the two alike
         model = self._ensure_model()
         self._stepping = True
         try:
-            model.step(current_time, step_size, inputs)
+            model.step(current_time, step_size, self.inputs())
         except UnitStepError as exc:
             self.log(f"{type(self).__name__} at t={current_time}: {exc}")
             return False
