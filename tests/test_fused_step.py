@@ -167,3 +167,73 @@ def test_the_memory_recorder_keeps_the_doubles_the_csv_writes(tmp_path: Any) -> 
     got = recorder.column_arrays()
     assert got["a"].tolist() == [0.1, math.inf] and got["b"].tolist() == [7.0, float(2**53 + 1)]
     assert math.copysign(1.0, got["c"][0]) == -1.0 and got["c"][1] == 1e-310
+
+
+class _Decay:
+    """x' = -a x + u; outputs x, its square, a 2-vector; ``hidden`` is declared but never returned."""
+
+    def __init__(self, a: float) -> None:
+        self.a, self.x = a, 1.0
+
+    def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
+        if inputs["u"] > 1e6:
+            raise ValueError("input out of range")
+        self.x += dt * (-self.a * self.x + inputs["u"] + inputs["w"][1])
+
+    def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
+        return {"x": self.x, "x2": self.x * self.x + t, "v": [self.x / 3, inputs["u"] / 7]}
+
+
+def _slave_class() -> type:
+    from fmus.shell import ShellSlave, Var
+
+    class Decay(ShellSlave):
+        VARIABLES = (
+            Var("u", "input"), Var("w", "input", size=2),
+            Var("x", "output"), Var("x2", "output"), Var("v", "output", size=2),
+            Var("hidden", "output", start=5.0),
+            Var("a", "parameter", start=2.0),
+        )
+
+        def make_model(self, params: dict[str, Any]) -> Any:
+            return _Decay(params["a"])
+
+    return Decay
+
+
+def test_the_shells_fused_step_is_the_three_calls() -> None:
+    cls = _slave_class()
+    fused, separate = cls(instance_name="f"), cls(instance_name="s")
+    vr = {v.name: k for k, v in fused.vars.items()}
+    outs = [vr[n] for n in ("v[2]", "x", "hidden", "x2", "v[1]")]  # vector elements, a missing output
+    ins = [vr["u"], vr["w[2]"]]
+    for slave in (fused, separate):
+        slave.setup_experiment(0.0, None, None)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+    step = fused.prepare_step(outs, ins)
+    scalar_step = fused.prepare_step([vr["x"], vr["x2"]], [vr["u"]])
+    t = 0.0
+    for k in range(40):  # inputs changing every 5th step; unchanged ones not set again (None)
+        given = (0.1 * (k // 5), 1 - 0.05 * (k // 5))
+        separate.set_real(ins, list(given))
+        assert separate.do_step(t, 0.01)
+        assert step(None if k % 5 else given, t, 0.01) == separate.get_real(outs)
+        t += 0.01
+    # from here on set every step, and compare every step (and what a later get sees)
+    for k in range(10):
+        given = (0.3 + k, -0.2 * k)
+        separate.set_real(ins, list(given))
+        assert separate.do_step(t, 0.01)
+        got = step(given, t, 0.01)
+        assert got == separate.get_real(outs)
+        assert fused.get_real(outs) == got  # the pending outputs, consumed by a get
+        t += 0.01
+    assert fused._get_fmu_state()["values"] == separate._get_fmu_state()["values"]
+    separate.set_real([vr["u"]], [2.5])
+    assert separate.do_step(t, 0.01)
+    assert scalar_step((2.5,), t, 0.01) == separate.get_real([vr["x"], vr["x2"]])
+    assert step((2e6, 0.0), t + 0.01, 0.01) is None  # the failed step: logged, as do_step does
+    assert "input out of range" in str(fused.log_queue[-1].msg)
+    with pytest.raises(ValueError, match="Real inputs only"):
+        fused.prepare_step(outs, [vr["x"]])
