@@ -235,6 +235,23 @@ def _c_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
+def interpreter_path() -> str:
+    """``sys.executable`` with a canonical name: ``python``, ``python3`` and ``python3.X`` of one bin
+    folder that are the same file are one interpreter (a venv's console scripts such as ``cosim`` run
+    ``python3``, ``.venv/bin/python -m cosim`` runs ``python``), so FMUs built by either are the same
+    and switching between the two does not rebuild them."""
+    exe = Path(sys.executable)
+    major, minor = sys.version_info[:2]
+    for name in (f"python{major}.{minor}", f"python{major}", "python"):
+        candidate = exe.with_name(name)
+        try:
+            if candidate.exists() and os.path.samefile(candidate, exe):
+                return str(candidate)
+        except OSError:
+            continue
+    return str(exe)
+
+
 def build_shim() -> bytes | None:
     """The compiled shim for this interpreter (cached per process), or None without a compiler."""
     lib = libpython()
@@ -242,7 +259,7 @@ def build_shim() -> bytes | None:
     if lib is None or compiler is None:
         return None
     soname, lib_path = lib
-    source = _SHIM_SOURCE.replace("@PROGRAM@", _c_string(sys.executable)).replace(
+    source = _SHIM_SOURCE.replace("@PROGRAM@", _c_string(interpreter_path())).replace(
         "@LIBPYTHON@", _c_string(soname)
     )
     key = hashlib.sha256(f"{compiler}\n{lib_path}\n{source}".encode()).hexdigest()
@@ -270,7 +287,7 @@ def link_signature() -> str:
     """
     lib = libpython()
     return "|".join(
-        (sys.executable, str(lib[1]) if lib else "-", "cc" if c_compiler() else "-",
+        (interpreter_path(), str(lib[1]) if lib else "-", "cc" if c_compiler() else "-",
          "patchelf" if patchelf_tool() else "-")
     )
 

@@ -434,3 +434,19 @@ def test_import_scan_sees_every_import_in_ast_walk_order() -> None:
         assert [n for n in _statements(tree) if isinstance(n, ast.Import | ast.ImportFrom)] == expected
         found += len(expected)
     assert found > 100
+
+
+def test_one_interpreter_by_any_of_its_names_builds_the_same_fmus() -> None:
+    """A venv's console scripts (``cosim``) run ``bin/python3``, ``.venv/bin/python -m cosim`` runs
+    ``bin/python``: the same interpreter, so the same link signature (which enters every FMU's content
+    hash), or switching between the two would rebuild every FMU each time."""
+    import subprocess
+    import sys
+
+    code = "from cosim.libpython_link import link_signature; print(link_signature())"
+    bindir = Path(sys.executable).parent
+    names = [n for n in ("python", "python3", f"python{sys.version_info[0]}.{sys.version_info[1]}")
+             if (bindir / n).exists()]
+    signatures = {subprocess.run([str(bindir / n), "-c", code], capture_output=True, text=True,
+                                 check=True).stdout for n in names}
+    assert len(names) >= 2 and len(signatures) == 1, (names, signatures)
