@@ -214,18 +214,7 @@ class PathTable:
     def lookup(self, s: float) -> PathPoint:
         """Everything at s (see the module docstring for the interpolation)."""
         s_run = s
-        s = self.wrap(s)
-        x = s / self.ds
-        i = int(x)
-        if i > self._last:
-            i = self._last
-        t = x - i
-        h = self.ds
-        t2, t3 = t * t, t * t * t
-        h00 = 2.0 * t3 - 3.0 * t2 + 1.0
-        h10 = (t3 - 2.0 * t2 + t) * h
-        h01 = -2.0 * t3 + 3.0 * t2
-        h11 = (t3 - t2) * h
+        i, t, h00, h10, h01, h11 = self._basis(s)
         if self.dim == 2:
             k = 2 * i
             r0x, r0y, r1x, r1y = self._r[k:k + 4]
@@ -240,16 +229,7 @@ class PathTable:
                    h00 * a0y + h10 * j0y + h01 * a1y + h11 * j1y)
             dddr = (j0x + t * (j1x - j0x), j0y + t * (j1y - j0y))
         else:
-            k = 3 * i
-            r0, r1 = self._r[k:k + 3], self._r[k + 3:k + 6]
-            d0, d1 = self._dr[k:k + 3], self._dr[k + 3:k + 6]
-            a0, a1 = self._ddr[k:k + 3], self._ddr[k + 3:k + 6]
-            j0, j1 = self._dddr[k:k + 3], self._dddr[k + 3:k + 6]
-            rng = range(3)
-            r = tuple([h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng])
-            dr = tuple([h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng])
-            ddr = tuple([h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng])
-            dddr = tuple([j0[k] + t * (j1[k] - j0[k]) for k in rng])
+            r, dr, ddr, dddr = self._hermite_3d(i, t, h00, h10, h01, h11)
         u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
         w = self._psi_width
         m0, m1 = self._psi[w * i:w * i + 4], self._psi[w * (i + 1):w * (i + 1) + 4]
@@ -264,22 +244,42 @@ class PathTable:
     # of those only for the tangent; a full PathPoint costs several times what it needs.  Each
     # method below computes its values as :meth:`lookup` does, bit for bit: tests compare them.)
     def _cell(self, s: float) -> tuple[int, float]:
+        """The grid cell i of s and the position t in it."""
         x = self.wrap(s) / self.ds
         i = int(x)
         if i > self._last:
             i = self._last
         return i, x - i
 
-    def frame_values(self, s: float) -> tuple[Vec, float, Vec, Vec, Vec, float, float, float]:
-        """``(r, |r'|, u, p, b, kappa, tau, d|r'|/ds)`` at s, as :meth:`lookup` gives them (``b`` is
-        ``()`` in the plane; ``d|r'|/ds = u . r''``, summed as ``sum`` does, 0 where ``r' = 0``)."""
+    def _basis(self, s: float) -> tuple[int, float, float, float, float, float]:
+        """``(i, t, h00, h10, h01, h11)``: the cell of s and the cubic Hermite basis at t (the
+        derivative weights scaled by the grid step)."""
         i, t = self._cell(s)
         h = self.ds
         t2, t3 = t * t, t * t * t
-        h00 = 2.0 * t3 - 3.0 * t2 + 1.0
-        h10 = (t3 - 2.0 * t2 + t) * h
-        h01 = -2.0 * t3 + 3.0 * t2
-        h11 = (t3 - t2) * h
+        return (i, t, 2.0 * t3 - 3.0 * t2 + 1.0, (t3 - 2.0 * t2 + t) * h, -2.0 * t3 + 3.0 * t2,
+                (t3 - t2) * h)
+
+    def _hermite_3d(self, i: int, t: float, h00: float, h10: float, h01: float, h11: float
+                    ) -> tuple[Vec, Vec, Vec, Vec]:
+        """``(r, dr, ddr, dddr)`` of a 3-D table in cell i: each from the nodes' value and next
+        derivative by the Hermite basis, dddr linear between the nodes."""
+        k = 3 * i
+        r0, r1 = self._r[k:k + 3], self._r[k + 3:k + 6]
+        d0, d1 = self._dr[k:k + 3], self._dr[k + 3:k + 6]
+        a0, a1 = self._ddr[k:k + 3], self._ddr[k + 3:k + 6]
+        j0, j1 = self._dddr[k:k + 3], self._dddr[k + 3:k + 6]
+        rng = range(3)
+        r = tuple([h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng])
+        dr = tuple([h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng])
+        ddr = tuple([h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng])
+        dddr = tuple([j0[k] + t * (j1[k] - j0[k]) for k in rng])
+        return r, dr, ddr, dddr
+
+    def frame_values(self, s: float) -> tuple[Vec, float, Vec, Vec, Vec, float, float, float]:
+        """``(r, |r'|, u, p, b, kappa, tau, d|r'|/ds)`` at s, as :meth:`lookup` gives them (``b`` is
+        ``()`` in the plane; ``d|r'|/ds = u . r''``, summed as ``sum`` does, 0 where ``r' = 0``)."""
+        i, t, h00, h10, h01, h11 = self._basis(s)
         if self.dim == 2:
             k = 2 * i
             r0x, r0y, r1x, r1y = self._r[k:k + 4]
@@ -298,29 +298,14 @@ class PathTable:
             kappa = (drx * ddry - dry * ddrx) / speed**3
             dspeed = 0.0 + ux * ddrx + uy * ddry if speed > 0 else 0.0
             return r, speed, (ux, uy), (-uy, ux), (), kappa, 0.0, dspeed
-        k = 3 * i
-        r0, r1 = self._r[k:k + 3], self._r[k + 3:k + 6]
-        d0, d1 = self._dr[k:k + 3], self._dr[k + 3:k + 6]
-        a0, a1 = self._ddr[k:k + 3], self._ddr[k + 3:k + 6]
-        j0, j1 = self._dddr[k:k + 3], self._dddr[k + 3:k + 6]
-        rng = range(3)
-        r = tuple([h00 * r0[k] + h10 * d0[k] + h01 * r1[k] + h11 * d1[k] for k in rng])
-        dr = tuple([h00 * d0[k] + h10 * a0[k] + h01 * d1[k] + h11 * a1[k] for k in rng])
-        ddr = tuple([h00 * a0[k] + h10 * j0[k] + h01 * a1[k] + h11 * j1[k] for k in rng])
-        dddr = tuple([j0[k] + t * (j1[k] - j0[k]) for k in rng])
+        r, dr, ddr, dddr = self._hermite_3d(i, t, h00, h10, h01, h11)
         u, p, b, kappa, tau, speed = frenet(dr, ddr, dddr)
         dspeed = 0.0 + u[0] * ddr[0] + u[1] * ddr[1] + u[2] * ddr[2] if speed > 0 else 0.0
         return r, speed, u, p, b or (), kappa, tau or 0.0, dspeed
 
     def tangent(self, s: float) -> tuple[Vec, float]:
         """``(u, |r'|)`` at s, as :meth:`lookup` gives them."""
-        i, t = self._cell(s)
-        h = self.ds
-        t2, t3 = t * t, t * t * t
-        h00 = 2.0 * t3 - 3.0 * t2 + 1.0
-        h10 = (t3 - 2.0 * t2 + t) * h
-        h01 = -2.0 * t3 + 3.0 * t2
-        h11 = (t3 - t2) * h
+        i, t, h00, h10, h01, h11 = self._basis(s)
         if self.dim == 2:
             k = 2 * i
             d0x, d0y, d1x, d1y = self._dr[k:k + 4]
