@@ -33,10 +33,38 @@ def _split(scalar: str) -> tuple[str, int | None]:
     return (m.group(1), int(m.group(2)) - 1) if m else (scalar, None)
 
 
-def plain_loop(ssp: str | Path, stop: float) -> tuple[float, float, dict[str, np.ndarray]]:
-    """(stepping seconds of the plain loop, of the master on the same system, the plain trajectories)."""
+#: a connection into a unit: (target base, index, source unit, source base, index, factor, offset)
+Feed = tuple[str, int | None, str, str, int | None, float, float]
+
+
+def plain_models(system: Any, units: dict[str, Any], start: float, stop: float
+                 ) -> tuple[Any, dict[str, Any], dict[str, dict[str, Any]], dict[str, list[Feed]]]:
+    """``units`` (direct-path units of ``system``) initialized by the master (start values, the
+    system's parameters), then ``(master, plain model, its inputs mapping, the connections into it)``
+    per unit, the models stepping: what a plain-model loop steps by hand."""
     from cosim.direct_unit import DirectFmuUnit
     from cosim.master import Master
+
+    master = Master(system, units, float(system.experiment.step_size), "gauss-seidel", None, {})
+    master.initialize(start, stop, system.parameter_values(None))
+    models: dict[str, Any] = {}
+    inputs: dict[str, dict[str, Any]] = {}
+    for name, unit in units.items():
+        assert isinstance(unit, DirectFmuUnit)
+        slave = unit._slave
+        models[name] = slave._ensure_model()
+        slave._stepping = True
+        inputs[name] = slave.inputs()
+    feeds: dict[str, list[Feed]] = {n: [] for n in units}
+    for c in system.connections:
+        tb, ti = _split(c.end[1])
+        sb, si = _split(c.start[1])
+        feeds[c.end[0]].append((tb, ti, c.start[0], sb, si, c.factor, c.offset))
+    return master, models, inputs, feeds
+
+
+def plain_loop(ssp: str | Path, stop: float) -> tuple[float, float, dict[str, np.ndarray]]:
+    """(stepping seconds of the plain loop, of the master on the same system, the plain trajectories)."""
     from cosim.simulation import open_system, simulate
 
     system, _owned = open_system(ssp)
@@ -45,24 +73,8 @@ def plain_loop(ssp: str | Path, stop: float) -> tuple[float, float, dict[str, np
     master_run = simulate(system, stop_time=stop, unit_loader="python")
     units = {name: comp.make_unit("python") for name, comp in system.components.items()}
     try:
-        master = Master(system, units, step, "gauss-seidel", None, {})
-        master.initialize(start, stop, system.parameter_values(None))
-        models: dict[str, Any] = {}
-        inputs: dict[str, dict[str, Any]] = {}
-        for name, unit in units.items():
-            assert isinstance(unit, DirectFmuUnit)
-            slave = unit._slave
-            models[name] = slave._ensure_model()
-            slave._stepping = True
-            inputs[name] = slave.inputs()
+        master, models, inputs, feeds = plain_models(system, units, start, stop)
         outputs = {name: models[name].outputs(units[name].time, inputs[name]) for name in units}
-        # connections per target unit: (target base, index, source unit, source base, index, factor, offset)
-        Feed = tuple[str, int | None, str, str, int | None, float, float]
-        feeds: dict[str, list[Feed]] = {n: [] for n in units}
-        for c in system.connections:
-            tb, ti = _split(c.end[1])
-            sb, si = _split(c.start[1])
-            feeds[c.end[0]].append((tb, ti, c.start[0], sb, si, c.factor, c.offset))
         order = master.order
         recorded = [(inst, *_split(var)) for inst, var in master.recorded]
         n = int(round((stop - start) / step))

@@ -27,24 +27,16 @@ COLUMNS = {"q [rad]": slice(0, 3), "dq [rad/s]": slice(3, 6), "x [m]": slice(6, 
 
 def closed_loop(ssp: Path, stop: float, scheme: str) -> np.ndarray:
     """Per macro step: the arm's q, dq, x, the controller's tau_q, e_1 (3 each)."""
-    from plain_loop import _split
+    from plain_loop import plain_models
     from scipy.integrate import solve_ivp
 
-    from cosim.master import Master
     from cosim.simulation import open_system
 
     system, _owned = open_system(ssp)
     step = float(system.experiment.step_size)
     units = {name: comp.make_unit("python") for name, comp in system.components.items()}
     try:
-        master = Master(system, units, step, "gauss-seidel", None, {})
-        master.initialize(0.0, stop, system.parameter_values(None))
-        models, inputs = {}, {}
-        for name, unit in units.items():
-            slave = unit._slave
-            models[name] = slave._ensure_model()
-            slave._stepping = True
-            inputs[name] = slave.inputs()
+        master, models, inputs, feeds = plain_models(system, units, 0.0, stop)
         plant = models["arm_plant"]
         if scheme == "dop853":
             arm, n = plant.arm, plant.arm.n
@@ -65,11 +57,6 @@ def closed_loop(ssp: Path, stop: float, scheme: str) -> np.ndarray:
         else:
             plant.max_substep = float(scheme)
         outputs = {name: models[name].outputs(0.0, inputs[name]) for name in units}
-        feeds: dict[str, list[tuple[Any, ...]]] = {n: [] for n in units}
-        for c in system.connections:
-            tb, ti = _split(c.end[1])
-            sb, si = _split(c.start[1])
-            feeds[c.end[0]].append((tb, ti, c.start[0], sb, si, c.factor, c.offset))
         rows = []
         for k in range(int(round(stop / step))):
             t = k * step
