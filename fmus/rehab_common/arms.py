@@ -224,14 +224,11 @@ class PlanarArm2(_Arm):
         )
 
     def jacobian_t(self, q: Sequence[float]) -> Mat:
-        q1, q2 = q[0], q[1]
-        l1, l2 = self.l1, self.l2
-        s1, c1 = math.sin(q1), math.cos(q1)
-        s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-        return ((-l1 * s1 - l2 * s12, -l2 * s12), (l1 * c1 + l2 * c12, l2 * c12))
+        return self.kinematics_t(q)[1]
 
     def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
-        """``(fk_t(q), jacobian_t(q))``, the same bits, with the sines and cosines taken once."""
+        """``(fk_t(q), jacobian_t(q))`` with the sines and cosines taken once (fk_t alone the same
+        bits; jacobian_t is this Jacobian)."""
         q1, q2 = q[0], q[1]
         l1, l2 = self.l1, self.l2
         s1, c1 = math.sin(q1), math.cos(q1)
@@ -360,22 +357,11 @@ class ElbowArm3(_Arm):
         return (math.cos(q1) * rho, math.sin(q1) * rho, z)
 
     def jacobian_t(self, q: Sequence[float]) -> Mat:
-        q1, q2, q3 = q[0], q[1], q[2]
-        a2, a3 = self.a2, self.a3
-        s1, c1 = math.sin(q1), math.cos(q1)
-        s2, c2 = math.sin(q2), math.cos(q2)
-        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
-        rho = a2 * c2 + a3 * c23
-        drho2 = -(a2 * s2 + a3 * s23)
-        drho3 = -a3 * s23
-        return (
-            (-s1 * rho, c1 * drho2, c1 * drho3),
-            (c1 * rho, s1 * drho2, s1 * drho3),
-            (0.0, rho, a3 * c23),
-        )
+        return self.kinematics_t(q)[1]
 
     def kinematics_t(self, q: Sequence[float]) -> tuple[Vec, Mat]:
-        """``(fk_t(q), jacobian_t(q))``, the same bits, with the sines and cosines taken once."""
+        """``(fk_t(q), jacobian_t(q))`` with the sines and cosines taken once (fk_t alone the same
+        bits; jacobian_t is this Jacobian)."""
         q1, q2, q3 = q[0], q[1], q[2]
         a2, a3 = self.a2, self.a3
         s1, c1 = math.sin(q1), math.cos(q1)
