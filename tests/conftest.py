@@ -9,7 +9,10 @@ Locally the default (random) profile stays active, so developers keep finding ne
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
@@ -22,3 +25,13 @@ settings.register_profile(
 )
 if "CI" in os.environ:
     settings.load_profile("ci")
+
+
+@pytest.fixture()
+def startup_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A fresh start-up cache (``HAPTIC_COSIM_BYTECODE_CACHE``) for one test, with Python allowed to
+    write bytecode (this machine's environment sets ``PYTHONDONTWRITEBYTECODE``, which turns it off)."""
+    folder = tmp_path / "startup_cache"
+    monkeypatch.setenv("HAPTIC_COSIM_BYTECODE_CACHE", str(folder))
+    monkeypatch.setattr(sys, "dont_write_bytecode", False)
+    return folder

@@ -38,17 +38,10 @@ def _import_fresh(resources: Path, package: str):
             del sys.modules[name]
 
 
-@pytest.fixture()
-def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "bytecode"
-    monkeypatch.setenv("HAPTIC_COSIM_BYTECODE_CACHE", str(folder))
-    monkeypatch.setattr(sys, "dont_write_bytecode", False)
-    return folder
-
-
-def test_second_extraction_runs_the_cached_code_under_its_own_path(tmp_path, cache, monkeypatch) -> None:
+def test_second_extraction_runs_the_cached_code_under_its_own_path(tmp_path, startup_cache,
+                                                                   monkeypatch) -> None:
     first = _import_fresh(_extracted(tmp_path / "run1" / "resources", "_hc_cache_a"), "_hc_cache_a")
-    entry = cache / f"{entry_key(SOURCE)}.code"
+    entry = startup_cache / f"{entry_key(SOURCE)}.code"
     assert entry.is_file(), "the compiled module is kept by the content of its source"
     compiled = []
     original = CachedSourceLoader.source_to_code
@@ -62,9 +55,9 @@ def test_second_extraction_runs_the_cached_code_under_its_own_path(tmp_path, cac
     assert file == code_file == str(second_dir / "_hc_cache_a" / "model.py"), "tracebacks name this copy"
 
 
-def test_changed_or_damaged_sources_and_entries_are_compiled(tmp_path, cache, monkeypatch) -> None:
+def test_changed_or_damaged_sources_and_entries_are_compiled(tmp_path, startup_cache, monkeypatch) -> None:
     _import_fresh(_extracted(tmp_path / "a" / "resources", "_hc_cache_b"), "_hc_cache_b")
-    entry = cache / f"{entry_key(SOURCE)}.code"
+    entry = startup_cache / f"{entry_key(SOURCE)}.code"
     entry.write_bytes(entry.read_bytes()[:40] + b"damaged")
     compiled = []
     original = CachedSourceLoader.source_to_code
@@ -78,21 +71,21 @@ def test_changed_or_damaged_sources_and_entries_are_compiled(tmp_path, cache, mo
     assert len(compiled) == 2, "another source is another entry"
 
 
-def test_nothing_written_when_python_writes_no_bytecode(tmp_path, cache, monkeypatch) -> None:
+def test_nothing_written_when_python_writes_no_bytecode(tmp_path, startup_cache, monkeypatch) -> None:
     monkeypatch.setattr(sys, "dont_write_bytecode", True)
     module = _import_fresh(_extracted(tmp_path / "r" / "resources", "_hc_cache_c"), "_hc_cache_c")
     assert module.VALUE > 3.14
-    assert not cache.exists() or not list(cache.iterdir())
+    assert not startup_cache.exists() or not list(startup_cache.iterdir())
 
 
-def test_other_folders_keep_the_standard_loader(tmp_path, cache) -> None:
+def test_other_folders_keep_the_standard_loader(tmp_path, startup_cache) -> None:
     fmu_bytecode.install(str(tmp_path / "registered"))
     with pytest.raises(ImportError):
         fmu_bytecode._finder_for(str(tmp_path / "elsewhere"))
     shutil.rmtree(tmp_path / "registered", ignore_errors=True)
 
 
-def test_import_scan_is_kept_by_content_and_bad_imports_still_fail(tmp_path, cache) -> None:
+def test_import_scan_is_kept_by_content_and_bad_imports_still_fail(tmp_path, startup_cache) -> None:
     from cosim import fmu_build
 
     unit = tmp_path / "fmus" / "unit_x"
@@ -102,7 +95,7 @@ def test_import_scan_is_kept_by_content_and_bad_imports_still_fail(tmp_path, cac
     parts = ["fmus", "unit_x"]
     first = fmu_build._relative_import_targets(source, parts)
     fmu_build._IMPORT_TARGETS.clear()  # as a new process
-    assert [p.name for p in cache.iterdir() if p.name.startswith("imports-")], "the scan is kept"
+    assert [p.name for p in startup_cache.iterdir() if p.name.startswith("imports-")], "the scan is kept"
     assert fmu_build._relative_import_targets(source, parts) == first == {"shell", "sbw_common"}
     source.write_text("from cosim.master import Master\n")  # another content: scanned, refused
     fmu_build._IMPORT_TARGETS.clear()

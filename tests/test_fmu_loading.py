@@ -3,7 +3,6 @@ extracted only when the binary loader needs them (start-up cost, docs/performanc
 
 from __future__ import annotations
 
-import sys
 import zipfile
 from pathlib import Path
 
@@ -15,14 +14,6 @@ from cosim.errors import InputError
 from cosim.fmu_unit import FmuFile, FmuUnit, _summary
 
 
-@pytest.fixture()
-def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "cache"
-    monkeypatch.setenv("HAPTIC_COSIM_BYTECODE_CACHE", str(folder))
-    monkeypatch.setattr(sys, "dont_write_bytecode", False)
-    return folder
-
-
 def _copy(tmp_path: Path, unit: str, name: str) -> Path:
     """A copy of a built test unit under a new name (a new file: its own extraction)."""
     target = tmp_path / name
@@ -30,9 +21,9 @@ def _copy(tmp_path: Path, unit: str, name: str) -> Path:
     return target
 
 
-def test_summary_from_the_cache_equals_the_parsed_one(tmp_path, cache, monkeypatch) -> None:
+def test_summary_from_the_cache_equals_the_parsed_one(tmp_path, startup_cache, monkeypatch) -> None:
     first = FmuFile(_copy(tmp_path, "engine_mass", "a.fmu"))
-    entries = sorted(cache.glob("md-*"))
+    entries = sorted(startup_cache.glob("md-*"))
     assert len(entries) == 1, "the summary is kept by the model description's content"
     parsed = []
     original = FmuFile._parse
@@ -49,15 +40,15 @@ def test_summary_from_the_cache_equals_the_parsed_one(tmp_path, cache, monkeypat
     assert _summary(second.model_description)["variables"] == list(second.variables.values())
 
 
-def test_a_damaged_cache_entry_is_read_again(tmp_path, cache) -> None:
+def test_a_damaged_cache_entry_is_read_again(tmp_path, startup_cache) -> None:
     first = FmuFile(_copy(tmp_path, "engine_mass", "a.fmu"))
-    (entry,) = cache.glob("md-*")
+    (entry,) = startup_cache.glob("md-*")
     entry.write_bytes(entry.read_bytes()[:-5] + b"xxxxx")
     second = FmuFile(_copy(tmp_path, "engine_mass", "b.fmu"))
     assert second.variables == first.variables
 
 
-def test_a_bad_model_description_is_refused_with_or_without_the_cache(tmp_path, cache) -> None:
+def test_a_bad_model_description_is_refused_with_or_without_the_cache(tmp_path, startup_cache) -> None:
     good = fmu("engine_gain")
     bad = tmp_path / "bad.fmu"
     with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
@@ -72,7 +63,7 @@ def test_a_bad_model_description_is_refused_with_or_without_the_cache(tmp_path, 
             FmuFile(bad)
         messages.append(str(info.value))
     assert messages[0] == messages[1]
-    assert not list(cache.glob("md-*")), "what cannot be read is not kept"
+    assert not list(startup_cache.glob("md-*")), "what cannot be read is not kept"
 
 
 def test_binaries_are_extracted_only_for_the_binary_loader(tmp_path) -> None:
