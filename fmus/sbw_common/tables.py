@@ -81,6 +81,21 @@ class OddTable:
         i = bisect_right(k, v)
         return (k[i - 1] if i > 0 else -math.inf), (k[i] if i < len(k) else math.inf)
 
+    def piece_line(self, v: float) -> tuple[float, float]:
+        """``(slope, offset)`` of the linear piece :meth:`piece_bounds` puts ``v`` in: on it
+        ``f(v) = slope*v + offset`` (taken from the table's points, so the same for every ``v`` of
+        the piece, to the bit)."""
+        lo, hi = self.piece_bounds(v)
+        inside = (0.5 * (lo + hi) if math.isfinite(lo + hi) else lo + 1.0 if math.isfinite(lo)
+                  else hi - 1.0)
+        a = -inside if inside < 0.0 else inside
+        if a >= self.x_last:
+            return 0.0, (-self.y_last if inside < 0.0 else self.y_last)
+        i = bisect_right(self.x, a)
+        k = self.slopes[i]
+        offset = self.y[i - 1] - k * self.x[i - 1]
+        return k, (-offset if inside < 0.0 else offset)
+
     def value_and_slope(self, v: float) -> tuple[float, float]:
         """``(f(v), f'(v))``; at a breakpoint the slope of the segment above |v|."""
         if -self.x1 < v < self.x1:  # the piece through 0: the common case, no search

@@ -95,6 +95,7 @@ from pathlib import Path
 from typing import Any
 
 from ..sbw_common.tables import OddTable, read_csv_table
+from .exponential import phi_matrices
 
 _TABLE_DIR = Path(__file__).parent / "tables"
 _DEG = math.pi / 180.0
@@ -155,6 +156,7 @@ DEFAULTS: dict[str, Any] = {
     "tolerance": 1e-6,
     "rtol": 1e-4,
     "min_substep": 1e-3 / 16,
+    "exact_linear_steps": True,
 }
 
 _POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep", "min_substep")
@@ -244,6 +246,15 @@ class SbwReference:
         self._h_next = self.max_substep
         self._constants = self._substep_constants()
         self.rejected_steps = 0
+        flag = p["exact_linear_steps"]
+        if isinstance(flag, str):
+            if flag.strip().lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"sbw_reference: exact_linear_steps must be true or false, got {flag!r}")
+            flag = flag.strip().lower() in ("true", "1")
+        self.exact_linear_steps = bool(flag)
+        #: (piece bounds, step) -> the exact step's coefficients (see _exact_coefficients)
+        self._exact: dict[tuple[tuple[float, ...], float], tuple[Any, ...]] = {}
+        self.exact_steps = 0
 
     # -- the equations ----------------------------------------------------------
     def aligning_torque(self, theta_rw: float) -> tuple[float, float]:
@@ -694,6 +705,105 @@ class SbwReference:
         self._bounds = self._piece_bounds(beyond)
         self._kinked_substep(x, (1.0 - lo) * h, tau0 + dtau * lo, tau1, budget - 1, beyond)
 
+    def linear_part(self, x: Sequence[float]) -> tuple[list[list[float]], list[float]]:
+        """``(L, c)``: the right-hand side on the linear pieces of every table that ``x`` lies in,
+        ``f = L x + c + B*tau_sw + n(x)``, without the input and the nonlinear rest ``n``.
+
+        ``n`` is the aligning torque's quadratic and cubic terms (on the road wheel's speed) and
+        the spool term ``Tv*sgn(theta_sp)*theta_sp^2`` (on the steering wheel's); ``L`` holds
+        the aligning torque's linear term, and ``B`` is ``1/Isw`` on ``dtheta_sw``."""
+        s, tb, u, wrw = self._table_arguments(x)
+        a, o_a = self.sc_friction.piece_line(s)
+        b, o_b = self.boost.piece_line(tb)
+        c, o_c = self.rack_friction.piece_line(u)
+        d, o_d = self.kp_friction.piece_line(wrw)
+        mz0, mz1 = self.Mz[0], self.Mz[1]
+        linear_slope = -self.mz_sign * mz1 * self.mz_per_rad  # d/dtheta_rw of mz_sign*(Mz0 - Mz1*a)
+        J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77 = self._jacobian_entries(
+            0.0, a, b, c, d, linear_slope
+        )
+        L = [
+            [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [J21, J22, J23, J24, 0.0, 0.0, 0.0],
+            [J31, 1.0, J33, J34, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, J53, J54, J55, J56, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, J74, 0.0, J76, J77],
+        ]
+        constant = [0.0, -o_a / self.Isw, 0.0, 0.0, (o_b - o_c) / self.Mrack, 0.0,
+                    -(o_d + self.mz_sign * mz0) / self.Iw]
+        return L, constant
+
+    def _exact_coefficients(self, x: Sequence[float], h: float) -> tuple[Any, ...]:
+        """The exact step over ``h`` on the pieces of ``x`` (see :meth:`_exact_step`):
+        ``(E rows, d, u1, u2, u7, v1, v7)``, each a tuple of 7 floats (``E`` 7 of them)."""
+        L, constant = self.linear_part(x)
+        E, P1, P2 = phi_matrices(L, h, self._error_scale if self.tolerance > 0.0 else None)
+        d = tuple(sum(P1[i][j] * constant[j] for j in range(7)) for i in range(7))
+        return (
+            tuple(tuple(row) for row in E), d,
+            tuple(P1[i][1] / self.Isw for i in range(7)), tuple(P2[i][1] / self.Isw for i in range(7)),
+            tuple(P1[i][6] / self.Iw for i in range(7)),
+            tuple(P2[i][1] / (h * self.Isw) for i in range(7)),
+            tuple(P2[i][6] / (h * self.Iw) for i in range(7)),
+        )
+
+    def _exact_step(self, x: list[float], h: float, tau0: float, slope: float) -> bool:
+        """The step from ``x`` over ``h`` with the input ``tau0 + slope*s``, solved exactly on the
+        linear pieces of the tables ``x`` lies in, if the end lies in them too; ``False`` (and
+        ``x`` unchanged) if it does not or if the nonlinear rest changes too much over the step.
+
+        On fixed pieces the model is ``x' = L x + c + B*tau + n(x)`` (:meth:`linear_part`), ``n``
+        small (the aligning torque's curvature).  The step is the exponential time differencing
+        scheme ETD2RK of Cox and Matthews (J. Comput. Phys. 176, 2002): the exact solution with
+        ``n`` held at its start value (a predictor ``z``), corrected by ``n`` varying linearly to its
+        value at ``z``; the correction is the predictor's error, and must be within the sub-steps'
+        error tolerance.  The stiff column mode and the ~167 Hz ringing are part of ``L``: they
+        cost nothing here, where ROS2 needs sub-steps of 1/8 ms to follow the ringing.
+        """
+        key = (self._bounds, h)
+        co = self._exact.get(key)
+        if co is None:
+            if len(self._exact) >= 256:  # a master with varying step sizes: keep the cache small
+                self._exact.clear()
+            co = self._exact[key] = self._exact_coefficients(x, h)
+        E, d, u1, u2, u7, v1, v7 = co
+        mzk, mzs = self.mz_per_rad, self.mz_sign
+        mz2, mz3 = self.Mz[2], self.Mz[3]
+        Tv = self.Tv
+        sp, rw = x[2], x[5]
+        am = rw * mzk
+        n7 = -mzs * (mz3 * am - mz2) * am * am  # the aligning torque's curvature, on the wheel
+        n2 = Tv * sp * abs(sp)
+        drive = tau0 + n2
+        z = [
+            row[0] * x[0] + row[1] * x[1] + row[2] * x[2] + row[3] * x[3] + row[4] * x[4]
+            + row[5] * x[5] + row[6] * x[6] + di + a1 * drive + a2 * slope + a7 * n7
+            for row, di, a1, a2, a7 in zip(E, d, u1, u2, u7, strict=True)
+        ]
+        am = z[5] * mzk
+        dn7 = -mzs * (mz3 * am - mz2) * am * am - n7
+        dn2 = Tv * z[2] * abs(z[2]) - n2
+        scale, rtol = self._error_scale, self.rtol
+        error = 0.0
+        for i in range(7):
+            correction = v1[i] * dn2 + v7[i] * dn7
+            z[i] += correction
+            e = abs(correction) / (scale[i] + rtol * abs(z[i]))
+            if e > error:
+                error = e
+        if error > 1.0:
+            return False
+        s_lo, s_hi, tb_lo, tb_hi, u_lo, u_hi, w_lo, w_hi = self._bounds
+        tb = z[2] - z[3] / self.Rp
+        s = z[1] + (self.Ksc * (z[0] - z[2]) - self.KT * tb) / self.Bsc
+        if not (s_lo <= s < s_hi and tb_lo <= tb < tb_hi and u_lo <= z[4] < u_hi and w_lo <= z[6] < w_hi):
+            return False
+        x[:] = z
+        self.exact_steps += 1
+        return True
+
     def held_input(self, t: float, dt: float, inputs: dict[str, Any]) -> tuple[float, float]:
         """``(tau at t, slope)``: the input over the step from ``t`` to ``t + dt`` as a line.
 
@@ -787,7 +897,7 @@ class SbwReference:
             for i in range(n):
                 sub(x, h, tau0 + slope * (i * h), tau0 + slope * ((i + 1) * h))
             self.substeps_taken += n
-        else:
+        elif not (self.exact_linear_steps and self._exact_step(x, dt, tau0, slope)):
             self._adaptive_steps(x, dt, tau0, slope)
         self.mean_acceleration = (x[1] - speed_before) / dt
         self._tau_sample = float(inputs["tau_sw"])
