@@ -355,15 +355,19 @@ def test_kink_handling_is_what_keeps_the_slalom_accurate(radau_solutions: dict[s
     assert _errors(kinked, radau_solutions["slalom"])["theta_sw"][0] < 0.5 * ENCODER_COUNT
 
 
+@pytest.mark.parametrize("exact", [True, False], ids=["exact", "ros2"])
 @pytest.mark.parametrize("case", ["slalom", "circle"])
-def test_accelerations_are_well_conditioned(case: str, radau_solutions: dict[str, np.ndarray]) -> None:
-    """The raw right-hand side at the integrated state multiplies the state's distance from the
-    stiff zone's slow manifold by ~1.8e5 1/s; the ddtheta_sw output (slow-manifold acceleration
-    there) and ddtheta_sw_mean = (dtheta_sw(t) - dtheta_sw(t - dt))/dt do not: both at least 10x
-    closer to Radau's."""
+def test_accelerations_are_well_conditioned(case: str, exact: bool,
+                                            radau_solutions: dict[str, np.ndarray]) -> None:
+    """The raw right-hand side at a state off the stiff zone's slow manifold multiplies its
+    distance from the manifold by ~1.8e5 1/s.  With ROS2 sub-steps only, the integrated state is
+    off it by the integration error: the ddtheta_sw output (slow-manifold acceleration there) and
+    ddtheta_sw_mean = (dtheta_sw(t) - dtheta_sw(t - dt))/dt are at least 10x closer to Radau's than
+    the raw right-hand side.  The exact steps keep the state on the manifold to rounding: there
+    even the raw right-hand side is close, and both outputs are closer to Radau's than with ROS2."""
     driver = CASES[case]
     ref = radau_solutions[case]
-    m = SbwReference()
+    m = SbwReference({"exact_linear_steps": exact})
     raw, instantaneous, mean = np.zeros(10001), np.zeros(10001), np.zeros(10001)
     for k in range(10000):
         speed = m.x[1]
@@ -378,8 +382,13 @@ def test_accelerations_are_well_conditioned(case: str, radau_solutions: dict[str
     ref_mean = np.r_[0.0, np.diff(ref[:, 1]) / 1e-3]
     rms = lambda e: float(np.sqrt(np.mean(np.square(e[1000:]))))  # noqa: E731
     raw_error = rms(raw - ref_instantaneous)
-    assert rms(instantaneous - ref_instantaneous) < 0.1 * raw_error
-    assert rms(mean - ref_mean) < 0.1 * raw_error
+    if exact:  # measured: slalom 0.68 and 0.53 (ROS2 only: 0.81, 0.60), circle 2e-5 and 7e-6
+        limit = {"slalom": 0.75, "circle": 1e-4}[case]
+        assert rms(instantaneous - ref_instantaneous) < limit
+        assert rms(mean - ref_mean) < limit
+    else:
+        assert rms(instantaneous - ref_instantaneous) < 0.1 * raw_error
+        assert rms(mean - ref_mean) < 0.1 * raw_error
 
 
 def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.ndarray]) -> None:
@@ -607,14 +616,24 @@ def test_divergence_beyond_the_aligning_torque_peak_is_physical() -> None:
     assert max(below) < 0.0
     assert all(e.real > 0.0 and e.imag == 0.0 for e in beyond)
 
-    # the ROS2 sub-steps follow Radau up to the runaway, then the model says why it stopped
-    model = SbwReference({"boost_scale": boost_scale})
-    states = run_model(model, tau, 0.3)
+    # the model (exact steps and ROS2 sub-steps alike) follows Radau up to the runaway and runs
+    # away with it: the road wheel passes the fit's peak within 5 ms of Radau's run passing it
     ref = sol.sol(np.arange(301) * 1e-3).T
-    assert np.max(np.abs(states[:, 0] - ref[:, 0])) < ENCODER_COUNT
-    assert np.max(np.abs(states[:, 5] - ref[:, 5])) < 1e-4 * np.max(np.abs(ref[:, 5]))
+    passed_at = float(sol.t[np.argmax(sol.y[5] > peak_angle)])
+    for exact in (True, False):
+        model = SbwReference({"boost_scale": boost_scale, "exact_linear_steps": exact})
+        states = run_model(model, tau, 0.3)
+        assert np.max(np.abs(states[:, 0] - ref[:, 0])) < ENCODER_COUNT
+        assert np.max(np.abs(states[:, 5] - ref[:, 5])) < 1e-4 * np.max(np.abs(ref[:, 5]))
+        k = 300
+        while model.x[5] <= peak_angle:
+            model.step(k * 1e-3, 1e-3, {"tau_sw": tau(k * 1e-3)})
+            k += 1
+        assert abs(k * 1e-3 - passed_at) < 5e-3, (exact, k, passed_at)
+    # beyond the peak the solution is physically meaningless and chaotic (where it ends depends
+    # on every rounding); the ROS2 sub-steps' run leaves the state bounds, and the model says why
     with pytest.raises(FloatingPointError, match=r"blew up at t=0\.4.*theta_rw=.*peak.*positive eigenvalue"):
-        for k in range(300, 500):
+        for k in range(k, 500):
             model.step(k * 1e-3, 1e-3, {"tau_sw": tau(k * 1e-3)})
 
 

@@ -27,23 +27,10 @@ class _SteppedReference(SbwReference):
 
 class sbw_reference(ShellSlave):
     description = (
-        "Reference steering system (target steering feel: hydraulic power steering), spec sbw.md "
-        "section 3, thesis eqs. 4.5-4.9 and appendix H: 7 states (theta_sw, dtheta_sw, theta_sp, "
-        "y_rack, dy_rack, theta_rw, dtheta_rw), odd piecewise-linear boost and friction tables held "
-        "beyond their last point (vector parameters), CarSim-fit aligning torque "
-        "tau_fb = mz_sign*Mz(theta_rw in mz_angle_unit). Integration: sub-steps of the L-stable "
-        "2-stage Rosenbrock method ROS2 (Verwer et al. 1999) with the analytic Jacobian, sized by "
-        "error control (embedded first-order estimate, tolerance 1e-6 rad + rtol 1e-4, between "
-        "min_substep = 1/16 ms and max_substep = 1 ms; tolerance = 0: fixed ceil(dt/max_substep) "
-        "sub-steps); a sub-step that "
-        "crosses a table kink is split at the kink (found by bisection) and finished with the "
-        "Jacobian of the far side. "
-        "Input hold (input_hold): 'interpolate' (default, as in the bundled systems; samples at the "
-        "step end, as a Gauss-Seidel master that steps the driver first delivers them) interpolates "
-        "linearly from the previous sample; 'extrapolate' (samples at the step start, FMI semantics "
-        "as in FMPy/libcosim) holds tau_sw as the line through its last two samples (constant on the "
-        "first two steps and where an increment looks like a jump, e.g. a step input); 'derivative' "
-        "uses the input dtau_sw as the slope; 'zoh' holds it constant."
+        "Reference steering system (the target feel: a hydraulic power steering, spec sbw.md section 3, "
+        "thesis eqs. 4.5-4.9): 7 states, odd piecewise-linear boost and friction tables, the CarSim-fit "
+        "aligning torque; exact steps on the tables' linear pieces, error-controlled ROS2 sub-steps across "
+        "their kinks, tau_sw held per input_hold. Equations and numerics: docs/systems/sbw.md."
     )
 
     VARIABLES = (
@@ -113,6 +100,8 @@ class sbw_reference(ShellSlave):
         _param("min_substep", "s", "smallest error-controlled sub-step (bounds the work per macro step)"),
         _param("kink_bisections", "1", "bisections locating a table kink in a sub-step (0: off)",
                "Integer"),
+        _param("exact_linear_steps", "1", "a macro step on one linear piece of every table is solved exactly "
+               "(matrix exponential; false: ROS2 sub-steps only, the results before this option)", "Boolean"),
     )
 
     def make_model(self, params: dict[str, Any]) -> SbwReference:
