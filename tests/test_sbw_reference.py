@@ -12,8 +12,9 @@ Tolerances and where they come from:
   input_hold = interpolate).  Measured: slalom 0.17 counts, circle 0.004 counts;
 * Jacobian vs central differences: 1e-6 relative; the structured ROS2 solve vs a dense numpy
   ROS2 step: 1e-12 relative;
-* accelerations: the outputs at least 10x closer (rms) to Radau's than the raw right-hand side
-  at the integrated state.
+* accelerations: with ROS2 sub-steps only, the outputs at least 10x closer (rms) to Radau's than
+  the raw right-hand side at the integrated state; with the exact steps (the default), closer to
+  Radau's than with ROS2.
 """
 
 from __future__ import annotations
@@ -633,8 +634,8 @@ def test_divergence_beyond_the_aligning_torque_peak_is_physical() -> None:
     # beyond the peak the solution is physically meaningless and chaotic (where it ends depends
     # on every rounding); the ROS2 sub-steps' run leaves the state bounds, and the model says why
     with pytest.raises(FloatingPointError, match=r"blew up at t=0\.4.*theta_rw=.*peak.*positive eigenvalue"):
-        for k in range(k, 500):
-            model.step(k * 1e-3, 1e-3, {"tau_sw": tau(k * 1e-3)})
+        for j in range(k, 500):
+            model.step(j * 1e-3, 1e-3, {"tau_sw": tau(j * 1e-3)})
 
 
 @st.composite
