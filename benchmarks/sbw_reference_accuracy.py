@@ -10,11 +10,16 @@ and the rms error of theta_sw (in encoder counts of 2*pi/72000 rad), dtheta_sw, 
 theta_rw; the sub-steps, rejected steps, kink splits, the trial steps that located the kinks
 and the ROS2 calls (every trial counted) per 10 s; the plain model's CPU time per macro step (median, p90).
 
+Both integrations are measured in one run: the default (exact steps on the tables' linear
+pieces, ROS2 sub-steps across kinks) and ``exact_linear_steps = false`` (ROS2 sub-steps only,
+the integration before issue 16's exact steps); ``--integrations exact`` or ``ros2`` picks one.
+
 ``--model-root`` imports the model from another checkout (e.g. a worktree of main), for an A/B
 of two versions of the integrator (run the script once per root; the Radau solutions are the
 same).
 
     python benchmarks/sbw_reference_accuracy.py [--cases slalom,circle] [--stop 10]
+                                                [--integrations exact,ros2]
                                                 [--model-root /path/to/other/checkout]
 """
 
@@ -46,10 +51,12 @@ def samples(case: str, n: int) -> np.ndarray:
     return tau
 
 
-def run_model(tau: np.ndarray) -> tuple[np.ndarray, dict[str, float], list[int]]:
-    from fmus.sbw_reference.model import SbwReference
+def run_model(tau: np.ndarray, params: dict[str, object] | None = None
+              ) -> tuple[np.ndarray, dict[str, float], list[int]]:
+    from fmus.sbw_reference.model import DEFAULTS, SbwReference
 
-    m = SbwReference({"input_hold": "interpolate"})
+    params = {k: v for k, v in (params or {}).items() if k in DEFAULTS}  # an older model: its default
+    m = SbwReference({"input_hold": "interpolate", **params})
     calls = [0]
     ros2 = m._ros2_substep
 
@@ -67,7 +74,8 @@ def run_model(tau: np.ndarray) -> tuple[np.ndarray, dict[str, float], list[int]]
         m.step(k * DT, DT, {"tau_sw": float(tau[k + 1])})
         cpu.append(time.process_time_ns() - c0)
         states[k + 1] = m.x
-    counts = {"substeps": m.substeps_taken, "rejected": m.rejected_steps, "kink_splits": m.kink_splits,
+    counts = {"exact_steps": getattr(m, "exact_steps", "-"),
+              "substeps": m.substeps_taken, "rejected": m.rejected_steps, "kink_splits": m.kink_splits,
               "kink_trials": getattr(m, "kink_trials", "-"), "ros2_calls": calls[0]}
     return states, counts, cpu
 
@@ -95,25 +103,33 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", default="slalom,circle")
     parser.add_argument("--stop", type=float, default=10.0)
+    parser.add_argument("--integrations", default="exact,ros2",
+                        help="exact (the default model), ros2 (exact_linear_steps = false), or both")
     parser.add_argument("--model-root", type=Path, default=ROOT)
     args = parser.parse_args(argv)
     sys.path.insert(0, str(args.model_root.resolve()))
     n = int(round(args.stop / DT))
     print(f"sbw_reference from {args.model_root.resolve()}, 1 ms macro steps, {args.stop:g} s, "
           "error against Radau (rtol 1e-10) on the same held input")
+    integrations = {"exact": {}, "ros2": {"exact_linear_steps": False}}
+    chosen = [name.strip() for name in args.integrations.split(",")]
+    unknown = sorted(set(chosen) - set(integrations))
+    if unknown:
+        parser.error(f"--integrations: unknown {unknown} (one of {', '.join(integrations)})")
     for case in args.cases.split(","):
         tau = samples(case, n)
-        states, counts, cpu = run_model(tau)
         ref = radau(tau)
-        cpu.sort()
-        print(f"{case}: " + ", ".join(f"{k} {v}" for k, v in counts.items())
-              + f"; cpu per step median {statistics.median(cpu) / 1e3:.1f} us, "
-              f"p90 {cpu[int(0.9 * (len(cpu) - 1))] / 1e3:.1f} us, total {sum(cpu) / 1e9:.3f} s")
-        for name, i, scale, unit in REPORTED:
-            err = (states[:, i] - ref[:, i]) / scale
-            rms = math.sqrt(float(np.mean(err ** 2)))
-            print(f"  {name:<10} max {np.max(np.abs(err)):.4e}  rms {rms:.4e} "
-                  f"{unit}  (peak |state| {np.max(np.abs(ref[:, i])) / scale:.4g})")
+        for integration in chosen:
+            states, counts, cpu = run_model(tau, integrations[integration])
+            cpu.sort()
+            print(f"{case}, {integration}: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+                  + f"; cpu per step median {statistics.median(cpu) / 1e3:.1f} us, "
+                  f"p90 {cpu[int(0.9 * (len(cpu) - 1))] / 1e3:.1f} us, total {sum(cpu) / 1e9:.3f} s")
+            for name, i, scale, unit in REPORTED:
+                err = (states[:, i] - ref[:, i]) / scale
+                rms = math.sqrt(float(np.mean(err ** 2)))
+                print(f"  {name:<10} max {np.max(np.abs(err)):.4e}  rms {rms:.4e} "
+                      f"{unit}  (peak |state| {np.max(np.abs(ref[:, i])) / scale:.4g})")
     return 0
 
 
