@@ -68,6 +68,13 @@ def _load(fmu: Path, instance: str, start_values: dict[str, object]):
         if declared[name].type == "Enumeration":  # an item name -> its FMI value, set as an Integer
             items = {i.name: int(i.value) for i in declared[name].declaredType.items}
             slave.setInteger([refs[name]], [items[str(value)]])
+        elif declared[name].type == "Boolean":
+            text = str(value).strip().lower()
+            if text not in ("true", "false", "1", "0", "1.0", "0.0"):
+                raise SystemExit(f"{instance}.{name}: a Boolean is true or false, got {value!r}")
+            slave.setBoolean([refs[name]], [text in ("true", "1", "1.0")])
+        elif declared[name].type == "Integer":
+            slave.setInteger([refs[name]], [int(float(value))])
         elif isinstance(value, str):
             slave.setString([refs[name]], [value])
         else:

@@ -106,6 +106,8 @@ STATE_NAMES = ("theta_sw", "dtheta_sw", "theta_sp", "y_rack", "dy_rack", "theta_
 INPUT_HOLDS = ("extrapolate", "interpolate", "derivative", "zoh")
 #: a column-friction piece with slope/Isw above this [1/s] is stiff (the linear zone: 1.8e5 1/s)
 STIFF_RATE = 1e4
+#: the first ROS2 sub-step after a failed exact step, as a fraction of the macro step
+FALLBACK_SUBSTEP = 0.125
 #: an input increment whose slope exceeds this many times the previous one is a jump, not a trend
 JUMP_RATIO = 4.0
 
@@ -898,6 +900,10 @@ class SbwReference:
                 sub(x, h, tau0 + slope * (i * h), tau0 + slope * ((i + 1) * h))
             self.substeps_taken += n
         elif not (self.exact_linear_steps and self._exact_step(x, dt, tau0, slope)):
+            if self.exact_linear_steps:
+                # the exact solution left the pieces within the step (or its rest grew): a kink
+                # lies ahead, which a long first ROS2 sub-step can step over unseen
+                self._h_next = min(self._h_next, FALLBACK_SUBSTEP * dt)
             self._adaptive_steps(x, dt, tau0, slope)
         self.mean_acceleration = (x[1] - speed_before) / dt
         self._tau_sample = float(inputs["tau_sw"])
