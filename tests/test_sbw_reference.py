@@ -9,7 +9,8 @@ Tolerances and where they come from:
   the FMU's default sub-stepping; the reference is scipy Radau (rtol 1e-9, atol 1e-12) driven by
   the continuous tau_sw(t), the model sees tau_sw only at the 1 ms grid (start-of-step samples,
   FMI semantics; end-of-step samples, as cosim run's Gauss-Seidel delivers them, with
-  input_hold = interpolate).  Measured: slalom 0.17 counts, circle 0.004 counts;
+  input_hold = interpolate).  Measured: slalom 0.059 counts, circle 0.006 counts (ROS2 sub-steps
+  only, exact_linear_steps = false: 0.167 and 0.004);
 * Jacobian vs central differences: 1e-6 relative; the structured ROS2 solve vs a dense numpy
   ROS2 step: 1e-12 relative;
 * accelerations: with ROS2 sub-steps only, the outputs at least 10x closer (rms) to Radau's than
@@ -310,7 +311,8 @@ def test_agrees_with_radau_at_1ms_macro_step(case: str, radau_solutions: dict[st
                                     {"tire_spin": 30.0, "Tv": 0.5}])
 def test_agrees_with_radau_for_other_steering_feels(params: dict) -> None:
     """The steering-feel parameter sets of the systems (and the off-by-default terms) keep the
-    acceptance accuracy in the slalom, the harder case (measured: 0.12..0.18 encoder counts)."""
+    acceptance accuracy in the slalom, the harder case (measured: 0.053..0.064 encoder counts; ROS2
+    sub-steps only: 0.12..0.18)."""
     driver = CASES["slalom"]
     m = SbwReference(params)
     sol = solve_ivp(lambda t, x: m.derivatives(x, driver.value(t)[0]), (0.0, 10.0), [0.0] * 7,
