@@ -297,16 +297,20 @@ class SbwReference:
         """The analytic Jacobian d(derivatives)/dx as a dense 7x7 list (for tests and tools)."""
         th, w, sp, y, u, rw, wrw = x
         a, b, c, d, dtfb = self._rhs(th, w, sp, y, u, rw, wrw, tau_sw)[7:12]
-        j = self._jacobian_entries(sp, a, b, c, d, dtfb)
-        J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77 = j
+        return self._dense(self._jacobian_entries(sp, a, b, c, d, dtfb))
+
+    @staticmethod
+    def _dense(entries: Sequence[float]) -> list[list[float]]:
+        """The 7x7 matrix of the chain structure from :meth:`_jacobian_entries`' 14 entries."""
+        J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77 = entries
         return [
-            [0, 1, 0, 0, 0, 0, 0],
-            [J21, J22, J23, J24, 0, 0, 0],
-            [J31, 1, J33, J34, 0, 0, 0],
-            [0, 0, 0, 0, 1, 0, 0],
-            [0, 0, J53, J54, J55, J56, 0],
-            [0, 0, 0, 0, 0, 0, 1],
-            [0, 0, 0, J74, 0, J76, J77],
+            [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [J21, J22, J23, J24, 0.0, 0.0, 0.0],
+            [J31, 1.0, J33, J34, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, J53, J54, J55, J56, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, J74, 0.0, J76, J77],
         ]
 
     def _jacobian_entries(
@@ -721,18 +725,8 @@ class SbwReference:
         d, o_d = self.kp_friction.piece_line(wrw)
         mz0, mz1 = self.Mz[0], self.Mz[1]
         linear_slope = -self.mz_sign * mz1 * self.mz_per_rad  # d/dtheta_rw of mz_sign*(Mz0 - Mz1*a)
-        J21, J22, J23, J24, J31, J33, J34, J53, J54, J55, J56, J74, J76, J77 = self._jacobian_entries(
-            0.0, a, b, c, d, linear_slope
-        )
-        L = [
-            [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            [J21, J22, J23, J24, 0.0, 0.0, 0.0],
-            [J31, 1.0, J33, J34, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
-            [0.0, 0.0, J53, J54, J55, J56, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-            [0.0, 0.0, 0.0, J74, 0.0, J76, J77],
-        ]
+        # theta_sp = 0: without the Tv term's slope, which belongs to the rest
+        L = self._dense(self._jacobian_entries(0.0, a, b, c, d, linear_slope))
         constant = [0.0, -o_a / self.Isw, 0.0, 0.0, (o_b - o_c) / self.Mrack, 0.0,
                     -(o_d + self.mz_sign * mz0) / self.Iw]
         return L, constant
