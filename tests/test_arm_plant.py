@@ -27,31 +27,42 @@ def run_model(kind: str, inputs: dict, t_end: float, dt: float = 1e-3, **kw) -> 
     return plant
 
 
+#: (integrator, max_substep): the default, and RK4 as the thesis systems had it before issue 16
+SCHEMES = [("rk6", 1e-3), ("rk4", 2.5e-4)]
+
+
+@pytest.mark.parametrize(("integrator", "max_substep"), SCHEMES)
 @pytest.mark.parametrize("kind", ["2link", "3link"])
-def test_model_matches_an_independent_tight_integration(kind):
-    """Constant inputs for 1 s: RK4 sub-steps vs DOP853 at rtol 1e-12 on M ddq = tau + J^T F - C dq - G."""
+def test_model_matches_an_independent_tight_integration(kind, integrator, max_substep):
+    """Constant inputs for 1 s: the sub-steps vs DOP853 at rtol 1e-13 on M ddq = tau + J^T F - C dq - G,
+    the port work integrated as an extra state W' = dq . tau + (J dq) . F."""
     arm = make_arm(kind)
     n = arm.n
     inputs = INPUTS[kind]
     tau, F = np.array(inputs["tau_q"][:n]), np.array(inputs["F"][: arm.dim])
 
     def rhs(t, y):
-        q, dq = y[:n], y[n:]
+        q, dq = y[:n], y[n : 2 * n]
         rhs_q = tau + arm.jacobian(q).T @ F - arm.coriolis(q, dq) @ dq - arm.gravity(q)
         ddq = np.linalg.solve(arm.mass(q), rhs_q)
-        return np.concatenate([dq, ddq])
+        return np.concatenate([dq, ddq, [dq @ tau + (arm.jacobian(q) @ dq) @ F]])
 
-    sol = solve_ivp(rhs, (0, 1.0), np.concatenate([Q0[kind][:n], np.zeros(n)]), method="DOP853",
-                    rtol=1e-12, atol=1e-12)
-    plant = run_model(kind, inputs, 1.0)
+    sol = solve_ivp(rhs, (0, 1.0), np.concatenate([Q0[kind][:n], np.zeros(n), [0.0]]), method="DOP853",
+                    rtol=1e-13, atol=1e-15)
+    plant = run_model(kind, inputs, 1.0, integrator=integrator, max_substep=max_substep)
     assert np.allclose(plant.q, sol.y[:n, -1], atol=1e-8)
-    assert np.allclose(plant.dq, sol.y[n:, -1], atol=1e-7)
+    assert np.allclose(plant.dq, sol.y[n : 2 * n, -1], atol=1e-7)
     assert np.ptp(sol.y[:n], axis=1).max() > 0.1  # it really moved
+    # the work monitor: RK6's own quadrature of the stage powers (6th order), RK4's trapezoid (2nd)
+    work_error = abs(plant.work_in - sol.y[-1, -1])
+    assert work_error < (1e-9 if integrator == "rk6" else 1e-4) * abs(sol.y[-1, -1])
 
 
+@pytest.mark.parametrize(("integrator", "max_substep"), SCHEMES)
 @pytest.mark.parametrize("kind", ["2link", "3link"])
-def test_free_motion_conserves_energy_and_forced_motion_balances_it(kind):
-    plant = ArmPlant(make_arm(kind), Q0[kind], [1.0, -1.5, 0.8])
+def test_free_motion_conserves_energy_and_forced_motion_balances_it(kind, integrator, max_substep):
+    scheme = {"integrator": integrator, "max_substep": max_substep}
+    plant = ArmPlant(make_arm(kind), Q0[kind], [1.0, -1.5, 0.8], **scheme)
     zero = {"tau_q": [0.0] * 3, "F": [0.0] * 3}
     e0 = plant.outputs(0.0, zero)["energy"]
     for i in range(2000):
@@ -61,11 +72,13 @@ def test_free_motion_conserves_energy_and_forced_motion_balances_it(kind):
         np.array([1.0, -1.5, 0.8][: plant.arm.n])
     assert abs(e1 - e0) / kinetic0 < 1e-9
     assert plant.work_in == 0.0
-    forced = run_model(kind, INPUTS[kind], 1.0)
+    forced = run_model(kind, INPUTS[kind], 1.0, **scheme)
     out = forced.outputs(1.0, INPUTS[kind])
     e_start = ArmPlant(make_arm(kind), Q0[kind], [0, 0, 0]).outputs(0.0, INPUTS[kind])["energy"]
-    # energy gained = work done through tau_q and F (trapezoid monitor, O(h^2))
-    assert out["energy"] - e_start == pytest.approx(forced.work_in, rel=1e-5, abs=1e-6)
+    # energy gained = work done through tau_q and F (RK4: trapezoid monitor, O(h^2); RK6: its own
+    # quadrature of the stage powers, O(h^6))
+    rel = 1e-12 if integrator == "rk6" else 1e-5
+    assert out["energy"] - e_start == pytest.approx(forced.work_in, rel=rel, abs=1e-6 * rel)
 
 
 def test_2link_mode_uses_elements_1_and_2():
@@ -93,30 +106,57 @@ def test_statics_gravity_compensation_and_force_balance():
 
 
 def test_substep_refinement_converges():
-    coarse = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-3)
-    fine = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-4)
-    default = run_model("2link", INPUTS["2link"], 0.5)
-    err_default = np.abs(np.subtract(default.q, fine.q)).max()
+    rk4 = {"integrator": "rk4"}
+    coarse = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-3, **rk4)
+    fine = run_model("2link", INPUTS["2link"], 0.5, max_substep=1e-4, **rk4)
+    thesis = run_model("2link", INPUTS["2link"], 0.5, max_substep=2.5e-4, **rk4)
+    err_thesis = np.abs(np.subtract(thesis.q, fine.q)).max()
     err_coarse = np.abs(np.subtract(coarse.q, fine.q)).max()
-    assert err_default < 1e-10
-    assert err_default < err_coarse / 10  # RK4: 4x shorter steps, ~256x smaller error
+    assert err_thesis < 1e-10
+    assert err_thesis < err_coarse / 10  # RK4: 4x shorter steps, ~256x smaller error
+    # RK6 at the default one sub-step per 1 ms: as close to the fine RK4 as RK4's 4 sub-steps are
+    default = run_model("2link", INPUTS["2link"], 0.5)
+    assert np.abs(np.subtract(default.q, fine.q)).max() <= err_thesis
 
 
 @pytest.mark.parametrize("kind", ["2link", "3link"])
-def test_written_out_substeps_are_the_generic_ones_bit_for_bit(kind):
-    """The written-out sub-steps (the arm's dynamics inlined) give the generic RK4's bits."""
+def test_rk6_is_sixth_order(kind):
+    """Macro steps of 20 ms: halving RK6's sub-step cuts the error ~64x (2^6; RK4's would be 16x)."""
+    def q_end(max_substep):
+        return np.array(run_model(kind, INPUTS[kind], 0.4, dt=0.02, max_substep=max_substep).q)
+    fine = q_end(0.02 / 16)
+    err_1, err_2 = (np.abs(q_end(h) - fine).max() for h in (0.02, 0.01))
+    assert err_1 > 1e-12  # resolved above rounding
+    assert 40 < err_1 / err_2 < 100
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "rk6"])
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_written_out_substeps_are_the_generic_ones_bit_for_bit(kind, integrator):
+    """The written-out sub-steps (the arm's dynamics inlined) give the generic scheme's bits."""
     from fmus.arm_plant import model
 
     arm = make_arm(kind)
     n = arm.n
-    written_out = model._SUBSTEPS[(n, arm.dim)]
+    written_out = model._SUBSTEPS[(integrator, n, arm.dim)]
+    generic = model._GENERIC[integrator]
     rng = np.random.default_rng(16)
     for _ in range(300):
         q, dq = rng.uniform(-3.5, 3.5, n).tolist(), rng.uniform(-30.0, 30.0, n).tolist()
         tau, force = rng.uniform(-500.0, 500.0, n).tolist(), rng.uniform(-20.0, 20.0, n).tolist()
         substeps = int(rng.integers(1, 5))
-        expected = model._substeps_any(arm, q, dq, tau, force, 2.5e-4, substeps)
+        expected = generic(arm, q, dq, tau, force, 2.5e-4, substeps)
         assert written_out(arm, q, dq, tau, force, 2.5e-4, substeps) == expected
+
+
+@pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_tip_torques_are_the_jacobian_transpose_of_the_force(kind):
+    arm = make_arm(kind)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q, force = rng.uniform(-3.5, 3.5, arm.n), rng.uniform(-20.0, 20.0, arm.dim)
+        assert np.allclose(arm.tip_torques_t(q.tolist(), force.tolist()), arm.jacobian(q).T @ force,
+                           rtol=1e-13, atol=1e-13)
 
 
 def test_outputs_are_the_arms_kinematics_and_energy():
@@ -137,6 +177,8 @@ def test_outputs_are_the_arms_kinematics_and_energy():
 def test_bad_values_are_named():
     with pytest.raises(ValueError):
         ArmPlant(make_arm("2link"), [0.1, 0.2], [0.0, 0.0], max_substep=0.0)
+    with pytest.raises(ValueError, match="integrator must be one of.*'rk5'"):
+        ArmPlant(make_arm("2link"), [0.1, 0.2], [0.0, 0.0], integrator="rk5")
     plant = ArmPlant(make_arm("2link"), [0.1, 0.2], [0.0, 0.0])
     with pytest.raises(ArmPlantError, match="non-finite"):
         plant.step(0.0, 1e-3, {"tau_q": [math.inf, 0.0, 0.0], "F": [0.0] * 3})
@@ -149,13 +191,19 @@ def arm_plant_fmu() -> Path:
     return fmu_build.build_unit(ROOT / "fmus" / "arm_plant", ROOT / "build" / "fmus")
 
 
-@pytest.mark.parametrize("kind", ["2link", "3link"])
-def test_fmu_in_fmpy_matches_the_plain_model(kind, arm_plant_fmu):
+@pytest.mark.parametrize(("kind", "integrator"), [("2link", "rk6"), ("3link", "rk6"), ("3link", "rk4")])
+def test_fmu_in_fmpy_matches_the_plain_model(kind, integrator, arm_plant_fmu):
     from fmpy import read_model_description, simulate_fmu
 
     inputs = INPUTS[kind]
-    declared = next(v for v in read_model_description(str(arm_plant_fmu)).modelVariables if v.name == "arm")
-    start = {"arm": next(int(i.value) for i in declared.declaredType.items if i.name == kind)}
+    declared = {v.name: v for v in read_model_description(str(arm_plant_fmu)).modelVariables}
+
+    def item(name, value):
+        return next(int(i.value) for i in declared[name].declaredType.items if i.name == value)
+
+    scheme = {"integrator": integrator, "max_substep": dict(SCHEMES)[integrator]}
+    start = {"arm": item("arm", kind), "integrator": item("integrator", integrator),
+             "max_substep": scheme["max_substep"]}
     for i in range(3):
         start[f"q0[{i + 1}]"] = Q0[kind][i]
         start[f"tau_q[{i + 1}]"] = inputs["tau_q"][i]
@@ -164,8 +212,9 @@ def test_fmu_in_fmpy_matches_the_plain_model(kind, arm_plant_fmu):
     result = simulate_fmu(str(arm_plant_fmu), start_time=0.0, stop_time=0.3, output_interval=1e-3,
                           start_values=start, output=names)
     assert result["time"][-1] == pytest.approx(0.3)
-    plant = run_model(kind, inputs, 0.3)
+    plant = run_model(kind, inputs, 0.3, **scheme)
     out = plant.outputs(0.3, inputs)
+    assert result["work_in"][-1] == pytest.approx(out["work_in"], rel=1e-12)
     for i in range(3):
         assert result[f"q[{i + 1}]"][-1] == pytest.approx(out["q"][i], abs=1e-12)
         assert result[f"dq[{i + 1}]"][-1] == pytest.approx(out["dq"][i], abs=1e-12)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 from ..rehab_common.fmu_parameters import ARM_VARS, arm_from_parameters
-from ..shell import ShellSlave, UnitStepError, Var
-from .model import ArmPlant, ArmPlantError
+from ..shell import ShellSlave, UnitStepError, Var, enumeration_parameter
+from .model import INTEGRATORS, ArmPlant, ArmPlantError
 
 # IK(x_d(0)) of the 2-link scenario (1 ulp off the full double): rehab_2link's on_path start, so a host that
 # applies no SSP parameter bindings starts the arm where the system does
@@ -34,7 +34,10 @@ class arm_plant(ShellSlave):
         *ARM_VARS,
         Var("q0", "parameter", "rad", "initial joint angles", start=_Q0_2LINK, size=3),
         Var("dq0", "parameter", "rad/s", "initial joint velocities", start=(0.0, 0.0, 0.0), size=3),
-        Var("max_substep", "parameter", "s", "longest RK4 sub-step inside a macro step", start=2.5e-4),
+        enumeration_parameter("integrator", INTEGRATORS, "integration scheme of (q, dq) on each sub-step",
+                              "rk6"),
+        Var("max_substep", "parameter", "s", "longest sub-step inside a macro step (rk4 as before issue 16: "
+            "2.5e-4)", start=1e-3),
         Var("tau_max", "parameter", "N.m", "actuator torque limit per joint (0 = none, thesis)",
             start=(0.0, 0.0, 0.0), size=3),
     )
@@ -42,7 +45,7 @@ class arm_plant(ShellSlave):
     def make_model(self, params: dict[str, Any]) -> ArmPlant:
         return _CheckedArmPlant(
             arm_from_parameters(params), params["q0"], params["dq0"], params["max_substep"],
-            tau_max=params["tau_max"],
+            tau_max=params["tau_max"], integrator=str(params["integrator"]).strip(),
         )
 
 

@@ -134,6 +134,10 @@ class _Arm:
             out.append(c)
         return tuple(out)
 
+    def tip_torques_t(self, q: Sequence[float], force: Sequence[float]) -> Vec:
+        """J(q)^T F, the joint torques of the tip force, with :meth:`acceleration_t`'s operations."""
+        return _mat_t_vec(self.jacobian_t(q), force)
+
     def acceleration_t(
         self, q: Sequence[float], dq: Sequence[float], tau: Sequence[float], force: Sequence[float]
     ) -> Vec:
@@ -267,6 +271,15 @@ class PlanarArm2(_Arm):
 
     def gravity_t(self, q: Sequence[float]) -> Vec:
         return (0.0, 0.0)
+
+    def tip_torques_t(self, q: Sequence[float], force: Sequence[float]) -> Vec:
+        """J(q)^T F as :meth:`acceleration_t` computes it (sin, cos of q1 + q2 by the sum formulas)."""
+        l1, l2 = self.l1, self.l2
+        s2, c2 = math.sin(q[1]), math.cos(q[1])
+        s1, c1 = math.sin(q[0]), math.cos(q[0])
+        s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
+        fx, fy = force[0], force[1]
+        return ((-l1 * s1 - l2 * s12) * fx + (l1 * c1 + l2 * c12) * fy, -l2 * s12 * fx + l2 * c12 * fy)
 
     def acceleration_t(
         self, q: Sequence[float], dq: Sequence[float], tau: Sequence[float], force: Sequence[float]
@@ -446,6 +459,20 @@ class ElbowArm3(_Arm):
         q2, q3 = q[1], q[2]
         g3 = self.m3 * self.g * self.a3 * math.cos(q2 + q3)
         return (0.0, (self.m2 + self.m3) * self.g * self.a2 * math.cos(q2) + g3, g3)
+
+    def tip_torques_t(self, q: Sequence[float], force: Sequence[float]) -> Vec:
+        """J(q)^T F as :meth:`acceleration_t` computes it (sin, cos of q2 + q3 by the sum formulas)."""
+        a2, a3 = self.a2, self.a3
+        s1, c1 = math.sin(q[0]), math.cos(q[0])
+        s2, c2 = math.sin(q[1]), math.cos(q[1])
+        s3, c3 = math.sin(q[2]), math.cos(q[2])
+        s23, c23 = s2 * c3 + c2 * s3, c2 * c3 - s2 * s3
+        rho = a2 * c2 + a3 * c23
+        drho2 = -(a2 * s2 + a3 * s23)
+        drho3 = -a3 * s23
+        fx, fy, fz = force[0], force[1], force[2]
+        radial = c1 * fx + s1 * fy
+        return (rho * (c1 * fy - s1 * fx), drho2 * radial + rho * fz, drho3 * radial + a3 * c23 * fz)
 
     def acceleration_t(
         self, q: Sequence[float], dq: Sequence[float], tau: Sequence[float], force: Sequence[float]
