@@ -42,7 +42,7 @@ DATA = Path(__file__).parent / "data"
 
 #: the fixed-choice parameters of every unit
 ENUMERATIONS = {
-    "arm_plant": {"arm"},
+    "arm_plant": {"arm", "integrator"},
     "driver": {"profile", "chirp_sweep"},
     "mrac": {"anti_windup", "regressor"},
     "patient": {"profile", "frame"},
@@ -87,6 +87,7 @@ def _cosim(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 def test_fixed_choices_are_enumerations_and_free_strings_stay_strings(fmus: dict[str, Path]) -> None:
     from fmpy import read_model_description
 
+    from fmus.arm_plant.model import INTEGRATORS
     from fmus.driver.model import PROFILES as DRIVER_PROFILES
     from fmus.mrac.model import ANTI_WINDUP, REGRESSORS
     from fmus.patient.model import FRAMES
@@ -101,6 +102,7 @@ def test_fixed_choices_are_enumerations_and_free_strings_stay_strings(fmus: dict
         ("sbw_plant", "tau_road_source"): TAU_ROAD_SOURCES, ("sbw_reference", "input_hold"): INPUT_HOLDS,
         ("sbw_plant", "mz_angle_unit"): ("deg", "rad"), ("sbw_reference", "mz_angle_unit"): ("deg", "rad"),
         ("arm_plant", "arm"): ("2link", "3link"), ("rehab_controller", "arm"): ("2link", "3link"),
+        ("arm_plant", "integrator"): tuple(name for name, _ in INTEGRATORS),
         ("rehab_controller", "mode"): ("constrained", "full"),
         ("driver", "chirp_sweep"): ("linear", "exponential"),
         ("mrac", "anti_windup"): ANTI_WINDUP, ("mrac", "regressor"): REGRESSORS,
