@@ -150,6 +150,24 @@ def test_written_out_substeps_are_the_generic_ones_bit_for_bit(kind, integrator)
 
 
 @pytest.mark.parametrize("kind", ["2link", "3link"])
+def test_written_out_output_kinematics_and_energy_are_the_generic_ones_bit_for_bit(kind):
+    """x, J dq and the energy of the outputs: the written-out form gives the arm methods' bits
+    (signs of zeros included: the CSV shows them)."""
+    from fmus.arm_plant import model
+
+    arm = make_arm(kind)
+    n = arm.n
+    written_out = model._KINEMATICS_ENERGY[(n, arm.dim)]
+    rng = np.random.default_rng(17)
+    for k in range(500):
+        q, dq = rng.uniform(-7.0, 7.0, n).tolist(), rng.uniform(-30.0, 30.0, n).tolist()
+        dq[k % n] = (0.0, -0.0, dq[k % n])[k % 3]
+        x, dx, energy = model._kinematics_energy_any(arm, q, dq)
+        x2, dx2, energy2 = written_out(arm, q, dq)
+        assert [repr(v) for v in (*x, *dx, energy)] == [repr(v) for v in (*x2, *dx2, energy2)]
+
+
+@pytest.mark.parametrize("kind", ["2link", "3link"])
 def test_tip_torques_are_the_jacobian_transpose_of_the_force(kind):
     arm = make_arm(kind)
     rng = np.random.default_rng(3)

@@ -88,16 +88,8 @@ class ArmPlant:
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, list[float]]:
         arm = self.arm
         q, dq = self.q, self.dq
-        x, J = arm.kinematics_t(q)
         n, dim = arm.n, arm.dim
-        if n == 2 and dim == 2:
-            (j00, j01), (j10, j11) = J
-            v0, v1 = dq
-            # sum([J[i][j] * dq[j] for j in joints]): 0.0 + ... in this order, the same bits
-            dx = [0.0 + j00 * v0 + j01 * v1, 0.0 + j10 * v0 + j11 * v1]
-        else:
-            joints = range(n)
-            dx = [sum([J[i][j] * dq[j] for j in joints]) for i in range(dim)]  # list sums: the same bits
+        x, dx, energy = _KINEMATICS_ENERGY.get((n, dim), _kinematics_energy_any)(arm, q, dq)
         force = inputs.get("F", _ZEROS)
         tail = _ZEROS[dim:]
         return {
@@ -107,7 +99,7 @@ class ArmPlant:
             "dx": [*dx, *tail],
             "F_meas": [*map(float, force[:dim]), *tail],
             "tau_applied": [*self.tau_applied, *_ZEROS[n:]],
-            "energy": arm.energy(q, dq),
+            "energy": energy,
             "work_in": self.work_in,
         }
 
@@ -139,6 +131,73 @@ class ArmPlant:
             raise ArmPlantError(f"arm state non-finite after t = {t + dt:g} (tau_q = {tau}, F = {force})")
         self.q, self.dq = q, dq
         self.work_in += work
+
+
+# -- the outputs' kinematics and energy ------------------------------------------------
+# The generic form: the arm's kinematics_t (fk, J), J dq and energy.  The 2- and 3-joint forms
+# are the same operations written out, with the sines and cosines that kinematics_t, mass_t and
+# potential all take (of q1, q2, q1 + q2 or q2 + q3, each computed directly) taken once; a test
+# compares them bit for bit.
+
+def _kinematics_energy_any(arm: Any, q: Sequence[float], dq: Sequence[float]
+                           ) -> tuple[Sequence[float], list[float], float]:
+    """(x, dx = J dq, energy 1/2 dq^T M dq + V)."""
+    x, J = arm.kinematics_t(q)
+    joints = range(arm.n)
+    dx = [sum([J[i][j] * dq[j] for j in joints]) for i in range(arm.dim)]  # list sums: 0.0 + ...
+    return x, dx, arm.energy(q, dq)
+
+
+def _kinematics_energy_2(arm: Any, q: Sequence[float], dq: Sequence[float]
+                         ) -> tuple[Sequence[float], list[float], float]:
+    """:func:`_kinematics_energy_any` for the 2-link arm: PlanarArm2.kinematics_t, mass_t (its
+    potential is 0) and _Arm.energy written out."""
+    l1, l2, m2 = arm.l1, arm.l2, arm.m2
+    q1, q2 = q
+    v0, v1 = dq
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    j00, j01, j10, j11 = -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
+    c2 = math.cos(q2)
+    m22 = m2 * l2 * l2
+    m12 = m22 + m2 * l1 * l2 * c2
+    m11 = (arm.m1 + m2) * l1 * l1 + m22 + 2.0 * m2 * l1 * l2 * c2
+    kinetic = 0.0 + v0 * m11 * v0 + v0 * m12 * v1 + v1 * m12 * v0 + v1 * m22 * v1
+    return ((l1 * c1 + l2 * c12, l1 * s1 + l2 * s12),
+            [0.0 + j00 * v0 + j01 * v1, 0.0 + j10 * v0 + j11 * v1], 0.5 * kinetic + 0.0)
+
+
+def _kinematics_energy_3(arm: Any, q: Sequence[float], dq: Sequence[float]
+                         ) -> tuple[Sequence[float], list[float], float]:
+    """:func:`_kinematics_energy_any` for the 3-link arm: ElbowArm3.kinematics_t, mass_t,
+    potential and _Arm.energy written out (the zero entries of M kept: the same additions)."""
+    a2, a3, m2, m3 = arm.a2, arm.a3, arm.m2, arm.m3
+    q1, q2, q3 = q
+    v0, v1, v2 = dq
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+    rho = a2 * c2 + a3 * c23
+    drho2 = -(a2 * s2 + a3 * s23)
+    drho3 = -a3 * s23
+    z2 = arm.a1 + a2 * s2  # the potential's elbow height; the tip's is z2 + a3 s23
+    z3 = z2 + a3 * s23
+    dx = [0.0 + -s1 * rho * v0 + c1 * drho2 * v1 + c1 * drho3 * v2,
+          0.0 + c1 * rho * v0 + s1 * drho2 * v1 + s1 * drho3 * v2,
+          0.0 + 0.0 * v0 + rho * v1 + a3 * c23 * v2]
+    c3 = math.cos(q3)
+    m11 = arm.I1 + m2 * a2 * a2 * c2 * c2 + m3 * rho * rho
+    m22 = m2 * a2 * a2 + m3 * (a2 * a2 + a3 * a3 + 2.0 * a2 * a3 * c3)
+    m23 = m3 * (a3 * a3 + a2 * a3 * c3)
+    m33 = m3 * a3 * a3
+    kinetic = (0.0 + v0 * m11 * v0 + v0 * 0.0 * v1 + v0 * 0.0 * v2
+               + v1 * 0.0 * v0 + v1 * m22 * v1 + v1 * m23 * v2
+               + v2 * 0.0 * v0 + v2 * m23 * v1 + v2 * m33 * v2)
+    return (c1 * rho, s1 * rho, z3), dx, 0.5 * kinetic + arm.g * (m2 * z2 + m3 * z3)
+
+
+#: (joints, task dimensions) -> the written-out kinematics and energy of the outputs
+_KINEMATICS_ENERGY = {(2, 2): _kinematics_energy_2, (3, 3): _kinematics_energy_3}
 
 
 def _all_finite(values: list[float]) -> bool:
