@@ -119,6 +119,66 @@ def test_substep_refinement_converges():
     assert np.abs(np.subtract(default.q, fine.q)).max() <= err_thesis
 
 
+def _rooted_trees(order: int) -> list[tuple]:
+    """The rooted trees with ``order`` nodes, each the sorted tuple of its subtrees."""
+    if order == 1:
+        return [()]
+    trees = set()
+
+    def forests(nodes: int, largest: int):  # multisets of subtrees with ``nodes`` nodes in all
+        if nodes == 0:
+            yield ()
+            return
+        for size in range(min(nodes, largest), 0, -1):
+            for tree in _rooted_trees(size):
+                for rest in forests(nodes - size, size):
+                    yield (tree, *rest)
+
+    for forest in forests(order - 1, order - 1):
+        trees.add(tuple(sorted(forest)))
+    return sorted(trees)
+
+
+def test_rk6_tableau_meets_the_order_conditions_to_order_6():
+    """sum_i b_i Phi_i(t) = 1 / gamma(t) on every rooted tree t with up to 6 nodes (37 trees; Butcher's
+    conditions, in exact rationals: the floats of the tableau are the nearest doubles), not at 7."""
+    from fractions import Fraction
+
+    from fmus.arm_plant import model
+
+    stages = len(model._RK6_A)
+    a = [[Fraction(0)] * stages for _ in range(stages)]
+    for i, row in enumerate(model._RK6_A):
+        for j, value in row:
+            a[i][j] = Fraction(value).limit_denominator(1000)
+    b = [Fraction(0)] * stages
+    for j, value in model._RK6_B:
+        b[j] = Fraction(value).limit_denominator(1000)
+
+    def phi(tree):
+        out = [Fraction(1)] * stages
+        for sub in tree:
+            inner = phi(sub)
+            out = [out[i] * sum(a[i][j] * inner[j] for j in range(stages)) for i in range(stages)]
+        return out
+
+    def size(tree):
+        return 1 + sum(size(sub) for sub in tree)
+
+    def gamma(tree):
+        return size(tree) * math.prod(gamma(sub) for sub in tree)
+
+    def defect(tree):
+        return sum(bi * p for bi, p in zip(b, phi(tree), strict=True)) - Fraction(1, gamma(tree))
+
+    assert sum(len(_rooted_trees(k)) for k in range(1, 7)) == 37
+    for k in range(1, 7):
+        assert all(defect(t) == 0 for t in _rooted_trees(k)), k
+    assert any(defect(t) != 0 for t in _rooted_trees(7))
+    for i, row in enumerate(model._RK6_A):  # the floats are the rationals, rounded
+        assert all(value == float(a[i][j]) for j, value in row)
+
+
 @pytest.mark.parametrize("kind", ["2link", "3link"])
 def test_rk6_is_sixth_order(kind):
     """Macro steps of 20 ms: halving RK6's sub-step cuts the error ~64x (2^6; RK4's would be 16x)."""
