@@ -36,8 +36,8 @@ class arm_plant(ShellSlave):
         Var("dq0", "parameter", "rad/s", "initial joint velocities", start=(0.0, 0.0, 0.0), size=3),
         enumeration_parameter("integrator", INTEGRATORS, "integration scheme of (q, dq) on each sub-step",
                               "rk6"),
-        Var("max_substep", "parameter", "s", "longest sub-step inside a macro step (rk4 as before issue 16: "
-            "2.5e-4)", start=1e-3),
+        Var("max_substep", "parameter", "s", "longest sub-step inside a macro step (1e-3: one rk6 step per "
+            "1 ms; the rk4 runs before issue 16 used 2.5e-4)", start=1e-3),
         Var("tau_max", "parameter", "N.m", "actuator torque limit per joint (0 = none, thesis)",
             start=(0.0, 0.0, 0.0), size=3),
     )
