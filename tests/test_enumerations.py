@@ -289,12 +289,13 @@ def test_toml_item_names_are_written_as_ssv_integers(tmp_path: Path) -> None:
 
 
 # -- against main's String parameters ---------------------------------------------------------------
-#: the MRAC law and the unlimited motors of main (where the reference CSVs were made)
+#: the MRAC law, the unlimited motors and the reference model's ROS2-only integration of main
+#: (where the reference CSVs were made)
 MAIN_SBW_LAW = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.noise_factor": 0.0,
                 "mrac.zone_filter_hz": 0.0, "mrac.T_1_limit": 1e12,
                 "mrac.T_2_limit": 1e12, "mrac.T_1_rate": 1e12, "mrac.T_2_rate": 1e12,
                 "mrac.dead_zone_1": 0.084, "sbw_plant.T_1_max": "inf",
-                "sbw_plant.T_2_max": "inf"}
+                "sbw_plant.T_2_max": "inf", "sbw_reference.exact_linear_steps": "false"}
 
 
 @pytest.mark.parametrize(("system", "sets", "stop", "data"), [
