@@ -433,9 +433,7 @@ class SbwReference:
             )
             if e > self._error:
                 self._error = e
-        tb = x[2] - x[3] / self.Rp
-        s = x[1] + (self.Ksc * (x[0] - x[2]) - self.KT * tb) / self.Bsc
-        if not (s_lo <= s < s_hi and tb_lo <= tb < tb_hi and u_lo <= x[4] < u_hi and w_lo <= x[6] < w_hi):
+        if not self._in_pieces(x, bounds):
             return 1
         return 2 if stage2_out else 0
 
@@ -620,15 +618,13 @@ class SbwReference:
         return 2 if stage2_out else 0
 
     def _slopes(self, x: Sequence[float]) -> tuple[float, float, float, float, float]:
-        th, w, sp, y, u, rw, wrw = x
-        tb = sp - y / self.Rp
-        s = w + (self.Ksc * (th - sp) - self.KT * tb) / self.Bsc
+        s, tb, u, wrw = self._table_arguments(x)
         return (
             self.sc_friction.value_and_slope(s)[1],
             self.boost.value_and_slope(tb)[1],
             self.rack_friction.value_and_slope(u)[1],
             self.kp_friction.value_and_slope(wrw)[1],
-            self.aligning_torque(rw)[1],
+            self.aligning_torque(x[5])[1],
         )
 
     def _table_arguments(self, x: Sequence[float]) -> tuple[float, float, float, float]:
@@ -637,11 +633,16 @@ class SbwReference:
         tb = sp - y / self.Rp
         return w + (self.Ksc * (th - sp) - self.KT * tb) / self.Bsc, tb, u, wrw
 
+    def _in_pieces(self, x: Sequence[float], bounds: tuple[float, ...]) -> bool:
+        """Whether the table arguments of state ``x`` lie on the pieces ``bounds`` (as
+        :meth:`_piece_bounds` gives them)."""
+        s, tb, u, wrw = self._table_arguments(x)
+        s_lo, s_hi, tb_lo, tb_hi, u_lo, u_hi, w_lo, w_hi = bounds
+        return s_lo <= s < s_hi and tb_lo <= tb < tb_hi and u_lo <= u < u_hi and w_lo <= wrw < w_hi
+
     def _piece_bounds(self, x: Sequence[float]) -> tuple[float, ...]:
         """The kinks around each table argument of state ``x``: the linear piece it is in."""
-        th, w, sp, y, u, rw, wrw = x
-        tb = sp - y / self.Rp
-        s = w + (self.Ksc * (th - sp) - self.KT * tb) / self.Bsc
+        s, tb, u, wrw = self._table_arguments(x)
         return (
             *self.sc_friction.piece_bounds(s),
             *self.boost.piece_bounds(tb),
@@ -791,6 +792,8 @@ class SbwReference:
                 error = e
         if error > 1.0:
             return False
+        # _in_pieces(z, self._bounds), inline: this is the step of 99 % of the macro steps, and the
+        # two calls cost 2 us of its ~13 us
         s_lo, s_hi, tb_lo, tb_hi, u_lo, u_hi, w_lo, w_hi = self._bounds
         tb = z[2] - z[3] / self.Rp
         s = z[1] + (self.Ksc * (z[0] - z[2]) - self.KT * tb) / self.Bsc
