@@ -7,12 +7,13 @@ is bit-identical), Booleans as 1/0, Strings quoted only where needed.
 Units per column go to a sidecar ``<stem>.units.json`` ({column: unit}), so
 the CSV stays plain for numpy, pandas and spreadsheets.
 
-The writer appends whole rows only and hands them to the OS at least every
-``flush_interval`` wall seconds with one ``os.write``, so a run that fails,
-is interrupted (Ctrl-C, SIGTERM) or is killed leaves a valid file: a header
-and complete rows (on failure and interruption every completed step; on
-SIGKILL every step up to the last flush).  A write that fails (disk full, a
-file-size limit) is cut back to the last whole row and the run fails
+The writer appends whole rows only: at least every ``flush_interval`` wall
+seconds it pipes them, as one frame, to a small appender process that writes
+whole frames to the file.  So a run that fails, is interrupted (Ctrl-C,
+SIGTERM) or is killed leaves a valid file: a header and complete rows (on
+failure and interruption every completed step; on SIGKILL every step up to
+the last flush).  A write that fails (disk full, a file-size limit) is cut
+back to the last whole row and the run fails
 (:class:`~cosim.errors.SimulationError` naming the file).  The header is
 RFC 4180 (names with commas or newlines quoted, see :mod:`cosim.results_csv`);
 the file is locked while it is written (a second run on it is refused), and
@@ -21,9 +22,11 @@ the sidecar is replaced atomically.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
+import signal
 import struct
 import sys
 import threading
@@ -53,51 +56,47 @@ def _format(value: Any) -> str:
 
 
 class CsvWriter:
-    """Writes the results CSV incrementally (see the module docstring)."""
+    """Writes the results CSV incrementally (see the module docstring).
+
+    The rows are formatted here; a small appender process (:class:`_Appender`) puts them in
+    the file, so that a SIGKILL of this process can never leave a row cut in half: a process
+    killed inside a ``write(2)`` to a file keeps the bytes the kernel copied so far (Linux stops a
+    large write at a page boundary), but a killed writer of a pipe only cuts the pipe's stream,
+    and the appender drops an incomplete frame.  The appender does no formatting (system calls
+    only), so it costs nothing measurable on one core either.
+    """
+
+    #: what the appender makes of a frame: "text" (written as it is) or the column kinds
+    #: ("r" double, "i" integer) of packed rows it formats
+    _frames = "text"
 
     def __init__(self, path: str | Path, every: int = 1, flush_interval: float = 0.1) -> None:
         self.path = Path(path)
         self.every = max(1, int(every))
         self.flush_interval = flush_interval
-        self._fd: int | None = None
         self._buffer: list[str] = []
         self._count = 0
         self._last_flush = 0.0
         self._all_real = True
         self.rows = 0
         self._last_time: float | None = None
-        self._size = 0  # bytes of whole rows in the file
         self._failed: SimulationError | None = None
         self._lock = threading.Lock()  # flush() from the watchdog thread and the run
-
-    def _write_all(self, fd: int, data: bytes) -> None:
-        """Write ``data`` (whole rows); on an error cut the file back to its last whole row and fail."""
-        view = memoryview(data)
-        try:
-            while view:
-                written = os.write(fd, view)
-                view = view[written:]
-        except OSError as exc:
-            try:
-                os.ftruncate(fd, self._size)
-            except OSError:
-                pass
-            self._failed = SimulationError(
-                f"{self.path}: writing the results failed ({exc.strerror or exc}); the file keeps its "
-                f"header and the rows written before")
-            raise self._failed from None
-        self._size += len(data)
+        self._lock_fd: int | None = None  # holds the file's lock while the run writes
+        self._appender: _Appender | None = None
+        self._capacity = 65536
 
     def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
         """Write the header; ``types`` (FMI type per column) picks the fast all-numeric path."""
-        self._fd = lock_output(self.path)
+        self._lock_fd = lock_output(self.path)
         # Real and Integer columns format with repr; only Boolean/String columns need _format
         self._special = [i for i, t in enumerate(types or []) if t in ("Boolean", "String")]
         self._all_real = not self._special
         # "%.17g" round-trips every double (re-read values are bit-identical) and formats
         # about twice as fast as repr(); one format string for the whole row
         self._row_format = ",".join(["%.17g"] * (len(columns) + 1)) + "\n"
-        self._write_all(self._fd, format_header(["time", *columns]).encode())
+        self._spawn(self._frames)
+        self._send(format_header(["time", *columns]).encode())
         sidecar = {"time": "s", **{c: (units.get(c) or "") for c in columns}}
         try:
             write_atomically(units_path(self.path), json.dumps(sidecar, indent=1) + "\n")
@@ -105,6 +104,19 @@ class CsvWriter:
             raise SimulationError(f"{units_path(self.path)}: cannot write the units sidecar "
                                   f"({exc.strerror})") from None
         self._last_flush = time.perf_counter()
+
+    def _spawn(self, frames: str) -> None:
+        self._appender = _Appender(self.path, frames)
+        self._capacity = self._appender.capacity
+
+    def _send(self, payload: bytes) -> None:
+        """One frame (its length, then whole rows) to the appender."""
+        view = memoryview(len(payload).to_bytes(8, "little") + payload)
+        try:
+            while view:
+                view = view[os.write(self._appender.pipe, view):]  # type: ignore[union-attr]
+        except OSError:  # the appender stopped: it failed to write the file
+            self._child_failed()
 
     def _due(self, t: float, force: bool) -> bool:
         """Whether the sample at ``t`` is recorded: every ``every``-th call, once per time."""
@@ -134,63 +146,160 @@ class CsvWriter:
 
     def flush(self) -> None:
         with self._lock:
-            if self._fd is not None and self._buffer and self._failed is None:
+            if self._appender is not None and self._buffer and self._failed is None:
                 data = "".join(self._buffer).encode()
                 self._buffer.clear()
-                self._write_all(self._fd, data)
+                self._send(data)
+
+    def _child_failed(self) -> None:
+        appender = self._appender
+        assert appender is not None
+        appender.close()
+        raise self._failure(appender)
+
+    def _failure(self, appender: _Appender) -> SimulationError:
+        detail = appender.error()
+        reason = detail.split(": ", 1)[-1] if detail else f"writer process exited with {appender.returncode}"
+        self._failed = SimulationError(f"{self.path}: {reason}; the file keeps its header and the rows "
+                                       "written before")
+        return self._failed
 
     def finish(self) -> None:
+        """Hand over the last rows and wait until they are in the file."""
+        appender = self._appender
+        if appender is None:
+            return
         try:
             if self._failed is None:
                 self.flush()
         finally:
             with self._lock:
-                if self._fd is not None:
-                    os.close(self._fd)
-                    self._fd = None
+                self._appender = None
+                appender.close()
+                if self._lock_fd is not None:
+                    os.close(self._lock_fd)
+                    self._lock_fd = None
+        if appender.returncode and self._failed is None:
+            raise self._failure(appender)
 
 
-#: the writer child: reads rows of doubles from stdin, appends formatted lines to the CSV.
-#: It ignores SIGINT/SIGTERM and stops at end of input, so whatever happens to the parent
-#: (Ctrl-C, failure, SIGKILL) every row it sent ends up in the file, as whole lines.
-_WRITER_CHILD = r"""
-import os, signal, sys
-from array import array
-signal.signal(signal.SIGINT, signal.SIG_IGN)
-signal.signal(signal.SIGTERM, signal.SIG_IGN)
-path, kinds = sys.argv[1], sys.argv[2]
-n = len(kinds)
-fmt = ",".join("%d" if k == "i" else "%.17g" for k in kinds) + "\n"
-size = 8 * n
-signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-fd = os.open(path, os.O_WRONLY | os.O_APPEND)
-whole = os.fstat(fd).st_size
-pending = b""
-while True:
-    chunk = os.read(0, 1 << 20)
-    if not chunk:
-        break
-    data = pending + chunk
-    rows = len(data) // size
-    pending = data[rows * size:]
-    values = array("d")
-    values.frombytes(data[: rows * size])
-    text = "".join([fmt % tuple(values[i * n:(i + 1) * n]) for i in range(rows)]).encode()
-    view = memoryview(text)
-    try:
-        while view:
-            view = view[os.write(fd, view):]
-    except OSError as exc:
-        os.ftruncate(fd, whole)  # the file ends in a whole row
-        sys.stderr.write(f"{path}: writing the results failed ({exc.strerror})\n")
-        sys.exit(3)
-    whole += len(text)
-os.close(fd)
-"""
+class _Appender:
+    """The child process that appends whole frames to the results file (see :func:`_append_frames`).
+
+    Forked, not started afresh: a fork costs about a millisecond where a new interpreter costs
+    30 ms, which a short run would wait for at its end.  The child touches nothing of the
+    parent's but the two pipes (every other descriptor is closed, stdout goes to /dev/null) and
+    runs in its own session, so a Ctrl-C or SIGTERM of the terminal's process group leaves it be.
+    """
+
+    def __init__(self, path: Path, frames: str) -> None:
+        rows_in, rows_out = os.pipe()
+        errors_in, errors_out = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            code = 1
+            try:
+                gc.disable()  # no finalizer of the parent's objects (an FMU instance, a socket) runs here
+                os.setsid()
+                os.dup2(rows_in, 0)
+                os.dup2(errors_out, 2)
+                null = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(null, 1)
+                os.closerange(3, os.sysconf("SC_OPEN_MAX"))
+                code = _append_frames(str(path), frames)
+            finally:
+                os._exit(code)
+        os.close(rows_in)
+        os.close(errors_out)
+        self.pid, self.pipe, self._errors = pid, rows_out, errors_in
+        self.returncode: int | None = None
+        self.capacity = 65536
+        try:  # Linux: a bigger pipe buffer absorbs bursts (up to /proc/sys/fs/pipe-max-size)
+            import fcntl
+
+            self.capacity = fcntl.fcntl(rows_out, 1031, 1 << 20)  # F_SETPIPE_SZ
+        except (ImportError, OSError):
+            pass
+
+    def close(self) -> int:
+        """End of input; wait for the child to write what it has and exit."""
+        if self.pipe >= 0:
+            os.close(self.pipe)
+            self.pipe = -1
+        if self.returncode is None:
+            _, status = os.waitpid(self.pid, 0)
+            self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def error(self) -> str:
+        """What the child said on its way out (after :meth:`close`)."""
+        if self._errors < 0:
+            return ""
+        chunks = []
+        while chunk := os.read(self._errors, 65536):
+            chunks.append(chunk)
+        os.close(self._errors)
+        self._errors = -1
+        return b"".join(chunks).decode(errors="replace").strip()
+
+    def __del__(self) -> None:
+        for fd in (getattr(self, "pipe", -1), getattr(self, "_errors", -1)):
+            if fd >= 0:
+                os.close(fd)
+
+
+def _append_frames(path: str, kinds: str) -> int:
+    """The appender's loop: length-prefixed frames from standard input, each appended whole.
+
+    The first frame is the header, the others whole rows: text as it is (``kinds`` "text"), or
+    rows of packed doubles that it formats (``kinds`` one letter a column, "r" double, "i"
+    integer).  It ignores SIGINT/SIGTERM and stops at the end of its input, so whatever happens
+    to the parent (Ctrl-C, failure, SIGKILL) every frame it sent ends up in the file, and a frame
+    cut off by the parent's death is dropped: the file always ends in a whole row.  A write that
+    fails cuts the file back to its last whole frame; returns 3 then, else 0.
+    """
+    from array import array
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a file-size limit fails the write instead
+    n = len(kinds)
+    fmt = ",".join("%d" if k == "i" else "%.17g" for k in kinds) + "\n"
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+    whole = os.fstat(fd).st_size
+    header = True
+    data = bytearray()
+    while chunk := os.read(0, 1 << 20):
+        data += chunk
+        at = 0
+        while len(data) - at >= 8:
+            size = int.from_bytes(data[at:at + 8], "little")
+            if len(data) - at - 8 < size:
+                break
+            frame = data[at + 8:at + 8 + size]
+            if not header and kinds != "text":
+                values = array("d")
+                values.frombytes(frame)
+                frame = bytearray("".join([fmt % tuple(values[i * n:(i + 1) * n])
+                                           for i in range(len(values) // n)]).encode())
+            header = False
+            at += 8 + size
+            view = memoryview(frame)
+            try:
+                while view:
+                    view = view[os.write(fd, view):]
+            except OSError as exc:
+                os.ftruncate(fd, whole)  # the file ends in a whole row
+                os.write(2, f"{path}: writing the results failed ({exc.strerror})\n".encode())
+                return 3
+            whole += len(frame)
+        del data[:at]
+    os.close(fd)
+    return 0
 
 
 class CsvWriterProcess(CsvWriter):
-    """The same CSV as :class:`CsvWriter`, but the numbers are formatted in a child process.
+    """The same CSV as :class:`CsvWriter`, but the numbers are formatted in the child process.
 
     Formatting 17-digit doubles is most of what recording costs (about a
     microsecond per value); the parent only packs each row into an array of
@@ -200,30 +309,15 @@ class CsvWriterProcess(CsvWriter):
     """
 
     def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
-        import subprocess
         from array import array
 
-        super().start(columns, units, types)
-        assert self._fd is not None
-        # the child appends from here on; the parent keeps its descriptor open: it holds the lock
-        self._lock_fd, self._fd = self._fd, None
-        kinds = "r" + "".join("i" if t in ("Integer", "Enumeration") else "r" for t in (types or []))
+        self._frames = "r" + "".join("i" if t in ("Integer", "Enumeration") else "r" for t in (types or []))
         self._array = array("d")
         # one row as native doubles in one C call (array.extend of a tuple converts value by value,
         # 4x slower); the same bits: both convert with PyFloat_AsDouble
         self._pack = struct.Struct(f"{len(columns) + 1}d").pack
-        self._proc = subprocess.Popen([sys.executable, "-S", "-c", _WRITER_CHILD, str(self.path), kinds],
-                                      stdin=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-        assert self._proc.stdin is not None
-        self._pipe = self._proc.stdin.fileno()
-        capacity = 65536
-        try:  # Linux: a bigger pipe buffer absorbs bursts (up to /proc/sys/fs/pipe-max-size)
-            import fcntl
-
-            capacity = fcntl.fcntl(self._pipe, 1031, 1 << 20)  # F_SETPIPE_SZ
-        except (ImportError, OSError):
-            pass
-        self._chunk_values = max(len(columns) + 1, capacity // 2 // 8)
+        super().start(columns, units, types)
+        self._chunk_values = max(len(columns) + 1, self._capacity // 2 // 8)
 
     def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
         if not self._due(t, force):
@@ -242,52 +336,10 @@ class CsvWriterProcess(CsvWriter):
 
     def flush(self) -> None:
         with self._lock:
-            if self._array and self._failed is None:
-                view = memoryview(self._array.tobytes())
+            if self._appender is not None and self._array and self._failed is None:
+                data = self._array.tobytes()
                 del self._array[:]
-                try:
-                    while view:
-                        view = view[os.write(self._pipe, view):]
-                except OSError:  # the child stopped: it failed to write the file
-                    self._child_failed()
-
-    def _child_failed(self) -> None:
-        proc = self._proc
-        assert proc is not None
-        self._close_child(proc)
-        raise self._failure(proc)
-
-    def _failure(self, proc: Any) -> SimulationError:
-        detail = proc.stderr.read().decode(errors="replace").strip() if proc.stderr else ""
-        reason = detail.split(": ", 1)[-1] if detail else f"writer process exited with {proc.returncode}"
-        self._failed = SimulationError(f"{self.path}: {reason}; the file keeps its header and the rows "
-                                       "written before")
-        return self._failed
-
-    @staticmethod
-    def _close_child(proc: Any) -> None:
-        if proc.stdin is not None and not proc.stdin.closed:
-            try:
-                proc.stdin.close()
-            except OSError:
-                pass
-        proc.wait()
-
-    def finish(self) -> None:
-        proc = getattr(self, "_proc", None)
-        if proc is None:
-            return
-        try:
-            if self._failed is None:
-                self.flush()
-        finally:
-            self._proc = None
-            self._close_child(proc)
-            if self._lock_fd is not None:
-                os.close(self._lock_fd)
-                self._lock_fd = None
-        if proc.returncode and self._failed is None:
-            raise self._failure(proc)
+                self._send(data)
 
 
 def csv_writer(path: str | Path, every: int, types: list[str], expected_rows: int) -> CsvWriter:

@@ -7,11 +7,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from growing_files import wait_for_rows, wait_until_stable
 from ssp_factory import ROOT, component, connector, msd_ssp, ssd, write_ssp
 
 from cosim.cli import main
@@ -109,15 +109,6 @@ def test_a_failed_fmu_call_names_a_few_variables_not_all_of_them() -> None:
     assert FmuUnit.call_label("fmi2SetReal", ["a", "b"]) == "fmi2SetReal(['a', 'b'])"
 
 
-def wait_for_rows(path: Path, rows: int, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and path.read_bytes().count(b"\n") > rows:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"{path} never reached {rows} rows")
-
-
 def assert_valid_csv(path: Path) -> np.ndarray:
     text = path.read_text()
     assert text.endswith("\n")  # complete rows only
@@ -125,19 +116,6 @@ def assert_valid_csv(path: Path) -> np.ndarray:
     assert table.shape[1] == 4 and not np.isnan(table).any()
     np.testing.assert_allclose(np.diff(table[:, 0]), 0.001, rtol=1e-6)  # no row missing in between
     return table
-
-
-def wait_until_stable(path: Path, quiet: float = 0.5, timeout: float = 30.0) -> None:
-    """Wait until ``path`` stops growing (a writer child finishing its last rows)."""
-    deadline = time.monotonic() + timeout
-    last, since = -1, time.monotonic()
-    while time.monotonic() < deadline:
-        size = path.stat().st_size
-        if size != last:
-            last, since = size, time.monotonic()
-        elif time.monotonic() - since > quiet:
-            return
-        time.sleep(0.05)
 
 
 @pytest.mark.parametrize("writer", ["inline", "process"])

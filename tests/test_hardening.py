@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from growing_files import wait_until_stable
 from ssp_factory import (
     ROOT,
     component,
@@ -374,6 +375,71 @@ def test_master_latches_on_foreign_command_frames() -> None:
 
 
 # -- no silent data mixing or loss ----------------------------------------------------------------
+
+_BIG_FLUSH = """
+import sys
+from cosim.observers import csv_writer
+w = csv_writer(sys.argv[1], 1, ["Real", "String"], 10)  # formats in this process
+w.flush_interval = 1e9  # nothing flushes but the two calls below
+w.start(["i", "s"], {}, ["Real", "String"])
+for i in range(2000):  # rows of 40 kB: the second flush is one 40 MB write
+    w.sample(i * 1e-3, [i, "x" * 40_000])
+    if i == 999:
+        w.flush()
+import time
+start = time.perf_counter()
+print("flushing", flush=True)
+w.flush()
+w.finish()
+print(time.perf_counter() - start, flush=True)
+"""
+
+
+def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
+    """A process killed inside a large write(2) to a file keeps a part of it, cut at a page
+    boundary: the writer pipes each flush to an appender that writes whole frames only, so a
+    SIGKILL that lands inside a 40 MB flush loses that flush and nothing else."""
+    out = tmp_path / "big.csv"
+    whole = subprocess.run([sys.executable, "-c", _BIG_FLUSH, str(out)], cwd=ROOT, capture_output=True,
+                           text=True, timeout=120)
+    assert whole.returncode == 0, whole.stderr
+    duration = float(whole.stdout.splitlines()[1])  # the last flush, from its start to the file
+    # (with the rows written by an in-process os.write, some of these kills cut a row in half)
+    for delay in np.linspace(0.0, 1.1 * duration, 11):
+        proc = subprocess.Popen([sys.executable, "-c", _BIG_FLUSH, str(out)], cwd=ROOT,
+                                stdout=subprocess.PIPE, text=True)
+        try:
+            assert proc.stdout is not None and proc.stdout.readline() == "flushing\n"
+            time.sleep(delay)
+            proc.kill()
+            proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        wait_until_stable(out)
+        text = out.read_text()
+        assert text.endswith("\n"), f"a row cut in half by a kill {delay} s into the flush"
+        rows = text.splitlines()
+        assert rows[0] == "time,i,s" and len(rows) in (1001, 2001), (delay, len(rows))
+        for i, row in enumerate(rows[1:]):
+            assert row == f"{i * 1e-3!r},{i},{'x' * 40_000}"
+
+
+def test_the_appender_drops_a_frame_cut_off_by_the_writers_death(tmp_path: Path) -> None:
+    from cosim.observers import CsvWriter
+
+    path = tmp_path / "cut.csv"
+    w = CsvWriter(path)
+    w.start(["x"], {}, ["Real"])
+    w.sample(0.0, [1.0])
+    w.flush()
+    appender = w._appender
+    assert appender is not None
+    os.write(appender.pipe, (100).to_bytes(8, "little") + b"0.5,2\n0.7")  # a frame of 100 bytes, 10 sent
+    assert appender.close() == 0  # the writer is gone: end of input in the middle of a frame
+    assert path.read_text() == "time,x\n0,1\n"
+    w.finish()
+
 
 def test_header_names_are_quoted_and_read_back(tmp_path: Path, capsys) -> None:
     from cosim.observers import CsvWriter
