@@ -172,6 +172,58 @@ def test_unknown_variable_and_bad_case_keys(tmp_path):
         validate(case, {"Mz9": 1.0}, unit=AligningWheel("wheel"))
 
 
+@pytest.mark.parametrize(("extra", "message"), [
+    ("probe = nan", r"'sweep.probe' must be a finite number, not nan"),
+    ("input_start = inf", r"'sweep.input_start' must be a finite number, not inf"),
+    ("margin = " + "9" * 400, r"'sweep.margin' = 9{20}\.\.\. is beyond the range of a double"),
+    ("step_size = 1e20", r"sweep.step_size = 1e\+20 s is longer than sweep.settle_time = 0.2 s"),
+    # 94 settles of 0.22 s at 1e-9 s: it would never end
+    ("step_size = 1e-9", r"could take 2.07e\+10 macro steps \(94 settles of ramp_time \+ settle_time = "
+                         r"0.22 s at step_size = 1e-09 s\), more than 1e\+08"),
+    ("ramp_time = -1", r"sweep.ramp_time must be >= 0"),
+    ("points = 1000001", r"2 <= points <= 100000"),
+    ('mode = "ramp"\nsample_interval = 1e300', r"step_size <= sample_interval <= max_time, not 0.001 s, "
+                                                r"1e\+300 s, 600 s"),
+    ('mode = "ramp"\nsample_interval = 0.01\ninput_rate = 1e-3\nmax_time = 1e300',
+     r"could take 1e\+303 macro"),
+    ('mode = "input_levels"\ninput_levels = [0.0, nan]', r"sweep.input_levels\[1\] must be finite"),
+    ('mode = "input_levels"\ninput_levels = {start = 0, stop = "x", count = 3}',
+     r"sweep.input_levels.stop must be a number, not 'x'"),
+    ('mode = "input_levels"\ninput_levels = {start = 0, stop = 1, count = 1e9}',
+     r"sweep.input_levels.count must be an integer from 2 to 100000, not 1000000000.0"),
+])
+def test_sweep_numbers_that_cannot_work_are_refused_naming_the_key(tmp_path, extra, message):
+    """Each of these made a sweep spin for hours, or fail later with a Python error."""
+    lines = _wheel_case(tmp_path, _curve_text()).read_text().splitlines()
+    for setting in extra.splitlines():  # a key of the template is replaced, another one added
+        key = setting.split("=")[0].strip()
+        at = [i for i, line in enumerate(lines) if line.split("=")[0].strip() == key]
+        if at:
+            lines[at[0]] = setting
+        else:
+            lines.insert(lines.index("[sweep]") + 1, setting)
+    case = _write(tmp_path, "\n".join(lines) + "\n", "case.toml")
+    with pytest.raises(InputError, match=message) as err:
+        load_case(case)
+    assert str(err.value).startswith(str(case))
+
+
+def test_unbounded_inputs_are_still_allowed(tmp_path):
+    case = _wheel_case(tmp_path, _curve_text()).read_text()
+    case = case.replace("input_min = -15.0\ninput_max = 15.0", "input_min = -inf\ninput_max = inf")
+    path = _write(tmp_path, case, "unbounded.toml")
+    sweep = load_case(path).sweep
+    assert sweep is not None and sweep.input_min == -math.inf and sweep.input_max == math.inf
+
+
+def test_a_replay_whose_step_is_too_fine_is_refused(tmp_path):
+    case = _msd_case(tmp_path).read_text().replace("step_size = 0.005", "step_size = 1e-12")
+    path = _write(tmp_path, case, "fine.toml")
+    with pytest.raises(InputError, match=r"fine.toml: step_size = 1e-12 s over the data's 5 s is "
+                                         r"5e\+12 macro steps, more than 1e\+08"):
+        validate(path, unit=MassSpringDamper("msd"))
+
+
 def test_parse_set_checks_the_instance():
     assert parse_set(["sbw_reference.Mz1=74.9604", "sbw_reference.mz_angle_unit=rad"], "sbw_reference") == {
         "Mz1": 74.9604, "mz_angle_unit": "rad"}

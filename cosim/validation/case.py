@@ -79,6 +79,7 @@ Bundled cases live in ``cosim/cases/<name>.toml``; ``cosim validate NAME`` finds
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -193,7 +194,10 @@ class _Table:
         return f"{self.where}.{key}" if self.where else key
 
     def get(self, key: str, kind: type | tuple[type, ...], default: Any = None,
-            required: bool = False) -> Any:
+            required: bool = False, infinite: bool = False) -> Any:
+        """The value at ``key``, checked to be a ``kind``; a float is finite (±inf too if
+        ``infinite``: a bound that is not there), never nan, and an integer given for it must
+        fit a double."""
         self.used.add(key)
         if key not in self.table:
             if required:
@@ -201,10 +205,16 @@ class _Table:
             return default
         value = self.table[key]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:
+                raise InputError(f"{self.path}: {self._name(key)!r} = {str(value)[:20]}... is beyond the "
+                                 "range of a double") from None
         if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
             name = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
             raise InputError(f"{self.path}: {self._name(key)!r} must be a {name}, not {value!r}")
+        if kind is float and not (math.isfinite(value) or (infinite and math.isinf(value))):
+            raise InputError(f"{self.path}: {self._name(key)!r} must be a finite number, not {value!r}")
         return value
 
     def sub(self, key: str, required: bool = False) -> _Table | None:
@@ -330,7 +340,8 @@ def load_case(name_or_path: str | Path) -> Case:
         s.input_unit = sweep.get("input_unit", str)
         for key in ("input_start", "input_min", "input_max", "margin", "probe", "ramp_time",
                     "settle_time", "step_size", "input_rate", "sample_interval", "max_time"):
-            setattr(s, key, sweep.get(key, float, getattr(s, key)))
+            bound = key in ("input_min", "input_max")  # +-inf: no bound
+            setattr(s, key, sweep.get(key, float, getattr(s, key), infinite=bound))
         s.points = sweep.get("points", int, s.points)
         s.mode = sweep.get("mode", str, s.mode)
         s.interpolation = sweep.get("interpolation", str, s.interpolation)
@@ -347,9 +358,11 @@ def load_case(name_or_path: str | Path) -> Case:
             s.input_levels = _levels(path, levels)
         if not s.input_min <= s.input_start <= s.input_max:
             raise InputError(f"{path}: sweep.input_start must lie within [input_min, input_max]")
-        if s.points < 2 or not 0 < s.margin <= 1 or s.settle_time <= 0 or s.step_size <= 0 or s.probe == 0:
-            raise InputError(f"{path}: sweep needs points >= 2, 0 < margin <= 1, settle_time > 0, "
-                             "step_size > 0, probe != 0")
+        if (not 2 <= s.points <= MAX_LEVELS or not 0 < s.margin <= 1 or s.settle_time <= 0 or s.step_size <= 0
+                or s.probe == 0):
+            raise InputError(f"{path}: sweep needs 2 <= points <= {MAX_LEVELS}, 0 < margin <= 1, "
+                             "settle_time > 0, step_size > 0, probe != 0")
+        _check_sweep_length(path, s)
         sweep.check_unknown()
         case.sweep = s
     log = root.sub("log")
@@ -375,13 +388,58 @@ def load_case(name_or_path: str | Path) -> Case:
     return case
 
 
+#: the most macro steps a sweep may take: 1e8 steps of a 10 us unit are 17 minutes
+MAX_SWEEP_STEPS = 100_000_000
+#: the most input levels a sweep may settle at
+MAX_LEVELS = 100_000
+
+
+def _check_sweep_length(path: Path, s: SweepSettings) -> None:
+    """Refuse a sweep whose step size does not fit its times, or that would take ages."""
+    if s.ramp_time < 0:
+        raise InputError(f"{path}: sweep.ramp_time must be >= 0")
+    if s.step_size > s.settle_time:
+        raise InputError(f"{path}: sweep.step_size = {s.step_size:g} s is longer than sweep.settle_time = "
+                         f"{s.settle_time:g} s")
+    if s.mode == "ramp":
+        if not s.step_size <= s.sample_interval <= s.max_time:
+            raise InputError(f"{path}: sweep needs step_size <= sample_interval <= max_time, not "
+                             f"{s.step_size:g} s, {s.sample_interval:g} s, {s.max_time:g} s")
+        # the settle at the start, then the ramp up to max_time
+        steps = (s.ramp_time + s.settle_time + s.max_time) / s.step_size
+        what = f"ramp_time + settle_time + max_time = {s.ramp_time + s.settle_time + s.max_time:g} s"
+    else:
+        settles = len(s.input_levels) + 1 if s.mode == "input_levels" else 4 * s.points + 10
+        steps = settles * (s.ramp_time + s.settle_time) / s.step_size
+        what = f"{settles} settles of ramp_time + settle_time = {s.ramp_time + s.settle_time:g} s"
+    if steps > MAX_SWEEP_STEPS:
+        raise InputError(f"{path}: the sweep could take {steps:.3g} macro steps ({what} at step_size = "
+                         f"{s.step_size:g} s), more than {MAX_SWEEP_STEPS:.0e}: raise sweep.step_size or "
+                         "shorten the sweep")
+
+
 def _levels(path: Path, levels: Any) -> list[float]:
-    if isinstance(levels, list) and levels and all(isinstance(v, (int, float)) for v in levels):
-        return [float(v) for v in levels]
+    def number(value: Any, name: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{path}: sweep.input_levels{name} must be a number, not {value!r}")
+        try:
+            result = float(value)
+        except OverflowError:
+            raise InputError(f"{path}: sweep.input_levels{name} is beyond the range of a double") from None
+        if not math.isfinite(result):
+            raise InputError(f"{path}: sweep.input_levels{name} must be finite, not {value!r}")
+        return result
+
+    if isinstance(levels, list) and levels:
+        if len(levels) > MAX_LEVELS:
+            raise InputError(f"{path}: sweep.input_levels has {len(levels)} levels, more than {MAX_LEVELS}")
+        return [number(v, f"[{i}]") for i, v in enumerate(levels)]
     if isinstance(levels, dict) and set(levels) == {"start", "stop", "count"}:
-        start, stop, count = float(levels["start"]), float(levels["stop"]), int(levels["count"])
-        if count < 2:
-            raise InputError(f"{path}: sweep.input_levels.count must be >= 2")
+        start, stop = number(levels["start"], ".start"), number(levels["stop"], ".stop")
+        count = levels["count"]
+        if isinstance(count, bool) or not isinstance(count, int) or not 2 <= count <= MAX_LEVELS:
+            raise InputError(f"{path}: sweep.input_levels.count must be an integer from 2 to {MAX_LEVELS}, "
+                             f"not {count!r}")
         return [start + (stop - start) * i / (count - 1) for i in range(count)]
     raise InputError(f"{path}: sweep.input_levels must be a list of numbers or {{start, stop, count}}")
 

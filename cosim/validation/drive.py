@@ -37,7 +37,7 @@ import numpy as np
 from .. import units as unit_table
 from ..component import Unit
 from ..errors import InputError, SimulationError
-from .case import Case, SweepSettings
+from .case import MAX_SWEEP_STEPS, Case, SweepSettings
 
 
 def variable_unit(unit: Unit, name: str, role: str, causalities: Sequence[str]) -> str | None:
@@ -96,6 +96,11 @@ def replay(unit: Unit, time: np.ndarray, inputs: dict[str, np.ndarray], outputs:
     read = unit.reader(outputs)
     write = unit.writer(names) if names else None
     result = np.empty((len(time), len(outputs)))
+    duration = float(time[-1] - time[0])
+    if step_size is not None and duration / step_size > MAX_SWEEP_STEPS:
+        raise InputError(f"{where}: step_size = {step_size:g} s over the data's {duration:g} s is "
+                         f"{duration / step_size:.3g} macro steps, more than {MAX_SWEEP_STEPS:.0e}: "
+                         "raise step_size")
     start_unit(unit, parameters, float(time[0]), float(time[-1]), where,
                {n: float(c[0]) for n, c in zip(names, columns, strict=True)})
     result[0] = _finite(unit, outputs, read(), float(time[0]))
