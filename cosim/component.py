@@ -71,7 +71,10 @@ class Variable:
                 raise ValueError(f"{value!r} is outside the 32-bit range of an FMI Integer")
             return number
         if self.type == "Real":
-            number = float(value)
+            try:
+                number = float(value)
+            except OverflowError:  # an integer of 400 digits
+                raise ValueError(f"{str(value)[:15]}... is beyond the range of a double") from None
             if math.isnan(number):  # +-inf is a value (e.g. sbw_plant.T_1_max = inf: no limit)
                 raise ValueError(f"not a number: {value!r}")
             return number

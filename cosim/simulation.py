@@ -41,7 +41,9 @@ from .watchdog import WallClockExceeded, Watchdog
 
 #: bounds on a run's time axis (docs/reliability.md)
 MAX_TIME = 1e12
-MAX_STEPS = 1e12
+#: 1e9 steps are 11.6 days at 1 ms and hours of wall time even for the smallest units: more
+#: (a --stop-time of 2^31 s at 10 ms) would not end in anyone's lifetime
+MAX_STEPS = 1e9
 
 
 class Results:
@@ -304,12 +306,10 @@ class _Options:
         self.unit_pool = unit_pool
 
 
-def _run(system: System, stop_time: float | None, step_size: float | None, start_time: float | None,
-         algorithm: str, parameter_set: str | None, set_values: Mapping[str, Any] | None,
-         output: str | Path | None, record: Iterable[str] | None, quiet: bool, real_time: float | None,
-         replace_units: Mapping[str, Unit] | None, output_interval: float | None,
-         step_multiples: Mapping[str, int] | None, options: _Options | None = None,
-         unit_loader: str = "auto") -> Results:
+def time_axis(system: System, start_time: float | None, stop_time: float | None,
+              step_size: float | None) -> tuple[float, float, float]:
+    """(start, stop, step) of a run of ``system``: the given times, else the SSD's; refused
+    (:class:`~cosim.errors.InputError`) unless within the bounds of docs/reliability.md."""
     exp = system.experiment
     start = float(start_time if start_time is not None else exp.start_time or 0.0)
     stop = stop_time if stop_time is not None else exp.stop_time
@@ -324,17 +324,28 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
     if not math.isfinite(start) or abs(start) > MAX_TIME:
         raise InputError(f"start time {start!r} must be a finite number of magnitude at most "
                          f"{MAX_TIME:g} s")
-    if not (step > 0 and math.isfinite(step)):
-        raise InputError(f"step size {step!r} must be a positive number")
+    if not (step > 0 and math.isfinite(step)) or step > MAX_TIME:
+        raise InputError(f"step size {step!r} must be a positive number of at most {MAX_TIME:g} s")
     if not (stop >= start and math.isfinite(stop)) or abs(stop) > MAX_TIME:
         raise InputError(f"stop time {stop!r} must be finite, at most {MAX_TIME:g} s, and not before the "
                          f"start time {start!r}")
     if (stop - start) / step > MAX_STEPS:
         raise InputError(f"{(stop - start) / step:.3g} steps of {step!r} s from {start!r} to {stop!r} s: "
-                         "more "
-                         f"than the bound of {MAX_STEPS:g} steps per run")
+                         f"more than the bound of {MAX_STEPS:g} steps per run (raise the step size or "
+                         "shorten the run)")
     if start + step == start:
         raise InputError(f"step size {step!r} is below the resolution of the time {start!r}")
+    return start, stop, step
+
+
+def _run(system: System, stop_time: float | None, step_size: float | None, start_time: float | None,
+         algorithm: str, parameter_set: str | None, set_values: Mapping[str, Any] | None,
+         output: str | Path | None, record: Iterable[str] | None, quiet: bool, real_time: float | None,
+         replace_units: Mapping[str, Unit] | None, output_interval: float | None,
+         step_multiples: Mapping[str, int] | None, options: _Options | None = None,
+         unit_loader: str = "auto") -> Results:
+    start, stop, step = time_axis(system, start_time, stop_time, step_size)
+    where = system.path or system.name
     if parameter_set is not None and not str(parameter_set).strip():
         raise InputError("--parameter-set '': name a parameter set (or leave the option out)")
     values = system.parameter_values(parameter_set)
@@ -381,6 +392,9 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     if output_interval is not None:
         if not (output_interval > 0 and math.isfinite(output_interval)):
             raise InputError(f"--output-interval {output_interval!r} must be a positive number of seconds")
+        if output_interval > max(stop - start, step):
+            raise InputError(f"--output-interval {output_interval!r} s is longer than the run "
+                             f"({stop - start!r} s from {start!r} s)")
         every = max(1, int(round(output_interval / step)))
         if abs(output_interval - every * step) > 1e-9 * output_interval:
             # rounding silently would record at another interval than the one asked for

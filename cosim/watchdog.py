@@ -14,7 +14,9 @@ runs when the main thread gets back to Python) can end the run.  The
 On a limit it sets :attr:`expired` (the loop stops at the next step boundary
 with a :class:`~cosim.errors.SimulationError`) and, where the unit runs
 Python code (every Python FMU shares this interpreter), raises
-:class:`WallClockExceeded` in the main thread.  If the run has still not
+:class:`WallClockExceeded` in the main thread, once and only while a step
+runs (raised in the run's set-up or at its end, it escaped the run's error
+handling).  If the run has still not
 ended ``grace`` seconds after a limit or a signal, and ``hard`` is set (the
 ``cosim`` command line), it calls ``on_hard_stop``: the CSV writer flushes its
 whole rows, temporary folders are removed, one line goes to stderr, and the
@@ -63,6 +65,7 @@ class Watchdog:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._main: int | None = None  # the thread running the steps
+        self._interrupted = False  # WallClockExceeded raised in it
         self._socks: tuple[socket.socket, socket.socket] | None = None
         #: (read, write) ends the run's end writes to, so the thread's select() returns at once
         self._wake: tuple[socket.socket, socket.socket] | None = None
@@ -125,9 +128,17 @@ class Watchdog:
         if self.expired is None:
             self.expired = reason
             self._expired_at = now
-            if self._main is not None:  # lands in Python code the main thread runs (a Python FMU)
-                ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._main),
-                                                           ctypes.py_object(WallClockExceeded))
+
+    def _interrupt_the_step(self) -> None:
+        """Raise :class:`WallClockExceeded` in the main thread, once, while a step is running: it
+        lands in Python code the unit runs (a Python FMU).  Between steps the loop sees
+        :attr:`expired` itself, and an exception raised there (in the run's set-up, say, with a
+        limit of 1e-320 s) would escape the run's error handling."""
+        if self._interrupted or self._step_started is None or self._main is None:
+            return
+        self._interrupted = True
+        ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._main),
+                                                   ctypes.py_object(WallClockExceeded))
 
     def _watch(self) -> None:
         while not self._stop.is_set():
@@ -151,6 +162,8 @@ class Watchdog:
             if self.max_step_wall_time and started is not None and now - started > self.max_step_wall_time:
                 self._expire(f"the step at t={self._step_time:.9g} exceeded the per-step wall-clock limit "
                              f"of {self.max_step_wall_time:g} s", now)
+            if self.expired is not None:
+                self._interrupt_the_step()
             if not self.hard or self._stop.is_set():
                 continue
             if self._signal_at is not None and now - self._signal_at > self.grace:

@@ -239,6 +239,48 @@ def test_parameter_for_unknown_variable(tmp_path: Path, capsys) -> None:
     assert_bad(capsys, bad, "param.ssp", "<ssd:ParameterBinding>", "no variable 'kk'")
 
 
+def test_numbers_that_would_never_end_or_overflow(tmp_path: Path, capsys) -> None:
+    """Each of these ran for ever or ended in 'unexpected ...Error, please report'."""
+    ssp = msd_ssp(tmp_path / "ok.ssp", stop=0.02, step=0.01)
+    assert_bad(capsys, ssp, "2.15e+11 steps of 0.01 s from 0.0 to 2147483648.0 s: more than the bound of "
+               "1e+09 steps per run", extra=("--stop-time", "2147483648"))
+    assert_bad(capsys, ssp, "from -2147483649.0 to 0.02 s", extra=("--start-time=-2147483649",))
+    assert_bad(capsys, ssp, "step size 1e+308 must be a positive number of at most 1e+12 s",
+               extra=("--step-size", "1e308"))
+    assert_bad(capsys, ssp, "--output-interval 1e+308 s is longer than the run (0.02 s from 0.0 s)",
+               extra=("--output-interval", "1e308"))
+    for argv, message in [
+        (["sweep", str(ssp), "--vary", "spring.k=1,2", "--serial", "--stop-time=-1"],
+         "cosim sweep: error: stop time -1.0 must be finite"),  # was: every run failed, exit 1
+        (["sweep", str(ssp), "--vary", "spring.k=1,2", "--serial", "--set", "spring.k=" + "9" * 400],
+         "cosim sweep: error: --set spring.k=" + "9" * 37 + "...: " + "9" * 37 + "... is not a valid Real"),
+        (["plan", "--laps", "9" * 400, "--no-png", "-o", str(tmp_path / "p.csv")],
+         "cosim plan: error: --laps 999999999999999... (400 digits): at least 1, at most 1e+07"),
+    ]:
+        code = main([*argv, "-o", str(tmp_path / "s.csv")] if argv[0] == "sweep" else argv)
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err.startswith(message) and len(err.splitlines()) == 1, (argv[0], err)
+    assert not (tmp_path / "s.csv").exists()
+
+
+def test_a_wall_clock_limit_below_the_first_look_is_a_clear_failure(tmp_path: Path, capsys) -> None:
+    """The limit passes before the run is set up: the watchdog raised its exception in the run's
+    set-up, outside its error handling ('unexpected WallClockExceeded'); now it stops the run at a
+    step boundary, or interrupts a step, with the run's own message."""
+    long, short = msd_ssp(tmp_path / "long.ssp", stop=100.0, step=0.01), msd_ssp(tmp_path / "short.ssp")
+    for _ in range(5):
+        code, err = run_cli(capsys, str(long), "--max-wall-time", "1e-320")
+        assert code == 1 and len(err.splitlines()) == 1, err
+        assert err.startswith("cosim run: error: the run exceeded its wall-clock limit of 9.99989e-321"), err
+        rows = (tmp_path / "long.csv").read_text().splitlines()
+        assert rows[0] == "time,mass.x,mass.v,spring.F" and len(rows) >= 2
+        # a few steps end before the watchdog's first look (50 ms) unless the machine stalls: the
+        # limit races the run's end, which the exception used to escape from
+        code, err = run_cli(capsys, str(short), "--max-wall-time", "1e-320")
+        assert (code, err) == (0, "") or (code == 1 and err.startswith(
+            "cosim run: error: the run exceeded its wall-clock limit") and len(err.splitlines()) == 1), err
+
+
 def test_unsupported_element(tmp_path: Path, capsys) -> None:
     text = msd_ssd().replace("<ssd:Connections>", "<ssd:SignalDictionaryReference name='d' dictionary='x'/>"
                              "<ssd:Connections>", 1)

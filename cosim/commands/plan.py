@@ -120,8 +120,10 @@ def build_scenario(args: argparse.Namespace) -> tuple[Any, Any]:
 def run(args: argparse.Namespace) -> int:
     from fmus.rehab_common.planner import PlanningError, clearance, nominal_measures, plan
 
-    if args.laps < 1:
-        raise InputError(f"--laps {args.laps}: at least 1")
+    if not 1 <= args.laps <= MAX_NODES:  # (an integer of 400 digits is no float: the node count below)
+        text = str(args.laps)
+        laps = text if len(text) <= 15 else f"{text[:15]}... ({len(text)} digits)"
+        raise InputError(f"--laps {laps}: at least 1, at most {MAX_NODES:g}")
     if not (0 < args.ds <= 0.01):
         raise InputError(f"--ds {args.ds}: expected 0 < ds <= 0.01")
     if args.every < 1:

@@ -96,11 +96,14 @@ class SystemParameters:
         try:
             variable.cast(value)
         except (TypeError, ValueError):
+            text, shown = str(value), repr(value)
+            if len(shown) > 40:  # an integer of 400 digits
+                text = shown = shown[:37] + "..."
             if variable.type == "Enumeration" and getattr(variable, "items", ()):
-                raise InputError(f"{where} {name}={value}: {value!r} is not an item of the Enumeration; "
+                raise InputError(f"{where} {name}={text}: {shown} is not an item of the Enumeration; "
                                  f"allowed values: {variable.choices()}") from None
             article = "an" if variable.type[0] in "AEIOU" else "a"
-            raise InputError(f"{where} {name}={value}: {value!r} is not a valid {variable.type} "
+            raise InputError(f"{where} {name}={text}: {shown} is not a valid {variable.type} "
                              f"({name} is {article} {variable.type} {variable.causality})") from None
 
     def unit(self, name: str) -> str:
@@ -154,6 +157,7 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
     keeps the system's units across its runs, reset between them (:mod:`cosim.unit_pool`).
     """
     from ..direct_unit import LOADERS
+    from ..simulation import time_axis
     from .expressions import Expression
 
     if unit_loader not in LOADERS:
@@ -163,6 +167,7 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
     fixed = dict(fixed or {})
     nominal = SystemParameters(path, parameter_set, fixed, parameter_bindings)
     try:
+        time_axis(nominal.system, start_time, stop_time, step_size)  # bad times: one error, not N failed runs
         for name in list(vary) + list(fixed):
             nominal.check(name)
         factors = [parse_spec(name, spec, nominal) for name, spec in vary.items()]

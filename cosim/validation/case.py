@@ -467,4 +467,5 @@ def parse_value(text: str) -> Any:
         number = float(text)
     except ValueError:
         return text
-    return int(number) if text.lstrip("+-").isdigit() else number
+    # the digits themselves: int(float(text)) rounds past 2^53 and overflows past 1e308
+    return int(text) if text.lstrip("+-").isdigit() else number
