@@ -254,6 +254,8 @@ def test_numbers_that_would_never_end_or_overflow(tmp_path: Path, capsys) -> Non
          "cosim sweep: error: stop time -1.0 must be finite"),  # was: every run failed, exit 1
         (["sweep", str(ssp), "--vary", "spring.k=1,2", "--serial", "--set", "spring.k=" + "9" * 400],
          "cosim sweep: error: --set spring.k=" + "9" * 37 + "...: " + "9" * 37 + "... is not a valid Real"),
+        (["sweep", str(ssp), "--vary", "spring.k=1," + "9" * 400, "--serial"],
+         "cosim sweep: error: --vary spring.k=" + "9" * 37 + "...: " + "9" * 37 + "... is not a valid Real"),
         (["plan", "--laps", "9" * 400, "--no-png", "-o", str(tmp_path / "p.csv")],
          "cosim plan: error: --laps 999999999999999... (400 digits): at least 1, at most 1e+07"),
     ]:

@@ -87,7 +87,8 @@ def _scalar(text: str) -> Any:
         value = float(text)
     except ValueError:
         return text.strip("'\"")
-    return int(value) if re.fullmatch(r"[-+]?\d+", text) else value
+    # the digits themselves: int(float(text)) rounds past 2^53 and overflows past 1e308
+    return int(text) if re.fullmatch(r"[-+]?\d+", text) else value
 
 
 def _linspace(a: float, b: float, count: int, where: str) -> tuple[float, ...]:
