@@ -441,6 +441,27 @@ def test_the_appender_drops_a_frame_cut_off_by_the_writers_death(tmp_path: Path)
     w.finish()
 
 
+def test_an_appender_holds_no_other_writers_pipe(tmp_path: Path) -> None:
+    """The appender is forked: it must close what it inherits, or the second writer's child would
+    keep the first writer's pipe open and the first finish() would wait for ever for its end."""
+    import threading
+
+    from cosim.observers import CsvWriter, CsvWriterProcess
+
+    first, second = CsvWriter(tmp_path / "a.csv"), CsvWriterProcess(tmp_path / "b.csv")
+    first.start(["x"], {}, ["Real"])
+    second.start(["y"], {}, ["Integer"])  # forked while the first pipe is open
+    first.sample(0.0, [1.5])
+    second.sample(0.0, [7])
+    done = threading.Thread(target=first.finish, daemon=True)
+    done.start()
+    done.join(timeout=10)
+    assert not done.is_alive(), "the first writer's appender never saw the end of its input"
+    assert (tmp_path / "a.csv").read_text() == "time,x\n0,1.5\n"
+    second.finish()
+    assert (tmp_path / "b.csv").read_text() == "time,y\n0,7\n"
+
+
 def test_header_names_are_quoted_and_read_back(tmp_path: Path, capsys) -> None:
     from cosim.observers import CsvWriter
     from cosim.simulation import Results
