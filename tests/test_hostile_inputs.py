@@ -75,7 +75,9 @@ def check_promise(argv_for: Callable[[Path], list[str]], assets: dict[str, Path]
         assert "Traceback" not in err and "Traceback" not in captured.out, (argv, err)
         if code != 0:
             errors = [line for line in err.splitlines() if ": error: " in line or "interrupted" in line]
-            assert len(errors) == 1, (argv, err)
+            # a validation that runs and fails is a verdict, not an error: exit 1, said on stdout
+            verdict = argv[0] == "validate" and code == 1 and not errors and "verdict: FAIL" in captured.out
+            assert verdict or len(errors) == 1, (argv, err)
         # nothing outside the output folders: the work folder holds only out/, results/, build/, tmp/
         for p in work.rglob("*"):
             top = p.relative_to(work).parts[0]
