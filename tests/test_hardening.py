@@ -405,7 +405,9 @@ def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
     assert whole.returncode == 0, whole.stderr
     duration = float(whole.stdout.splitlines()[1])  # the last flush, from its start to the file
     # (with the rows written by an in-process os.write, some of these kills cut a row in half)
-    for delay in np.linspace(0.0, 1.1 * duration, 11):
+    for k, delay in enumerate(np.linspace(0.0, 1.1 * duration, 11)):
+        # a file per kill: an appender still writing must not meet the next run's file
+        out = tmp_path / f"big{k}.csv"
         proc = subprocess.Popen([sys.executable, "-c", _BIG_FLUSH, str(out)], cwd=ROOT,
                                 stdout=subprocess.PIPE, text=True)
         try:
@@ -423,6 +425,7 @@ def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
         assert rows[0] == "time,i,s" and len(rows) in (1001, 2001), (delay, len(rows))
         for i, row in enumerate(rows[1:]):
             assert row == f"{i * 1e-3!r},{i},{'x' * 40_000}"
+        out.unlink()  # 40-80 MB each
 
 
 def test_the_appender_drops_a_frame_cut_off_by_the_writers_death(tmp_path: Path) -> None:
