@@ -84,7 +84,6 @@ class CsvWriter:
         self._lock = threading.Lock()  # flush() from the watchdog thread and the run
         self._lock_fd: int | None = None  # holds the file's lock while the run writes
         self._appender: _Appender | None = None
-        self._capacity = 65536
 
     def start(self, columns: list[str], units: dict[str, str | None], types: list[str] | None = None) -> None:
         """Write the header; ``types`` (FMI type per column) picks the fast all-numeric path."""
@@ -95,7 +94,7 @@ class CsvWriter:
         # "%.17g" round-trips every double (re-read values are bit-identical) and formats
         # about twice as fast as repr(); one format string for the whole row
         self._row_format = ",".join(["%.17g"] * (len(columns) + 1)) + "\n"
-        self._spawn(self._frames)
+        self._appender = _Appender(self.path, self._frames)
         self._send(format_header(["time", *columns]).encode())
         sidecar = {"time": "s", **{c: (units.get(c) or "") for c in columns}}
         try:
@@ -104,10 +103,6 @@ class CsvWriter:
             raise SimulationError(f"{units_path(self.path)}: cannot write the units sidecar "
                                   f"({exc.strerror})") from None
         self._last_flush = time.perf_counter()
-
-    def _spawn(self, frames: str) -> None:
-        self._appender = _Appender(self.path, frames)
-        self._capacity = self._appender.capacity
 
     def _send(self, payload: bytes) -> None:
         """One frame (its length, then whole rows) to the appender."""
@@ -317,7 +312,8 @@ class CsvWriterProcess(CsvWriter):
         # 4x slower); the same bits: both convert with PyFloat_AsDouble
         self._pack = struct.Struct(f"{len(columns) + 1}d").pack
         super().start(columns, units, types)
-        self._chunk_values = max(len(columns) + 1, self._capacity // 2 // 8)
+        assert self._appender is not None
+        self._chunk_values = max(len(columns) + 1, self._appender.capacity // 2 // 8)
 
     def sample(self, t: float, values: Sequence[Any], force: bool = False) -> None:
         if not self._due(t, force):
