@@ -394,6 +394,12 @@ MAX_SWEEP_STEPS = 100_000_000
 MAX_LEVELS = 100_000
 
 
+def target_settles(points: int) -> int:
+    """The most settles a ``target_x`` sweep of ``points`` targets may take (aiming again at the
+    targets it fell short of): its budget, and the bound :func:`_check_sweep_length` checks."""
+    return 4 * points + 10
+
+
 def _check_sweep_length(path: Path, s: SweepSettings) -> None:
     """Refuse a sweep whose step size does not fit its times, or that would take ages."""
     if s.ramp_time < 0:
@@ -409,7 +415,7 @@ def _check_sweep_length(path: Path, s: SweepSettings) -> None:
         steps = (s.ramp_time + s.settle_time + s.max_time) / s.step_size
         what = f"ramp_time + settle_time + max_time = {s.ramp_time + s.settle_time + s.max_time:g} s"
     else:
-        settles = len(s.input_levels) + 1 if s.mode == "input_levels" else 4 * s.points + 10
+        settles = len(s.input_levels) + 1 if s.mode == "input_levels" else target_settles(s.points)
         steps = settles * (s.ramp_time + s.settle_time) / s.step_size
         what = f"{settles} settles of ramp_time + settle_time = {s.ramp_time + s.settle_time:g} s"
     if steps > MAX_SWEEP_STEPS:

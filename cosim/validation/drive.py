@@ -37,7 +37,7 @@ import numpy as np
 from .. import units as unit_table
 from ..component import Unit
 from ..errors import InputError, SimulationError
-from .case import MAX_SWEEP_STEPS, Case, SweepSettings
+from .case import MAX_SWEEP_STEPS, Case, SweepSettings, target_settles
 
 
 def variable_unit(unit: Unit, name: str, role: str, causalities: Sequence[str]) -> str | None:
@@ -242,7 +242,7 @@ class QuasiStaticSweep:
         down = [float(g) for g in grid[::-1] if g < (max(up) if up else first.x) - tol]
         history = [(first.input, first.x)]
         last_du = s.probe
-        budget = 4 * s.points + 10
+        budget = target_settles(s.points)
         for branch, targets, direction in (("up", up, 1.0), ("down", down, -1.0)):
             for target in targets:
                 if direction * (target - history[-1][1]) <= tol:
