@@ -404,6 +404,7 @@ def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
                            text=True, timeout=120)
     assert whole.returncode == 0, whole.stderr
     duration = float(whole.stdout.splitlines()[1])  # the last flush, from its start to the file
+    out.unlink()
     # (with the rows written by an in-process os.write, some of these kills cut a row in half)
     for k, delay in enumerate(np.linspace(0.0, 1.1 * duration, 11)):
         # a file per kill: an appender still writing must not meet the next run's file
