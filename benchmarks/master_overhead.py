@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.ssp:
         ssps = [Path(p) for p in args.ssp]
     else:
-        from cosim.systems import resolve_system
+        from cosim.export.systems import resolve_system
 
         ssps = [Path(resolve_system(p.stem + ".ssp")) for p in sorted((ROOT / "systems").glob("*.toml"))]
     from cosim.errors import CosimError

@@ -42,8 +42,8 @@ def plain_models(system: Any, units: dict[str, Any], start: float, stop: float
     """``units`` (direct-path units of ``system``) initialized by the master (start values, the
     system's parameters), then ``(master, plain model, its inputs mapping, the connections into it)``
     per unit, the models stepping: what a plain-model loop steps by hand."""
-    from cosim.direct_unit import DirectFmuUnit
-    from cosim.master import Master
+    from cosim.engine.master import Master
+    from cosim.units.direct_unit import DirectFmuUnit
 
     master = Master(system, units, float(system.experiment.step_size), "gauss-seidel", None, {})
     master.initialize(start, stop, system.parameter_values(None))
@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stop-time", type=float, default=10.0)
     args = parser.parse_args(argv)
     sys.path.insert(0, str(ROOT))
-    from cosim.systems import resolve_system
+    from cosim.export.systems import resolve_system
 
     print(f"{'system':<16} {'plain [s]':>10} {'cosim inside [s]':>17} {'ratio':>6}")
     for name in args.systems:

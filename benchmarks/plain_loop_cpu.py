@@ -30,7 +30,10 @@ def main(argv: list[str] | None = None) -> int:
     import plain_loop
 
     import cosim.simulation as simulation
-    from cosim.systems import resolve_system
+    try:
+        from cosim.export.systems import resolve_system
+    except ImportError:  # a tree from before cosim/ was grouped into engine/, units/, export/
+        from cosim.systems import resolve_system  # type: ignore[no-redef]
 
     if not Path(simulation.__file__).resolve().is_relative_to(tree):
         raise SystemExit(f"{simulation.__file__} is not in {tree}")

@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stop-time", type=float, default=10.0)
     args = parser.parse_args(argv)
     sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
-    from cosim.systems import resolve_system
+    from cosim.export.systems import resolve_system
 
     for name in args.systems:
         ssp = resolve_system(name)

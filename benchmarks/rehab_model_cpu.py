@@ -32,9 +32,14 @@ def measure(root: Path, ssp: str, stop: float, split: bool) -> dict[str, Any]:
     sys.path[:0] = [str(root), str(root / "benchmarks")]
     from plain_loop import _split
 
-    from cosim.master import Master
     from cosim.simulation import open_system
-    from cosim.systems import resolve_system
+
+    try:
+        from cosim.engine.master import Master
+        from cosim.export.systems import resolve_system
+    except ImportError:  # a tree from before cosim/ was grouped into engine/, units/, export/
+        from cosim.master import Master  # type: ignore[no-redef]
+        from cosim.systems import resolve_system  # type: ignore[no-redef]
 
     system, _owned = open_system(resolve_system(ssp))
     step = float(system.experiment.step_size)

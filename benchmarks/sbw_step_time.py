@@ -14,7 +14,7 @@ The plant's inputs are recorded and replayed afterwards through the plain model
 and exact linear steps per axis and macro step: a figure the machine's load does not change.
 
 Every unit that exists in ``fmus/`` is (re)built first with
-:func:`cosim.fmu_build.build_unit` (a no-op when its FMU is up to date); a unit without an FMU
+:func:`cosim.export.fmu_build.build_unit` (a no-op when its FMU is up to date); a unit without an FMU
 is skipped.
 
 Goals (issue 16): ``sbw_plant`` median at most 20 us, ``sbw_reference`` p90 at most 60 us.
@@ -108,7 +108,7 @@ def measure(fmu_dir: Path, case: str = "slalom", stop: float = 10.0, step: float
     for unit in UNITS:
         path = fmu_dir / f"{unit}.fmu"
         if build and (ROOT / "fmus" / unit / "fmu.py").exists():
-            from cosim.fmu_build import build_unit
+            from cosim.export.fmu_build import build_unit
 
             path = build_unit(ROOT / "fmus" / unit, fmu_dir)  # a no-op when up to date
         if path.exists():

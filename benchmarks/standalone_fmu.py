@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from c_host_runner import compile_host
 
-    from cosim.fmu_build import build_unit, discover_units
+    from cosim.export.fmu_build import build_unit, discover_units
 
     units = discover_units()
     names = args.units or sorted(units)

@@ -8,7 +8,7 @@ the 8 plant parameters of ``sbw_slalom`` uniform within ±30 %, seed 1), its fir
 
 * paired, alternating runs of the same samples (the machine's load drifts): a plain
   ``simulate()`` + metrics on new units per run (no sweep code), and the sweep's worker
-  function on the units it keeps (:mod:`cosim.unit_pool`);
+  function on the units it keeps (:mod:`cosim.units.unit_pool`);
 * serial sweeps (``run_sweep(serial=True)``: design, worker function, CSV rows, progress),
   with the units kept and reset between samples and with new units per sample, on the direct
   (``--unit-loader auto``) and on the binary path: where a

@@ -1,4 +1,4 @@
-"""``simulate()``: run an SSP system (or a :class:`~cosim.system.System`) and get :class:`Results`.
+"""``simulate()``: run an SSP system (or a :class:`~cosim.engine.system.System`) and get :class:`Results`.
 
 ::
 
@@ -8,7 +8,7 @@
 
 Every argument defaults to the system's ``DefaultExperiment`` (start, stop,
 OSP base step).  ``replace_units={instance: unit}`` swaps an instance for any
-other :class:`~cosim.component.Unit` with the same variables (a HIL rig
+other :class:`~cosim.engine.component.Unit` with the same variables (a HIL rig
 adapter, a Python stand-in); a unit with ``real_time = True`` makes the run
 paced against the wall clock.
 """
@@ -29,15 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from .component import Unit
+from .engine.component import Unit
+from .engine.master import Master, RunStats
+from .engine.observers import MemoryRecorder, ProgressBar, csv_writer, units_path
+from .engine.pacing import Pacer
+from .engine.results_csv import read_header, read_numbers
+from .engine.system import System
+from .engine.watchdog import WallClockExceeded, Watchdog
 from .errors import CosimError, InputError, SimulationError
-from .master import Master, RunStats
-from .observers import MemoryRecorder, ProgressBar, csv_writer, units_path
-from .realtime import Pacer
-from .results_csv import read_header, read_numbers
-from .system import System
-from .unit_pool import UnitPool
-from .watchdog import WallClockExceeded, Watchdog
+from .units.unit_pool import UnitPool
 
 #: bounds on a run's time axis (docs/reliability.md)
 MAX_TIME = 1e12
@@ -84,7 +84,7 @@ class Results:
         return len(self.time)
 
     def select(self, pattern: str) -> list[str]:
-        from .master import pattern_matches
+        from .engine.master import pattern_matches
 
         return [n for n in self.names if pattern_matches(pattern, n)]
 
@@ -182,7 +182,7 @@ def open_system(system: str | Path | System, bindings: str = "ssp") -> tuple[Sys
         return load_ssp(path, bindings), True
     if path.parent == Path(".") and path.suffix in ("", ".ssp"):  # a bundled system by name
         try:
-            from .systems import resolve_system
+            from .export.systems import resolve_system
         except ImportError as exc:
             raise InputError(f"{system}: no such file, and bundled systems are unavailable ({exc})") from None
         resolved = resolve_system(str(system))
@@ -265,11 +265,12 @@ def simulate(
     ``in_memory``: keep every recorded row in memory (default: only when there is no ``output``;
     otherwise the results are read back from the CSV, a column when first used, so memory stays
     flat with run length).  ``max_wall_time`` / ``max_step_wall_time``: wall-clock limits [s] for
-    the run and for one macro step (off by default), see :mod:`cosim.watchdog`.  ``hard_stop``
+    the run and for one macro step (off by default), see :mod:`cosim.engine.watchdog`.  ``hard_stop``
     (the command line's name, e.g. ``"cosim run"``): a unit that does not return within the grace
     time after a limit or SIGTERM ends the process (valid CSV, temporary folders removed).
-    ``unit_pool`` (a :class:`~cosim.unit_pool.UnitPool` of this very ``system``): the units come from it,
-    reset from an earlier run, and go back to it (discarded when the run fails); its loader is the run's.
+    ``unit_pool`` (a :class:`~cosim.units.unit_pool.UnitPool` of this very ``system``): the units come
+    from it, reset from an earlier run, and go back to it (discarded when the run fails); its loader is
+    the run's.
     """
     for label, limit in (("--max-wall-time", max_wall_time), ("--max-step-wall-time", max_step_wall_time)):
         if limit is not None and not (limit > 0 and math.isfinite(limit)):
@@ -533,7 +534,7 @@ def _remove_temporary_folders(system: System) -> None:
         system.close()
     except Exception:  # noqa: BLE001 - best effort, the process is ending
         pass
-    from . import fmu_unit
+    from .units import fmu_unit
 
     for root in fmu_unit._EXTRACT_ROOT:
         shutil.rmtree(root, ignore_errors=True)

@@ -6,7 +6,7 @@ an FMU).  This module turns that into an FMI 2.0 co-simulation slave:
 
 * every variable is registered with pythonfmu (vector ``q`` of size 3 becomes
   the structured scalars ``q[1]``, ``q[2]``, ``q[3]``);
-* the builder (``cosim/fmu_build``) reads the same records to add what
+* the builder (``cosim/export/fmu_build``) reads the same records to add what
   pythonfmu leaves out of ``modelDescription.xml``: units, descriptions,
   output dependencies, ``InitialUnknowns``;
 * the model is (re)built from the parameter values when the first output is
@@ -36,7 +36,7 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 # an Enumeration is an FMI Integer on the wire (fmi2Get/SetInteger): pythonfmu registers it as an
-# Integer and the builder declares it in TypeDefinitions (cosim/model_description)
+# Integer and the builder declares it in TypeDefinitions (cosim/export/model_description)
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String, "Enumeration": Integer}
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str, "Enumeration": int}
 
@@ -47,7 +47,7 @@ class Var:
 
     ``size`` 0 is a scalar; ``size`` n > 0 is a vector exposed as the FMI
     structured names ``name[1]`` .. ``name[n]``.  ``unit`` is a unit string
-    understood by :mod:`cosim.units` (``"rad"``, ``"N.m"``, ``"kg.m2"``,
+    understood by :mod:`cosim.si_units` (``"rad"``, ``"N.m"``, ``"kg.m2"``,
     ``"1"`` ...), or a tuple with one unit per vector element.
     ``depends_on`` (outputs only) names the inputs with direct feedthrough
     to this output; an empty tuple means the output depends on states only.

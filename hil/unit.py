@@ -2,7 +2,7 @@
 
 One :class:`RigSession` owns the bus, the safety monitor, the loop clock, the
 CAN log and (for a virtual rig) the emulator.  It hands out two
-:class:`cosim.component.Unit` objects with the variables of the instances
+:class:`cosim.engine.component.Unit` objects with the variables of the instances
 they replace:
 
 * ``sbw_plant`` (:class:`RigPlantUnit`): inputs ``T_1``, ``T_2`` (the
@@ -66,7 +66,7 @@ from typing import Any
 
 import can
 
-from cosim.component import Unit, Variable
+from cosim.engine.component import Unit, Variable
 from cosim.errors import SimulationError
 
 from .bus import TrafficLog, open_bus

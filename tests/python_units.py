@@ -9,8 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from cosim.component import PythonUnit
-from cosim.system import Component, Connection, Experiment, System
+from cosim.engine.component import PythonUnit
+from cosim.engine.system import Component, Connection, Experiment, System
 
 
 class Mass(PythonUnit):

@@ -24,7 +24,7 @@ SSV_NS = ('xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValue
 
 def fmu(unit: str) -> Path:
     """Path of the built engine-test unit ``unit`` (built on first use, cached by content hash)."""
-    from cosim.fmu_build import build_unit
+    from cosim.export.fmu_build import build_unit
 
     return build_unit(TEST_UNITS / unit, BUILD)
 

@@ -265,7 +265,7 @@ def test_bad_values_are_named():
 # -- the FMU -----------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def arm_plant_fmu() -> Path:
-    fmu_build = pytest.importorskip("cosim.fmu_build")
+    fmu_build = pytest.importorskip("cosim.export.fmu_build")
     return fmu_build.build_unit(ROOT / "fmus" / "arm_plant", ROOT / "build" / "fmus")
 
 

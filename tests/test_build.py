@@ -11,8 +11,8 @@ import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
 
-from cosim import units
-from cosim.fmu_build import (
+from cosim import si_units as units
+from cosim.export.fmu_build import (
     BuildError,
     build_unit,
     collect_bundle,
@@ -251,8 +251,8 @@ def test_bad_units_are_rejected_with_clear_errors(tmp_path: Path) -> None:
     absolute = _write_unit(tmp_path / "abs_import", "from fmus.shell import ShellSlave\n")
     with pytest.raises(BuildError, match="absolute import of 'fmus.shell'"):
         build_unit(absolute, tmp_path / "out")
-    cosim_import = _write_unit(tmp_path / "uses_cosim", "import cosim.units\n")
-    with pytest.raises(BuildError, match="cosim.units"):
+    cosim_import = _write_unit(tmp_path / "uses_cosim", "import cosim.si_units\n")
+    with pytest.raises(BuildError, match="cosim.si_units"):
         build_unit(cosim_import, tmp_path / "out")
     bad_dep = _write_unit(tmp_path / "bad_dep", _GOOD_SHELL.format(name="bad_dep", unit="m", deps='"v",'))
     with pytest.raises(BuildError, match="depends_on names 'v', which is not an input"):
@@ -355,7 +355,7 @@ def test_every_variable_kind_validates(tmp_path: Path) -> None:
 def test_fmu_without_compiler_has_no_shim_and_is_rebuilt_once_one_exists(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from cosim import libpython_link
+    from cosim.export import libpython_link
 
     if libpython_link.c_compiler() is None or libpython_link.libpython() is None:
         pytest.skip("needs a C compiler and a shared libpython")
@@ -414,7 +414,7 @@ def test_import_scan_sees_every_import_in_ast_walk_order() -> None:
     same order (the first bad import is the one an error names), at any nesting."""
     import ast
 
-    from cosim.fmu_build import FMUS_DIR, _statements
+    from cosim.export.fmu_build import FMUS_DIR, _statements
 
     nested = (
         "import a\n"
@@ -443,7 +443,7 @@ def test_one_interpreter_by_any_of_its_names_builds_the_same_fmus() -> None:
     import subprocess
     import sys
 
-    code = "from cosim.libpython_link import link_signature; print(link_signature())"
+    code = "from cosim.export.libpython_link import link_signature; print(link_signature())"
     bindir = Path(sys.executable).parent
     names = [n for n in ("python", "python3", f"python{sys.version_info[0]}.{sys.version_info[1]}")
              if (bindir / n).exists()]

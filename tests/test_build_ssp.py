@@ -11,9 +11,9 @@ import pytest
 from lxml import etree
 
 from cosim.errors import InputError
-from cosim.fmu_build import read_stamp
+from cosim.export.fmu_build import read_stamp
+from cosim.export.systems import build_system, is_ssp_fresh, list_systems, load_system, resolve_system
 from cosim.ssp.writer import NS, SSD_NAME, schema_problems
-from cosim.systems import build_system, is_ssp_fresh, list_systems, load_system, resolve_system
 
 HERE = Path(__file__).parent
 CHAIN = HERE / "systems" / "build_chain.toml"

@@ -14,7 +14,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.fmu_build import build_unit, discover_units
+from cosim.export.fmu_build import build_unit, discover_units
 
 TEST_UNITS = {p.name: p for p in sorted((Path(__file__).parent / "units").glob("build_*"))}
 ALL_UNITS = {**discover_units(), **TEST_UNITS}

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from c_host_runner import COMPILER, compile_host, held_inputs, run_fmpy, run_host
 
-from cosim.fmu_build import build_unit, discover_units
+from cosim.export.fmu_build import build_unit, discover_units
 
 UNITS = Path(__file__).parent / "units"
 

@@ -100,7 +100,7 @@ def test_simulation_failure_exit_1_keeps_completed_rows(tmp_path: Path) -> None:
 
 
 def test_a_failed_fmu_call_names_a_few_variables_not_all_of_them() -> None:
-    from cosim.fmu_unit import FmuUnit
+    from cosim.units.fmu_unit import FmuUnit
 
     # a rehab_controller getReal failure listed all 44 outputs before the FMU's own message
     names = [f"u[{i}]" for i in range(1, 45)]

@@ -109,7 +109,7 @@ def test_table_file_with_bad_rows_is_rejected(tmp_path: Path) -> None:
 def test_fmu_outputs_the_profiles(tmp_path: Path) -> None:
     from fmpy import simulate_fmu
 
-    from cosim.fmu_build import build_unit
+    from cosim.export.fmu_build import build_unit
 
     fmu = build_unit(ROOT / "fmus" / "driver", tmp_path)
     from fmpy import read_model_description

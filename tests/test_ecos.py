@@ -36,10 +36,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from cosim.export.systems import build_system, list_systems
 from cosim.simulation import simulate
 from cosim.ssp import load_ssp
 from cosim.ssp.integer_enumerations import integer_enumeration_view
-from cosim.systems import build_system, list_systems
 
 STOP = {"sbw": 1.0, "rehab": 0.2}  # simulated seconds: short (rehab plans its path at start)
 TOL = 1e-6  # Ecos writes 6 decimals: rounding 5e-7

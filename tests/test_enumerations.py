@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.fmu_build import build_unit, discover_units
+from cosim.export.fmu_build import build_unit, discover_units
 from cosim.simulation import Results, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -179,7 +179,7 @@ def test_shell_rejects_bad_declarations() -> None:
 
 # -- the master ------------------------------------------------------------------------------------
 def _driver_system(fmu: Path):
-    from cosim.system import Component, Experiment, System
+    from cosim.engine.system import Component, Experiment, System
 
     system = System("one_driver", experiment=Experiment(0.0, 1.0, 1e-3))
     system.components["driver"] = Component("driver", source=fmu)
@@ -252,8 +252,8 @@ def _ssp_with_driver_value(source: Path, dest: Path, element: str) -> Path:
     ('<ssv:Integer value="5"/>', 5),          # the FMI value (what libcosim reads)
 ])
 def test_ssv_values_of_an_enumeration(element: str, expected: int, tmp_path: Path) -> None:
+    from cosim.export.systems import resolve_system
     from cosim.ssp import load_ssp
-    from cosim.systems import resolve_system
 
     ssp = _ssp_with_driver_value(Path(resolve_system("sbw_circle.ssp")), tmp_path / "s.ssp", element)
     with load_ssp(ssp) as system:
@@ -262,8 +262,8 @@ def test_ssv_values_of_an_enumeration(element: str, expected: int, tmp_path: Pat
 
 def test_a_wrong_item_in_an_ssv_file_names_the_file(tmp_path: Path) -> None:
     from cosim.errors import InputError
+    from cosim.export.systems import resolve_system
     from cosim.ssp import load_ssp
-    from cosim.systems import resolve_system
 
     ssp = _ssp_with_driver_value(Path(resolve_system("sbw_circle.ssp")), tmp_path / "s.ssp",
                                  '<ssv:String value="zigzag"/>')
@@ -273,7 +273,7 @@ def test_a_wrong_item_in_an_ssv_file_names_the_file(tmp_path: Path) -> None:
 
 def test_toml_item_names_are_written_as_ssv_integers(tmp_path: Path) -> None:
     from cosim.errors import InputError
-    from cosim.systems import build_system
+    from cosim.export.systems import build_system
 
     source = (ROOT / "systems" / "sbw_circle.toml").read_text()
     assert 'input_hold = "interpolate"' in source
@@ -359,8 +359,8 @@ def test_libcosim_sets_an_enumeration_by_integer_through_its_api(tmp_path: Path)
     pytest.importorskip("libcosimpy")
     from libcosimpy.CosimEnums import CosimVariableType
 
+    from cosim.export.systems import resolve_system
     from cosim.libcosim_run import libcosim_view
-    from cosim.systems import resolve_system
 
     ssp = Path(resolve_system("sbw_circle.ssp"))
     # libcosim 0.x ignores FMI Enumeration variables (libcosim issue #246) ...
@@ -476,8 +476,8 @@ def test_a_value_that_is_no_item_is_logged_and_stops_initialization(c_host: Path
 
 @pytest.mark.parametrize("form", ["archive", "folder"])
 def test_libcosim_view_declares_the_same_value_references_as_integers(form: str, tmp_path: Path) -> None:
+    from cosim.export.systems import resolve_system
     from cosim.libcosim_run import libcosim_view
-    from cosim.systems import resolve_system
 
     ssp = Path(resolve_system("sbw_circle.ssp"))
     if form == "folder":

@@ -8,7 +8,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.fmu_build import build_unit, discover_units
+from cosim.export.fmu_build import build_unit, discover_units
 
 _TEST_UNIT_DIRS = sorted((Path(__file__).parent / "units").glob("build_*"))
 TEST_UNITS = {p.name: p for p in _TEST_UNIT_DIRS if (p / "fmu.py").exists()}

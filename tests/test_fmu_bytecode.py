@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim import fmu_bytecode
-from cosim.fmu_bytecode import CachedSourceLoader, entry_key
+from cosim.units import fmu_bytecode
+from cosim.units.fmu_bytecode import CachedSourceLoader, entry_key
 
 SOURCE = (b"import math\n\n\ndef where():\n    return __file__, where.__code__.co_filename\n\n\n"
           b"VALUE = math.pi\n")
@@ -86,7 +86,7 @@ def test_other_folders_keep_the_standard_loader(tmp_path, startup_cache) -> None
 
 
 def test_import_scan_is_kept_by_content_and_bad_imports_still_fail(tmp_path, startup_cache) -> None:
-    from cosim import fmu_build
+    from cosim.export import fmu_build
 
     unit = tmp_path / "fmus" / "unit_x"
     unit.mkdir(parents=True)
@@ -97,7 +97,7 @@ def test_import_scan_is_kept_by_content_and_bad_imports_still_fail(tmp_path, sta
     fmu_build._IMPORT_TARGETS.clear()  # as a new process
     assert [p.name for p in startup_cache.iterdir() if p.name.startswith("imports-")], "the scan is kept"
     assert fmu_build._relative_import_targets(source, parts) == first == {"shell", "sbw_common"}
-    source.write_text("from cosim.master import Master\n")  # another content: scanned, refused
+    source.write_text("from cosim.engine.master import Master\n")  # another content: scanned, refused
     fmu_build._IMPORT_TARGETS.clear()
     with pytest.raises(fmu_build.BuildError, match="absolute import"):
         fmu_build._relative_import_targets(source, parts)

@@ -23,8 +23,8 @@ from pathlib import Path
 import pytest
 import pythonfmu
 
-from cosim.fmu_build import build_unit, discover_units
-from cosim.libpython_link import drop_unload_hook
+from cosim.export.fmu_build import build_unit, discover_units
+from cosim.export.libpython_link import drop_unload_hook
 
 # two units of sbw_circle (the other two behave the same; each build costs ~1.5 s)
 UNITS = ("driver", "sbw_plant")

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 from ssp_factory import fmu
 
-from cosim import fmu_unit
 from cosim.errors import InputError
-from cosim.fmu_unit import FmuFile, FmuUnit, _summary
+from cosim.units import fmu_unit
+from cosim.units.fmu_unit import FmuFile, FmuUnit, _summary
 
 
 def _copy(tmp_path: Path, unit: str, name: str) -> Path:

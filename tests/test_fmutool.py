@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim.fmu_build import build_unit, discover_units
-from cosim.systems import BUILD_DIR
+from cosim.export.fmu_build import build_unit, discover_units
+from cosim.export.systems import BUILD_DIR
 
 FMUTOOL = Path(sys.executable).parent / "fmutool"
 

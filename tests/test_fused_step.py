@@ -1,4 +1,4 @@
-"""The fused Gauss-Seidel step of our shell's units on the direct path (cosim.master, fmus/shell.py).
+"""The fused Gauss-Seidel step of our shell's units on the direct path (cosim.engine.master, fmus/shell.py).
 
 * every unit of a bundled system is stepped by one fused call; the outputs it returns are the
   ones a get on the slave returns afterwards, and the FMU state taken after fused steps restores
@@ -18,10 +18,10 @@ from typing import Any
 
 import pytest
 
+from cosim.engine.master import Master
 from cosim.errors import SimulationError
-from cosim.master import Master
+from cosim.export.systems import resolve_system
 from cosim.simulation import open_system
-from cosim.systems import resolve_system
 
 
 @pytest.fixture()
@@ -149,8 +149,8 @@ def test_the_memory_recorder_keeps_the_doubles_the_csv_writes(tmp_path: Any) -> 
     # both pack a row in one call (struct); the inline CSV writer formats each value with %.17g
     import numpy as np
 
-    from cosim.observers import MemoryRecorder
-    from cosim.results_csv import read_header, read_numbers
+    from cosim.engine.observers import MemoryRecorder
+    from cosim.engine.results_csv import read_header, read_numbers
     from cosim.simulation import simulate
 
     ssp = resolve_system("sbw_circle.ssp")

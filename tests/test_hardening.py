@@ -270,7 +270,7 @@ def test_first_sigterm_ends_a_hung_run_in_bounded_time(tmp_path: Path, writer: s
 
 
 def test_interrupt_before_the_first_step(tmp_path: Path, capsys, monkeypatch) -> None:
-    from cosim.master import Master
+    from cosim.engine.master import Master
 
     def interrupted(self, *a, **k):
         raise KeyboardInterrupt
@@ -378,7 +378,7 @@ def test_master_latches_on_foreign_command_frames() -> None:
 
 _BIG_FLUSH = """
 import sys
-from cosim.observers import csv_writer
+from cosim.engine.observers import csv_writer
 w = csv_writer(sys.argv[1], 1, ["Real", "String"], 10)  # formats in this process
 w.flush_interval = 1e9  # nothing flushes but the two calls below
 w.start(["i", "s"], {}, ["Real", "String"])
@@ -430,7 +430,7 @@ def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
 
 
 def test_the_appender_drops_a_frame_cut_off_by_the_writers_death(tmp_path: Path) -> None:
-    from cosim.observers import CsvWriter
+    from cosim.engine.observers import CsvWriter
 
     path = tmp_path / "cut.csv"
     w = CsvWriter(path)
@@ -450,7 +450,7 @@ def test_an_appender_holds_no_other_writers_pipe(tmp_path: Path) -> None:
     keep the first writer's pipe open and the first finish() would wait for ever for its end."""
     import threading
 
-    from cosim.observers import CsvWriter, CsvWriterProcess
+    from cosim.engine.observers import CsvWriter, CsvWriterProcess
 
     first, second = CsvWriter(tmp_path / "a.csv"), CsvWriterProcess(tmp_path / "b.csv")
     first.start(["x"], {}, ["Real"])
@@ -467,7 +467,7 @@ def test_an_appender_holds_no_other_writers_pipe(tmp_path: Path) -> None:
 
 
 def test_header_names_are_quoted_and_read_back(tmp_path: Path, capsys) -> None:
-    from cosim.observers import CsvWriter
+    from cosim.engine.observers import CsvWriter
     from cosim.simulation import Results
     from cosim.sweep.output import read_results
 
@@ -495,7 +495,7 @@ def test_header_names_are_quoted_and_read_back(tmp_path: Path, capsys) -> None:
 
 
 def test_second_writer_on_the_same_output_is_refused(tmp_path: Path, capsys) -> None:
-    from cosim.observers import CsvWriter
+    from cosim.engine.observers import CsvWriter
 
     path = tmp_path / "same.csv"
     first = CsvWriter(path)

@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from cosim.systems import build_system, list_systems
+from cosim.export.systems import build_system, list_systems
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:

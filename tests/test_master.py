@@ -11,8 +11,8 @@ import pytest
 from python_units import Clock, Exploder, Gain, Mass, SpringDamper, StepLogger, python_system
 from ssp_factory import msd_ssp
 
+from cosim.engine.master import pattern_matches
 from cosim.errors import InputError, SimulationError
-from cosim.master import pattern_matches
 from cosim.simulation import simulate
 
 M, K, C, X0 = 1.0, 4.0, 0.4, 1.0
@@ -104,7 +104,7 @@ def test_algebraic_loop_is_an_input_error_naming_the_loop() -> None:
 
 def test_loop_through_a_state_is_fine_and_ordered_source_first() -> None:
     # mass (no feedthrough) -> spring (feedthrough) -> mass: the spring must step after the mass
-    from cosim.master import Master
+    from cosim.engine.master import Master
 
     system = msd_python(0.01)
     units = {n: c.make_unit() for n, c in system.components.items()}
@@ -241,7 +241,7 @@ def test_bad_experiment_values() -> None:
 
 
 def test_pacer_absolute_deadlines_and_no_catch_up_burst() -> None:
-    from cosim.realtime import Pacer
+    from cosim.engine.pacing import Pacer
 
     h = 0.01
     pacer = Pacer(1.0)
@@ -264,7 +264,7 @@ def test_pacer_absolute_deadlines_and_no_catch_up_burst() -> None:
 def test_repeated_runs_share_one_extraction_whose_files_stay(tmp_path: Path) -> None:
     import sys
 
-    import cosim.fmu_unit as fmu_unit
+    import cosim.units.fmu_unit as fmu_unit
 
     ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.05)
     simulate(ssp)
@@ -284,7 +284,7 @@ def test_loop_through_unknown_dependencies_is_broken_not_an_error() -> None:
 
     system = python_system("opaque", {"a": lambda: Opaque("a"), "b": lambda: Opaque("b")},
                            [("a.y", "b.u"), ("b.y", "a.u")], stop=0.05)
-    from cosim.master import Master
+    from cosim.engine.master import Master
 
     units = {n: c.make_unit() for n, c in system.components.items()}
     assert Master(system, units, 0.01).order == ["a", "b"]  # component order breaks the loop

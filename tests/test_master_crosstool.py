@@ -29,9 +29,9 @@ from ssp_factory import (
     write_ssp,
 )
 
+from cosim.engine.system import Component, Experiment, System
 from cosim.libcosim_run import run_libcosim
 from cosim.simulation import simulate
-from cosim.system import Component, Experiment, System
 
 libcosim = pytest.importorskip("libcosimpy")
 
@@ -95,7 +95,7 @@ def test_libcosim_agrees_with_jacobi_on_engine_ssps(tmp_path: Path, name: str) -
 
 @pytest.mark.parametrize("source", SYSTEM_SOURCES, ids=[p.stem for p in SYSTEM_SOURCES])
 def test_libcosim_agrees_with_jacobi_on_bundled_systems(source: Path) -> None:
-    systems = pytest.importorskip("cosim.systems")
+    systems = pytest.importorskip("cosim.export.systems")
     ssp = Path(systems.resolve_system(source.stem + ".ssp"))
     assert assert_same_trajectories(ssp, CROSS_STOP) > 0
 
@@ -109,7 +109,7 @@ def fmu_dirs() -> list[Path]:
 def test_fmpy_simulate_fmu_agrees_with_our_master(unit_dir: Path, tmp_path: Path) -> None:
     from fmpy import read_model_description, simulate_fmu
 
-    from cosim.fmu_build import build_unit
+    from cosim.export.fmu_build import build_unit
 
     out = ROOT / "build" / ("fmus" if unit_dir.parent.name == "fmus" else "test_units")
     path = fmu(unit_dir.name) if unit_dir.parent.name == "units" else build_unit(unit_dir, out)

@@ -377,7 +377,7 @@ def test_bad_gains_are_rejected(bad: dict) -> None:
 
 def test_fmu_equals_the_plain_model(tmp_path: Path) -> None:
     fmpy = pytest.importorskip("fmpy")
-    from cosim.fmu_build import build_unit
+    from cosim.export.fmu_build import build_unit
 
     fmu = build_unit(Path(__file__).resolve().parent.parent / "fmus" / "mrac", tmp_path)
     x = dict(theta_sw=0.2, dtheta_sw=0.1, ddtheta_sw=0.5, theta_1=0.15, dtheta_1=0.05, theta_2=0.1,

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
+from cosim.export.systems import BUILD_DIR, build_system, list_systems, load_system
 from cosim.simulation import simulate
 from cosim.ssp import load_ssp
 from cosim.ssp.writer import SSD_NAME, _Writer
-from cosim.systems import BUILD_DIR, build_system, list_systems, load_system
 
 SYSTEMS = sorted(list_systems())
 READINGS = ("ssp", "libcosim")

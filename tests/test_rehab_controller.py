@@ -189,7 +189,7 @@ def test_controller_fmu_state_round_trip_restores_generator_and_integrals(tmp_pa
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from cosim.fmu_build import build_unit
+    from cosim.export.fmu_build import build_unit
 
     fmu = build_unit(Path(__file__).parents[1] / "fmus" / "rehab_controller", tmp_path)
     md = read_model_description(str(fmu))

@@ -22,7 +22,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.fmu_build import build_unit
+from cosim.export.fmu_build import build_unit
 from fmus.rehab_common import path_table
 from fmus.rehab_common.path_table import PathTable
 

@@ -112,7 +112,7 @@ def test_bad_parameters_are_rejected(bad: dict) -> None:
 
 def test_fmu_equals_the_plain_model(tmp_path: Path) -> None:
     fmpy = pytest.importorskip("fmpy")
-    from cosim.fmu_build import build_unit
+    from cosim.export.fmu_build import build_unit
 
     fmu = build_unit(Path(__file__).resolve().parent.parent / "fmus" / "sbw_plant", tmp_path)
     result = fmpy.simulate_fmu(str(fmu), stop_time=0.5, step_size=H, output_interval=H,

@@ -486,7 +486,7 @@ def test_boost_and_column_stiffness_change_the_feel_as_physics_says() -> None:
 # -- the FMU ----------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def reference_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from cosim.fmu_build import build_unit
+    from cosim.export.fmu_build import build_unit
 
     return build_unit(ROOT / "fmus" / "sbw_reference", tmp_path_factory.mktemp("fmus"))
 

@@ -25,8 +25,8 @@ CASES = ("sbw_circle", "sbw_slalom")
 
 @pytest.fixture(scope="module")
 def runs() -> dict:
+    from cosim.export.systems import resolve_system
     from cosim.simulation import simulate
-    from cosim.systems import resolve_system
 
     out = {}
     for name in CASES:

@@ -26,10 +26,10 @@ from pathlib import Path
 import pytest
 from c_host_runner import HostRun, compile_host, extracted, held_inputs, host_argv, parse_rows, run_fmpy
 
-from cosim.fmu_build import build_unit, discover_units, read_stamp
-from cosim.libpython_link import patchelf_tool
-from cosim.standalone_runtime import build_paths
-from cosim.systems import build_system, list_systems
+from cosim.export.fmu_build import build_unit, discover_units, read_stamp
+from cosim.export.libpython_link import patchelf_tool
+from cosim.export.standalone_runtime import build_paths
+from cosim.export.systems import build_system, list_systems
 
 ROOT = Path(__file__).resolve().parents[1]
 SBW_UNITS = ["driver", "sbw_reference", "mrac", "sbw_plant"]

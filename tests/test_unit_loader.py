@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.direct_unit import DirectFmuUnit, choose_direct, make_fmu_unit
 from cosim.errors import InputError, SimulationError
-from cosim.fmu_build import build_unit, read_stamp
-from cosim.fmu_unit import FmuFile, FmuUnit
+from cosim.export.fmu_build import build_unit, read_stamp
+from cosim.export.systems import resolve_system
 from cosim.simulation import simulate
-from cosim.systems import resolve_system
+from cosim.units.direct_unit import DirectFmuUnit, choose_direct, make_fmu_unit
+from cosim.units.fmu_unit import FmuFile, FmuUnit
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMS = sorted(p.stem for p in (ROOT / "systems").glob("*.toml"))

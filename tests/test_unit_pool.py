@@ -1,4 +1,4 @@
-"""Units kept alive across the runs of a sweep (cosim.unit_pool), reset by fmi2Reset between runs.
+"""Units kept alive across the runs of a sweep (cosim.units.unit_pool), reset by fmi2Reset between runs.
 
 * a sweep of the MRAC study's design on reused units gives the same metrics and the
   same trajectory files, byte for byte, as the same sweep on new units per run, on the
@@ -23,14 +23,14 @@ import pytest
 import ssp_factory
 from python_units import Mass, SpringDamper
 
+from cosim.engine.system import Component, Connection, Experiment, System
 from cosim.errors import SimulationError
 from cosim.simulation import simulate
 from cosim.ssp import load_ssp
 from cosim.sweep import prepare
 from cosim.sweep.runner import run_sweep
 from cosim.sweep.studies import MRAC_VARY
-from cosim.system import Component, Connection, Experiment, System
-from cosim.unit_pool import UnitPool
+from cosim.units.unit_pool import UnitPool
 
 
 @pytest.fixture(scope="module")
@@ -200,7 +200,7 @@ SYSTEMS = ["sbw_circle_rig", "sbw_slalom", "rehab_2link"]
 def test_every_unit_runs_again_on_reset_instances_as_on_new_ones(name):
     # the direct path resets a slave of our shell by restoring the FMU state it was made with: the
     # second run on the kept units (after a first one that moved every state) equals a run on new units
-    from cosim.systems import resolve_system
+    from cosim.export.systems import resolve_system
 
     stop = 0.2
     with load_ssp(resolve_system(name + ".ssp")) as system, UnitPool(system, "python") as pool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from cosim.component import PythonUnit
+from cosim.engine.component import PythonUnit
 
 
 class AligningWheel(PythonUnit):

@@ -3,7 +3,7 @@
 Without names: every unit of ``fmus/`` into ``build/fmus/<unit>.fmu`` and every
 ``systems/*.toml`` into ``build/ssp/<system>.ssp``.  ``--standalone`` builds the units into
 ``build/standalone/<unit>.fmu`` instead, each carrying its own CPython runtime and numpy so that
-it runs in a host with no Python installed (:mod:`cosim.standalone_runtime`), and a system named
+it runs in a host with no Python installed (:mod:`cosim.export.standalone_runtime`), and a system named
 on the command line into ``build/standalone/<system>.ssp``, holding those FMUs (without names,
 ``--standalone`` builds the units only: an SSP of standalone FMUs is ~90 times larger).
 A name is a unit of ``fmus/``, a bundled system (``sbw_circle`` or ``sbw_circle.ssp``), a unit
@@ -41,8 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _classify(names: list[str]) -> tuple[list[Path], list[Path]]:
     from ..errors import InputError
-    from ..fmu_build import discover_units, is_unit_dir
-    from ..systems import list_systems
+    from ..export.fmu_build import discover_units, is_unit_dir
+    from ..export.systems import list_systems
 
     units, systems = discover_units(), list_systems()
     if not names:
@@ -79,8 +79,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from ..fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
-    from ..systems import BUILD_DIR, build_system
+    from ..export.fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
+    from ..export.systems import BUILD_DIR, build_system
 
     build_dir = args.build_dir or BUILD_DIR
     standalone = bool(getattr(args, "standalone", False))
@@ -113,9 +113,9 @@ def _build_standalone_system(toml: Path, out_dir: Path, *, force: bool) -> tuple
     """``out_dir/<system>.ssp`` holding the standalone FMUs of the system's units."""
     import hashlib
 
-    from ..fmu_build import build_unit, read_stamp
+    from ..export.fmu_build import build_unit, read_stamp
+    from ..export.systems import _writer_digest, load_system
     from ..ssp.writer import write_ssp
-    from ..systems import _writer_digest, load_system
 
     source = load_system(toml)
     fmus = {unit: build_unit(d, out_dir, force=force, standalone=True)

@@ -113,7 +113,7 @@ def fmu_details(fmu: Any) -> list[str]:
 
 
 def inspect_fmu(path: Path, show_all: bool) -> list[str]:
-    from ..fmu_unit import FmuFile
+    from ..units.fmu_unit import FmuFile
 
     fmu = FmuFile(path)
     try:
@@ -147,8 +147,8 @@ def inspect_fmu(path: Path, show_all: bool) -> list[str]:
 
 def step_order(system: Any) -> str:
     """The Gauss-Seidel order of the units, or why there is none."""
+    from ..engine.master import Master
     from ..errors import CosimError
-    from ..master import Master
 
     units = {}
     try:

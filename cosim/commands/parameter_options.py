@@ -8,7 +8,7 @@ from typing import Any
 
 def add_parameter_options(parser: argparse.ArgumentParser | Any, *, with_set: bool = True) -> None:
     if with_set:
-        # an empty NAME is refused when the set is looked up (cosim.system.System.parameter_values)
+        # an empty NAME is refused when the set is looked up (cosim.engine.system.System.parameter_values)
         parser.add_argument("--parameter-set", metavar="NAME", default=None,
                             help="named parameter set (an SSP variant NAME.ssd, see docs/parameter_sets.md)")
     parser.add_argument(

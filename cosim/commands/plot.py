@@ -64,14 +64,14 @@ def plot_command(args: argparse.Namespace) -> int:
     if output.suffix.lower() not in supported:
         raise InputError(f"-o {output}: unsupported figure format {output.suffix or '(none)'!r} "
                          f"(use one of {', '.join(sorted(supported))})")
-    from ..results_csv import same_file
+    from ..engine.results_csv import same_file
 
     if same_file(output, Path(args.results)):
         raise InputError(f"-o {output}: the figure would overwrite the results file (refused)")
     results = Results.from_csv(args.results)
     groups = panels(results, args.y)
     if any(not unit for unit, _ in groups):
-        from ..observers import units_path
+        from ..engine.observers import units_path
 
         sidecar = units_path(args.results)
         print(f"cosim plot: warning: {sidecar} has no unit for some columns (or is missing): "

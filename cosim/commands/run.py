@@ -135,8 +135,8 @@ def check_options(args: argparse.Namespace) -> None:
 
 def check_output(output: Path, inputs: list[str | None]) -> None:
     """The results file (and its sidecar) must not be one of the run's inputs."""
-    from ..observers import units_path
-    from ..results_csv import same_file
+    from ..engine.observers import units_path
+    from ..engine.results_csv import same_file
 
     for given in inputs:
         if not given:
@@ -151,7 +151,7 @@ def check_output(output: Path, inputs: list[str | None]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..observers import summary_lines
+    from ..engine.observers import summary_lines
     from ..simulation import open_system, simulate
 
     args.system = system_argument(args)

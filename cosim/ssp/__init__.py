@@ -1,7 +1,7 @@
 """SSP 1.0 systems: safe archive access, the SSD/SSV reader (and the writer, ``writer.py``).
 
 ``load_ssp(path)`` opens an archive or folder and returns the flattened
-:class:`cosim.system.System`; call ``system.close()`` (or use it as a context
+:class:`cosim.engine.system.System`; call ``system.close()`` (or use it as a context
 manager) to remove the extraction folder.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..system import System
+from ..engine.system import System
 from .archive import SspSource, budget_scope, open_ssp
 
 

@@ -9,7 +9,7 @@ file.
 
 One policy serves every archive the package opens: the SSP, an SSP nested in
 it, every FMU inside either, and an FMU named on the command line
-(:mod:`cosim.fmu_unit` extracts with :func:`extract_safely` too).  The bytes
+(:mod:`cosim.units.fmu_unit` extracts with :func:`extract_safely` too).  The bytes
 written by all the archives of one load share one :class:`ExtractionBudget`
 (:data:`MAX_TOTAL_BYTES`), so nesting cannot multiply the bound.
 """

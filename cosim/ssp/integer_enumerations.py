@@ -11,7 +11,7 @@ why the bundled SSPs bind an Enumeration by its FMI value (``ssv:Integer``).
 
 :func:`integer_enumeration_view` writes a copy of the SSP whose FMUs declare those variables as
 ``Integer`` of the same value reference, start and range
-(:func:`cosim.model_description.enumerations_as_integers`); the binaries are the same (an
+(:func:`cosim.export.model_description.enumerations_as_integers`); the binaries are the same (an
 enumeration's C calls are ``fmi2Get/SetInteger``), so such a host then applies the ``ssv:Integer``
 values.  Command line: ``python -m cosim.ssp.integer_enumerations SSP FOLDER`` prints the copy's path.
 """
@@ -27,7 +27,7 @@ from pathlib import Path
 
 def fmu_with_integer_enumerations(data: bytes) -> bytes | None:
     """The FMU archive ``data`` with its Enumerations declared as Integers (None: none to change)."""
-    from ..model_description import enumerations_as_integers
+    from ..export.model_description import enumerations_as_integers
 
     with zipfile.ZipFile(io.BytesIO(data)) as fmu:
         xml = fmu.read("modelDescription.xml")

@@ -1,4 +1,4 @@
-"""Read an SSP 1.0 ``SystemStructure.ssd`` into a flattened :class:`cosim.system.System`.
+"""Read an SSP 1.0 ``SystemStructure.ssd`` into a flattened :class:`cosim.engine.system.System`.
 
 Supported (anything else gets an :class:`~cosim.errors.InputError` naming the
 file and the element):
@@ -14,7 +14,7 @@ file and the element):
 * ``ssd:Connection`` with an optional ``ssc:LinearTransformation``; where the
   units of the two ends differ (connector units, else the FMU variables'
   units; definitions from ``ssd:Units``, the FMU's ``UnitDefinitions`` or
-  :mod:`cosim.units`), the value is converted, after the transformation,
+  :mod:`cosim.si_units`), the value is converted, after the transformation,
   unless ``suppressUnitConversion="true"``; a connector whose unit differs
   from its FMU variable's unit converts too;
 * ``ssd:ParameterBinding`` inline (``ssd:ParameterValues``) or by ``source``
@@ -53,10 +53,10 @@ from urllib.parse import unquote
 
 from lxml import etree
 
-from .. import units as unitlib
-from ..component import Variable
+from .. import si_units as unitlib
+from ..engine.component import Variable
+from ..engine.system import Component, Connection, Connector, Experiment, System
 from ..errors import InputError
-from ..system import Component, Connection, Connector, Experiment, System
 from .archive import SSD_NAME, SspSource
 from .safe_xml import describe, local, parse_xml, q
 from .ssv import ParameterSet, finite_real, read_parameter_set, read_ssv_file, read_units
@@ -278,7 +278,7 @@ class SsdReader:
             raise self.fail(element, f"FMU {source!r} is missing from the SSP")
         fmu = self.fmus.get(fmu_path)
         if fmu is None:
-            from ..fmu_unit import FmuFile
+            from ..units.fmu_unit import FmuFile
 
             try:
                 fmu = FmuFile(fmu_path)
@@ -799,7 +799,7 @@ def read_variants(source: SspSource, system: System, reader: SsdReader) -> None:
 
 
 def read_ssd(source: SspSource, bindings: str = BINDINGS_SSP) -> System:
-    """Read the SSD of ``source`` into a flattened :class:`~cosim.system.System`.
+    """Read the SSD of ``source`` into a flattened :class:`~cosim.engine.system.System`.
 
     ``bindings``: how ``ParameterBindings`` are read, :data:`BINDINGS_SSP` (the standard) or
     :data:`BINDINGS_LIBCOSIM` (see the module docstring).

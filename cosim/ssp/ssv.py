@@ -16,7 +16,7 @@ from typing import Any
 
 from lxml import etree
 
-from .. import units as unitlib
+from .. import si_units as unitlib
 from ..errors import InputError
 from .safe_xml import describe, local, parse_xml, q
 
@@ -36,7 +36,7 @@ class ParameterSet:
     name: str
     parameters: list[Parameter] = field(default_factory=list)
     source: str = ""  # file (and element) it came from, for messages
-    units: dict[str, Any] = field(default_factory=dict)  # ssv:Units, name -> cosim.units.Unit
+    units: dict[str, Any] = field(default_factory=dict)  # ssv:Units, name -> cosim.si_units.Unit
 
 
 def parse_real(text: str | None, where: str) -> float:
@@ -90,7 +90,7 @@ def finite_real(text: str | None, where: str) -> float:
 
 
 def read_units(element: etree._Element, source: str) -> dict[str, unitlib.Unit]:
-    """``ssd:Units``/``ssv:Units`` -> name -> :class:`cosim.units.Unit`."""
+    """``ssd:Units``/``ssv:Units`` -> name -> :class:`cosim.si_units.Unit`."""
     result: dict[str, unitlib.Unit] = {}
     for unit_el in element:
         if local(unit_el.tag) != "Unit":

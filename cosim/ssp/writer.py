@@ -1,4 +1,4 @@
-"""Write an SSP 1.0 archive from a system source (``systems/<name>.toml``, :mod:`cosim.systems`).
+"""Write an SSP 1.0 archive from a system source (``systems/<name>.toml``, :mod:`cosim.export.systems`).
 
 What the archive holds::
 
@@ -17,7 +17,7 @@ What the archive holds::
 * ``ssd:Connections`` (vector base names expanded element-wise), with
   ``ssc:LinearTransformation factor offset`` where the source gave ``factor``/``offset`` and
   ``suppressUnitConversion="true"`` where asked; ends with different units must convert
-  (:func:`cosim.units.conversion`), the reader converts them;
+  (:func:`cosim.si_units.conversion`), the reader converts them;
 * ``ssd:Units`` (``ssc:Unit``/``ssc:BaseUnit`` SI exponents) for every unit a connector uses;
 * ``ssd:DefaultExperiment startTime stopTime`` with the OSP annotation
   ``ssc:Annotation type="com.opensimulationplatform"`` / ``osp:Algorithm`` /
@@ -56,9 +56,9 @@ from typing import Any
 
 from lxml import etree
 
-from .. import units as unit_table
+from .. import si_units as unit_table
 from ..errors import InputError
-from ..system_source import ComponentSource, SystemSource
+from ..export.system_source import ComponentSource, SystemSource
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -100,7 +100,7 @@ class FmuInterface:
     def __init__(self, fmu: Path) -> None:
         from fmpy import read_model_description
 
-        from ..component import enumeration_items
+        from ..engine.component import enumeration_items
 
         self.path = fmu
         md = read_model_description(str(fmu))
@@ -421,7 +421,7 @@ def write_ssp(
     validate: bool = True,
 ) -> Path:
     """Write the SSP archive of ``source`` to ``dest`` (sorted members, fixed dates, atomic)."""
-    from ..fmu_build import write_deterministic_zip
+    from ..export.deterministic_zip import write_deterministic_zip
 
     members = ssp_members(source, fmus)
     if validate:

@@ -37,7 +37,7 @@ def system_path(system: str | Path) -> Path:
     if path.exists():
         return path
     try:
-        from ..systems import resolve_system
+        from ..export.systems import resolve_system
     except ImportError as exc:
         raise InputError(f"{system}: no such file, and bundled systems are unavailable ({exc})") from None
     return Path(resolve_system(str(system)))
@@ -154,10 +154,10 @@ def prepare(system: str | Path, vary: Mapping[str, Any], samples: int | None = N
     """The design and the per-run settings of a sweep (checks names against the system).
 
     ``unit_loader``: auto | binary | python (``cosim run --unit-loader``); ``reuse_units``: every worker
-    keeps the system's units across its runs, reset between them (:mod:`cosim.unit_pool`).
+    keeps the system's units across its runs, reset between them (:mod:`cosim.units.unit_pool`).
     """
-    from ..direct_unit import LOADERS
     from ..simulation import time_axis
+    from ..units.provenance import LOADERS
     from .expressions import Expression
 
     if unit_loader not in LOADERS:

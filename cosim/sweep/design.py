@@ -16,10 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import InputError
-from .spec import Factor
-
-#: the largest design accepted (runs); each run is a simulation, and the design is held in memory
-MAX_RUNS = 1_000_000
+from .spec import MAX_RUNS, Factor
 
 
 @dataclass(frozen=True)

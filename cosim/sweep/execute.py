@@ -4,7 +4,7 @@
 per process (cached by the SSP's content digest, so the FMUs are extracted
 once per worker, not once per run), runs :func:`cosim.simulation.simulate`
 with the run's parameter values as ``set_values`` on the units the process
-keeps for that system (:class:`cosim.unit_pool.UnitPool`: instantiated once,
+keeps for that system (:class:`cosim.units.unit_pool.UnitPool`: instantiated once,
 reset by ``fmi2Reset`` between runs, made anew after a failed run; off with
 ``reuse_units=False``), and computes the metrics:
 the system's own end-of-run figures (``cosim.metrics.evaluate``) and the
@@ -82,7 +82,7 @@ SAMPLE_MAX_STEP_WALL_TIME = 60.0
 
 
 _SYSTEMS: dict[str, Any] = {}
-_POOLS: dict[tuple[str, str], Any] = {}  # (system key, unit loader) -> cosim.unit_pool.UnitPool
+_POOLS: dict[tuple[str, str], Any] = {}  # (system key, unit loader) -> cosim.units.unit_pool.UnitPool
 
 
 def close_pools() -> None:
@@ -139,11 +139,11 @@ def load_system(ref: SystemRef, bindings: str = "ssp") -> Any:
 
 
 def unit_pool(ref: SystemRef, bindings: str = "ssp", loader: str = "auto") -> Any:
-    """The :class:`~cosim.unit_pool.UnitPool` of the system in this process (one per unit loader)."""
+    """The :class:`~cosim.units.unit_pool.UnitPool` of the system in this process (one per unit loader)."""
     key = (_system_key(ref, bindings), loader)
     pool = _POOLS.get(key)
     if pool is None:
-        from ..unit_pool import UnitPool
+        from ..units.unit_pool import UnitPool
 
         pool = _POOLS[key] = UnitPool(load_system(ref, bindings), loader)
     return pool

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..engine.results_csv import atomic_output
 from ..errors import InputError
-from ..results_csv import atomic_output
 from .design import Design
 
 

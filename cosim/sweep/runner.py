@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..engine.results_csv import write_atomically
 from ..errors import InputError
-from ..results_csv import write_atomically
 from .design import Design
 from .execute import RunSettings, execute_run
 from .output import Outcome, ResultsWriter, resume_state
@@ -191,7 +191,7 @@ def connect(scheduler: str) -> Any:
 
 def warm_up(ref: object, bindings: str = "ssp", unit_loader: str | None = None) -> None:
     """Load the system on a worker (``client.run``), so the first run does not pay for it; with
-    ``unit_loader``, also make the units the worker keeps (:mod:`cosim.unit_pool`), take them through
+    ``unit_loader``, also make the units the worker keeps (:mod:`cosim.units.unit_pool`), take them through
     one macro step of the system's default experiment (every module the run needs imported, the
     units reset afterwards as after any run) and import the metrics."""
     from .execute import load_system, unit_pool

@@ -35,6 +35,10 @@ import numpy as np
 
 from ..errors import InputError
 
+#: the largest design accepted (runs); each run is a simulation, and the design is held in memory
+#: (the design's bound; a COUNT of its own may not pass it either)
+MAX_RUNS = 1_000_000
+
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _BAND = re.compile(rf"^(?:±|\+-|\+/-)\s*({_NUMBER})\s*(%?)\s*(?::\s*(\d+))?$")
 _RANGE = re.compile(rf"^({_NUMBER})\s*:\s*({_NUMBER})\s*:\s*(\d+)$")
@@ -92,8 +96,6 @@ def _scalar(text: str) -> Any:
 
 
 def _linspace(a: float, b: float, count: int, where: str) -> tuple[float, ...]:
-    from .design import MAX_RUNS
-
     if count < 1:
         raise InputError(f"{where}: COUNT must be at least 1")
     if count > MAX_RUNS:

@@ -137,7 +137,7 @@ def closed_loop(
 ) -> LoopRun:
     """Run driver -> sbw_reference -> mrac <-> sbw_plant with the plain models.
 
-    Exactly the Gauss-Seidel master of :mod:`cosim.master` on the SSP systems: the units step in the
+    Exactly the Gauss-Seidel master of :mod:`cosim.engine.master` on the SSP systems: the units step in the
     order driver, sbw_reference, sbw_plant, mrac, each with its inputs written from the freshest
     values right before it steps.  So over [t, t+h] the reference sees tau_sw(t+h), the plant the
     torques T computed at t (held), and the controller then reads the measurements at t+h, advances

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import units as unit_table
+from .. import si_units as unit_table
 from ..errors import InputError
 
 

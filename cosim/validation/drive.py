@@ -1,7 +1,7 @@
 """Driving one unit with data: time-series replay and the quasi-static sweep.
 
-Both work on any :class:`cosim.component.Unit` (an FMU via
-:class:`cosim.fmu_unit.FmuUnit`, a rig, a Python test unit) and only use its
+Both work on any :class:`cosim.engine.component.Unit` (an FMU via
+:class:`cosim.units.fmu_unit.FmuUnit`, a rig, a Python test unit) and only use its
 variable names and units, so they work on any FMU with the right variables.
 
 *Replay* (time series): the unit is initialised with the inputs of the first
@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import units as unit_table
-from ..component import Unit
+from .. import si_units as unit_table
+from ..engine.component import Unit
 from ..errors import InputError, SimulationError
 from .case import MAX_SWEEP_STEPS, Case, SweepSettings, target_settles
 

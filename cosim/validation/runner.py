@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..component import Unit
+from ..engine.component import Unit
 from ..errors import InputError
 from .case import Case, SignalMap, load_case
 from .data import DataSet, check_increasing, load_case_data

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..component import Unit
+from ..engine.component import Unit
 from ..errors import InputError
 from .case import Case
 
@@ -15,7 +15,7 @@ BUILD_FMUS = REPO_DIR / "build" / "fmus"
 
 def project_unit_fmu(unit: str) -> Path:
     """``build/fmus/<unit>.fmu``, (re)built from ``fmus/<unit>`` when it is missing or stale."""
-    from ..fmu_build import FMUS_DIR, build_unit
+    from ..export.fmu_build import FMUS_DIR, build_unit
 
     unit_dir = FMUS_DIR / unit
     if not (unit_dir / "fmu.py").is_file():
@@ -25,7 +25,7 @@ def project_unit_fmu(unit: str) -> Path:
 
 def open_case_unit(case: Case) -> tuple[Unit, dict[str, Any]]:
     """The case's unit, set up for nothing yet, and the parameter values its source brings."""
-    from ..fmu_unit import FmuUnit
+    from ..units.fmu_unit import FmuUnit
 
     source = case.unit
     if source.fmu is not None:

@@ -13,7 +13,7 @@ trajectories are bit-identical to the binary path's.
 
 Which path a run takes is the *unit loader* (``cosim run --unit-loader``):
 
-* ``binary``: every FMU through its binary (:class:`~cosim.fmu_unit.FmuUnit`);
+* ``binary``: every FMU through its binary (:class:`~cosim.units.fmu_unit.FmuUnit`);
 * ``python``: every pythonfmu FMU directly (an error for any other FMU);
 * ``auto`` (default): directly only for FMUs this project built, recognised by
   the build stamp ``cosim build`` writes into the archive's zip comment; the
@@ -30,49 +30,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..engine.component import Reader, Unit, Variable, Writer
+from ..errors import InputError, SimulationError
 from . import fmu_bytecode
-from .component import Reader, Unit, Variable, Writer
-from .errors import InputError, SimulationError
 from .fmu_unit import FmuFile, FmuUnit, FmuValueAccess
-
-LOADERS = ("auto", "binary", "python")
-
-_SLAVE_MODULE = "slavemodule.txt"
-
-
-def slave_module_name(fmu: FmuFile) -> str | None:
-    """The module a pythonfmu FMU's binary imports, or None when ``fmu`` is no pythonfmu FMU."""
-    marker = Path(fmu.unzip_dir) / "resources" / _SLAVE_MODULE
-    try:
-        lines = marker.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError):
-        return None
-    name = lines[0].strip() if lines else ""
-    return name if name.isidentifier() else None
-
-
-def built_by_this_project(fmu: FmuFile) -> bool:
-    """True when ``fmu`` carries the build stamp of ``cosim build`` (and is a pythonfmu FMU)."""
-    from .fmu_build import read_stamp
-
-    if fmu.path.is_dir() or slave_module_name(fmu) is None:
-        return False
-    stamp = read_stamp(fmu.path)
-    return bool(stamp) and "hash" in stamp and "unit" in stamp
-
-
-def choose_direct(fmu: FmuFile, loader: str) -> bool:
-    """Whether ``loader`` runs ``fmu`` on the direct path (InputError for an unknown loader)."""
-    if loader == "binary":
-        return False
-    if loader == "auto":
-        return built_by_this_project(fmu)
-    if loader == "python":
-        if slave_module_name(fmu) is None:
-            raise InputError(f"{fmu.path}: --unit-loader python needs a pythonfmu FMU "
-                             f"(no resources/{_SLAVE_MODULE}); use auto or binary")
-        return True
-    raise InputError(f"unknown unit loader {loader!r} (choose from {', '.join(LOADERS)})")
+from .provenance import _SLAVE_MODULE, choose_direct, slave_module_name
 
 
 def _slave_class(fmu: FmuFile, module_name: str) -> type:
@@ -110,7 +72,7 @@ def _int32(value: Any) -> int:
 class DirectFmuUnit(FmuValueAccess):
     """One instance of a pythonfmu FMU, its slave object called directly.
 
-    Behaves as :class:`~cosim.fmu_unit.FmuUnit` does: the same life cycle, the
+    Behaves as :class:`~cosim.units.fmu_unit.FmuUnit` does: the same life cycle, the
     same errors (a failed call is a :class:`SimulationError` naming the unit,
     the call and the time, with the FMU's last log messages; a NaN or Inf
     output names the variable).
@@ -126,7 +88,7 @@ class DirectFmuUnit(FmuValueAccess):
         self._cls = _slave_class(fmu, module_name)
         self._resources = str(Path(fmu.unzip_dir) / "resources")
         self._slave: Any = None
-        #: set before the first setup by a caller that will reset the unit (cosim.unit_pool)
+        #: set before the first setup by a caller that will reset the unit (cosim.units.unit_pool)
         self.will_reset = False
         self._fresh_state: Any = None
         #: a slave of our shell (its FMU state is complete): reset restores the state it was made with

@@ -3,7 +3,7 @@
 pythonfmu 0.7 leaves out what other FMI tools rely on.  :func:`patch_model_description`
 adds, from the :class:`fmus.shell.Var` records of the unit (read from the staged class):
 
-* ``UnitDefinitions`` with SI ``BaseUnit`` exponents (:mod:`cosim.units`) and a ``unit``
+* ``UnitDefinitions`` with SI ``BaseUnit`` exponents (:mod:`cosim.si_units`) and a ``unit``
   on every ``Real``;
 * descriptions on every variable;
 * ``ModelStructure``: ``Outputs`` with ``dependencies``/``dependenciesKind`` from
@@ -29,7 +29,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from . import units as unit_table
+from .. import si_units as unit_table
 
 #: children of fmiModelDescription in schema order
 _ROOT_ORDER = (

@@ -1,6 +1,6 @@
 """The fixed-step master: initialization, Gauss-Seidel and Jacobi stepping.
 
-The master works on :class:`~cosim.component.Unit` objects and a flat value
+The master works on :class:`~cosim.engine.component.Unit` objects and a flat value
 table: every output it needs (connected or recorded) has a slot in one Python
 list, refreshed by one prepared reader per unit and type after the unit steps;
 every unit's inputs are written by one prepared writer per type, gathering
@@ -42,8 +42,8 @@ from fnmatch import fnmatchcase
 from operator import itemgetter
 from typing import Any, Protocol
 
+from ..errors import InputError, SimulationError
 from .component import Unit, Variable
-from .errors import InputError, SimulationError
 from .system import Connection, System
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -52,7 +52,7 @@ _TARGET_CAUSALITIES = ("input", "parameter")
 
 
 class Observer(Protocol):
-    """Receives the recorded values; see :mod:`cosim.observers`."""
+    """Receives the recorded values; see :mod:`cosim.engine.observers`."""
 
     def start(self, columns: list[str], units: dict[str, str | None]) -> None: ...
 
@@ -175,7 +175,7 @@ class _UnitPlan:
 
 
 class Master:
-    """Runs a :class:`~cosim.system.System` whose units are instantiated already."""
+    """Runs a :class:`~cosim.engine.system.System` whose units are instantiated already."""
 
     def __init__(
         self,
@@ -214,7 +214,7 @@ class Master:
             raise InputError(f"{prefix}no component {instance!r} (components: {', '.join(self.units)})")
         var = unit.variables.get(name)
         if var is None:
-            from .spelling import did_you_mean
+            from ..spelling import did_you_mean
 
             raise InputError(f"{prefix}component {instance!r} has no variable {name!r}"
                              f"{did_you_mean(name, unit.variables)}")
@@ -341,7 +341,7 @@ class Master:
         if self.record_patterns is not None:
             for p in self.record_patterns:
                 if not any(pattern_matches(p, f"{i}.{v}") for i, v in result):
-                    from .spelling import did_you_mean
+                    from ..spelling import did_you_mean
 
                     names = [f"{i}.{v.name}" for i, u in self.units.items() for v in u.variables.values()
                              if v.causality != "independent"]

@@ -23,11 +23,11 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from ..errors import InputError
 from .fmu_build import FMUS_DIR, Bundle, build_unit, collect_bundle, discover_units, read_stamp
 from .system_source import DEFAULT_SET, ComponentSource, ConnectionSource, SystemSource
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 #: bundled system sources
 SYSTEMS_DIR = REPO_ROOT / "systems"
 #: generated artifacts: build/fmus/<unit>.fmu, build/ssp/<system>.ssp
@@ -196,7 +196,7 @@ def ssp_path(system: str, build_dir: Path = BUILD_DIR) -> Path:
 def _writer_digest() -> str:
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for name in ("ssp/writer.py", "systems.py", "system_source.py"):
+    for name in ("../ssp/writer.py", "systems.py", "system_source.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
 
@@ -240,7 +240,7 @@ def build_system(
     stamp = _expected_stamp(source, bundles)
     if not force and read_stamp(out) == stamp:
         return out, False
-    from .ssp.writer import write_ssp  # only when (re)writing: the up-to-date check is every run's
+    from ..ssp.writer import write_ssp  # only when (re)writing: the up-to-date check is every run's
 
     write_ssp(source, fmus, out, stamp=stamp)
     return out, True

@@ -1,6 +1,6 @@
 """What the master sees of a unit: the component interface.
 
-The master never knows what a unit is.  An FMU (:class:`cosim.fmu_unit.FmuUnit`),
+The master never knows what a unit is.  An FMU (:class:`cosim.units.fmu_unit.FmuUnit`),
 a hardware rig behind a CAN adapter (``hil/``) or a plain Python object in a
 test all implement :class:`Unit`: variable metadata, the FMI-like life cycle
 (setup, initialization mode, step, terminate) and value access by scalar name.
@@ -196,7 +196,7 @@ class Unit(abc.ABC):
         """Back to the state just after construction, ready for the next ``setup`` (FMI 2.0 ``fmi2Reset``:
         "the FMU goes into the same state as if fmi2Instantiate would have been called"): parameters and
         start values at their start values, no state of the previous run.  Only where :attr:`can_reset`
-        is True; :class:`cosim.unit_pool.UnitPool` makes a unit that cannot reset anew instead.
+        is True; :class:`cosim.units.unit_pool.UnitPool` makes a unit that cannot reset anew instead.
         """
         raise NotImplementedError(f"{type(self).__name__} {self.name!r} cannot be reset")
 

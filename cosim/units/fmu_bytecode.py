@@ -11,7 +11,7 @@ value turns the cache off).  The code is the one ``compile`` makes of those byte
 file name is set to the module's path, as Python does for a ``.pyc``), so a unit runs
 the same code whether it was compiled now or read back.
 
-The up-to-date check of the bundled systems' FMUs (:mod:`cosim.fmu_build`) keeps its
+The up-to-date check of the bundled systems' FMUs (:mod:`cosim.export.fmu_build`) keeps its
 scan of each source's relative imports there too (:func:`read_entry`, :func:`write_entry`,
 keyed by the source's content): parsing them was most of that check.
 

@@ -1,4 +1,4 @@
-"""An FMI 2.0 co-simulation FMU as a master :class:`~cosim.component.Unit` (via FMPy).
+"""An FMI 2.0 co-simulation FMU as a master :class:`~cosim.engine.component.Unit` (via FMPy).
 
 The model description is read once per FMU file and the archive extracted once
 (:class:`FmuFile`); every instance (:class:`FmuUnit`) of it loads the same
@@ -25,9 +25,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .component import Reader, Unit, Variable, Writer, enumeration_items
+from ..engine.component import Reader, Unit, Variable, Writer, enumeration_items
+from ..errors import InputError, SimulationError
 from .elf_check import check_shared_library
-from .errors import InputError, SimulationError
 
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
@@ -74,7 +74,7 @@ def _extracted(path: Path, complete: bool = False) -> str:
     """
     import zipfile
 
-    from .ssp.archive import extract_safely
+    from ..ssp.archive import extract_safely
 
     try:
         key = _content_key(path)
@@ -119,7 +119,7 @@ def _complete(folder: str) -> None:
     entry = _PARTIAL.get(folder)
     if entry is None:
         return
-    from .ssp.archive import extract_safely
+    from ..ssp.archive import extract_safely
 
     kept, key, named = entry
     try:
@@ -136,7 +136,7 @@ def _complete(folder: str) -> None:
 def _summary(md: Any) -> dict[str, Any]:
     """What a run needs of FMPy's ``ModelDescription`` ``md``: the variables, output dependencies,
     unit definitions, FMI version and co-simulation model identifier (None: no co-simulation)."""
-    from . import units as unitlib
+    from .. import si_units as unitlib
 
     variables = []
     for sv in md.modelVariables:
@@ -183,7 +183,7 @@ def _summary(md: Any) -> dict[str, Any]:
 class ModelSummaryCache:
     """:func:`_summary` of a model description, kept across runs by the SHA-256 of the
     ``modelDescription.xml`` bytes (with FMPy's reader and this module), in the cache of
-    :mod:`cosim.fmu_bytecode` (the same folder, switch and integrity check; nothing written when
+    :mod:`cosim.units.fmu_bytecode` (the same folder, switch and integrity check; nothing written when
     Python writes no bytecode).  The same bytes read the same, so a hit skips importing FMPy and
     parsing the XML; a model description FMPy cannot read is never kept (it is read, and refused,
     every time)."""
@@ -209,7 +209,8 @@ class ModelSummaryCache:
                         continue
                     parts.append(f"{name} {st.st_size} {st.st_mtime_ns}\n".encode())
             here = Path(__file__)
-            for source in (here, here.parent / "component.py", here.parent / "units.py"):
+            package = here.parents[1]
+            for source in (here, package / "engine" / "component.py", package / "si_units.py"):
                 parts.append(hashlib.sha256(source.read_bytes()).digest())
             self._signature = b"".join(parts)
         return self._signature
@@ -265,7 +266,7 @@ class FmuFile:
     """One FMU archive: its model description and its extracted folder."""
 
     def __init__(self, path: str | Path) -> None:
-        from .ssp.safe_xml import MAX_XML_BYTES
+        from ..ssp.safe_xml import MAX_XML_BYTES
 
         self.path = Path(path)
         if not self.path.exists():
@@ -368,7 +369,7 @@ def _library_suffix() -> str:
 
 class FmuValueAccess(Unit):
     """What both ways of running an FMU share (:class:`FmuUnit` through its binary,
-    :class:`cosim.direct_unit.DirectFmuUnit` directly): the variables of the model description, and
+    :class:`cosim.units.direct_unit.DirectFmuUnit` directly): the variables of the model description, and
     ``get``/``set`` by name, grouped by FMI type onto the subclass's prepared ``reader``/``writer``.
     Subclasses set ``name``, ``fmu_file`` and ``_variables``."""
 
@@ -390,7 +391,7 @@ class FmuValueAccess(Unit):
         try:
             return [self._variables[n] for n in names]
         except KeyError as exc:
-            from .spelling import did_you_mean
+            from ..spelling import did_you_mean
 
             raise InputError(f"unit {self.name!r} has no variable {exc.args[0]!r}"
                              f"{did_you_mean(exc.args[0], self._variables)}") from None
@@ -445,7 +446,7 @@ class FmuUnit(FmuValueAccess):
         self._instantiated = False
         self._terminated = False
         self._fatal = False
-        #: set before the first setup by a caller that will reset the unit (cosim.unit_pool)
+        #: set before the first setup by a caller that will reset the unit (cosim.units.unit_pool)
         self.will_reset = False
         self._fresh_state: Any = None  # the FMU state taken right after fmi2Instantiate
         self.fmu_file.complete()
@@ -532,7 +533,7 @@ class FmuUnit(FmuValueAccess):
         """Whether :meth:`reset` restores the state taken after fmi2Instantiate instead of fmi2Reset: for
         an FMU this project built (its shell's FMU state holds every value and the model, and it says
         canGetAndSetFMUstate)."""
-        from .direct_unit import built_by_this_project
+        from .provenance import built_by_this_project
 
         return bool(self.fmu_file.model_description.coSimulation.canGetAndSetFMUstate) and \
             built_by_this_project(self.fmu_file)

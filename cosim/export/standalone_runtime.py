@@ -15,7 +15,7 @@ A standalone FMU (``cosim build --standalone``) holds, next to pythonfmu's binar
 
 Every ``.pyc`` records a path relative to the runtime (no build-machine path), every ELF file
 a ``RUNPATH`` relative to ``$ORIGIN``.  The shim the binary loads first
-(:mod:`cosim.libpython_link`) sets the interpreter's home to ``resources/python`` of the FMU
+(:mod:`cosim.export.libpython_link`) sets the interpreter's home to ``resources/python`` of the FMU
 it was loaded from, unless an interpreter is already running (a Python host, or a C host
 that already started the runtime of another standalone FMU: they all share it).
 """
@@ -89,7 +89,7 @@ class Runtime:
     def archive(self) -> bytes:
         """The members as a zip, compressed once: every standalone FMU starts from it."""
         if not self._archive:
-            from .fmu_build import zip_info
+            from .deterministic_zip import zip_info
 
             buffer = io.BytesIO()
             with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -272,7 +272,7 @@ def _numpy_files() -> dict[str, bytes]:
 def build_paths() -> list[str]:
     """Absolute paths of the build machine that no standalone FMU file may contain."""
     paths = {sys.prefix, sys.base_prefix, sys.exec_prefix, str(Path(sys.executable).parent),
-             str(Path(numpy.__file__).resolve().parent.parent), str(Path(__file__).resolve().parent.parent)}
+             str(Path(numpy.__file__).resolve().parent.parent), str(Path(__file__).resolve().parents[2])}
     home = os.environ.get("HOME")
     if home and home != "/":
         paths.add(home)

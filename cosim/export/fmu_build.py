@@ -15,16 +15,16 @@ name of its own, so that many Python FMUs can share one interpreter:
   bundled content, with an entry script ``hc_<unit>_<hash8>.py`` that imports the class.
 
 Build.  pythonfmu builds the FMU from the entry script; then the model description is
-completed from the unit's ``VARIABLES`` (:mod:`cosim.model_description`), the Linux binary
+completed from the unit's ``VARIABLES`` (:mod:`cosim.export.model_description`), the Linux binary
 is linked to libpython and an interpreter shim so that a C host needs no preloading
-(:mod:`cosim.libpython_link`), and the archive is rewritten with sorted members and fixed time
+(:mod:`cosim.export.libpython_link`), and the archive is rewritten with sorted members and fixed time
 stamps.  The content hash is stored as the zip comment (``haptic-cosim-build <json>``):
 :func:`build_unit` skips a unit whose FMU already carries the current hash.
 
 Standalone (``build_unit(..., standalone=True)``, ``cosim build --standalone``).  The FMU also
-carries the CPython runtime and numpy (:mod:`cosim.standalone_runtime`), its binary is linked to
+carries the CPython runtime and numpy (:mod:`cosim.export.standalone_runtime`), its binary is linked to
 that libpython and a shim that points the interpreter at the FMU's own ``resources/python``
-(:func:`cosim.libpython_link.link_standalone_members`), and its entry script names no path of
+(:func:`cosim.export.libpython_link.link_standalone_members`), and its entry script names no path of
 the build machine.  The runtime is compressed once per process and every unit's archive starts
 from it.  The mode is part of the content hash.
 """
@@ -37,7 +37,6 @@ import importlib
 import json
 import logging
 import os
-import re
 import shutil
 import sys
 import tempfile
@@ -51,18 +50,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import fmu_bytecode
-from .errors import InputError
+from ..errors import InputError
+from ..units import fmu_bytecode
+from ..units.provenance import read_stamp
+from .deterministic_zip import write_deterministic_zip
 from .libpython_link import LinkError, link_fmu_members, link_signature, link_standalone_members
 
 log = logging.getLogger(__name__)
 
 #: the repository's ``fmus`` package (the units)
-FMUS_DIR = Path(__file__).resolve().parent.parent / "fmus"
-#: zip comment prefix that marks an FMU/SSP written by this builder
-STAMP_PREFIX = b"haptic-cosim-build "
-#: fixed time stamp of every zip member (the zip epoch), so rebuilds do not churn
-ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+FMUS_DIR = Path(__file__).resolve().parents[2] / "fmus"
 #: bump when the staging/patching changes in a way that must rebuild every FMU
 BUILDER_REVISION = "3"
 _GUID_NAMESPACE = uuid.UUID("5b0e7f5c-6a0b-4c59-9a53-1f0d8e4c2a11")
@@ -70,8 +67,6 @@ _GUID_NAMESPACE = uuid.UUID("5b0e7f5c-6a0b-4c59-9a53-1f0d8e4c2a11")
 _BUILD_LOCK = threading.RLock()
 _SKIP_DIRS = {"__pycache__", "tests", ".pytest_cache", ".ruff_cache"}
 _SKIP_SUFFIXES = {".pyc", ".pyo", ".fmu", ".ssp"}
-#: shared libraries (``x.so``, ``libpython3.11.so.1.0``, ``x.dll``, ``x.dylib``) get mode 755
-_SHARED_LIBRARY = re.compile(r"(\.so(\.\d+)*|\.dll|\.dylib)$")
 
 
 class BuildError(InputError):
@@ -275,59 +270,10 @@ def _builder_source_digest() -> bytes:
     """The builder's own sources: a change in the patcher rebuilds every FMU."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for name in ("fmu_build.py", "model_description.py", "libpython_link.py", "standalone_runtime.py",
-                 "units.py"):
+    for name in ("fmu_build.py", "deterministic_zip.py", "model_description.py", "libpython_link.py",
+                 "standalone_runtime.py", "../units/provenance.py", "../si_units.py"):
         digest.update((here / name).read_bytes())
     return digest.digest()
-
-
-# -- stamps ----------------------------------------------------------------------
-def read_stamp(archive: Path) -> dict[str, Any] | None:
-    """The build stamp stored in an FMU's / SSP's zip comment, or None."""
-    try:
-        with zipfile.ZipFile(archive) as zf:
-            comment = zf.comment
-    except (OSError, zipfile.BadZipFile):
-        return None
-    if not comment.startswith(STAMP_PREFIX):
-        return None
-    try:
-        return json.loads(comment[len(STAMP_PREFIX) :].decode())
-    except (ValueError, UnicodeDecodeError):
-        return None
-
-
-def write_deterministic_zip(
-    dest: Path, members: dict[str, bytes], stamp: dict[str, Any], base: bytes | None = None
-) -> None:
-    """Write ``members`` sorted, with fixed dates and the stamp as comment; atomic replace.
-
-    ``base``: a zip (written the same way) whose members come first, copied without being
-    compressed again (a standalone FMU's runtime, shared by every unit).
-    """
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
-    try:
-        if base is not None:
-            tmp.write_bytes(base)
-        with zipfile.ZipFile(tmp, "a" if base is not None else "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for name in sorted(members):
-                zf.writestr(zip_info(name), members[name])
-            zf.comment = STAMP_PREFIX + json.dumps(stamp, sort_keys=True).encode()
-        os.replace(tmp, dest)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def zip_info(name: str) -> zipfile.ZipInfo:
-    """A member's header: fixed date, mode 755 for shared libraries, stored if already a zip."""
-    info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
-    # an FMU inside an SSP is a zip already: store it as is
-    info.compress_type = zipfile.ZIP_STORED if name.endswith(".fmu") else zipfile.ZIP_DEFLATED
-    shared_library = _SHARED_LIBRARY.search(name) is not None
-    info.external_attr = (0o755 if shared_library else 0o644) << 16
-    return info
 
 
 # -- building --------------------------------------------------------------------
@@ -346,7 +292,7 @@ def zip_info(name: str) -> zipfile.ZipInfo:
 _DICT_REF_FIX = (
     "# pythonfmu 0.7's fmi2Instantiate re-runs this file with the module's dict as globals and a\n"
     "# fresh locals dict, then Py_DECREFs the module dict (a borrowed reference).  Give that run\n"
-    "# one reference nobody owns, so the dict outlives the module (see cosim/fmu_build.py).\n"
+    "# one reference nobody owns, so the dict outlives the module (see cosim/export/fmu_build.py).\n"
     "if locals() is not globals():\n"
     "    import ctypes as _ctypes\n\n"
     "    _prototype = _ctypes.PYFUNCTYPE(None, _ctypes.py_object)\n"
@@ -499,7 +445,7 @@ def build_unit(
 ) -> Path:
     """Build ``unit_dir`` (``fmus/<unit>`` or a test unit folder) into ``out_dir/<unit>.fmu``.
 
-    ``standalone``: the FMU carries the CPython runtime and numpy (:mod:`cosim.standalone_runtime`)
+    ``standalone``: the FMU carries the CPython runtime and numpy (:mod:`cosim.export.standalone_runtime`)
     and runs in a host with no Python installed.
 
     Skips the build when the FMU there already carries the current content hash (unless

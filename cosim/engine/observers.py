@@ -15,7 +15,7 @@ failure and interruption every completed step; on SIGKILL every step up to
 the last flush).  A write that fails (disk full, a file-size limit) is cut
 back to the last whole row and the run fails
 (:class:`~cosim.errors.SimulationError` naming the file).  The header is
-RFC 4180 (names with commas or newlines quoted, see :mod:`cosim.results_csv`);
+RFC 4180 (names with commas or newlines quoted, see :mod:`cosim.engine.results_csv`);
 the file is locked while it is written (a second run on it is refused), and
 the sidecar is replaced atomically.
 """
@@ -35,7 +35,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
-from .errors import SimulationError
+from ..errors import SimulationError
 from .results_csv import format_header, lock_output, write_atomically
 
 

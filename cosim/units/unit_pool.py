@@ -4,7 +4,7 @@ Making a system's units for a run costs the loading of every FMU's binary
 (FMPy binds its functions), ``fmi2Instantiate`` and, for a Python FMU, the
 import of the slave class; a sweep pays it on every sample.  A
 :class:`UnitPool` keeps the instances after a run that ended well and hands
-them to the next run reset instead (:meth:`cosim.component.Unit.reset`):
+them to the next run reset instead (:meth:`cosim.engine.component.Unit.reset`):
 
 * the binary path calls ``fmi2Reset``, which FMI 2.0 defines as "the FMU goes
   into the same state as if fmi2InstantiateXXX would have been called"
@@ -24,7 +24,7 @@ A run that did not end well (a unit error, a NaN output, a wall-clock limit,
 an interrupt, bad input) gives its instances back as *discarded*: they are
 freed and the next run gets new ones, so a failing sample never leaves a
 unit in an error state for the next.  A unit that cannot reset
-(:attr:`~cosim.component.Unit.can_reset` False: a Python stand-in, a rig) is
+(:attr:`~cosim.engine.component.Unit.can_reset` False: a Python stand-in, a rig) is
 made anew for every run.  Several threads may share a pool: each run takes a
 whole set of instances out of it and gives it back at its end.
 """
@@ -34,8 +34,8 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 
-from .component import Unit
-from .system import System
+from ..engine.component import Unit
+from ..engine.system import System
 
 
 @dataclass

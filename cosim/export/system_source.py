@@ -1,7 +1,8 @@
 """The records of a parsed system source (``systems/<name>.toml``).
 
-:func:`cosim.systems.load_system` fills them; :mod:`cosim.ssp.writer` turns them into an SSP.  They live
-in their own module so that the writer needs nothing from :mod:`cosim.systems` (which calls the writer).
+:func:`cosim.export.systems.load_system` fills them; :mod:`cosim.ssp.writer` turns them into an SSP.
+They live in their own module so that the writer needs nothing from :mod:`cosim.export.systems`
+(which calls the writer).
 """
 
 from __future__ import annotations

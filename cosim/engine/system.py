@@ -9,7 +9,7 @@ with every unit conversion on its way), and parameter sets are plain
 ``{(instance, variable): value}`` dicts.
 
 A system can also be assembled in Python (tests, programmatic use): give each
-:class:`Component` a ``factory`` returning a :class:`~cosim.component.Unit`
+:class:`Component` a ``factory`` returning a :class:`~cosim.engine.component.Unit`
 instead of an FMU ``source``.
 """
 
@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
 from .component import Unit
-from .errors import InputError
 
 
 @dataclass
@@ -42,14 +42,14 @@ class Component:
     connectors: dict[str, Connector] = field(default_factory=dict)
     step_multiple: int = 1
     description: str = ""
-    fmu: Any = None  # cosim.fmu_unit.FmuFile once loaded
+    fmu: Any = None  # cosim.units.fmu_unit.FmuFile once loaded
 
     def make_unit(self, loader: str = "auto") -> Unit:
-        """The unit of this component; ``loader`` (auto | binary | python) as :mod:`cosim.direct_unit`."""
+        """The unit of this component; ``loader``: auto | binary | python (:mod:`cosim.units.provenance`)."""
         if self.factory is not None:
             return self.factory()
-        from .direct_unit import make_fmu_unit
-        from .fmu_unit import FmuFile
+        from ..units.direct_unit import make_fmu_unit
+        from ..units.fmu_unit import FmuFile
 
         if self.fmu is None:
             if self.source is None:
@@ -116,7 +116,7 @@ class System:
             if qualified.startswith(inst + ".") and (best is None or len(inst) > len(best)):
                 best = inst
         if best is None:
-            from .spelling import did_you_mean
+            from ..spelling import did_you_mean
 
             head = qualified.split(".", 1)[0]
             known = ", ".join(sorted(self.components))

@@ -1,0 +1,9 @@
+"""FMUs as units the master steps: loading, the two call paths, and keeping instances for sweeps.
+
+``fmu_unit`` (any FMI 2.0 co-simulation FMU through FMPy), ``direct_unit``
+(our pythonfmu FMUs called in the master's interpreter, bit-identical to the
+binary), ``provenance`` (the build stamp, and which path a unit takes),
+``fmu_bytecode`` (compiled FMU modules kept across runs), ``elf_check`` (a
+shared library checked before it is loaded), ``unit_pool`` (instances reset
+between sweep samples).
+"""
