@@ -72,6 +72,9 @@ class Var:
     depends_on: tuple[str, ...] = ()
     items: tuple[str | tuple[str, str], ...] = ()
     enum_type: str = ""
+    #: FMI ``min``/``max`` of a Real (a tuple: one per vector element; None: no bound)
+    minimum: float | tuple[float, ...] | None = None
+    maximum: float | tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.type != "Enumeration":
@@ -126,6 +129,11 @@ class Var:
             return self.unit[index]
         return self.unit
 
+    def bound_of(self, index: int) -> tuple[float | None, float | None]:
+        """(min, max) of element ``index`` (None: unbounded)."""
+        lo, hi = self.minimum, self.maximum
+        return (lo[index] if isinstance(lo, tuple) else lo), (hi[index] if isinstance(hi, tuple) else hi)
+
     def start_of(self, index: int) -> Any:
         if isinstance(self.start, (list, tuple)):
             return self.start[index]
@@ -151,6 +159,15 @@ class Model(Protocol):
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]: ...
 
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None: ...
+
+
+class TunableModel(Model, Protocol):
+    """A model with ``variability="tunable"`` parameters also offers ``retune``: the new values (by base
+    name, tunable parameters only) take effect from the next ``outputs``/``step`` on, the states kept.
+    It returns the model to use from then on (itself, changed, or a new object holding its states) and
+    raises ``ValueError`` for a value the model refuses."""
+
+    def retune(self, params: dict[str, Any]) -> Model: ...
 
 
 class UnitStepError(RuntimeError):
@@ -188,6 +205,11 @@ class ShellSlave(Fmi2Slave):
         self._pending: dict[str, Any] | None = None
         self._time = 0.0
         self._stepping = False
+        #: base names of the tunable parameters; a set while stepping retunes the model before its next use
+        self._tunable = {v.name for v in self.VARIABLES
+                         if v.causality == "parameter" and v.resolved_variability() == "tunable"}
+        self._retune = False
+        self._retune_failure = ""
         for var in self.VARIABLES:
             cast = _CAST[var.type]
             if var.type == "Enumeration":
@@ -290,6 +312,7 @@ class ShellSlave(Fmi2Slave):
         full = self._slots(vrs)
         slots = [(name, index, cast) for name, index, cast, _c, _p in full]
         params = any(s[4] for s in full)
+        tunable = any(s[0] in self._tunable for s in full)
 
         def set_values(values: Any) -> None:
             stored = self._values
@@ -302,6 +325,8 @@ class ShellSlave(Fmi2Slave):
             self._pending = None
             if params:
                 self._params_changed = True
+                if tunable and self._stepping:
+                    self._retune = True
         return set_values
 
     def prepare_step(self, vrs: Any, set_vrs: Any = ()) -> Any:
@@ -357,8 +382,11 @@ class ShellSlave(Fmi2Slave):
                 self._pending = None
             # do_step
             model = self._model
-            if model is None or (self._params_changed and not self._stepping):
+            if model is None or self._retune or (self._params_changed and not self._stepping):
                 model = self._ensure_model()
+                if self._retune_failure:
+                    log(f"{cls_name} at t={t}: {self._retune_failure}")
+                    return None
             self._stepping = True
             inputs = {name: stored[name] for name in input_names}  # as inputs() makes it
             try:
@@ -428,6 +456,7 @@ class ShellSlave(Fmi2Slave):
         name = var.name
         cast = _CAST[var.type]
         is_param = var.causality == "parameter"
+        tunable = var.name in self._tunable
         if var.type == "Enumeration":
             def set_item(value: Any) -> None:
                 # an exception here would be fmi2Fatal (pythonfmu), so a value that is not an item
@@ -436,24 +465,26 @@ class ShellSlave(Fmi2Slave):
                 if not 1 <= int(value) <= len(var.items):
                     self.log(f"{type(self).__name__}: {var.name} = {int(value)} is not one of "
                              f"{var.choices()}", status=Fmi2Status.error)
-                self._mark_changed(is_param)
+                self._mark_changed(is_param, tunable)
             return set_item
         if var.size == 0:
             def set_scalar(value: Any) -> None:
                 self._values[name] = cast(value)
-                self._mark_changed(is_param)
+                self._mark_changed(is_param, tunable)
             return set_scalar
 
         def set_element(value: Any) -> None:
             self._values[name][index] = cast(value)
-            self._mark_changed(is_param)
+            self._mark_changed(is_param, tunable)
         return set_element
 
-    def _mark_changed(self, is_param: bool) -> None:
+    def _mark_changed(self, is_param: bool, tunable: bool = False) -> None:
         self._outputs_stale = True
         self._pending = None
         if is_param:
             self._params_changed = True
+            if tunable and self._stepping:  # a tunable parameter set during the run
+                self._retune = True
 
     # -- what a unit implements -------------------------------------------------
     def make_model(self, params: dict[str, Any]) -> Model:  # pragma: no cover - abstract
@@ -475,11 +506,21 @@ class ShellSlave(Fmi2Slave):
         return {name: values[name] for name in self._input_names}
 
     def _ensure_model(self) -> Any:
-        # Parameters are fixed once stepping starts (tunable ones are read by
-        # the model through ``inputs``-like access if a unit wants that).
+        # Fixed parameters are fixed once stepping starts; a tunable one set since the last step
+        # reaches the model through its ``retune`` (states kept), before the next outputs or step.
         if self._model is None or (self._params_changed and not self._stepping):
             self._model = self.make_model(self.parameters())
             self._params_changed = False
+            self._retune = False
+        elif self._retune:
+            self._retune = False
+            values = self.parameters()
+            try:
+                self._model = self._model.retune({name: values[name] for name in self._tunable})
+            except Exception as exc:  # noqa: BLE001 - an exception escaping to pythonfmu is fmi2Fatal
+                # the model keeps its values; the next step fails naming the refused value
+                self._retune_failure = f"{type(self).__name__}: retune refused: {exc}"
+                self.log(self._retune_failure, status=Fmi2Status.error)
         return self._model
 
     def _refresh_outputs(self) -> None:
@@ -511,6 +552,9 @@ class ShellSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         # prepare_step's fused step makes these calls inline: keep the two alike
         model = self._ensure_model()
+        if self._retune_failure:
+            self.log(f"{type(self).__name__} at t={current_time}: {self._retune_failure}")
+            return False
         self._stepping = True
         try:
             model.step(current_time, step_size, self.inputs())
@@ -536,6 +580,7 @@ class ShellSlave(Fmi2Slave):
             "time": self._time,
             "stepping": self._stepping,
             "params_changed": self._params_changed,
+            "retune": self._retune,
         }
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
@@ -544,6 +589,7 @@ class ShellSlave(Fmi2Slave):
         self._time = state["time"]
         self._stepping = state["stepping"]
         self._params_changed = state["params_changed"]
+        self._retune = state.get("retune", False)
         self._outputs_stale = True
         self._pending = None
 

@@ -168,6 +168,8 @@ class _UnitPlan:
     time: float = 0.0
     reader_names: list[list[str]] = field(default_factory=list)
     writer_names: list[list[str]] = field(default_factory=list)
+    #: the writers' gathers without input modifiers (:meth:`Master.set_input_modifier`)
+    gathers: list[Callable[[list[Any]], Any]] = field(default_factory=list)
     #: the unit's fused step (set inputs, step, get outputs in one call; see :meth:`Master._fuse`):
     #: (call, gather of its inputs, slice of its outputs in the value table), or None
     fused: tuple[Callable[[Sequence[Any], float, float], list[Any]], Callable[[list[Any]], Any], int, int] \
@@ -185,6 +187,7 @@ class Master:
         algorithm: str = "gauss-seidel",
         record: Iterable[str] | None = None,
         step_multiples: dict[str, int] | None = None,
+        also_record: Iterable[tuple[str, str]] = (),
     ) -> None:
         if algorithm not in ALGORITHMS:
             raise InputError(f"unknown algorithm {algorithm!r} (choose {' or '.join(ALGORITHMS)})")
@@ -201,6 +204,10 @@ class Master:
         self._check_connections()
         self.order = self._order()
         self.record_patterns = list(record) if record else None
+        #: variables recorded besides ``record`` (what a scenario or the console changes)
+        self.also_record = [tuple(v) for v in also_record]
+        #: input modifiers by unit (:meth:`set_input_modifier`)
+        self._modifiers: dict[str, dict[str, Callable[[Any], Any]]] = {}
         self._build_tables()
         self.stats = RunStats()
         self._ns: tuple[int, int] | None = None
@@ -346,6 +353,10 @@ class Master:
                     names = [f"{i}.{v.name}" for i, u in self.units.items() for v in u.variables.values()
                              if v.causality != "independent"]
                     raise InputError(f"--record {p!r} matches no variable{did_you_mean(p, names)}")
+        for inst, vname in self.also_record:
+            self.variable(inst, vname, where="recorded change")
+            if (inst, vname) not in result:
+                result.append((inst, vname))
         return result
 
     def _build_tables(self) -> None:
@@ -387,6 +398,7 @@ class Master:
                 gather = _gather([self.slot[c.start] for c in conns], [(c.factor, c.offset) for c in conns])
                 self.plans[inst].writers.append((writer, gather, period))
                 self.plans[inst].writer_names.append([c.end[1] for c in conns])
+                self.plans[inst].gathers.append(gather)
         self.recorded = recorded
         self.columns = [f"{i}.{v}" for i, v in recorded]
         self.column_units = {f"{i}.{v}": self.units[i].variables[v].unit for i, v in recorded}
@@ -428,6 +440,42 @@ class Master:
         gather = plan.writers[0][1] if plan.writers and with_inputs else (lambda values: ())
         a, b = (plan.readers[0][1], plan.readers[0][2]) if plan.readers else (0, 0)
         return call, gather, a, b
+
+    # -- changes during a run --------------------------------------------------------
+    def connected_inputs(self) -> set[tuple[str, str]]:
+        """(instance, variable) of every input a connection sets."""
+        return {c.end for c in self.connections}
+
+    def set_input_modifier(self, instance: str, name: str, modifier: Callable[[Any], Any] | None) -> None:
+        """``modifier(value)`` replaces the value the connection into ``instance.name`` carries, from the
+        next macro step on (libcosim's input modifiers: an override ignores the value, a bias adds to
+        it); None removes it.  The input is written at once, so a Jacobi step sees the change at the
+        step that follows, as libcosim's does.  The unit's fused step is not used from then on."""
+        if (instance, name) not in self.connected_inputs():
+            raise InputError(f"{instance}.{name}: no connection sets this input (set it directly)")
+        mods = self._modifiers.setdefault(instance, {})
+        if modifier is None:
+            mods.pop(name, None)
+        else:
+            mods[name] = modifier
+        plan = self.plans[instance]
+        for i, base in enumerate(plan.gathers):
+            writer, _gather, period = plan.writers[i]
+            changes = [mods.get(n) for n in plan.writer_names[i]]
+            gather = base
+            if any(f is not None for f in changes):
+                def gather(values: list[Any], base: Any = base,
+                           changes: list[Any] = changes) -> tuple[Any, ...]:
+                    return tuple([v if f is None else f(v) for v, f in zip(base(values), changes,
+                                                                             strict=True)])
+            plan.writers[i] = (writer, gather, period)
+            if name in plan.writer_names[i]:
+                writer(gather(self.values))
+        if self.algorithm == "gauss-seidel" and plan.fused is not None:
+            # the fused call skips inputs it set last: after a modifier it would not see the change
+            plan.fused = None
+            self._sequence = [(n, self.plans[n], self.plans[n].multiple, self.plans[n].fused)
+                              for n in self.order]
 
     # -- running ------------------------------------------------------------------
     def _read(self, plan: _UnitPlan) -> None:

@@ -65,6 +65,9 @@ class ScalarRecord:
     type_name: str = ""
     items: tuple[str, ...] = ()
     item_descriptions: tuple[str, ...] = ()
+    #: FMI min / max of a Real (None: none declared)
+    minimum: float | None = None
+    maximum: float | None = None
 
     @property
     def xml_tag(self) -> str:
@@ -94,9 +97,19 @@ def scalar_records(variables: Iterable[Any]) -> list[ScalarRecord]:
                     description=var.description or "",
                     depends_on=tuple(var.depends_on),
                     **_enumeration_fields(var),
+                    **_bounds(var, index),
                 )
             )
     return records
+
+
+def _bounds(var: Any, index: int) -> dict[str, Any]:
+    """min / max of element ``index`` of a Real ``Var`` (older staged copies have none)."""
+    bound_of = getattr(var, "bound_of", None)
+    if var.type != "Real" or bound_of is None:
+        return {}
+    lo, hi = bound_of(index)
+    return {"minimum": None if lo is None else float(lo), "maximum": None if hi is None else float(hi)}
 
 
 def _enumeration_fields(var: Any) -> dict[str, Any]:
@@ -225,6 +238,10 @@ def patch_model_description(
         if record.type == "Real":
             type_node.set("unit", record.unit)
             units_used.append(record.unit)
+            if record.minimum is not None:
+                type_node.set("min", _format_number(record.minimum))
+            if record.maximum is not None:
+                type_node.set("max", _format_number(record.maximum))
     missing = sorted(set(by_name) - set(index_of))
     if missing:
         raise ModelDescriptionError(f"variables in VARIABLES but not registered: {', '.join(missing)}")

@@ -13,6 +13,11 @@ _PHI1_UNITS = ("N.m.s/rad", "N.m/rad", "N.m", "1", "kg.m2")
 _PHI2_UNITS = ("N.m.s/rad", "N.m/rad", "N.m", "1", "1", "N.m.s/rad", "N.m/rad", "N.m", "1", "kg.m2")
 
 
+def _tunable(minimum: float, maximum: float) -> dict[str, Any]:
+    """A gain that may change during a run (:meth:`Mrac.retune`), within [minimum, maximum]."""
+    return {"variability": "tunable", "minimum": minimum, "maximum": maximum}
+
+
 class mrac(ShellSlave):
     description = (
         "Model-reference adaptive controller of the steer-by-wire haptic interface (thesis eqs. 4.11-4.20, "
@@ -44,21 +49,27 @@ class mrac(ShellSlave):
             size=5),
         Var("phi2_hat", "output", _PHI2_UNITS, "estimates of phi_2 = [" + ", ".join(PHI2_NAMES) + "]",
             size=10),
-        Var("k_1", "parameter", "N.m.s/rad", "feedback gain on r_1", start=DEFAULT_GAINS["k_1"]),
-        Var("k_2", "parameter", "N.m.s/rad", "feedback gain on r_2", start=DEFAULT_GAINS["k_2"]),
-        Var("mu_1", "parameter", "1/s", "filtered-error gain of e_1", start=DEFAULT_GAINS["mu_1"]),
-        Var("mu_2", "parameter", "1/s", "filtered-error gain of e_2", start=DEFAULT_GAINS["mu_2"]),
+        Var("k_1", "parameter", "N.m.s/rad", "feedback gain on r_1",
+            start=DEFAULT_GAINS["k_1"], **_tunable(1e-3, 30.0)),
+        Var("k_2", "parameter", "N.m.s/rad", "feedback gain on r_2",
+            start=DEFAULT_GAINS["k_2"], **_tunable(1e-3, 600.0)),
+        Var("mu_1", "parameter", "1/s", "filtered-error gain of e_1",
+            start=DEFAULT_GAINS["mu_1"], **_tunable(1e-3, 1e4)),
+        Var("mu_2", "parameter", "1/s", "filtered-error gain of e_2",
+            start=DEFAULT_GAINS["mu_2"], **_tunable(1e-3, 1e4)),
         Var("Gamma_1", "parameter", "1", "adaptation gains of phi1_hat (diagonal of Gamma_1)",
-            start=tuple(DEFAULT_GAINS["Gamma_1"]), size=5),
+            start=tuple(DEFAULT_GAINS["Gamma_1"]), size=5, **_tunable(0.0, 1e7)),
         Var("Gamma_2", "parameter", "1", "adaptation gains of phi2_hat (diagonal of Gamma_2)",
-            start=tuple(DEFAULT_GAINS["Gamma_2"]), size=10),
+            start=tuple(DEFAULT_GAINS["Gamma_2"]), size=10, **_tunable(0.0, 1e7)),
         Var("dead_zone_1", "parameter", "rad/s", "adaptation dead zone: phi1_hat adapts only while "
-            "|r_1| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_1"]),
+            "|r_1| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_1"],
+            **_tunable(0.0, 10.0)),
         Var("dead_zone_2", "parameter", "rad/s", "adaptation dead zone: phi2_hat adapts only while "
-            "|r_2| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_2"]),
+            "|r_2| > it (0: the plain thesis law)", start=DEFAULT_GAINS["dead_zone_2"],
+            **_tunable(0.0, 10.0)),
         Var("noise_factor", "parameter", "1", "noise-aware dead zones: zone_i = max(dead_zone_i, "
             "noise_factor*noise_i), noise_i the measurement noise of r_i estimated online (0: fixed zones)",
-            start=DEFAULT_GAINS["noise_factor"]),
+            start=DEFAULT_GAINS["noise_factor"], **_tunable(0.0, 100.0)),
         Var("noise_window", "parameter", "s", "averaging time of the noise estimate",
             start=DEFAULT_GAINS["noise_window"]),
         Var("zone_filter_hz", "parameter", "Hz", "the dead zones decide on r_i through this low-pass "
@@ -67,10 +78,10 @@ class mrac(ShellSlave):
         Var("zone_2", "output", "rad/s", "dead zone of phi2_hat in force (noise-aware)"),
         Var("normalisation_1", "parameter", "N.m.s/rad", "normalised update of phi1_hat: each step "
             "divided by m^2 = 1 + h*Y_1^T Gamma_1 Y_1/normalisation_1 (0: off, the plain law)",
-            start=DEFAULT_GAINS["normalisation_1"]),
+            start=DEFAULT_GAINS["normalisation_1"], **_tunable(0.0, 1e4)),
         Var("normalisation_2", "parameter", "N.m.s/rad", "normalised update of phi2_hat: each step "
             "divided by m^2 = 1 + h*Y_2^T Gamma_2 Y_2/normalisation_2 (0: off, the plain law)",
-            start=DEFAULT_GAINS["normalisation_2"]),
+            start=DEFAULT_GAINS["normalisation_2"], **_tunable(0.0, 1e4)),
         Var("saturated_1", "output", "1", "1 while T_1 is clamped to T_1_limit", depends_on=_INPUTS),
         Var("saturated_2", "output", "1", "1 while T_2 is clamped to T_2_limit", depends_on=_INPUTS),
         Var("T_1_limit", "parameter", "N.m", "T_1 clamped to +-T_1_limit (inf: off)",

@@ -306,6 +306,28 @@ class Mrac:
         self._filter_gains: tuple[float | None, tuple[float, float]] = (None, (1.0, 1.0))
         self._noise_gain: tuple[float | None, float] = (None, 0.0)  # (dt, 1 - exp(-dt/noise_window))
 
+    #: the gains :meth:`retune` changes during a run (declared ``tunable`` in the FMU)
+    TUNABLE = ("k_1", "k_2", "mu_1", "mu_2", "Gamma_1", "Gamma_2", "dead_zone_1", "dead_zone_2",
+               "noise_factor", "normalisation_1", "normalisation_2")
+
+    def retune(self, params: dict[str, Any]) -> Mrac:
+        """New values of the :attr:`TUNABLE` gains from the next sample on (estimates and filters kept).
+
+        Validated as at the start (a ``ValueError`` names a refused value; the gains stay as they were).
+        """
+        unknown = set(params) - set(self.TUNABLE)
+        if unknown:
+            raise ValueError(f"mrac: not tunable during a run: {', '.join(sorted(unknown))}")
+        current = {f.name: getattr(self.gains, f.name) for f in fields(self.gains)}
+        gains = MracGains.from_mapping({**current, **{k: v for k, v in params.items()}})
+        self.gains = gains
+        if self.h is not None:
+            self._set_sample_time(self.h)  # the PD bound depends on k_i
+        self._last_evaluation = None  # evaluated with the old gains
+        self._filter_gains = (None, (1.0, 1.0))
+        self._noise_gain = (None, 0.0)
+        return self
+
     def _set_sample_time(self, h: float) -> None:
         g = self.gains
         self.h = h

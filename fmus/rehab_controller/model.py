@@ -196,6 +196,7 @@ class RehabController:
         self.n = int(arm.n)
         self.dim = int(arm.dim)
         self.contour = TableContour(table, self.dim, orthonormal=(mode == "full"))
+        self._speed_limit = (table, a_max, F_ref)  # what B_u's speed limit is rebuilt from (retune)
         self.generator = TrajectoryGenerator(self.contour, mass, damping, mode=mode, s0=s0,
                                              max_turn=max_turn, max_ds=max_ds, max_stretch=max_stretch,
                                              s_min=_table_start(table),
@@ -243,6 +244,35 @@ class RehabController:
         measured = self._measure_errors(self._arm)
         self._measured_steps, self._measured = self._steps, measured
         return measured
+
+    #: the impedance and gains :meth:`retune` changes during a run (declared ``tunable`` in the FMU)
+    TUNABLE = ("B", "k_s", "beta", "lambda")
+
+    def retune(self, params: dict[str, Any]) -> RehabController:
+        """New damping B (the generator's impedance) and control gains k_s, beta, lambda from the next
+        sample on; the generator's state, the control integral and the passivity observer kept (the
+        energy the new damping dissipates is counted from now on).  ``ValueError`` for a refused value."""
+        unknown = set(params) - set(self.TUNABLE)
+        if unknown:
+            raise ValueError(f"rehab_controller: not tunable during a run: {', '.join(sorted(unknown))}")
+        gen = self.generator
+        k_s = float(params.get("k_s", self.control.gain - 1.0))
+        beta = float(params.get("beta", self.control.beta))
+        lam = float(params.get("lambda", self.lam))
+        damping = tuple(float(b) for b in params.get("B", gen.damping)[: self.dim])
+        if not (k_s >= 0.0 and beta >= 0.0):
+            raise ValueError(f"control gains must be >= 0 (k_s={k_s}, beta1+beta2={beta})")
+        if not lam > 0.0:
+            raise ValueError(f"lambda of e_2 = de_1 + lambda e_1 must be > 0, got {lam}")
+        if not all(b >= 0.0 for b in damping):
+            raise ValueError(f"damping must be >= 0, got {damping}")
+        self.control.gain, self.control.beta, self.lam = k_s + 1.0, beta, lam
+        if damping != gen.damping:
+            table, a_max, f_ref = self._speed_limit
+            gen.damping = damping
+            gen.damping_u = _speed_limited_damping(table, damping, a_max, f_ref)
+        self._measured_steps = -1  # the errors e_2 depend on lambda
+        return self
 
     def _measure_arm(self, inputs: dict[str, Any]) -> tuple[Any, ...]:
         """(q, dq, force, x, dx, jac) of the inputs."""

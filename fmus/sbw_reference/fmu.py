@@ -7,11 +7,19 @@ from typing import Any
 from ..shell import ShellSlave, UnitStepError, Var, enumeration_parameter
 from .model import DEFAULTS, INPUT_HOLDS, SbwReference
 
+#: the feel parameters that may change during a run (SbwReference.retune), with their bounds
+_TUNABLE = {"boost_scale": (0.0, 5.0), "Bsc": (1e-3, 10.0), "Ksc": (0.0, 500.0), "Brack": (0.0, 1e5),
+            "Bw": (0.0, 2000.0), "Tv": (-10.0, 10.0)}
+
 
 def _param(name: str, unit: str, description: str, type: str = "Real", start: Any = None) -> Var:
     default = DEFAULTS[name] if start is None else start
     if isinstance(default, list):
         return Var(name, "parameter", unit, description, start=tuple(default), size=len(default))
+    if name in _TUNABLE:
+        lo, hi = _TUNABLE[name]
+        return Var(name, "parameter", unit, description, start=default, type=type, variability="tunable",
+                   minimum=lo, maximum=hi)
     return Var(name, "parameter", unit, description, start=default, type=type)
 
 

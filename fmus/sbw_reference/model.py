@@ -258,6 +258,27 @@ class SbwReference:
         self._exact: dict[tuple[tuple[float, ...], float], tuple[Any, ...]] = {}
         self.exact_steps = 0
 
+    #: the feel parameters :meth:`retune` changes during a run (declared ``tunable`` in the FMU)
+    TUNABLE = ("boost_scale", "Bsc", "Ksc", "Brack", "Bw", "Tv")
+    #: what a retuned model takes over: the states, the input history, the sub-step control, counters
+    _CARRIED = ("x", "_last_t", "_last_tau", "_last_slope", "substeps_taken", "mean_acceleration",
+                "_tau_sample", "_tau_end", "_input_slope", "kink_splits", "kink_trials", "stage2", "_error",
+                "_h_next", "rejected_steps", "exact_steps")
+
+    def retune(self, params: dict[str, Any]) -> SbwReference:
+        """A model with new :attr:`TUNABLE` values and this one's states (its tables and caches rebuilt,
+        the parameters checked as at the start: a ``ValueError`` names a refused value)."""
+        unknown = set(params) - set(self.TUNABLE)
+        if unknown:
+            raise ValueError(f"sbw_reference: not tunable during a run: {', '.join(sorted(unknown))}")
+        new = type(self)({**self.params, **params})
+        for name in self._CARRIED:
+            value = getattr(self, name)
+            setattr(new, name, list(value) if isinstance(value, list) else value)
+        new._bounds = new._piece_bounds(new.x)
+        new._bounds_at = new.x[:]
+        return new
+
     # -- the equations ----------------------------------------------------------
     def aligning_torque(self, theta_rw: float) -> tuple[float, float]:
         """``(tau_fb, d tau_fb / d theta_rw)`` with ``theta_rw`` in rad."""
