@@ -39,7 +39,7 @@ def libcosim_view(ssp: str | Path, folder: str | Path) -> Path:
     return integer_enumeration_view(ssp, folder)
 
 
-def _record(ssp: str, stop: float, out: str) -> None:
+def _record(ssp: str, stop: float, out: str, scenario: str = "", record: str = "") -> None:
     from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -50,11 +50,20 @@ def _record(ssp: str, stop: float, out: str) -> None:
     execution = CosimExecution.from_ssp_file(ssp)
     observer = CosimObserver.create_time_series()
     execution.add_observer(observer)
+    if scenario:  # libcosim's own scenario manager reads the file
+        from libcosimpy.CosimManipulator import CosimManipulator
+
+        manager = CosimManipulator.create_scenario_manager()
+        execution.add_manipulator(manager)
+        if not execution.load_scenario(manager, scenario):
+            raise SystemExit(f"libcosim refused the scenario {scenario}")
+    extra = set(record.split(",")) if record else set()  # inputs and parameters to record as well
     observed = []
     for info in execution.slave_infos():
         name = info.name.decode()
         for var in execution.slave_variables(info.index):
-            is_output = var.causality == CosimVariableCausality.OUTPUT.value
+            is_output = (var.causality == CosimVariableCausality.OUTPUT.value
+                         or f"{name}.{var.name.decode()}" in extra)
             if is_output and var.type == CosimVariableType.REAL.value:
                 observer.start_time_series(info.index, var.reference, CosimVariableType.REAL)
                 observed.append((f"{name}.{var.name.decode()}", info.index, var.reference))
@@ -76,13 +85,16 @@ def _record(ssp: str, stop: float, out: str) -> None:
     np.savez(out, **arrays)
 
 
-def run_libcosim(ssp: str | Path, stop: float, timeout: float = 600.0) -> tuple[dict[str, np.ndarray],
-                                                                            dict[str, np.ndarray], float]:
-    """(times, values, wall seconds) per Real output ``instance.variable``, from libcosim."""
+def run_libcosim(ssp: str | Path, stop: float, timeout: float = 600.0, scenario: str | Path | None = None,
+                 record: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], float]:
+    """(times, values, wall seconds) per Real output ``instance.variable``, from libcosim; with
+    ``scenario`` (an OSP scenario file) run through libcosim's scenario manager, ``record`` naming
+    inputs or parameters recorded as well."""
     with tempfile.TemporaryDirectory(prefix="cosim_libcosim_") as tmp:
         out = Path(tmp) / "run.npz"
         target = str(libcosim_view(Path(ssp).resolve(), tmp))  # the child runs in its own folder
-        command = [sys.executable, "-m", "cosim.libcosim_run", target, repr(float(stop)), str(out)]
+        command = [sys.executable, "-m", "cosim.libcosim_run", target, repr(float(stop)), str(out),
+                   str(Path(scenario).resolve()) if scenario else "", ",".join(record)]
         proc = subprocess.run(command, capture_output=True, text=True, timeout=timeout, cwd=tmp)
         if proc.returncode != 0 or not out.exists():
             tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-5:])
@@ -94,4 +106,4 @@ def run_libcosim(ssp: str | Path, stop: float, timeout: float = 600.0) -> tuple[
 
 
 if __name__ == "__main__":
-    _record(sys.argv[1], float(sys.argv[2]), sys.argv[3])
+    _record(sys.argv[1], float(sys.argv[2]), sys.argv[3], *sys.argv[4:6])

@@ -259,6 +259,7 @@ def simulate(
     max_step_wall_time: float | None = None,
     hard_stop: str | None = None,
     unit_pool: UnitPool | None = None,
+    changes: Any = None,
 ) -> Results:
     """Run ``system`` and return its :class:`Results` (see the module docstring).
 
@@ -270,7 +271,8 @@ def simulate(
     time after a limit or SIGTERM ends the process (valid CSV, temporary folders removed).
     ``unit_pool`` (a :class:`~cosim.units.unit_pool.UnitPool` of this very ``system``): the units come
     from it, reset from an earlier run, and go back to it (discarded when the run fails); its loader is
-    the run's.
+    the run's.  ``changes`` (a :class:`~cosim.engine.changes.ChangePlan`): a scenario and/or the live
+    console change variables during the run; every change is in ``<output>.events.json``.
     """
     for label, limit in (("--max-wall-time", max_wall_time), ("--max-step-wall-time", max_step_wall_time)):
         if limit is not None and not (limit > 0 and math.isfinite(limit)):
@@ -284,6 +286,7 @@ def simulate(
                          "and no replace_units")
     options = _Options(in_memory, max_wall_time, max_step_wall_time, hard_stop, sys_obj if owned else None,
                        unit_pool)
+    options.changes = changes
     try:
         return _run(sys_obj, stop_time, step_size, start_time, algorithm, parameter_set, set_values, output,
                     record, quiet, real_time, replace_units, output_interval, step_multiples, options,
@@ -305,6 +308,7 @@ class _Options:
         self.hard_stop = hard_stop
         self.owned_system = owned_system
         self.unit_pool = unit_pool
+        self.changes: Any = None  # a cosim.engine.changes.ChangePlan
 
 
 def time_axis(system: System, start_time: float | None, stop_time: float | None,
@@ -365,7 +369,9 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
         else:
             for name, comp in system.components.items():
                 units[name] = replace[name] if name in replace else comp.make_unit(unit_loader)
-        master = Master(system, units, step, algorithm, record, dict(step_multiples or {}))
+        plan = options.changes if options is not None else None
+        also = plan.recorded(system, units) if plan is not None else []
+        master = Master(system, units, step, algorithm, record, dict(step_multiples or {}), also)
         for (inst, vname) in values:
             if vname not in units[inst].variables:
                 from .spelling import did_you_mean
@@ -373,8 +379,13 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
                 hint = did_you_mean(vname, units[inst].variables)
                 raise InputError(f"--set/parameter {inst}.{vname}: component {inst!r} has no "
                                  f"variable {vname!r}{hint}")
-        results = _loop(system, master, units, start, stop, step, values, output, quiet, real_time,
-                        output_interval, options or _Options(None, None, None, None, None))
+        manipulators = plan.start(master, units, system, start, stop) if plan is not None else []
+        try:
+            results = _loop(system, master, units, start, stop, step, values, output, quiet, real_time,
+                            output_interval, options or _Options(None, None, None, None, None), manipulators)
+        finally:
+            if plan is not None:
+                plan.finish(output, stop, f"changes during the run of {where}")
         completed = True
         return results
     finally:
@@ -388,7 +399,7 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
 
 def _loop(system: System, master: Master, units: dict[str, Unit], start: float, stop: float, step: float,
           values: dict, output: str | Path | None, quiet: bool, real_time: float | None,
-          output_interval: float | None, options: _Options) -> Results:
+          output_interval: float | None, options: _Options, manipulators: list[Any] | None = None) -> Results:
     every = 1
     if output_interval is not None:
         if not (output_interval > 0 and math.isfinite(output_interval)):
@@ -411,6 +422,8 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
         in_memory = True
     memory = MemoryRecorder(every) if in_memory else None
     observers: list[Any] = [memory] if memory is not None else []
+    if options.changes is not None:
+        observers += options.changes.observers()
     n_steps = _steps_between(start, stop, step)
     writer = None
     if csv_path is not None:
@@ -422,6 +435,10 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     pacer = Pacer(factor) if factor else None
     progress = ProgressBar(start, start + n_steps * step, enabled=None if not quiet else False)
     stats = master.stats
+    for manipulator in manipulators or ():
+        watch = getattr(manipulator, "watch", None)  # the console shows the pacing's overruns
+        if watch is not None:
+            watch(pacer, stats)
 
     def hard_stop(reason: str, code: int) -> None:
         """The watchdog's last resort: whole rows to the file, temporary folders gone, one line."""
@@ -462,9 +479,12 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 perf = time.perf_counter
                 recording = waiting = 0.0
                 watched = dog.needed
+                commencing = [m.step_commencing for m in manipulators or ()]
                 for i in range(n_steps):
                     if interrupted.signal is not None:  # the flag's __bool__, without a call per step
                         raise KeyboardInterrupt(signal.Signals(interrupted.signal or 2).name)
+                    if commencing and _commence(commencing, t, pacer) == "stop":
+                        break
                     if watched:
                         if dog.expired:
                             raise SimulationError(f"{dog.expired} (stopped at t={t:.9g})")
@@ -526,6 +546,19 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     lazy.units = dict(master.column_units)
     lazy.stats, lazy.system = stats, system
     return lazy
+
+
+def _commence(calls: list[Any], t: float, pacer: Pacer | None) -> str | None:
+    """The manipulators' turn before the macro step at ``t`` (scenario events, console changes); "stop"
+    ends the run here (its results kept); after a pause the real-time pacing starts again at ``t``."""
+    order = None
+    for call in calls:
+        said = call(t)
+        if said == "stop":
+            order = "stop"
+        elif said == "resumed" and pacer is not None:
+            pacer.start(t)
+    return order
 
 
 def _remove_temporary_folders(system: System) -> None:

@@ -50,6 +50,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-step-wall-time", type=float, metavar="SECONDS",
                    help="fail the run when one macro step takes longer than this wall time "
                         "(a hung unit; default: no limit)")
+    from .run_changes import add_change_options
+
+    add_change_options(p)
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
     p.add_argument("--metrics", action=argparse.BooleanOptionalAction, default=True,
                    help="print the system's metrics at the end (default on)")
@@ -162,6 +165,9 @@ def run(args: argparse.Namespace) -> int:
     if output.suffix.lower() != ".csv":
         raise InputError(f"-o {output}: the results file must end in .csv")
     check_output(output, [args.system, args.rig, *args.parameters])
+    from .run_changes import change_plan
+
+    plan = change_plan(args)  # the scenario read and checked before the system is opened
     system, owned = open_system(args.system, args.parameter_bindings)
     try:
         replace = rig_units(args.rig, system, output) if args.rig else None
@@ -172,9 +178,11 @@ def run(args: argparse.Namespace) -> int:
                 output=output, record=args.record, quiet=args.quiet, real_time=args.real_time,
                 replace_units=replace, output_interval=args.output_interval, in_memory=False,
                 max_wall_time=args.max_wall_time, max_step_wall_time=args.max_step_wall_time,
-                hard_stop="cosim run", unit_loader=args.unit_loader,
+                hard_stop="cosim run", unit_loader=args.unit_loader, changes=plan,
             )
         finally:
+            if plan is not None and plan.console is not None:
+                plan.console.close()
             for unit in (replace or {}).values():
                 close = getattr(unit, "close", None)
                 if close is not None:
