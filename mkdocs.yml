@@ -59,6 +59,7 @@ nav:
       - Performance: performance.md
   - Workflows:
       - HIL bring-up: hil.md
+      - Scenarios and the live console: console.md
       - Validation: validation.md
       - Identification from rig logs: identification.md
       - Sweeps: sweeps.md

@@ -385,7 +385,7 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
                             output_interval, options or _Options(None, None, None, None, None), manipulators)
         finally:
             if plan is not None:
-                plan.finish(output, stop, f"changes during the run of {where}")
+                plan.finish(output, stop, f"changes during the run of {where}", sys.exc_info()[1])
         completed = True
         return results
     finally:

@@ -21,6 +21,9 @@ def add_change_options(p: argparse.ArgumentParser) -> None:
                         "default: the first outputs of each unit)")
     p.add_argument("--console-port", type=int, default=0, metavar="PORT",
                    help="port of the console (default 0: a free one)")
+    p.add_argument("--console-linger", type=float, default=0.0, metavar="SECONDS",
+                   help="keep the console's page up this long after the run ends (its last state, a "
+                        "failure's reason and latched faults stay visible; default 0)")
     p.add_argument("--console-window", type=float, default=5.0, metavar="SECONDS",
                    help="the console's rolling window (default 5 s of simulated time)")
 
@@ -48,4 +51,7 @@ def change_plan(args: argparse.Namespace) -> Any:
 
         console = Console(signals=args.console_signals, port=args.console_port, window=args.console_window,
                           announce=True)
+        if not 0 <= args.console_linger <= 3600:
+            raise InputError(f"--console-linger {args.console_linger}: 0 to 3600 seconds")
+        console.linger = args.console_linger
     return ChangePlan(scenario, console)

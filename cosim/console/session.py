@@ -69,6 +69,9 @@ class Console:
         self.stop_time = 0.0
         self.step = 1e-3
         self.title = ""
+        self.error = ""
+        #: seconds the page stays up after the run (--console-linger)
+        self.linger = 0.0
 
     # -- set-up (ChangePlan.start, before initialization) ----------------------------------------------
     @property
@@ -95,7 +98,7 @@ class Console:
             session = getattr(unit, "session", None)
             monitor = getattr(session, "monitor", None)
             if monitor is not None and all(m is not monitor for _, m in self.monitors):
-                self.monitors.append((inst, monitor))
+                self.monitors.append(("rig", monitor))
         self.server = ConsoleServer(self, self.host, self.port)
         self.port = self.server.port
         self.server.start()
@@ -150,6 +153,15 @@ class Console:
 
     def finish(self) -> None:
         if self.state not in ("failed",):
+            self.state = "finished"
+        self._drain("the run has ended")
+
+    def ended(self, failure: BaseException | None) -> None:
+        """The run is over (``failure``: why it failed, shown on the page)."""
+        if failure is not None:
+            self.state = "failed"
+            self.error = str(failure) or type(failure).__name__
+        elif self.state != "failed":
             self.state = "finished"
         self._drain("the run has ended")
 
@@ -238,7 +250,7 @@ class Console:
         rows = [[t, *v] for seq, t, v in list(self.rows) if seq > after]
         last = self.seq
         latest = self.latest
-        state: dict[str, Any] = {"state": self.state, "time": None, "rtf": None,
+        state: dict[str, Any] = {"state": self.state, "error": self.error, "time": None, "rtf": None,
                                  "overruns": getattr(self.pacer, "overruns", 0) if self.pacer else 0,
                                  "real_time": self.pacer is not None}
         params: dict[str, Any] = {}
@@ -264,6 +276,13 @@ class Console:
         return last, {"rows": rows, "state": state, "params": params, "events": events[-50:]}
 
     def close(self) -> None:
+        if self.server is not None and self.linger > 0:
+            print(f"console: the run has ended; the page stays up {self.linger:g} s (Ctrl-C to leave)",
+                  file=sys.stderr, flush=True)
+            try:
+                time.sleep(self.linger)
+            except KeyboardInterrupt:
+                pass
         if self.server is not None:
             self.server.stop()
             self.server = None

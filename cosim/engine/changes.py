@@ -122,6 +122,7 @@ class VariableChanges:
                 self.active[key] = (action, cast)
             self.units[model].set({variable: new_value})
         new = self.current(model, variable)
+        self.master.hold(model, variable, new)
         entry = {"time": time, "model": model, "variable": variable, "action": action}
         if action != "reset":
             entry["value"] = cast
@@ -223,7 +224,10 @@ class ChangePlan:
     def observers(self) -> list[Any]:
         return [self.console] if self.console is not None else []
 
-    def finish(self, results: str | Path | None, stop: float, description: str) -> Path | None:
+    def finish(self, results: str | Path | None, stop: float, description: str,
+               failure: BaseException | None = None) -> Path | None:
+        if self.console is not None:
+            self.console.ended(failure)
         if self.changes is None or results is None:
             return None
         return self.changes.write(events_path(results), stop, description)

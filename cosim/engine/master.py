@@ -365,8 +365,12 @@ class Master:
         for c in self.connections:
             if c.start[1] not in needed[c.start[0]]:
                 needed[c.start[0]].append(c.start[1])
+        #: recorded parameters no connection reads: their slots hold the value the master set last
+        #: (:meth:`hold`), read from the unit once at initialization, not after every step
+        held = [(i, v) for i, v in self.also_record if self.units[i].variables[v].causality == "parameter"
+                and v not in needed[i]]
         for inst, vname in recorded:
-            if vname not in needed[inst]:
+            if vname not in needed[inst] and (inst, vname) not in held:
                 needed[inst].append(vname)
         self.slot: dict[tuple[str, str], int] = {}
         self.plans: dict[str, _UnitPlan] = {}
@@ -384,6 +388,10 @@ class Master:
                 plan.readers.append((unit.reader(names), start, start + len(names)))
                 plan.reader_names.append(list(names))
             self.plans[inst] = plan
+        self.held: dict[tuple[str, str], int] = {}
+        for key in held:
+            self.slot[key] = self.held[key] = next_slot
+            next_slot += 1
         self.values: list[Any] = [0.0] * next_slot
         for inst, unit in self.units.items():
             groups: dict[tuple[str, int], list[Connection]] = {}
@@ -580,6 +588,14 @@ class Master:
             self._timed(name, lambda p=self.plans[name]: self._read(p))
         for name in self.order:
             self._timed(name, lambda p=self.plans[name]: self._write(p))
+        for (inst, vname), slot in self.held.items():
+            self.values[slot] = self.units[inst].get([vname])[0]
+
+    def hold(self, instance: str, name: str, value: Any) -> None:
+        """The value a held slot records from now on (the master set it on the unit)."""
+        slot = self.held.get((instance, name))
+        if slot is not None:
+            self.values[slot] = value
 
     def step(self) -> float:
         """One macro step; returns the new time.

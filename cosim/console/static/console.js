@@ -87,7 +87,7 @@ function take(data) {
     }
   }
   const st = data.state;
-  $("state").textContent = st.state;
+  $("state").textContent = st.state + (st.error ? ": " + st.error : "");
   $("time").textContent = fmt(st.time, 7);
   $("rtf").textContent = fmt(st.rtf, 3);
   $("overruns").textContent = st.real_time ? st.overruns : "- (not paced)";
