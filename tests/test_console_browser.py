@@ -88,6 +88,8 @@ def test_console_token_bounds_pause_resume_and_stop(tmp_path: Path) -> None:
         assert code == 400 and "not a tunable parameter" in answer["error"]
         code, answer = post(f"{base}/api/set", {"name": "mrac.k_1", "value": 4.0})
         assert code == 403
+        code, answer = post(f"{base}/api/set?token={token}", {"name": "mrac.k_1", "value": 4.0})
+        assert code == 200 and answer["event"]["new"] == 4.0, answer
         assert post(f"{base}/api/control?token={token}", {"action": "pause"})[0] == 200
         with urllib.request.urlopen(f"{base}/api/state?token={token}", timeout=30) as r:
             first = json.loads(r.read())["state"]
@@ -101,8 +103,21 @@ def test_console_token_bounds_pause_resume_and_stop(tmp_path: Path) -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
-    results = Results.from_csv(tmp_path / "rig.csv")
+    out = tmp_path / "rig.csv"
+    results = Results.from_csv(out)
     assert 0.0 < results.time[-1] < STOP  # stopped early, its rows kept
+
+    # the session replayed through --scenario: the same trajectories, bit for bit
+    replay = tmp_path / "replay.csv"
+    proc = subprocess.run([sys.executable, "-m", "cosim", "run", "sbw_circle_rig.ssp", "--scenario",
+                           str(events_path(out)), "--stop-time", repr(float(results.time[-1])), "-o",
+                           str(replay), "-q", "--no-metrics"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    again = Results.from_csv(replay)
+    assert len(again) == len(results) and "mrac.k_1" in again
+    for name in again.names:
+        np.testing.assert_array_equal(again[name], results[name], err_msg=name)
 
 
 @pytest.fixture()
