@@ -74,3 +74,38 @@ def test_reference_retune_keeps_states_and_acts() -> None:
     assert tuned[:150] == base[:150] and abs(tuned[-1] - base[-1]) > 1e-6
     with pytest.raises(ValueError, match="not tunable"):
         SbwReference().retune({"Rp": 0.01})
+
+
+def test_rehab_controller_retunes_through_the_fmu(tmp_path) -> None:
+    """The shell's retune path on a vector (B) and scalars: the same values change nothing, bit for bit;
+    a new k_s changes the torques from its step on, not before."""
+    import json
+
+    import numpy as np
+
+    from cosim.simulation import simulate
+
+    def run(events: list[dict]) -> dict:
+        scenario = tmp_path / f"s{len(list(tmp_path.iterdir()))}.json"
+        scenario.write_text(json.dumps({"defaults": {"model": "rehab_controller", "action": "override"},
+                                        "events": events, "end": 1.0}))
+        from cosim.engine.changes import ChangePlan
+        from cosim.engine.scenario import load_scenario
+
+        res = simulate("rehab_2link.ssp", stop_time=0.6, changes=ChangePlan(load_scenario(scenario)),
+                       record=["rehab_controller.tau*"])
+        return {n: res[n] for n in res.names} | {"time": res.time}
+
+    plain = run([])
+    same = run([{"time": 0.3, "variable": "k_s", "value": 99.0},
+                {"time": 0.3, "variable": "B[2]", "value": 1000.0},
+                {"time": 0.3, "variable": "lambda", "value": 1.0}])
+    tuned = run([{"time": 0.3, "variable": "k_s", "value": 30.0}])
+    names = [n for n in plain if n.startswith("rehab_controller.tau")]
+    assert names
+    for n in names:
+        np.testing.assert_array_equal(same[n], plain[n], err_msg=n)
+    t = plain["time"]
+    early = t <= 0.3
+    assert all(np.array_equal(tuned[n][early], plain[n][early]) for n in names)
+    assert max(np.max(np.abs(tuned[n][~early] - plain[n][~early])) for n in names) > 1e-9
