@@ -168,3 +168,14 @@ def test_libcosim_runs_the_same_scenario(tmp_path: Path) -> None:
         np.testing.assert_allclose(ours[name][index], x, rtol=0, atol=max(1e-9 * scale, 1e-12), err_msg=name)
         compared += 1
     assert compared > 20 and set(extra) <= set(values)
+
+
+def test_yaml_scenario_reads_as_libcosim_reads_it(tmp_path: Path) -> None:
+    pytest.importorskip("yaml")
+    path = tmp_path / "s.yaml"
+    path.write_text("defaults:\n  model: mrac\n  action: override\nevents:\n"
+                    "  - time: 1.5\n    variable: k_1\n    value: 4\nend: 3\n", encoding="utf-8")
+    scenario = load_scenario(path)
+    assert [(e.time, e.model, e.variable, e.action, e.value) for e in scenario.events] == [
+        (1.5, "mrac", "k_1", "override", 4)]
+    assert scenario.end == 3.0
