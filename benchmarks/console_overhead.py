@@ -8,7 +8,7 @@ manipulator notes the wall clock at the start of every macro step; the period er
 interval between two step starts minus the step.  Printed: median, p99 and max |period error|, the
 pacer's overruns, the console's stream messages received.
 
-    python benchmarks/console_overhead.py [--system sbw_circle_rig] [--seconds 8]
+    python benchmarks/console_overhead.py [--system sbw_circle_rig] [--seconds 8] [--client sse]
 
 The machine is shared (2 cores, other jobs): the numbers say what this machine gave at that moment;
 ``uptime``'s load average is printed with them.
@@ -60,10 +60,11 @@ class _TimedPlan(ChangePlan):
         return [self.clock, *super().start(*args)]
 
 
-def attach_browser(url: str) -> tuple[Any, str]:
-    """(handle, kind): headless Chromium via Selenium if present, else an SSE reader process."""
+def attach_browser(url: str, client: str = "auto") -> tuple[Any, str]:
+    """(handle, kind): headless Chromium via Selenium if present (``client`` auto or chromium), else (or
+    with ``client`` sse) an SSE reader process."""
     driver_path = shutil.which("chromedriver")
-    if driver_path and shutil.which("chromium"):
+    if client != "sse" and driver_path and shutil.which("chromium"):
         try:
             from selenium import webdriver
             from selenium.webdriver.chrome.service import Service
@@ -84,7 +85,7 @@ def attach_browser(url: str) -> tuple[Any, str]:
         "SSE reader process"
 
 
-def measure(system: str, seconds: float, with_console: bool) -> list[str]:
+def measure(system: str, seconds: float, with_console: bool, client: str = "auto") -> list[str]:
     console = Console(window=5.0) if with_console else None
     plan = _TimedPlan(console)
     attached: list[Any] = []
@@ -93,7 +94,7 @@ def measure(system: str, seconds: float, with_console: bool) -> list[str]:
 
         def attach(*args: Any) -> None:
             original(*args)
-            attached.append(attach_browser(console.url))
+            attached.append(attach_browser(console.url, client))
         console.attach = attach  # type: ignore[method-assign]
     with tempfile.TemporaryDirectory(prefix="console_overhead_") as tmp:
         try:
@@ -123,11 +124,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--system", default="sbw_circle_rig.ssp")
     parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("--client", choices=("auto", "chromium", "sse"), default="auto",
+                        help="what reads the console: headless Chromium (auto: when installed) or an SSE "
+                             "reader process (the server's work without a browser's rendering)")
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}, "
           f"{os.cpu_count()} cores; {args.system}, {args.seconds:g} s at 1 ms, real time")
     for with_console in (False, True):
-        for line in measure(args.system, args.seconds, with_console):
+        for line in measure(args.system, args.seconds, with_console, args.client):
             print(line)
 
 

@@ -33,6 +33,9 @@ class _Request:
         self.kind, self.name, self.value = kind, name, value
         self.done = threading.Event()
         self.result: dict[str, Any] = {}
+        #: taken by the loop, or given up by the server (a late request must not apply after its refusal)
+        self.lock = threading.Lock()
+        self.taken = self.cancelled = False
 
 
 class Console:
@@ -193,6 +196,10 @@ class Console:
                 request = self._requests.get_nowait()
             except queue.Empty:
                 return
+            with request.lock:
+                if request.cancelled:
+                    continue
+                request.taken = True
             try:
                 if request.kind == "set":
                     model, _, variable = request.name.partition(".")
@@ -236,7 +243,12 @@ class Console:
         self._attention = True
         self._resume.set()
         if not request.done.wait(APPLY_TIMEOUT):
-            return {"ok": False, "error": "the run did not take the request in time"}
+            with request.lock:
+                if not request.taken:
+                    request.cancelled = True
+                    return {"ok": False, "error": "the run did not take the request in time (not applied; "
+                                                  "is it still initializing?)"}
+            request.done.wait()
         return request.result
 
     def info(self) -> dict[str, Any]:
