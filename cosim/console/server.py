@@ -52,6 +52,18 @@ def _json(data: Any) -> bytes:
     return json.dumps(_finite(data), allow_nan=False, default=str).encode()
 
 
+_ENCODE = json.JSONEncoder(allow_nan=True, default=str, separators=(",", ":")).encode
+
+
+def _stream_json(data: Any) -> bytes:
+    """:func:`_json` for the stream's numbers, in C: encoded with NaN/Infinity, which then become null
+    (the stream holds numbers and names of ours, never the text "NaN" or "Infinity")."""
+    text = _ENCODE(data)
+    if "NaN" in text or "Infinity" in text:
+        text = text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")
+    return text.encode()
+
+
 class ConsoleServer:
     def __init__(self, console: Any, host: str = "127.0.0.1", port: int = 0) -> None:
         self.console = console
@@ -171,11 +183,21 @@ class _Handler(BaseHTTPRequestHandler):
         self.close_connection = True
         after = 0
         period = 1.0 / REFRESH_HZ
+        sent_params: Any = None
+        sent_events = -1
         try:
             while True:
                 ends = self.server_closing.is_set()
                 after, data = self.console.snapshot(after)
-                self.wfile.write(b"data: " + _json(data) + b"\n\n")
+                if data["params"] == sent_params:
+                    del data["params"]  # unchanged since the last message
+                else:
+                    sent_params = data["params"]
+                if data["events_total"] == sent_events:
+                    del data["events"]  # no new change
+                else:
+                    sent_events = data["events_total"]
+                self.wfile.write(b"data: " + _stream_json(data) + b"\n\n")
                 self.wfile.flush()
                 if ends:
                     return

@@ -7,12 +7,14 @@ queue requests, each answered once the loop has applied (or refused) it.
 
 from __future__ import annotations
 
+import base64
 import math
 import queue
 import secrets
 import sys
 import threading
 import time
+from array import array
 from collections import deque
 from operator import itemgetter
 from typing import Any
@@ -259,7 +261,14 @@ class Console:
 
     def snapshot(self, after: int) -> tuple[int, dict[str, Any]]:
         """New rows after sequence number ``after``, and the run's state."""
-        rows = [[t, *v] for seq, t, v in list(self.rows) if seq > after]
+        # the new rows as one little-endian float64 array (time, then the signals): no float formatting
+        flat = array("d")
+        for seq, t, v in list(self.rows):
+            if seq > after:
+                flat.append(t)
+                flat.extend(v)
+        if sys.byteorder != "little":
+            flat.byteswap()
         last = self.seq
         latest = self.latest
         state: dict[str, Any] = {"state": self.state, "error": self.error, "time": None, "rtf": None,
@@ -285,7 +294,8 @@ class Console:
         state["safety"] = safety
         state["faults"] = faults
         events = self.changes.entries() if self.changes is not None else []
-        return last, {"rows": rows, "state": state, "params": params, "events": events[-50:]}
+        return last, {"rows": base64.b64encode(flat.tobytes()).decode(), "width": 1 + len(self.signals),
+                      "state": state, "params": params, "events": events[-50:], "events_total": len(events)}
 
     def close(self) -> None:
         if self.server is not None and self.linger > 0:

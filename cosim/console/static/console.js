@@ -71,11 +71,21 @@ function buildParams() {
   }
 }
 
+function decodeRows(text) {
+  // little-endian float64: time, then one value per signal, row after row
+  const bytes = Uint8Array.from(atob(text), (c) => c.charCodeAt(0));
+  return new Float64Array(bytes.buffer);
+}
+
 function take(data) {
   received += 1;
-  for (const row of data.rows) {
-    const t = row[0];
-    for (let i = 0; i < series.length; i++) { series[i].t.push(t); series[i].v.push(row[i + 1]); }
+  const flat = decodeRows(data.rows), width = data.width;
+  for (let r = 0; r + width <= flat.length; r += width) {
+    const t = flat[r];
+    for (let i = 0; i < series.length; i++) {
+      const v = flat[r + 1 + i];
+      series[i].t.push(t); series[i].v.push(Number.isFinite(v) ? v : null);
+    }
     latestTime = t;
   }
   if (latestTime !== null) {
@@ -92,12 +102,14 @@ function take(data) {
   $("rtf").textContent = fmt(st.rtf, 3);
   $("overruns").textContent = st.real_time ? st.overruns : "- (not paced)";
   showSafety(st);
-  for (const tr of $("params").querySelectorAll("tbody tr")) {
-    const v = data.params[tr.dataset.name];
-    if (v !== undefined) tr.querySelector(".current").textContent = fmt(v);
+  if (data.params) {  // sent when they change
+    for (const tr of $("params").querySelectorAll("tbody tr")) {
+      const v = data.params[tr.dataset.name];
+      if (v !== undefined) tr.querySelector(".current").textContent = fmt(v);
+    }
   }
   const events = $("events");
-  if (events.children.length !== data.events.length) {
+  if (data.events) {
     events.innerHTML = "";
     for (const e of data.events) {
       const li = document.createElement("li");
