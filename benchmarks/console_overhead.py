@@ -8,7 +8,7 @@ manipulator notes the wall clock at the start of every macro step; the period er
 interval between two step starts minus the step.  Printed: median, p99 and max |period error|, the
 pacer's overruns, the console's stream messages received.
 
-    python benchmarks/console_overhead.py [--system sbw_circle_rig] [--seconds 8] [--client sse]
+    python benchmarks/console_overhead.py [--system sbw_circle_rig] [--seconds 8] [--client sse|blank]
 
 The machine is shared (2 cores, other jobs): the numbers say what this machine gave at that moment;
 ``uptime``'s load average is printed with them.
@@ -76,6 +76,9 @@ def attach_browser(url: str, client: str = "auto") -> tuple[Any, str]:
                          f"--user-data-dir={tempfile.mkdtemp(prefix='console_bench_')}"):
                 options.add_argument(flag)
             browser = webdriver.Chrome(service=Service(driver_path), options=options)
+            if client == "blank":  # the browser's own share: Chromium open on an empty page
+                browser.get("about:blank")
+                return browser, "headless chromium on about:blank (not the console's page)"
             browser.get(url)
             return browser, "headless chromium"
         except Exception as exc:  # noqa: BLE001 - fall back to the reader
@@ -107,7 +110,9 @@ def measure(system: str, seconds: float, with_console: bool, client: str = "auto
     received = ""
     if attached:
         handle, kind = attached[0]
-        if kind == "headless chromium":
+        if kind.startswith("headless chromium on"):
+            handle.quit()
+        elif kind == "headless chromium":
             received = f", {handle.execute_script('return window.consoleReceived()')} stream messages drawn"
             handle.quit()
         else:
@@ -124,9 +129,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--system", default="sbw_circle_rig.ssp")
     parser.add_argument("--seconds", type=float, default=8.0)
-    parser.add_argument("--client", choices=("auto", "chromium", "sse"), default="auto",
-                        help="what reads the console: headless Chromium (auto: when installed) or an SSE "
-                             "reader process (the server's work without a browser's rendering)")
+    parser.add_argument("--client", choices=("auto", "chromium", "sse", "blank"), default="auto",
+                        help="what reads the console: headless Chromium (auto: when installed), an SSE "
+                             "reader process (the server's work without a browser's rendering), or blank: "
+                             "Chromium open on about:blank beside the console (the browser's own share)")
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}, "
           f"{os.cpu_count()} cores; {args.system}, {args.seconds:g} s at 1 ms, real time")

@@ -23,7 +23,7 @@ from ..engine.master import pattern_matches
 from ..errors import CosimError
 
 #: points per signal across the rolling window the loop keeps (every n-th sample: the rest is decimated)
-WINDOW_POINTS = 1000
+WINDOW_POINTS = 500
 #: default signals when --console-signals is not given: the first outputs of each unit, at most this many
 DEFAULT_SIGNALS = 6
 #: how long an HTTP request waits for the loop to apply a change [s]

@@ -21,6 +21,11 @@ async function post(path, body) {
   return r.json();
 }
 
+// DOM writes only when the text changes: every write costs the page a style and layout pass
+function setText(el, text) {
+  if (el.textContent !== text) el.textContent = text;
+}
+
 function message(text, ok) {
   const m = $("message");
   m.textContent = text;
@@ -97,15 +102,15 @@ function take(data) {
     }
   }
   const st = data.state;
-  $("state").textContent = st.state + (st.error ? ": " + st.error : "");
-  $("time").textContent = fmt(st.time, 7);
-  $("rtf").textContent = fmt(st.rtf, 3);
-  $("overruns").textContent = st.real_time ? st.overruns : "- (not paced)";
+  setText($("state"), st.state + (st.error ? ": " + st.error : ""));
+  setText($("time"), fmt(st.time, 5));
+  setText($("rtf"), fmt(st.rtf, 2));
+  setText($("overruns"), st.real_time ? String(st.overruns) : "- (not paced)");
   showSafety(st);
   if (data.params) {  // sent when they change
     for (const tr of $("params").querySelectorAll("tbody tr")) {
       const v = data.params[tr.dataset.name];
-      if (v !== undefined) tr.querySelector(".current").textContent = fmt(v);
+      if (v !== undefined) setText(tr.querySelector(".current"), fmt(v));
     }
   }
   const events = $("events");
@@ -120,7 +125,12 @@ function take(data) {
   dirty = true;
 }
 
+let safetyShown = "";
+
 function showSafety(st) {
+  const signature = JSON.stringify([st.safety, st.faults]);
+  if (signature === safetyShown) return;
+  safetyShown = signature;
   const box = $("safety"), text = $("safety-text"), list = $("latched");
   const faultColumns = Object.entries(st.faults || {}).filter(([, v]) => v);
   let bad = faultColumns.length > 0;
@@ -141,12 +151,16 @@ function showSafety(st) {
   box.className = bad ? "fault" : "ok";
 }
 
+let sizes = null;  // the canvases' CSS sizes, read again after a resize (reading them forces a layout)
+window.addEventListener("resize", () => { sizes = null; dirty = true; });
+
 function draw() {
   if (dirty && latestTime !== null) {
     dirty = false;
     const t1 = latestTime, t0 = t1 - info.window;
-    for (const s of series) {
-      const c = s.canvas, w = c.clientWidth, h = c.clientHeight;
+    if (sizes === null) sizes = series.map((s) => [s.canvas.clientWidth, s.canvas.clientHeight]);
+    for (let k = 0; k < series.length; k++) {
+      const s = series[k], c = s.canvas, [w, h] = sizes[k];
       if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
       const g = c.getContext("2d");
       g.clearRect(0, 0, w, h);
