@@ -259,6 +259,8 @@ def simulate(
     max_step_wall_time: float | None = None,
     hard_stop: str | None = None,
     unit_pool: UnitPool | None = None,
+    isolate: str | Iterable[str] | None = None,
+    unit_memory_limit: int | None = None,
 ) -> Results:
     """Run ``system`` and return its :class:`Results` (see the module docstring).
 
@@ -270,7 +272,10 @@ def simulate(
     time after a limit or SIGTERM ends the process (valid CSV, temporary folders removed).
     ``unit_pool`` (a :class:`~cosim.units.unit_pool.UnitPool` of this very ``system``): the units come
     from it, reset from an earlier run, and go back to it (discarded when the run fails); its loader is
-    the run's.
+    the run's.  ``isolate``: which FMUs run in a worker process of their own
+    (:mod:`cosim.units.isolated_unit`): None/``"auto"`` every FMU this checkout did not build,
+    ``"all"``, ``"none"``, or instance names; ``unit_memory_limit``: such a worker's address-space
+    limit [MiB] (default 4096; not with ``unit_pool``, whose units are its own).
     """
     for label, limit in (("--max-wall-time", max_wall_time), ("--max-step-wall-time", max_step_wall_time)):
         if limit is not None and not (limit > 0 and math.isfinite(limit)):
@@ -283,7 +288,7 @@ def simulate(
         raise ValueError("unit_pool: a pool of the System object being run, with the run's unit loader, "
                          "and no replace_units")
     options = _Options(in_memory, max_wall_time, max_step_wall_time, hard_stop, sys_obj if owned else None,
-                       unit_pool)
+                       unit_pool, isolate, unit_memory_limit)
     try:
         return _run(sys_obj, stop_time, step_size, start_time, algorithm, parameter_set, set_values, output,
                     record, quiet, real_time, replace_units, output_interval, step_multiples, options,
@@ -298,8 +303,11 @@ class _Options:
 
     def __init__(self, in_memory: bool | None, max_wall_time: float | None, max_step_wall_time: float | None,
                  hard_stop: str | None, owned_system: System | None,
-                 unit_pool: UnitPool | None = None) -> None:
+                 unit_pool: UnitPool | None = None, isolate: str | Iterable[str] | None = None,
+                 unit_memory_limit: int | None = None) -> None:
         self.in_memory = in_memory
+        self.isolate = isolate
+        self.unit_memory_limit = unit_memory_limit
         self.max_wall_time = max_wall_time
         self.max_step_wall_time = max_step_wall_time
         self.hard_stop = hard_stop
@@ -363,8 +371,17 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
         if pool is not None:
             units = pool.acquire()
         else:
+            from .units.isolated_unit import isolated_instances, make_isolated_unit
+
+            isolated = isolated_instances(system, options.isolate if options else None)
+            memory = options.unit_memory_limit if options else None
             for name, comp in system.components.items():
-                units[name] = replace[name] if name in replace else comp.make_unit(unit_loader)
+                if name in replace:
+                    units[name] = replace[name]
+                elif name in isolated:
+                    units[name] = make_isolated_unit(comp, unit_loader, memory)
+                else:
+                    units[name] = comp.make_unit(unit_loader)
         master = Master(system, units, step, algorithm, record, dict(step_multiples or {}))
         for (inst, vname) in values:
             if vname not in units[inst].variables:
@@ -498,7 +515,8 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 if isinstance(exc, WallClockExceeded):
                     raise SimulationError(f"simulation stopped at t={master.time:.9g}") from None
                 raise
-            except Exception as exc:  # a unit raised something else: report it as a failed run
+            except BaseException as exc:  # noqa: BLE001 - a unit raised something else (SystemExit too):
+                # a failed run, never the end of the process with the unit's exit code
                 if dog.expired:
                     raise SimulationError(f"{dog.expired} (stopped at t={master.time:.9g})") from None
                 raise SimulationError(f"simulation failed at t={master.time:.9g}: "

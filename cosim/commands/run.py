@@ -44,6 +44,13 @@ def register(subparsers: Any) -> None:
                    help="how pythonfmu FMUs are called: auto (default: directly in this interpreter for "
                         "FMUs cosim built, the FMU binary for all others), binary (always through the "
                         "FMU's binary), python (directly for every pythonfmu FMU)")
+    p.add_argument("--isolate", nargs="?", const="all", default="auto", metavar="UNIT[,UNIT]",
+                   help="run FMUs each in a worker process of its own, so that a crash, _exit, hang or "
+                        "runaway memory of one is a failed run naming it: every FMU (--isolate), the "
+                        "instances named, none, or auto (default: the FMUs this checkout did not build)")
+    p.add_argument("--unit-memory-limit", type=int, metavar="MIB",
+                   help="address-space limit of each worker process of --isolate [MiB] (default 4096; "
+                        "0: none)")
     p.add_argument("--max-wall-time", type=float, metavar="SECONDS",
                    help="fail the run (exit 1, whole rows kept) after this much wall time "
                         "(default: no limit)")
@@ -64,6 +71,10 @@ def system_argument(args: argparse.Namespace) -> str:
         return str(args.set.pop())
     if args.record and (args.record[-1].lower().endswith((".ssp", ".ssd")) or Path(args.record[-1]).exists()):
         return str(args.record.pop())
+    isolate = getattr(args, "isolate", None)
+    if isolate and (isolate.lower().endswith((".ssp", ".ssd")) or Path(isolate).exists()):
+        args.isolate = "all"  # cosim run --isolate sbw_circle.ssp
+        return str(isolate)
     raise InputError("the following arguments are required: system")
 
 
@@ -129,6 +140,9 @@ def check_options(args: argparse.Namespace) -> None:
                              "must be positive")
     if args.parameter_set is not None and not args.parameter_set.strip():
         raise InputError("--parameter-set '': name a parameter set (or leave the option out)")
+    limit = getattr(args, "unit_memory_limit", None)
+    if limit is not None and limit < 0:
+        raise InputError(f"--unit-memory-limit {limit}: a number of MiB (0: no limit)")
     if args.real_time is not None and not args.real_time > 0:
         raise InputError(f"--real-time {args.real_time}: the factor must be positive")
 
@@ -172,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
                 output=output, record=args.record, quiet=args.quiet, real_time=args.real_time,
                 replace_units=replace, output_interval=args.output_interval, in_memory=False,
                 max_wall_time=args.max_wall_time, max_step_wall_time=args.max_step_wall_time,
-                hard_stop="cosim run", unit_loader=args.unit_loader,
+                hard_stop="cosim run", unit_loader=args.unit_loader, isolate=args.isolate,
+                unit_memory_limit=args.unit_memory_limit,
             )
         finally:
             for unit in (replace or {}).values():

@@ -52,7 +52,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..units import fmu_bytecode
-from ..units.provenance import read_stamp
+from ..units.provenance import read_stamp, record_built
 from .deterministic_zip import write_deterministic_zip
 from .libpython_link import LinkError, link_fmu_members, link_signature, link_standalone_members
 
@@ -466,6 +466,7 @@ def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, v
     dest = fmu_path(bundle.unit, out_dir)
     stamp = read_stamp(dest)
     if not force and stamp and stamp.get("hash") == bundle.content_hash:
+        _record(dest)  # built before the registry existed, or the registry was removed
         return dest
     from pythonfmu.builder import FmuBuilder  # only when building (the up-to-date check is every run's)
 
@@ -514,7 +515,18 @@ def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, v
         if problems:
             dest.unlink()
             raise BuildError(f"{dest}: fmpy validation failed: " + "; ".join(problems))
+    _record(dest)
     return dest
+
+
+def _record(fmu: Path) -> None:
+    """The FMU's SHA-256 into this checkout's build registry: what lets ``cosim run`` take the
+    direct path for it (:mod:`cosim.units.provenance`; the zip comment's stamp does not)."""
+    digest = hashlib.sha256()
+    with open(fmu, "rb") as f:
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    record_built(digest.hexdigest())
 
 
 def _finish_members(

@@ -36,6 +36,12 @@ from . import fmu_bytecode
 from .fmu_unit import FmuFile, FmuUnit, FmuValueAccess
 from .provenance import _SLAVE_MODULE, choose_direct, slave_module_name
 
+# Every call into the FMU's code below catches BaseException but KeyboardInterrupt: unit code that
+# raises SystemExit (or GeneratorExit, or any BaseException subclass of its own) must not end the
+# master's process with its exit code and no results; it is a failed call naming the unit, as an
+# exception crossing pythonfmu's C layer is.  KeyboardInterrupt passes: it is the user's Ctrl-C (a
+# second signal raises it wherever the main thread is, also inside an FMU's code).
+
 
 def _slave_class(fmu: FmuFile, module_name: str) -> type:
     """The Fmi2Slave subclass the FMU's entry module defines, imported as pythonfmu's binary does."""
@@ -45,7 +51,9 @@ def _slave_class(fmu: FmuFile, module_name: str) -> type:
         sys.path.insert(0, resources)  # pythonfmu's fmi2Instantiate does the same
     try:
         module = importlib.import_module(module_name)
-    except Exception as exc:  # noqa: BLE001 - any import failure of the FMU's code
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - any import failure of the FMU's code
         raise InputError(f"{fmu.path}: cannot import the FMU's module {module_name!r}: "
                          f"{type(exc).__name__}: {exc}") from exc
     found = [
@@ -121,7 +129,9 @@ class DirectFmuUnit(FmuValueAccess):
     def _call(self, call: str, method: Any, *args: Any) -> Any:
         try:
             result = method(*args)
-        except Exception as exc:  # noqa: BLE001 - pythonfmu's binary turns any exception into an error
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - pythonfmu's binary turns any exception into an error
             raise self._fail(call, "Error", f"{type(exc).__name__}: {exc}") from exc
         if self._slave.log_queue:
             self._drain_log()
@@ -137,7 +147,9 @@ class DirectFmuUnit(FmuValueAccess):
                                     logger=0)
             if self._restorable and self.will_reset:
                 self._fresh_state = self._slave._get_fmu_state()  # the state fmi2Reset returns to
-        except Exception as exc:  # noqa: BLE001 - as fmi2Instantiate returning NULL
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - as fmi2Instantiate returning NULL
             raise self._fail(call, "NULL" if call == "fmi2Instantiate" else "Error",
                              f"{type(exc).__name__}: {exc}") from exc
 
@@ -159,7 +171,9 @@ class DirectFmuUnit(FmuValueAccess):
         slave = self._slave
         try:
             ok = slave.do_step(time, step_size)
-        except Exception as exc:  # noqa: BLE001
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001
             raise self._fail(f"fmi2DoStep(t={time:.9g}, h={step_size:.9g})", "Error",
                              f"{type(exc).__name__}: {exc}") from exc
         if slave.log_queue:
@@ -194,7 +208,9 @@ class DirectFmuUnit(FmuValueAccess):
                 slave._set_fmu_state(fresh)
                 slave.log_queue.clear()
                 return
-            except Exception:  # noqa: BLE001 - a slave that cannot take the state back: a new one
+            except KeyboardInterrupt:
+                raise
+            except BaseException:  # noqa: BLE001 - a slave that cannot take the state back: a new one
                 pass
         self._new_slave("fmi2Reset")
 
@@ -225,7 +241,9 @@ class DirectFmuUnit(FmuValueAccess):
                 if prepared[0] is not slave:
                     prepared[:] = [slave, _prepared_call(slave, "prepare_get", method_name, vrs)]
                 values = prepared[1]()
-            except Exception as exc:  # noqa: BLE001
+            except KeyboardInterrupt:
+                raise
+            except BaseException as exc:  # noqa: BLE001
                 raise unit._fail(FmuUnit.call_label(f"fmi2Get{vtype}", label), "Error",
                                  f"{type(exc).__name__}: {exc}") from exc
             if slave.log_queue:
@@ -291,7 +309,9 @@ class DirectFmuUnit(FmuValueAccess):
                 given = last[0] = values
             try:
                 result = prepared[1](given, t, h)
-            except Exception as exc:  # noqa: BLE001
+            except KeyboardInterrupt:
+                raise
+            except BaseException as exc:  # noqa: BLE001
                 if type(exc).__name__ == "OutputsError":  # the shell's: computing the outputs failed
                     unit.time = t + h
                     raise unit._fail(FmuUnit.call_label("fmi2GetReal", out_label), "Error",
@@ -328,7 +348,9 @@ class DirectFmuUnit(FmuValueAccess):
                 if prepared[0] is not slave:
                     prepared[:] = [slave, _prepared_call(slave, "prepare_set", method_name, vrs)]
                 prepared[1](list(map(convert, values)))
-            except Exception as exc:  # noqa: BLE001
+            except KeyboardInterrupt:
+                raise
+            except BaseException as exc:  # noqa: BLE001
                 raise unit._fail(FmuUnit.call_label(f"fmi2Set{vtype}", label), "Error",
                                  f"{type(exc).__name__}: {exc}") from exc
             if slave.log_queue:

@@ -19,6 +19,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Sequence
@@ -87,12 +88,7 @@ def _extracted(path: Path, complete: bool = False) -> str:
         return found
     if not zipfile.is_zipfile(path):
         raise InputError(f"{path}: not an FMU (not a zip archive)")
-    if not _EXTRACT_ROOT or not Path(_EXTRACT_ROOT[-1]).is_dir():
-        # a new root also when the temporary folder the first one lived in was removed (a caller
-        # that ran with its own TMPDIR and cleaned it up)
-        _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="cosim_fmus_"))
-        atexit.register(shutil.rmtree, _EXTRACT_ROOT[-1], True)
-    folder = tempfile.mkdtemp(prefix=path.stem[:40] + "_", dir=_EXTRACT_ROOT[-1])
+    folder = tempfile.mkdtemp(prefix=path.stem[:40] + "_", dir=extraction_root())
     try:
         # the same bounds as every other archive (size, ratio, members, paths, links)
         deferred = extract_safely(path, Path(folder), defer=() if complete else DEFERRED_MEMBERS)
@@ -112,6 +108,17 @@ def _extracted(path: Path, complete: bool = False) -> str:
         raise
     _EXTRACTED[key] = folder
     return folder
+
+
+def extraction_root() -> str:
+    """This process's folder for FMU extractions (and out-of-process units' temporary files), made
+    when first needed and removed at exit (and by a hard stop)."""
+    if not _EXTRACT_ROOT or not Path(_EXTRACT_ROOT[-1]).is_dir():
+        # a new root also when the temporary folder the first one lived in was removed (a caller
+        # that ran with its own TMPDIR and cleaned it up)
+        _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="cosim_fmus_"))
+        atexit.register(shutil.rmtree, _EXTRACT_ROOT[-1], True)
+    return _EXTRACT_ROOT[-1]
 
 
 def _complete(folder: str) -> None:
@@ -274,6 +281,9 @@ class FmuFile:
         # extracted first, with the archive bounds, then read from the folder: fmpy reading the
         # zip itself would inflate a bomb modelDescription.xml into memory
         self.unzip_dir = str(self.path) if self.path.is_dir() else _extracted(self.path)
+        #: SHA-256 of the archive (None for an unpacked folder): what the build registry is asked about
+        #: (:func:`cosim.units.provenance.built_by_this_project`); the extraction is keyed by it too
+        self.digest: str | None = None if self.path.is_dir() else _content_key(self.path)
         md_file = Path(self.unzip_dir) / "modelDescription.xml"
         if not md_file.is_file():
             raise InputError(f"{self.path}: not an FMU (no modelDescription.xml at its root)")
@@ -290,7 +300,7 @@ class FmuFile:
             summary = _summary(md)
             model_summary_cache.write(head, summary)
         self._check_kind(summary["fmiVersion"], summary["modelIdentifier"] is not None)
-        self._model_identifier: str = summary["modelIdentifier"]
+        self._model_identifier: str = check_model_identifier(summary["modelIdentifier"], self.path)
         self.variables: dict[str, Variable] = {v.name: v for v in summary["variables"]}
         self.output_dependencies: dict[str, list[str]] | None = summary["output_dependencies"]
         #: the model description's unit definitions: name -> (base unit exponents, factor, offset),
@@ -338,6 +348,26 @@ class FmuFile:
 
     def cleanup(self) -> None:
         """Nothing to do: extractions live as long as the process (see :func:`_extracted`)."""
+
+
+#: FMI 2.0 (section 2.2.1, ``modelIdentifier``): "the name must be a valid C function name" (it prefixes
+#: the function names and names the shared library ``binaries/<platform>/<modelIdentifier>.so``)
+_C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+#: longer names are no file name on common file systems (255 bytes with the ``.so``/``.dylib``)
+MAX_MODEL_IDENTIFIER = 200
+
+
+def check_model_identifier(identifier: str, fmu: Path) -> str:
+    """``identifier`` when it is a plain file name: a C identifier (FMI 2.0), so no path separator,
+    no ``..`` and no absolute path can make the loader open a library outside the FMU's own
+    ``binaries/`` folder; otherwise :class:`~cosim.errors.InputError` naming the FMU (before any
+    library is loaded)."""
+    if not isinstance(identifier, str) or len(identifier) > MAX_MODEL_IDENTIFIER \
+            or _C_IDENTIFIER.fullmatch(identifier) is None:
+        shown = repr(identifier)[:80]
+        raise InputError(f"{fmu}: modelIdentifier {shown} is not a valid C identifier (FMI 2.0: the "
+                         "shared library's plain file name, no path); refused")
+    return identifier
 
 
 def _typed_start(vtype: str, start: Any) -> Any:
