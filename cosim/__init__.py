@@ -27,3 +27,39 @@ with ``units``' provenance stamp; nothing below ``commands/`` imports it.
 """
 
 __version__ = "0.1.0"
+
+
+def _record_early_signals() -> None:
+    """The ``cosim`` command's first act: SIGTERM, SIGHUP and SIGQUIT are recorded from here on, not
+    fatal, so one that arrives while Python is still importing the command (the first tens of ms)
+    ends it like a later one (exit 143, see :func:`cosim.cli.main`), instead of killing it with
+    the signal.  Only for the command (``cosim ...``, ``python -m cosim ...``): importing the package
+    into another program changes none of its handlers."""
+    import os
+    import sys
+
+    argv = getattr(sys, "orig_argv", sys.argv)
+    command = os.path.basename(sys.argv[0]) == "cosim" or any(
+        a == "-m" and b == "cosim" for a, b in zip(argv, argv[1:], strict=False))
+    if not command:
+        return
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
+        try:
+            if signal.getsignal(sig) == signal.SIG_DFL:
+                signal.signal(sig, record_signal)
+        except (ValueError, OSError):  # not the main thread
+            pass
+
+
+#: signals received before :func:`cosim.cli.main` installed its handlers
+EARLY_SIGNALS: list[int] = []
+
+
+def record_signal(signum: int, frame: object) -> None:
+    """The handler :func:`_record_early_signals` installs."""
+    EARLY_SIGNALS.append(signum)
+
+
+_record_early_signals()

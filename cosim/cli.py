@@ -76,18 +76,40 @@ def make_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+#: the signals a terminal or a process manager ends a command with, besides SIGINT: each ends it as
+#: SIGTERM does (whole rows, temporary folders removed, one line), exit 143 (128 + SIGTERM)
+TERMINATING = ("SIGTERM", "SIGHUP", "SIGQUIT")
+#: exit code of a command ended by SIGINT (Ctrl-C: 128 + 2) and by one of :data:`TERMINATING`
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+
+
+def interrupted_exit(exc: BaseException) -> tuple[int, str]:
+    """(exit code, the signal's name or "") of a command ended by the KeyboardInterrupt ``exc``
+    (raised with the signal's name by the handlers here and in :mod:`cosim.simulation`)."""
+    name = str(exc.args[0]) if exc.args else ""
+    return (EXIT_TERMINATED if name in TERMINATING else EXIT_INTERRUPTED), name
+
+
 def _terminate(signum: int, frame: object) -> None:
-    """SIGTERM before a run installs its own handler (loading, planning): end like Ctrl-C, so the
-    temporary folders are removed and the exit is one line."""
+    """SIGTERM/SIGHUP/SIGQUIT before a run installs its own handler (loading, planning): end like
+    Ctrl-C, so the temporary folders are removed and the exit is one line."""
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def _install_process_handlers() -> dict[int, object]:
     """Handlers for the command's duration; returns the previous ones (restored at the end)."""
+    from . import record_signal
+
     previous: dict[int, object] = {}
     try:
-        if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
-            previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _terminate)
+        for name in TERMINATING:
+            sig = getattr(signal, name)
+            current = signal.getsignal(sig)
+            if current in (signal.SIG_DFL, None) or current is record_signal:
+                # restored at the end: in the command's own process the recorder, so that a signal
+                # during the interpreter's exit (the temporary folders' removal) is not fatal either
+                signal.signal(sig, _terminate)
+                previous[sig] = current if current is not None else signal.SIG_DFL
         # a file-size limit (ulimit -f) makes write() fail with EFBIG instead of killing the process,
         # so the results file is cut back to a whole row and the run exits 1 naming it
         previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -97,9 +119,12 @@ def _install_process_handlers() -> dict[int, object]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    previous = _install_process_handlers()
+    previous: dict[int, object] = {}
     try:
+        previous = _install_process_handlers()
         return _main(argv)
+    except KeyboardInterrupt as exc:  # between the handlers' installation and _main's own handling
+        return _interrupted("cosim", exc)
     finally:
         for sig, handler in previous.items():
             try:
@@ -141,15 +166,29 @@ def _limit_blas_threads() -> None:
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
+def _interrupted(command: str, exc: BaseException) -> int:
+    code, name = interrupted_exit(exc)
+    print(f"{command}: interrupted" + (f" ({name})" if name else ""), file=sys.stderr)
+    return code
+
+
+def _raise_early_signal() -> None:
+    """A signal :func:`cosim._record_early_signals` recorded before the handlers were installed."""
+    from . import EARLY_SIGNALS
+
+    if EARLY_SIGNALS:
+        raise KeyboardInterrupt(signal.Signals(EARLY_SIGNALS[0]).name)
+
+
 def _main(argv: list[str] | None) -> int:
-    _limit_blas_threads()
-    words = sys.argv[1:] if argv is None else argv
-    parser = make_parser(words[0] if words and words[0] in COMMANDS else None)
     try:
+        _raise_early_signal()
+        _limit_blas_threads()
+        words = sys.argv[1:] if argv is None else argv
+        parser = make_parser(words[0] if words and words[0] in COMMANDS else None)
         args = parser.parse_args(argv)
-    except KeyboardInterrupt:
-        print("cosim: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        return _interrupted("cosim", exc)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
@@ -166,9 +205,8 @@ def _main(argv: list[str] | None) -> int:
         print(f"cosim {args.command}: error: this needs the Python package providing '{exc.name}', which is "
               f"not installed in {sys.prefix}; install it with: {line}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"cosim {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        return _interrupted(f"cosim {args.command}", exc)
     except MemoryError:
         print(f"cosim {args.command}: error: out of memory", file=sys.stderr)
         return 1

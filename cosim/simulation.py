@@ -191,7 +191,7 @@ def open_system(system: str | Path | System, bindings: str = "ssp") -> tuple[Sys
 
 
 class _Interrupt:
-    """Set by SIGINT/SIGTERM; the master loop checks it between macro steps.
+    """Set by SIGINT/SIGTERM/SIGHUP/SIGQUIT; the master loop checks it between macro steps.
 
     Raising from the handler itself could land inside a Python FMU's code (all
     Python FMUs share this interpreter) and turn a Ctrl-C into an FMU error; so
@@ -207,7 +207,7 @@ class _Interrupt:
 
 @contextmanager
 def _interrupt_flag() -> Iterator[_Interrupt]:
-    """Install SIGINT/SIGTERM handlers setting the flag (main thread only)."""
+    """Install SIGINT/SIGTERM/SIGHUP/SIGQUIT handlers setting the flag (main thread only)."""
     flag = _Interrupt()
     if threading.current_thread() is not threading.main_thread():
         yield flag
@@ -219,7 +219,7 @@ def _interrupt_flag() -> Iterator[_Interrupt]:
         flag.signal = signum
 
     previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
         try:
             previous[sig] = signal.signal(sig, handler)
         except ValueError:
@@ -510,8 +510,9 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
             except KeyboardInterrupt:
                 raise
             except (CosimError, WallClockExceeded) as exc:
-                if dog.expired:
-                    raise SimulationError(f"{dog.expired} (stopped at t={master.time:.9g})") from None
+                if dog.expired:  # an out-of-process unit says which one did not answer
+                    raise SimulationError(f"{dog.expired} (stopped at t={master.time:.9g}"
+                                          f"{getattr(exc, 'while_expired', '')})") from None
                 if isinstance(exc, WallClockExceeded):
                     raise SimulationError(f"simulation stopped at t={master.time:.9g}") from None
                 raise

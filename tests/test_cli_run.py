@@ -119,7 +119,8 @@ def assert_valid_csv(path: Path) -> np.ndarray:
 
 
 @pytest.mark.parametrize("writer", ["inline", "process"])
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=["kill", "term", "int"])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT, signal.SIGHUP,
+                                 signal.SIGQUIT], ids=["kill", "term", "int", "hup", "quit"])
 def test_interrupted_run_leaves_a_valid_csv(tmp_path: Path, sig: signal.Signals, writer: str) -> None:
     ssp = slow_ssp(tmp_path)
     out = tmp_path / "long.csv"
@@ -139,7 +140,10 @@ def test_interrupted_run_leaves_a_valid_csv(tmp_path: Path, sig: signal.Signals,
     if sig == signal.SIGKILL:
         assert proc.returncode == -signal.SIGKILL
     else:
-        assert proc.returncode == 130 and "interrupted" in err
+        # Ctrl-C: 130 (128 + SIGINT); the signals a process manager or a closed terminal sends end the
+        # run as SIGTERM does: 143 (128 + SIGTERM)
+        assert proc.returncode == (130 if sig == signal.SIGINT else 143), err
+        assert "interrupted" in err and "Traceback" not in err
 
 
 def test_writer_process_writes_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

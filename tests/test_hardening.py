@@ -260,7 +260,7 @@ def test_first_sigterm_ends_a_hung_run_in_bounded_time(tmp_path: Path, writer: s
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, err
+    assert proc.returncode == 143, err  # 128 + SIGTERM
     assert "interrupted" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     text = out.read_text()
     assert text.endswith("\n")

@@ -20,7 +20,7 @@ handling).  If the run has still not
 ended ``grace`` seconds after a limit or a signal, and ``hard`` is set (the
 ``cosim`` command line), it calls ``on_hard_stop``: the CSV writer flushes its
 whole rows, temporary folders are removed, one line goes to stderr, and the
-process exits (1 for a limit, 130 for a signal).
+process exits (1 for a limit; for a signal 130 after SIGINT, 143 after SIGTERM, SIGHUP or SIGQUIT).
 """
 
 from __future__ import annotations
@@ -168,7 +168,9 @@ class Watchdog:
                 continue
             if self._signal_at is not None and now - self._signal_at > self.grace:
                 name = signal.Signals(self._signal).name if self._signal else "signal"
-                self._hard_stop(f"interrupted ({name}); the run did not stop within {self.grace:g} s", 130)
+                # 143 (128 + SIGTERM) for the signals that end a run as SIGTERM does, 130 for Ctrl-C
+                code = 143 if name in ("SIGTERM", "SIGHUP", "SIGQUIT") else 130
+                self._hard_stop(f"interrupted ({name}); the run did not stop within {self.grace:g} s", code)
             if self._expired_at is not None and now - self._expired_at > self.grace:
                 self._hard_stop(f"{self.expired}; the unit did not return within {self.grace:g} s", 1)
 

@@ -397,6 +397,39 @@ def _library_suffix() -> str:
     return sharedLibraryExtension
 
 
+def check_binaries(binary: Path) -> None:
+    """Every shared library in the folder of the FMU's ``binary`` checked as a whole ELF file
+    (:func:`~cosim.units.elf_check.check_shared_library`): the binary loads its neighbours by
+    ``$ORIGIN`` (ours: ``libhc_pyinit.so``), and a truncated one would crash the process in dlopen
+    as surely as a truncated main library.  ``ValueError`` naming the library."""
+    check_shared_library(binary)
+    for neighbour in sorted(binary.parent.iterdir()):
+        if neighbour != binary and neighbour.is_file() and not neighbour.is_symlink() \
+                and ".so" in neighbour.name:
+            check_shared_library(neighbour)
+
+
+#: what a pythonfmu binary reads when it is instantiated (``resources/slavemodule.txt``)
+_PYTHONFMU_MARKER = b"/slavemodule.txt"
+
+
+def check_pythonfmu_resources(fmu: FmuFile, binary: Path) -> None:
+    """A pythonfmu binary (it names ``slavemodule.txt``) needs ``resources/slavemodule.txt`` naming a
+    module the FMU's resources hold: without it pythonfmu's fmi2Instantiate dereferences what it did
+    not get and the process dies (SIGSEGV).  ``ValueError`` saying what is missing."""
+    from .provenance import slave_module_name
+
+    with open(binary, "rb") as f:
+        if _PYTHONFMU_MARKER not in f.read(64 * 1024 * 1024):
+            return
+    module = slave_module_name(fmu)
+    if module is None:
+        raise ValueError("a pythonfmu binary without a readable resources/slavemodule.txt naming its module")
+    resources = Path(fmu.unzip_dir) / "resources"
+    if not any(p.name == module or p.name.startswith(module + ".") for p in resources.iterdir()):
+        raise ValueError(f"resources/slavemodule.txt names module {module!r}, which resources/ does not hold")
+
+
 class FmuValueAccess(Unit):
     """What both ways of running an FMU share (:class:`FmuUnit` through its binary,
     :class:`cosim.units.direct_unit.DirectFmuUnit` directly): the variables of the model description, and
@@ -484,7 +517,8 @@ class FmuUnit(FmuValueAccess):
             binary = Path(self.fmu_file.unzip_dir) / "binaries" / _platform_folder() / (
                 self.fmu_file.model_identifier + _library_suffix())
             if binary.is_file():
-                check_shared_library(binary)  # a truncated .so would crash the process in dlopen
+                check_binaries(binary)
+                check_pythonfmu_resources(self.fmu_file, binary)
             self._slave = FMU2Slave(
                 guid=md.guid,
                 unzipDirectory=self.fmu_file.unzip_dir,

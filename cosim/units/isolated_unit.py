@@ -177,16 +177,23 @@ class IsolatedUnit(FmuValueAccess):
                 self._opened = True
                 self._check(self._channel.receive(), "loading the FMU")
             return self._check(self._channel.receive(), call)
+        except (InputError, SimulationError):
+            raise  # the unit's own error, as it would have raised in-process
         except ChannelClosed:
             raise self._died(call) from None
         except ChannelError as exc:
             self._kill()
             raise SimulationError(f"unit {self.name!r}: its worker process broke the protocol during {call} "
                                   f"({exc}); it was killed") from None
-        except BaseException:
+        except BaseException as exc:
             # interrupted while waiting (a wall-clock limit, a second signal): the worker may be in the
-            # middle of the call, so it cannot answer another; it is ended with the unit
+            # middle of the call, so it cannot answer another; it is ended now
             self._kill()
+            if isinstance(exc, Exception):  # the watchdog's WallClockExceeded: the run names the unit
+                error = SimulationError(f"unit {self.name!r} did not answer during {call}; its worker "
+                                        "process was killed")
+                error.while_expired = f"; unit {self.name!r} did not answer, its worker process was killed"
+                raise error from None
             raise
 
     def _check(self, answer: Any, call: str) -> Any:

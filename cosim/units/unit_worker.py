@@ -210,7 +210,7 @@ class _Worker:
             text = str(exc)
         else:
             text = f"unit {self.name!r}: {type(exc).__name__}: {exc}"
-        if _memory_cause(exc) and self.memory_mib:
+        if self.memory_mib and (_memory_cause(exc) or "MemoryError" in text):
             text += (f" (out of memory in its own process, whose limit is {self.memory_mib} MiB: "
                      "--unit-memory-limit)")
         return ["error", kind, text]
