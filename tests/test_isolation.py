@@ -178,12 +178,16 @@ FAILURES = {
 }
 
 
+@pytest.mark.parametrize("start", ["fork", "spawn"])
 @pytest.mark.parametrize("failure", list(FAILURES))
-def test_an_isolated_unit_that_dies_is_a_failed_run_naming_it(tmp_path: Path, failure: str) -> None:
+def test_an_isolated_unit_that_dies_is_a_failed_run_naming_it(tmp_path: Path, failure: str,
+                                                                start: str) -> None:
+    """Each way a unit can end its process, in a worker forked from the master and in a new one."""
     mode, options, shown = FAILURES[failure]
     ssp = crash_ssp(tmp_path / "c.ssp", mode)
     out = tmp_path / "c.csv"
-    code, err = cosim(tmp_path, "run", str(ssp), "--isolate", "-o", str(out), "-q", *options)
+    code, err = cosim(tmp_path, "run", str(ssp), "--isolate", "-o", str(out), "-q", *options,
+                      env={"HAPTIC_COSIM_WORKER_START": start})
     assert code == 1 and len(err.splitlines()) == 1, err
     assert "unit 'c'" in err and shown in err, err
     rows_until(out, 0.5)
@@ -298,14 +302,16 @@ def test_a_signal_during_the_imports_ends_the_command_like_a_later_one(tmp_path:
     assert not (tmp_path / "results").exists()
 
 
-def test_the_worker_leaves_with_its_master(tmp_path: Path) -> None:
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_the_worker_leaves_with_its_master(tmp_path: Path, start: str) -> None:
     """A master killed with SIGKILL (no clean-up at all) takes its hung workers with it."""
     ssp = crash_ssp(tmp_path / "c.ssp", 7, fail_at=0.1)
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(ssp), "--isolate", "-o",
                              str(tmp_path / "c.csv"), "-q"], cwd=tmp_path,
-                            env=dict(os.environ, TMPDIR=str(tmp)), stderr=subprocess.PIPE)
+                            env=dict(os.environ, TMPDIR=str(tmp), HAPTIC_COSIM_WORKER_START=start),
+                            stderr=subprocess.PIPE)
     try:
         workers: list[int] = []
         for _ in range(600):
@@ -314,6 +320,8 @@ def test_the_worker_leaves_with_its_master(tmp_path: Path) -> None:
                 break
             time.sleep(0.1)
         assert workers
+        time.sleep(2.0)  # the unit hangs from t = 0.1 s on
+        workers = _children(proc.pid)  # the worker, and the results' appender
         proc.kill()
         proc.wait(timeout=30)
         for _ in range(100):
@@ -337,7 +345,7 @@ def _children(pid: int) -> list[int]:
             except OSError:
                 continue
             ppid = int(stat.rsplit(")", 1)[1].split()[1])
-            if ppid == pid and b"unit_worker" in cmdline:
+            if ppid == pid and b"cosim" in cmdline:
                 found.append(int(entry.name))
     return found
 

@@ -30,6 +30,9 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
+import time
+import weakref
 from collections.abc import Iterable, Sequence
 from itertools import count
 from pathlib import Path
@@ -92,6 +95,92 @@ def isolated_instances(system: Any, isolate: str | Iterable[str] | None) -> set[
     return set(names)
 
 
+#: the master's ends of the live workers' pipes: a worker forked later closes its copies of them
+_MASTER_ENDS: weakref.WeakSet[socket.socket] = weakref.WeakSet()
+
+
+def start_method() -> str:
+    """How a worker starts: ``fork`` (a copy of this process: the FMU loaders, numpy and FMPy are
+    imported already, so a worker is ready in milliseconds) when this process runs one thread, else
+    ``spawn`` (a new interpreter: forking a process whose other threads may hold locks can deadlock
+    the copy); ``HAPTIC_COSIM_WORKER_START`` chooses either."""
+    chosen = os.environ.get("HAPTIC_COSIM_WORKER_START", "")
+    if chosen in ("fork", "spawn"):
+        return chosen
+    return "fork" if hasattr(os, "fork") and threading.active_count() == 1 else "spawn"
+
+
+def _start_worker(child: socket.socket, parent: socket.socket, tmp: str, memory_mib: int) -> Any:
+    if start_method() == "fork":
+        return _ForkedWorker(child, parent, tmp, memory_mib)
+    env = dict(os.environ, TMPDIR=tmp, HAPTIC_COSIM_UNIT_MEMORY=str(memory_mib),
+               HAPTIC_COSIM_MASTER_PID=str(os.getpid()))
+    env["PYTHONPATH"] = os.pathsep.join([_PACKAGE_ROOT] + [p for p in env.get("PYTHONPATH", "").split(
+        os.pathsep) if p])
+    return subprocess.Popen([sys.executable, "-m", "cosim.units.unit_worker", str(child.fileno())],
+                            pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, env=env, cwd=tmp)
+
+
+class _ForkedWorker:
+    """A worker forked from this process, with the few calls of ``subprocess.Popen`` the unit makes."""
+
+    def __init__(self, child: socket.socket, parent: socket.socket, tmp: str, memory_mib: int) -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:  # what is buffered now must not be written twice (by the copy too)
+                stream.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+        master = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # the worker: never returns
+            code = 1
+            try:
+                parent.close()
+                for end in list(_MASTER_ENDS):
+                    end.close()
+                os.environ["TMPDIR"] = tempfile.tempdir = tmp
+                os.environ["HAPTIC_COSIM_UNIT_MEMORY"] = str(memory_mib)
+                os.environ["HAPTIC_COSIM_MASTER_PID"] = str(master)
+                os.chdir(tmp)
+                from .unit_worker import run_worker
+
+                code = run_worker(child, memory_mib or None)
+            except BaseException:  # noqa: BLE001 - the master reports how the worker ended
+                code = 1
+            finally:
+                os._exit(code)
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                done, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                done, status = self.pid, 0
+            if done:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        pause = 0.0005
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"worker {self.pid}", timeout or 0.0)
+            time.sleep(pause)
+            pause = min(pause * 2, 0.05)
+        assert self.returncode is not None
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 def _exit_description(code: int | None) -> str:
     if code is None:
         return "stopped answering (still running)"
@@ -130,22 +219,16 @@ class IsolatedUnit(FmuValueAccess):
         self._opened = False  # the answer to "open" was read
         self._tmp = tempfile.mkdtemp(prefix=f"worker_{name[:40]}_", dir=extraction_root())
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        env = dict(os.environ, TMPDIR=self._tmp, HAPTIC_COSIM_UNIT_MEMORY=str(int(memory_mib or 0)))
-        env["PYTHONPATH"] = os.pathsep.join([_PACKAGE_ROOT] + [p for p in env.get("PYTHONPATH", "").split(
-            os.pathsep) if p])
         try:
-            self._proc = subprocess.Popen(
-                [sys.executable, "-m", "cosim.units.unit_worker", str(child.fileno())],
-                pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, env=env, cwd=self._tmp)
+            self._proc = _start_worker(child, parent, self._tmp, int(memory_mib or 0))
         except OSError as exc:
             parent.close()
-            child.close()
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise SimulationError(f"unit {name!r}: cannot start its worker process ({exc})") from None
         finally:
-            if child.fileno() >= 0:
-                child.close()
+            child.close()
         self._channel = Channel(parent, poll=POLL)
+        _MASTER_ENDS.add(parent)
         # answered at the first request that waits, so that every unit's worker starts at once
         self._channel.send(["open", name, str(fmu.path), bool(direct), bool(logging)])
 

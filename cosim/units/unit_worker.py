@@ -1,4 +1,5 @@
-"""The process an out-of-process unit runs in: ``python -m cosim.units.unit_worker FD``.
+"""The process an out-of-process unit runs in: a copy of the master (``fork``) or a new interpreter
+(``python -m cosim.units.unit_worker FD``), see :func:`cosim.units.isolated_unit.start_method`.
 
 :class:`cosim.units.isolated_unit.IsolatedUnit` starts one per FMU instance and speaks to it over
 the socket ``FD`` (:mod:`cosim.units.worker_channel`).  The worker loads the FMU with the loaders
@@ -49,6 +50,9 @@ def _detach_from_signals() -> None:
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     except (OSError, AttributeError):  # not Linux: the worker still leaves when the pipe closes
         pass
+    master = os.environ.get("HAPTIC_COSIM_MASTER_PID", "")
+    if master.isdigit() and os.getppid() != int(master):
+        os._exit(1)  # the master died before the request above: nobody will kill this process
 
 
 def _limit_resources(memory_mib: int | None) -> None:
@@ -250,18 +254,22 @@ def serve(sock: socket.socket, memory_mib: int | None) -> None:
             channel.send(worker.error(exc))
 
 
-def main(argv: list[str] | None = None) -> int:
+def run_worker(sock: socket.socket, memory_mib: int | None) -> int:
+    """The worker on the pipe ``sock``: detached from signals, limited, serving until the pipe closes."""
     _detach_from_signals()
-    args = sys.argv[1:] if argv is None else argv
-    memory = os.environ.get("HAPTIC_COSIM_UNIT_MEMORY")
-    memory_mib = int(memory) if memory and memory.isdigit() else None
     _limit_resources(memory_mib)
-    sock = socket.socket(fileno=int(args[0]))
     try:
         serve(sock, memory_mib)
     finally:
         sock.close()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    memory = os.environ.get("HAPTIC_COSIM_UNIT_MEMORY")
+    memory_mib = int(memory) if memory and memory.isdigit() else None
+    return run_worker(socket.socket(fileno=int(args[0])), memory_mib)
 
 
 if __name__ == "__main__":
