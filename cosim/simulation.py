@@ -373,7 +373,7 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
         else:
             from .units.isolated_unit import isolated_instances, make_isolated_unit
 
-            isolated = isolated_instances(system, options.isolate if options else None)
+            isolated = isolated_instances(system, options.isolate if options else None, replace)
             memory = options.unit_memory_limit if options else None
             for name, comp in system.components.items():
                 if name in replace:

@@ -221,6 +221,29 @@ def test_isolated_runs_are_byte_identical_to_in_process_runs(tmp_path: Path, sys
     assert csv["all"] == csv["in"] and csv["one"] == csv["in"]
 
 
+def test_which_instances_are_isolated(tmp_path: Path) -> None:
+    """``auto`` (the default) isolates what this checkout did not build: none of a bundled system's,
+    the third-party copy of a unit in a hand-made SSP; a replaced instance never."""
+    from cosim.export.systems import resolve_system
+    from cosim.ssp import load_ssp
+    from cosim.units.isolated_unit import isolated_instances
+
+    with load_ssp(resolve_system("sbw_circle.ssp")) as system:
+        assert isolated_instances(system, None) == set() == isolated_instances(system, "none")
+        assert isolated_instances(system, "all") == {"driver", "sbw_reference", "mrac", "sbw_plant"}
+        assert isolated_instances(system, "all", replaced=["sbw_plant"]) == {"driver", "sbw_reference",
+                                                                             "mrac"}
+        assert isolated_instances(system, "mrac, driver") == {"mrac", "driver"}
+        with pytest.raises(InputError, match="no FMU here"):
+            isolated_instances(system, "sbw_plant", replaced=["sbw_plant"])
+    foreign = crash_ssp(tmp_path / "f.ssp", 0, fmu_file=third_party(fmu("engine_crash"), tmp_path / "x.fmu"))
+    ours = crash_ssp(tmp_path / "o.ssp", 0)
+    with load_ssp(foreign) as system:
+        assert isolated_instances(system, "auto") == {"c"}
+    with load_ssp(ours) as system:
+        assert isolated_instances(system, "auto") == set()
+
+
 def test_isolate_names_unknown_instances(tmp_path: Path) -> None:
     code, err = cosim(tmp_path, "run", "sbw_circle.ssp", "--isolate", "mrca", "--stop-time", "0.01", "-q")
     assert code == 2 and "no component 'mrca'" in err and "did you mean" in err.lower(), err

@@ -56,8 +56,10 @@ CLOSE_GRACE = 2.0
 _PACKAGE_ROOT = str(Path(__file__).resolve().parents[2])
 
 
-def isolated_instances(system: Any, isolate: str | Iterable[str] | None) -> set[str]:
-    """The instances of ``system`` whose FMUs run out of process under ``isolate``.
+def isolated_instances(system: Any, isolate: str | Iterable[str] | None,
+                       replaced: Iterable[str] = ()) -> set[str]:
+    """The instances of ``system`` whose FMUs run out of process under ``isolate`` (never one of
+    ``replaced``: a rig or stand-in takes its place).
 
     ``isolate``: None or ``"auto"`` (every FMU this checkout did not build: a third-party FMU),
     ``"all"``, ``"none"``, ``"A,B"`` or a collection of instance names (an unknown name is an
@@ -66,8 +68,9 @@ def isolated_instances(system: Any, isolate: str | Iterable[str] | None) -> set[
     """
     from .provenance import built_by_this_project
 
+    skip = set(replaced)
     fmu_components = {name: comp for name, comp in system.components.items()
-                      if comp.factory is None and comp.source is not None}
+                      if comp.factory is None and comp.source is not None and name not in skip}
     if isolate is None or isolate == "auto":
         chosen = set()
         for name, comp in fmu_components.items():
@@ -91,7 +94,8 @@ def isolated_instances(system: Any, isolate: str | Iterable[str] | None) -> set[
             raise InputError(f"--isolate: no component {name!r} in {system.path or system.name}"
                              f"{did_you_mean(name, system.components)} (components: {known})")
         if name not in fmu_components:
-            raise InputError(f"--isolate: component {name!r} is no FMU (it cannot run in a worker process)")
+            raise InputError(f"--isolate: component {name!r} is no FMU here (a stand-in or the rig takes its "
+                             "place): it cannot run in a worker process")
     return set(names)
 
 
@@ -139,6 +143,13 @@ class _ForkedWorker:
                 for end in list(_MASTER_ENDS):
                     end.close()
                 os.environ["TMPDIR"] = tempfile.tempdir = tmp
+                from . import fmu_unit
+
+                # its own extractions, in its own folder: the master's (shared by the copy) stay the
+                # master's, and two workers of one FMU never write the same binaries at once
+                fmu_unit._EXTRACTED.clear()
+                fmu_unit._PARTIAL.clear()
+                fmu_unit._EXTRACT_ROOT.clear()
                 os.environ["HAPTIC_COSIM_UNIT_MEMORY"] = str(memory_mib)
                 os.environ["HAPTIC_COSIM_MASTER_PID"] = str(master)
                 os.chdir(tmp)
