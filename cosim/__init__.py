@@ -10,8 +10,9 @@ Where things are (each folder's ``__init__`` says more):
   (``watchdog``) and real-time pacing (``pacing``).
 * ``units/``: loading FMUs as units: FMPy's binary path (``fmu_unit``), the
   direct path for our own pythonfmu FMUs (``direct_unit``, chosen by
-  ``provenance``), the bytecode cache, the shared-library check, the unit pool
-  of a sweep.
+  ``provenance``), out-of-process units (``isolated_unit``, ``unit_worker``,
+  ``worker_channel``), the bytecode cache, the shared-library check, the unit
+  pool of a sweep.
 * ``export/``: making artifacts: FMUs from ``fmus/`` (``fmu_build``,
   ``model_description``, ``libpython_link``, ``standalone_runtime``), SSPs
   from ``systems/*.toml`` (``systems``, ``system_source``), reproducible zips.

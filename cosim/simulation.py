@@ -371,14 +371,16 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
         if pool is not None:
             units = pool.acquire()
         else:
-            from .units.isolated_unit import isolated_instances, make_isolated_unit
+            from .units.provenance import isolated_instances
 
             isolated = isolated_instances(system, options.isolate if options else None, replace)
             memory = options.unit_memory_limit if options else None
             for name, comp in system.components.items():
                 if name in replace:
                     units[name] = replace[name]
-                elif name in isolated:
+                elif name in isolated:  # imported only then: a run isolating nothing pays nothing
+                    from .units.isolated_unit import make_isolated_unit
+
                     units[name] = make_isolated_unit(comp, unit_loader, memory)
                 else:
                     units[name] = comp.make_unit(unit_loader)

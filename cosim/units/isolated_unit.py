@@ -17,8 +17,9 @@ files live in a folder of its own inside this process's extraction root, removed
 closed (also after a crash, and by a hard stop with the rest).
 
 Which instances run out of process is the run's *isolation* (``cosim run --isolate``,
-:func:`isolated_instances`): ``auto`` (the default) isolates every FMU this checkout did not build
-(:func:`cosim.units.provenance.built_by_this_project`), ``all``, ``none``, or instance names.
+:func:`cosim.units.provenance.isolated_instances`): ``auto`` (the default) isolates every FMU this
+checkout did not build (:func:`cosim.units.provenance.built_by_this_project`), ``all``, ``none``, or
+instance names.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import tempfile
 import threading
 import time
 import weakref
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from itertools import count
 from pathlib import Path
 from typing import Any
@@ -48,55 +49,10 @@ POLL = 0.05
 #: default address-space limit of a worker [MiB] (``--unit-memory-limit``): a unit allocating without
 #: bound fails with a MemoryError inside its worker long before the machine runs short
 DEFAULT_MEMORY_MIB = 4096
-#: the isolation choices besides instance names
-ISOLATION_CHOICES = ("auto", "all", "none")
 #: seconds a worker gets to leave after ``close`` before it is killed
 CLOSE_GRACE = 2.0
 
 _PACKAGE_ROOT = str(Path(__file__).resolve().parents[2])
-
-
-def isolated_instances(system: Any, isolate: str | Iterable[str] | None,
-                       replaced: Iterable[str] = ()) -> set[str]:
-    """The instances of ``system`` whose FMUs run out of process under ``isolate`` (never one of
-    ``replaced``: a rig or stand-in takes its place).
-
-    ``isolate``: None or ``"auto"`` (every FMU this checkout did not build: a third-party FMU),
-    ``"all"``, ``"none"``, ``"A,B"`` or a collection of instance names (an unknown name is an
-    :class:`~cosim.errors.InputError` naming the components).  Components without an FMU (a Python
-    stand-in) always run in-process.
-    """
-    from .provenance import built_by_this_project
-
-    skip = set(replaced)
-    fmu_components = {name: comp for name, comp in system.components.items()
-                      if comp.factory is None and comp.source is not None and name not in skip}
-    if isolate is None or isolate == "auto":
-        chosen = set()
-        for name, comp in fmu_components.items():
-            if comp.fmu is None:
-                comp.fmu = FmuFile(comp.source)
-            if not built_by_this_project(comp.fmu):
-                chosen.add(name)
-        return chosen
-    if isolate == "all":
-        return set(fmu_components)
-    if isolate == "none":
-        return set()
-    names = [n.strip() for n in isolate.split(",")] if isinstance(isolate, str) else list(isolate)
-    if not names or any(not n for n in names):
-        raise InputError(f"--isolate {isolate!r}: name instances (A,B) or choose auto, all or none")
-    for name in names:
-        if name not in system.components:
-            from ..spelling import did_you_mean
-
-            known = ", ".join(sorted(system.components))
-            raise InputError(f"--isolate: no component {name!r} in {system.path or system.name}"
-                             f"{did_you_mean(name, system.components)} (components: {known})")
-        if name not in fmu_components:
-            raise InputError(f"--isolate: component {name!r} is no FMU here (a stand-in or the rig takes its "
-                             "place): it cannot run in a worker process")
-    return set(names)
 
 
 #: the master's ends of the live workers' pipes: a worker forked later closes its copies of them
