@@ -191,7 +191,7 @@ def open_system(system: str | Path | System, bindings: str = "ssp") -> tuple[Sys
 
 
 class _Interrupt:
-    """Set by SIGINT/SIGTERM; the master loop checks it between macro steps.
+    """Set by SIGINT/SIGTERM/SIGHUP/SIGQUIT; the master loop checks it between macro steps.
 
     Raising from the handler itself could land inside a Python FMU's code (all
     Python FMUs share this interpreter) and turn a Ctrl-C into an FMU error; so
@@ -207,7 +207,7 @@ class _Interrupt:
 
 @contextmanager
 def _interrupt_flag() -> Iterator[_Interrupt]:
-    """Install SIGINT/SIGTERM handlers setting the flag (main thread only)."""
+    """Install SIGINT/SIGTERM/SIGHUP/SIGQUIT handlers setting the flag (main thread only)."""
     flag = _Interrupt()
     if threading.current_thread() is not threading.main_thread():
         yield flag
@@ -219,7 +219,7 @@ def _interrupt_flag() -> Iterator[_Interrupt]:
         flag.signal = signum
 
     previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
         try:
             previous[sig] = signal.signal(sig, handler)
         except ValueError:
@@ -260,6 +260,8 @@ def simulate(
     hard_stop: str | None = None,
     unit_pool: UnitPool | None = None,
     changes: Any = None,
+    isolate: str | Iterable[str] | None = None,
+    unit_memory_limit: int | None = None,
 ) -> Results:
     """Run ``system`` and return its :class:`Results` (see the module docstring).
 
@@ -273,6 +275,10 @@ def simulate(
     from it, reset from an earlier run, and go back to it (discarded when the run fails); its loader is
     the run's.  ``changes`` (a :class:`~cosim.engine.changes.ChangePlan`): a scenario and/or the live
     console change variables during the run; every change is in ``<output>.events.json``.
+    ``isolate``: which FMUs run in a worker process of their own
+    (:mod:`cosim.units.isolated_unit`): None/``"auto"`` every FMU this checkout did not build,
+    ``"all"``, ``"none"``, or instance names; ``unit_memory_limit``: such a worker's address-space
+    limit [MiB] (default 4096; not with ``unit_pool``, whose units are its own).
     """
     for label, limit in (("--max-wall-time", max_wall_time), ("--max-step-wall-time", max_step_wall_time)):
         if limit is not None and not (limit > 0 and math.isfinite(limit)):
@@ -285,7 +291,7 @@ def simulate(
         raise ValueError("unit_pool: a pool of the System object being run, with the run's unit loader, "
                          "and no replace_units")
     options = _Options(in_memory, max_wall_time, max_step_wall_time, hard_stop, sys_obj if owned else None,
-                       unit_pool)
+                       unit_pool, isolate, unit_memory_limit)
     options.changes = changes
     try:
         return _run(sys_obj, stop_time, step_size, start_time, algorithm, parameter_set, set_values, output,
@@ -301,8 +307,11 @@ class _Options:
 
     def __init__(self, in_memory: bool | None, max_wall_time: float | None, max_step_wall_time: float | None,
                  hard_stop: str | None, owned_system: System | None,
-                 unit_pool: UnitPool | None = None) -> None:
+                 unit_pool: UnitPool | None = None, isolate: str | Iterable[str] | None = None,
+                 unit_memory_limit: int | None = None) -> None:
         self.in_memory = in_memory
+        self.isolate = isolate
+        self.unit_memory_limit = unit_memory_limit
         self.max_wall_time = max_wall_time
         self.max_step_wall_time = max_step_wall_time
         self.hard_stop = hard_stop
@@ -367,8 +376,19 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
         if pool is not None:
             units = pool.acquire()
         else:
+            from .units.provenance import isolated_instances
+
+            isolated = isolated_instances(system, options.isolate if options else None, replace)
+            memory = options.unit_memory_limit if options else None
             for name, comp in system.components.items():
-                units[name] = replace[name] if name in replace else comp.make_unit(unit_loader)
+                if name in replace:
+                    units[name] = replace[name]
+                elif name in isolated:  # imported only then: a run isolating nothing pays nothing
+                    from .units.isolated_unit import make_isolated_unit
+
+                    units[name] = make_isolated_unit(comp, unit_loader, memory)
+                else:
+                    units[name] = comp.make_unit(unit_loader)
         plan = options.changes if options is not None else None
         also = plan.recorded(system, units) if plan is not None else []
         master = Master(system, units, step, algorithm, record, dict(step_multiples or {}), also)
@@ -513,12 +533,14 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
             except KeyboardInterrupt:
                 raise
             except (CosimError, WallClockExceeded) as exc:
-                if dog.expired:
-                    raise SimulationError(f"{dog.expired} (stopped at t={master.time:.9g})") from None
+                if dog.expired:  # an out-of-process unit says which one did not answer
+                    raise SimulationError(f"{dog.expired} (stopped at t={master.time:.9g}"
+                                          f"{getattr(exc, 'while_expired', '')})") from None
                 if isinstance(exc, WallClockExceeded):
                     raise SimulationError(f"simulation stopped at t={master.time:.9g}") from None
                 raise
-            except Exception as exc:  # a unit raised something else: report it as a failed run
+            except BaseException as exc:  # noqa: BLE001 - a unit raised something else (SystemExit too):
+                # a failed run, never the end of the process with the unit's exit code
                 if dog.expired:
                     raise SimulationError(f"{dog.expired} (stopped at t={master.time:.9g})") from None
                 raise SimulationError(f"simulation failed at t={master.time:.9g}: "
