@@ -32,6 +32,14 @@ class sbw_sensors(ShellSlave):
         Var("T_1_request", "input", "N.m", "controller's feedback motor torque request"),
         Var("T_2_request", "input", "N.m", "controller's drive motor torque request"),
         Var("tau_road_request", "input", "N.m", "bench road-load request (the reference's aligning torque)"),
+        Var("T_1_demand", "input", "N.m", "controller's feedback torque demand before its own clamp "
+            "(the safety layer's demand check)"),
+        Var("T_2_demand", "input", "N.m", "controller's drive torque demand before its own clamp "
+            "(the safety layer's demand check)"),
+        Var("theta_1_reading", "input", "rad", "steering-wheel angle the safety layer watches (the encoder "
+            "reading: sbw_sensors.theta_1_meas)"),
+        Var("theta_2_reading", "input", "rad", "drive angle the safety layer watches (the encoder reading: "
+            "sbw_sensors.theta_2_meas)"),
         Var("theta_1_meas", "output", "rad", "steering-wheel angle from the encoder counts",
             depends_on=_STATES),
         Var("dtheta_1_meas", "output", "rad/s", "steering-wheel velocity from differenced counts, low-passed",
@@ -49,6 +57,12 @@ class sbw_sensors(ShellSlave):
         Var("T_2", "output", "N.m", "drive motor torque on the bus (limited, command_delay cycles late)"),
         Var("road_load", "output", "N.m", "road-load setpoint on the bus (clamped, signal resolution)",
             depends_on=("tau_road_request",)),
+        Var("fault", "output", "1", "safety fault latched first (hil.safety.Fault code; 0: none)",
+            start=0, type="Integer"),
+        Var("faults", "output", "1", "every safety fault latched, bit 1 << code (hil.safety.fault_bit)",
+            start=0, type="Integer"),
+        Var("safe_state", "output", "1", "1 in the safe state: torques ramped to zero, motors disabled",
+            start=0, type="Integer"),
         _param("cycle_time", "s", "the rig's control cycle (must equal the macro step)"),
         _param("counts_per_turn", "1", "encoder counts per turn (0: ideal angles and velocities)", "Integer"),
         _param("velocity_cutoff_hz", "Hz", "low-pass of the velocity from counts"),
@@ -70,6 +84,22 @@ class sbw_sensors(ShellSlave):
         _param("road_load_resolution", "N.m", "CAN signal resolution of the road-load setpoint (0: exact)"),
         _param("measurement_delay", "1", "cycles of transport delay on the measurements", "Integer"),
         _param("command_delay", "1", "cycles of transport delay on the commands", "Integer"),
+        _param("max_tracking_error", "rad", "safety: |theta_1 - theta_2| beyond this for max_tracking_time "
+               "latches TRACKING (inf: off)"),
+        _param("max_tracking_time", "s", "safety: how long the tracking error may stay beyond its bound"),
+        _param("speed_range_1", "rad/s", "safety: the steering-wheel encoder's range (OVERSPEED beyond it)"),
+        _param("speed_range_2", "rad/s", "safety: the drive encoder's range (OVERSPEED beyond it)"),
+        _param("speed_window_cycles", "1", "safety: cycles the speed check averages over", "Integer"),
+        _param("max_demand_time", "s", "safety: how long a demand may stay beyond its motor's limit "
+               "(DEMAND_SATURATED)"),
+        _param("ramp_down_time", "s", "safety: after a loss-of-control fault the torques reach 0 "
+               "within this"),
+        _param("max_saturated_cycles", "1", "safety: requests beyond a limit this many cycles in a row latch "
+               "COMMAND_SATURATED (0: off)", "Integer"),
+        _param("drive_limit", "N.m", "injected fault: the drive delivers at most this torque "
+               "(70: its motor)"),
+        _param("drive_stop_time", "s", "injected fault: the drive applies no torque from this time on "
+               "(negative: never)"),
     )
 
     def make_model(self, params: dict[str, Any]) -> SbwSensors:

@@ -11,9 +11,16 @@ What stands between the plant and the controller on the rig (spec sbw.md section
   (:func:`quantise_sensor`: saturated, rounded; resolution 0 = ideal).  The driver torque that the
   reference model gets is that reading through a first-order low-pass (``torque_filter_hz``, 20 Hz,
   0 = raw) with its exact slope as ``dtau_sw``.
-* **Commands on the bus**: clamped to the motor limits and rate limited per cycle (the master's
-  safety layer, :func:`limit_command`), then rounded to the CAN signal's resolution (0.001 N.m for
-  ``T_1``, 0.01 N.m for ``T_2``, as ``hil/sbw_rig.dbc``).
+* **Commands on the bus**: the master's safety layer (:class:`..sbw_common.safety.SafetyMonitor`,
+  the very code ``cosim run --rig`` runs): clamped to the motor limits and rate limited per cycle,
+  and watched for loss of control (the road wheel falling behind, an axis beyond its encoder's
+  range, a demand beyond a motor for too long: the readings ``theta_1_reading`` /
+  ``theta_2_reading`` and the controller's ``T_1_demand`` / ``T_2_demand``); a latched fault is the
+  output ``fault`` (first code), ``faults`` (bitmask) and ``safe_state``, and the torques ramp to
+  zero.  Then rounded to the CAN signal's resolution (0.001 N.m for ``T_1``, 0.01 N.m for ``T_2``,
+  as ``hil/sbw_rig.dbc``).
+* **Injected drive faults** (loss of control, for the safety layer's tests): the drive delivers at
+  most ``drive_limit`` N.m (70: the motor), and none from ``drive_stop_time`` on (negative: never).
 * **Transport delay** (:class:`TransportDelay`): ``command_delay`` cycles between the controller's
   request and the motors (1: a drive that latches a command at the SYNC after it arrived) and
   ``measurement_delay`` cycles on the readings; both 0 by default, as the lock-step emulator
@@ -31,6 +38,7 @@ from collections import deque
 from dataclasses import dataclass, fields
 from typing import Any
 
+from ..sbw_common import safety
 from ..shell import UnitStepError
 
 #: BEI H25 incremental encoders (both axes)
@@ -69,13 +77,9 @@ def quantise_signal(value: float, resolution: float) -> float:
 
 
 def limit_command(previous: float, request: float, limit: float, max_step: float) -> float:
-    """The request clamped to [-limit, limit] and reached from ``previous`` by at most ``max_step``."""
-    value = max(-limit, min(limit, request))
-    if value > previous + max_step:
-        return previous + max_step
-    if value < previous - max_step:
-        return previous - max_step
-    return value
+    """The request clamped to [-limit, limit] and reached from ``previous`` by at most ``max_step``
+    (:func:`..sbw_common.safety.limit_command`, the safety layer's; NaN gives 0)."""
+    return safety.limit_command(previous, request, limit, max_step)[0]
 
 
 class EncoderVelocity:
@@ -248,6 +252,28 @@ class SensorParameters:
     road_load_resolution: float = 1e-2  # N.m, RIG_CONTROL.ROAD_LOAD (clamped to +-T_2_limit)
     measurement_delay: int = 0  # cycles (on top of the sampling)
     command_delay: int = 0  # cycles between the controller's request and the motors
+    # the safety layer's loss-of-control checks (SafetyLimits fields of the same names; inf: off)
+    max_tracking_error: float = safety.SafetyLimits.max_tracking_error  # rad
+    max_tracking_time: float = safety.SafetyLimits.max_tracking_time  # s
+    speed_range_1: float = safety.SafetyLimits.speed_range_1  # rad/s
+    speed_range_2: float = safety.SafetyLimits.speed_range_2  # rad/s
+    speed_window_cycles: int = safety.SafetyLimits.speed_window_cycles
+    max_demand_time: float = safety.SafetyLimits.max_demand_time  # s
+    ramp_down_time: float = safety.SafetyLimits.ramp_down_time  # s
+    max_saturated_cycles: int = safety.SafetyLimits.max_saturated_cycles
+    # injected drive faults (loss of control)
+    drive_limit: float = 70.0  # N.m the drive delivers at most (its motor: 70)
+    drive_stop_time: float = -1.0  # s from which the drive applies no torque (negative: never)
+
+    def safety_limits(self) -> safety.SafetyLimits:
+        """The safety layer's limits (:class:`..sbw_common.safety.SafetyLimits`) of these parameters."""
+        return safety.SafetyLimits(
+            t1_limit=self.T_1_limit, t2_limit=self.T_2_limit, t1_rate=self.T_1_rate, t2_rate=self.T_2_rate,
+            cycle_time=self.cycle_time, counts_per_turn=self.counts_per_turn or COUNTS_PER_TURN,
+            max_saturated_cycles=self.max_saturated_cycles, max_tracking_error=self.max_tracking_error,
+            max_tracking_time=self.max_tracking_time, speed_range_1=self.speed_range_1,
+            speed_range_2=self.speed_range_2, speed_window_cycles=self.speed_window_cycles,
+            max_demand_time=self.max_demand_time, ramp_down_time=self.ramp_down_time)
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> SensorParameters:
@@ -260,6 +286,13 @@ class SensorParameters:
         self.counts_per_turn = int(self.counts_per_turn)
         self.measurement_delay = int(self.measurement_delay)
         self.command_delay = int(self.command_delay)
+        self.speed_window_cycles = int(self.speed_window_cycles)
+        self.max_saturated_cycles = int(self.max_saturated_cycles)
+        if not (self.drive_limit >= 0.0):
+            raise ValueError(f"sbw_sensors: drive_limit must be >= 0 N.m, got {self.drive_limit!r}")
+        if not math.isfinite(self.drive_stop_time):
+            raise ValueError(f"sbw_sensors: drive_stop_time must be finite (negative: never), "
+                             f"got {self.drive_stop_time!r}")
         if not self.cycle_time > 0.0:
             raise ValueError(f"sbw_sensors: cycle_time must be > 0, got {self.cycle_time!r}")
         if self.counts_per_turn < 0 or self.measurement_delay < 0 or self.command_delay < 0:
@@ -277,6 +310,10 @@ class SensorParameters:
             value = float(getattr(self, name))
             if not (value >= 0.0 and math.isfinite(value)):
                 raise ValueError(f"sbw_sensors: {name} must be >= 0 and finite, got {getattr(self, name)!r}")
+        try:
+            self.safety_limits()
+        except ValueError as exc:
+            raise ValueError(f"sbw_sensors: {exc}") from None
 
 
 #: the inputs the readings are taken of
@@ -334,6 +371,10 @@ class SbwSensors:
         self.commands = (0.0, 0.0)  # at the motors (CAN resolution, after the command delay)
         self.command_line = TransportDelay(p.command_delay, (0.0, 0.0))
         self._limited = (0.0, 0.0)  # after the safety layer, before the CAN rounding
+        #: the rig's safety layer, armed from the start (as ``cosim run --rig`` arms it)
+        self.monitor = safety.SafetyMonitor(p.safety_limits(), watched={})
+        self.monitor.arm(0)
+        self.cycle = 0
         self._measured: dict[str, float] | None = None
         self._stepped_on: dict[str, float] | None = None  # the sensed inputs of the last step
 
@@ -379,8 +420,10 @@ class SbwSensors:
                 measured = self.delay.peek(self._sample(sensed, commit=False))
         assert measured is not None
         tau_f, dtau_f = self.torque.output()
+        monitor = self.monitor
         return {**measured, "tau_sw_filtered": tau_f, "dtau_sw_filtered": dtau_f,
-                "T_1": self.commands[0], "T_2": self.commands[1], "road_load": self.road_load(inputs)}
+                "T_1": self.commands[0], "T_2": self.commands[1], "road_load": self.road_load(inputs),
+                "fault": int(monitor.fault), "faults": monitor.latched, "safe_state": int(monitor.safe_state)}
 
     def road_load(self, inputs: dict[str, Any]) -> float:
         """The bench's road-load setpoint as RIG_CONTROL carries it: clamped, at the signal's resolution."""
@@ -405,8 +448,21 @@ class SbwSensors:
         t1, t2 = float(inputs.get("T_1_request", 0.0)), float(inputs.get("T_2_request", 0.0))
         if not (math.isfinite(t1) and math.isfinite(t2)):
             raise UnitStepError(f"controller output not finite at t={t}: T_1={t1}, T_2={t2}")
-        prev1, prev2 = self._limited
-        self._limited = (limit_command(prev1, t1, p.T_1_limit, p.T_1_rate),
-                         limit_command(prev2, t2, p.T_2_limit, p.T_2_rate))
-        self.commands = self.command_line.push((quantise_signal(self._limited[0], p.T_1_resolution),
-                                                quantise_signal(self._limited[1], p.T_2_resolution)))
+        monitor = self.monitor
+        monitor.observe(float(inputs.get("theta_1_reading", 0.0)), float(inputs.get("theta_2_reading", 0.0)),
+                        self.cycle)
+        command = monitor.command(t1, t2, self.cycle, float(inputs.get("T_1_demand", 0.0)),
+                                  float(inputs.get("T_2_demand", 0.0)))
+        self.cycle += 1
+        self._limited = (command.t1, command.t2)
+        t1_bus, t2_bus = self.command_line.push((quantise_signal(self._limited[0], p.T_1_resolution),
+                                                 quantise_signal(self._limited[1], p.T_2_resolution)))
+        self.commands = (t1_bus, self.drive_torque(t + dt, t2_bus))
+
+    def drive_torque(self, t: float, command: float) -> float:
+        """The torque the drive applies over the step ending at ``t`` for ``command`` (the injected
+        drive faults: at most ``drive_limit``, none from ``drive_stop_time`` on)."""
+        p = self.params
+        if 0.0 <= p.drive_stop_time <= t - 0.5 * p.cycle_time:
+            return 0.0
+        return max(-p.drive_limit, min(p.drive_limit, command))
