@@ -40,6 +40,12 @@ ENABLE=1; commands are clamped to the motor limits.  No sync for
 ``watchdog_timeout`` seconds of wall time trips the rig watchdog: both motors
 off until the master re-arms (a rising edge of ARMED).
 
+Loss of control (the safety layer's TRACKING / OVERSPEED / DEMAND_SATURATED checks must catch
+it): ``drive_limit`` (N.m the drive delivers at most: a weak drive; 70, its motor, by default),
+``drive_stop_time`` (s of the rig's time from which the drive applies no torque: a drive that
+stops responding; negative: never) and a long ``command_delay`` (10 cycles), the same as the
+``sbw_sensors`` unit's parameters of these names in the ``*_rig`` systems.
+
 Fault injection (:meth:`RigEmulator.inject`): ``drop`` / ``delay`` frames,
 ``bad_crc``, ``stuck_counter``, ``bus_off`` (an error frame with
 CAN_ERR_BUSOFF, then silence), ``sensor_jump`` (the encoder count jumps),
@@ -139,7 +145,8 @@ class RigEmulator:
                  record: bool = True, counts_per_turn: int = COUNTS_PER_TURN,
                  tau_sw_resolution: float = TAU_SW_SENSOR[1],
                  tau_road_resolution: float = TAU_ROAD_SENSOR[1], command_delay: int = 0,
-                 measurement_delay: int = 0) -> None:
+                 measurement_delay: int = 0, drive_limit: float = T2_LIMIT,
+                 drive_stop_time: float = -1.0) -> None:
         if road_load not in ("bus", "drive_angle"):
             raise ValueError(f"road_load must be 'bus' or 'drive_angle', got {road_load!r}")
         self.bus = bus
@@ -177,6 +184,11 @@ class RigEmulator:
         self._road_setpoint = 0.0
         self._applied = (0.0, 0.0)
         self._command_line = TransportDelay(int(command_delay), (0.0, 0.0))
+        if not (drive_limit >= 0.0 and math.isfinite(drive_stop_time)):
+            raise ValueError(f"drive_limit must be >= 0 N.m and drive_stop_time finite, got {drive_limit!r}, "
+                             f"{drive_stop_time!r}")
+        self.drive_limit = float(drive_limit)
+        self.drive_stop_time = float(drive_stop_time)
         self._measurement_line: TransportDelay | None = (
             TransportDelay(int(measurement_delay), None) if measurement_delay else None)
 
@@ -288,6 +300,7 @@ class RigEmulator:
         self._commands.clear()  # each cycle needs its own commands
         if on:  # the command of command_delay syncs ago
             applied = self._command_line.push(received)
+            applied = (applied[0], self._drive_torque(applied[1]))
         else:  # off: zero at once, nothing left in the line
             applied = (0.0, 0.0)
             self._command_line.clear((0.0, 0.0))
@@ -295,6 +308,13 @@ class RigEmulator:
         if self.started:
             self._advance(applied)
         self._respond(sync, faults, estop)
+
+    def _drive_torque(self, command: float) -> float:
+        """What the drive applies over the next cycle (the injected weak or dead drive), as
+        :meth:`fmus.sbw_sensors.model.SbwSensors.drive_torque` does in the *_rig systems."""
+        if 0.0 <= self.drive_stop_time <= self.time + 0.5 * self.h:
+            return 0.0
+        return max(-self.drive_limit, min(self.drive_limit, command))
 
     def _advance(self, applied: tuple[float, float]) -> None:
         # one plant step over the cycle (the model sub-steps inside), the person's torque at the
@@ -430,6 +450,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--counts-per-turn", type=int, default=COUNTS_PER_TURN)
     parser.add_argument("--command-delay", type=int, default=0, help="cycles of command transport delay")
     parser.add_argument("--measurement-delay", type=int, default=0, help="cycles the state frames lag")
+    parser.add_argument("--drive-limit", type=float, default=T2_LIMIT, help="N.m the drive delivers at most")
+    parser.add_argument("--drive-stop-time", type=float, default=-1.0,
+                        help="s from which the drive applies no torque (negative: never)")
     args = parser.parse_args(argv)
     import shutil
     import tempfile
@@ -446,7 +469,8 @@ def main(argv: list[str] | None = None) -> int:
     emulator = RigEmulator(bus, args.cycle_time, json.loads(args.plant), json.loads(args.driver),
                            args.road_load, watchdog_timeout=args.watchdog, record=False,
                            counts_per_turn=args.counts_per_turn, command_delay=args.command_delay,
-                           measurement_delay=args.measurement_delay)
+                           measurement_delay=args.measurement_delay, drive_limit=args.drive_limit,
+                           drive_stop_time=args.drive_stop_time)
     for spec in json.loads(args.faults):
         emulator.inject(**spec)
     emulator.start()

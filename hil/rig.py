@@ -48,6 +48,15 @@ noise-free trajectory, docs/design/rig_mrac.md).  The emulator also reads
 ``command_delay`` and ``measurement_delay`` (cycles, default 0) from
 ``[emulator]``: the transport delays of :mod:`fmus.sbw_sensors.model`.
 
+The safety layer sees the controller's demand before its own clamp: where the instance that
+drives ``sbw_plant.T_1`` / ``T_2`` has outputs ``T_1_demand`` / ``T_2_demand`` (the MRAC),
+``units_for`` connects them to the rig's ``sbw_plant`` (:func:`connect_demands`), as the
+``*_rig`` systems connect them to ``sbw_bus``.  The safety layer's loss-of-control limits
+(``[limits]`` ``max_tracking_error`` ...) are also parameters of the rig's ``sbw_plant``:
+``--set sbw_plant.max_tracking_error=0.05`` overrides the configuration.  The emulator's
+``[emulator]`` keys ``drive_limit`` (N.m the drive delivers at most) and ``drive_stop_time``
+(s from which it applies none) inject a weak or dead drive (loss of control).
+
 ``units_for(config, system)`` returns ``{instance: unit}`` for
 :func:`cosim.simulation.simulate`'s ``replace_units``; CONFIG is a path or the
 name of a bundled configuration (``emulated``, ``crossprocess``,
@@ -73,7 +82,7 @@ from .config import CONFIG_DIR, HIL_DIR, REPLACEABLE, RigConfig
 from .safety import SafetyLimits
 
 __all__ = ["CONFIG_DIR", "HIL_DIR", "REPLACEABLE", "RigConfig", "apply_controller_settings",
-           "bundled_configs", "load_config", "resolve_config_path", "units_for"]
+           "bundled_configs", "connect_demands", "load_config", "resolve_config_path", "units_for"]
 
 
 def bundled_configs() -> list[str]:
@@ -258,6 +267,35 @@ def apply_controller_settings(cfg: RigConfig, system: Any) -> list[str]:
     return [f"rig controller settings ({cfg.where} [controller.set]; --set overrides): {shown}"]
 
 
+def connect_demands(system: Any) -> list[tuple[str, str]]:
+    """Connect the controller's ``T_i_demand`` outputs to the rig's ``sbw_plant`` (the safety
+    layer's demand check); the connections added, as (source, target) names.
+
+    The controller is the instance whose ``T_1`` / ``T_2`` feed ``sbw_plant``; a controller
+    without demand outputs is left alone (the demand check is then off).
+    """
+    from cosim.engine.system import Connection
+
+    connections = getattr(system, "connections", None)
+    components = getattr(system, "components", None)
+    if connections is None or components is None:
+        return []
+    added = []
+    targets = {c.end for c in connections}
+    for i in (1, 2):
+        if ("sbw_plant", f"T_{i}_demand") in targets:
+            continue
+        source = next((c.start[0] for c in connections if c.end == ("sbw_plant", f"T_{i}")), None)
+        component = components.get(source) if source else None
+        connector = getattr(component, "connectors", {}).get(f"T_{i}_demand") if component else None
+        if connector is None or connector.kind != "output":
+            continue
+        connections.append(Connection((source, f"T_{i}_demand"), ("sbw_plant", f"T_{i}_demand"),
+                                      where="hil.rig.connect_demands (the safety layer's demand check)"))
+        added.append((f"{source}.T_{i}_demand", f"sbw_plant.T_{i}_demand"))
+    return added
+
+
 def units_for(config: str | Path | RigConfig, system: Any, results_path: str | Path | None = None,
               verbose: bool = True) -> dict[str, Any]:
     """``{instance: unit}`` replacing the configured instances of ``system`` by the rig.
@@ -280,5 +318,6 @@ def units_for(config: str | Path | RigConfig, system: Any, results_path: str | P
         for line in apply_controller_settings(cfg, system):
             if verbose:
                 print(line)
+        connect_demands(system)
     session = RigSession(cfg, results_path, verbose)
     return session.units()

@@ -12,8 +12,13 @@ they replace:
   ``theta_1``, ``dtheta_1``, ``theta_2``, ``dtheta_2`` (angles from encoder
   counts, velocities by :class:`hil.velocity.EncoderVelocity`),
   ``tau_sw_meas``, ``tau_road_meas``, plus what went on the bus (``T_1_bus``,
-  ``T_2_bus``) and the latched ``safety_fault`` code.  No output has direct
-  feedthrough: everything comes from the last state frames.
+  ``T_2_bus``), the latched ``safety_fault`` code, ``safety_faults`` (every fault latched, a
+  bitmask) and ``safe_state``.  Inputs ``T_1_demand`` / ``T_2_demand`` (the MRAC's demand
+  before its clamp; :func:`hil.rig.units_for` connects them when the controller has them) feed
+  the safety layer's demand check; its loss-of-control limits are parameters of this unit
+  (``sbw_plant.max_tracking_error`` ..., start values from the configuration's ``[limits]``,
+  ``--set`` overrides them).  No output has direct feedthrough: everything comes from the last
+  state frames.
 * ``driver`` (:class:`RigDriverUnit`): ``tau_sw`` is the torque sensor
   reading, reconstructed from its level crossings (``torque_estimator``,
   ``fmus.sbw_sensors.model.LevelCrossingEstimator``), through a first-order
@@ -73,7 +78,7 @@ from .bus import TrafficLog, open_bus
 from .config import RigConfig
 from .matrix import MASTER_FRAMES, RIG_FRAMES, CanMatrix
 from .realtime import RealTimeClock, restore_scheduling, try_realtime_scheduling
-from .safety import Command, Fault, SafetyMonitor, clamp_torque
+from .safety import RAMPED_FAULTS, Command, Fault, SafetyLimits, SafetyMonitor, clamp_torque
 from .velocity import EncoderVelocity
 
 PLANT_OUTPUTS = (
@@ -86,12 +91,27 @@ PLANT_OUTPUTS = (
     ("T_1_bus", "N.m", "feedback motor torque put on the bus (after the safety layer)"),
     ("T_2_bus", "N.m", "drive motor torque put on the bus (after the safety layer)"),
     ("safety_fault", "1", "latched safety fault code (hil.safety.Fault), 0 when none"),
+    ("safety_faults", "1", "every safety fault latched, bit 1 << code (hil.safety.fault_bit)"),
+    ("safe_state", "1", "1 in the safe state (torques ramped to zero, motors disabled)"),
 )
 PLANT_INPUTS = (
     ("T_1", "N.m", "feedback motor torque request"),
     ("T_2", "N.m", "drive motor torque request"),
     ("tau_sw", "N.m", "driver torque (ignored: the person at the wheel applies it)"),
     ("tau_road", "N.m", "road torque: the road-load setpoint of a bench (ignored in the vehicle)"),
+    ("T_1_demand", "N.m", "controller's feedback torque demand before its clamp (the demand check)"),
+    ("T_2_demand", "N.m", "controller's drive torque demand before its clamp (the demand check)"),
+)
+#: the safety layer's loss-of-control limits as parameters of the rig's sbw_plant unit (the
+#: SafetyLimits fields of these names; the same names as the sbw_sensors unit's parameters)
+SAFETY_PARAMETERS = (
+    ("max_tracking_error", "Real", "rad", "|theta_1 - theta_2| beyond this for max_tracking_time: TRACKING"),
+    ("max_tracking_time", "Real", "s", "how long the tracking error may stay beyond its bound"),
+    ("speed_range_1", "Real", "rad/s", "the steering-wheel encoder's range (OVERSPEED beyond it)"),
+    ("speed_range_2", "Real", "rad/s", "the drive encoder's range (OVERSPEED beyond it)"),
+    ("speed_window_cycles", "Integer", "1", "cycles the speed check averages over"),
+    ("max_demand_time", "Real", "s", "how long a demand may stay beyond its motor (DEMAND_SATURATED)"),
+    ("ramp_down_time", "Real", "s", "after a loss-of-control fault the torques reach 0 within this"),
 )
 
 
@@ -176,6 +196,8 @@ class RigSession:
         self.bus_channel: str | None = None
         self.cycle = 0
         self.requests = {"T_1": 0.0, "T_2": 0.0, "tau_road": 0.0}
+        #: the controller's demands before its clamp (None: not connected, the demand check is off)
+        self.demands: dict[str, float | None] = {"T_1_demand": None, "T_2_demand": None}
         self.plant_parameters: dict[str, Any] = {}
         self.driver_parameters: dict[str, Any] = {}
         self.measured = {"theta_1": 0.0, "dtheta_1": 0.0, "theta_2": 0.0, "dtheta_2": 0.0,
@@ -220,6 +242,7 @@ class RigSession:
         settings = dict(cfg.bus)
         emulator = cfg.emulator
         self._collect_unit_parameters()
+        self._apply_safety_parameters()
         if emulator is not None and emulator.get("mode", "in-process") == "process":
             settings.update(self._spawn_emulator(emulator, settings))
         elif emulator is not None:
@@ -239,13 +262,31 @@ class RigSession:
                 print(f"rig: {line}")
         self._bring_up()
 
+    def _apply_safety_parameters(self) -> None:
+        """The safety limits as the rig's sbw_plant unit has them (``--set`` over ``[limits]``)."""
+        unit = self._units.get("sbw_plant")
+        if unit is None:
+            return
+        limits = self.config.limits
+        values = {name: unit.values[name] for name, *_ in SAFETY_PARAMETERS}
+        values["speed_window_cycles"] = int(values["speed_window_cycles"])
+        if all(getattr(limits, name) == value for name, value in values.items()):
+            return
+        try:
+            changed = SafetyLimits(**{**limits.__dict__, **values})
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"sbw_plant (rig): {exc}") from None
+        self.monitor = SafetyMonitor(changed, self.monitor.watched)
+
     def _collect_unit_parameters(self) -> None:
         """The replaced instances' parameter values, for the emulated plant and person."""
+        safety_names = {name for name, *_ in SAFETY_PARAMETERS}
         for unit, target in ((self._units.get("sbw_plant"), self.plant_parameters),
                              (self._units.get("driver"), self.driver_parameters)):
             if unit is None:
                 continue
-            params = {n: unit.values[n] for n, v in unit.variables.items() if v.causality == "parameter"}
+            params = {n: unit.values[n] for n, v in unit.variables.items()
+                      if v.causality == "parameter" and n not in safety_names}
             for n, v in unit.variables.items():  # the models take an Enumeration's item name
                 if v.type == "Enumeration" and n in params:
                     params[n] = v.item_name(v.item_value(params[n]))
@@ -269,6 +310,8 @@ class RigSession:
             tau_road_resolution=float(options.get("tau_road_resolution", 1.0)),
             command_delay=int(options.get("command_delay", 0)),
             measurement_delay=int(options.get("measurement_delay", 0)),
+            drive_limit=float(options.get("drive_limit", 70.0)),
+            drive_stop_time=float(options.get("drive_stop_time", -1.0)),
         )
         for spec in options.get("faults", []):
             self.emulator.inject(**spec)
@@ -291,6 +334,8 @@ class RigSession:
                "--road-load", str(options.get("road_load", "bus")),
                "--command-delay", str(int(options.get("command_delay", 0))),
                "--measurement-delay", str(int(options.get("measurement_delay", 0))),
+               "--drive-limit", repr(float(options.get("drive_limit", 70.0))),
+               "--drive-stop-time", repr(float(options.get("drive_stop_time", -1.0))),
                "--faults", json.dumps(options.get("faults", []))]
         root = Path(__file__).resolve().parent.parent
         self._process = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
@@ -361,21 +406,42 @@ class RigSession:
                 self._gc_disabled = True
             self.clock.start()  # the first cycle's deadline is one period from now
         self._drain()
-        cmd = self.monitor.command(self.requests["T_1"], self.requests["T_2"], self.cycle)
+        monitor = self.monitor
+        faults_before = len(monitor.history)
+        cmd = monitor.command(self.requests["T_1"], self.requests["T_2"], self.cycle,
+                              self.demands["T_1_demand"], self.demands["T_2_demand"])
         self._answered.clear()
         self._send_cycle(cmd)
         self.clock.wait(self._idle)
         if self.config.lockstep:
             self._await_answer()
-        self.monitor.check_freshness(self.cycle)
-        if self.monitor.safe_state and self.last_command.enable:
+        monitor.check_freshness(self.cycle)
+        if monitor.safe_state and not monitor.ramping and self.last_command.enable:
             self._send_safe_commands()
         self.cycle += 1
-        if self.monitor.fault != Fault.NONE and self.config.on_fault == "stop":
-            record = self.monitor.history[0] if self.monitor.history else None
+        self._tell_driver(faults_before, time_ + step_size)
+        if monitor.fault != Fault.NONE and self.config.on_fault == "stop" and not monitor.ramping:
+            record = monitor.history[0] if monitor.history else None
             detail = f": {record.detail}" if record else ""
+            how = ("torques ramped to zero, motors disabled" if monitor.fault in RAMPED_FAULTS
+                   else "torque zeroed, motors disabled")
             raise SimulationError(f"sbw_plant (rig) at t={time_ + step_size:.6g} s: safety fault "
-                                  f"{self.monitor.fault.name}{detail}; torque zeroed, motors disabled")
+                                  f"{monitor.fault.name}{detail}; {how}")
+
+    def _tell_driver(self, faults_before: int, time_: float) -> None:
+        """Tell the person at the wheel (the run's console) at once what latched and what happens."""
+        if not self.verbose:
+            return
+        for record in self.monitor.history[faults_before:]:
+            if record.fault == Fault.SHUTDOWN:
+                continue
+            if record.fault in RAMPED_FAULTS and self.monitor.ramping:
+                what = (f"torques ramping to zero within {self.monitor.limits.ramp_down_time:g} s, then "
+                        "both motors disabled")
+            else:
+                what = "torque zeroed and both motors disabled"
+            print(f"rig safety: {record.fault.name} at t={time_:.6g} s (cycle {record.cycle}): "
+                  f"{record.detail}; {what}. Hold the wheel; the rig stays safe until re-armed.", flush=True)
 
     _stepping = False
 
@@ -414,9 +480,12 @@ class RigSession:
         fault = self.monitor.fault
         road = self.requests["tau_road"]
         road = clamp_torque(road, self.config.limits.t2_limit) if math.isfinite(road) else 0.0
-        self._send("RIG_CONTROL", {"ARMED": int(self.monitor.armed and fault == Fault.NONE),
+        # while the torques ramp to zero after a loss-of-control fault the drives must still take
+        # them: the fault goes on the bus (MASTER_FAULT, ARMED=0) when the ramp is done
+        ramping = self.monitor.ramping and cmd.enable
+        self._send("RIG_CONTROL", {"ARMED": int((self.monitor.armed and fault == Fault.NONE) or ramping),
                                    "ESTOP_REQUEST": int(fault == Fault.E_STOP), "ROAD_LOAD": road,
-                                   "MASTER_FAULT": int(fault)})
+                                   "MASTER_FAULT": 0 if ramping else int(fault)})
         if self._poll_emulator is not None:
             self._poll_emulator()
 
@@ -454,7 +523,7 @@ class RigSession:
         if self.log is not None:
             self.log.received(msg)
         monitor = self.monitor
-        was_safe = monitor.safe_state
+        was_safe = monitor.safe_state and not monitor.ramping
         if msg.is_error_frame:
             monitor.on_error_frame(msg.arbitration_id & 0x1FFFFFFF, self.cycle)
         else:
@@ -465,7 +534,7 @@ class RigSession:
                 self.foreign_frames += 1
                 monitor.latch(Fault.FOREIGN_COMMAND, f"a {frame.name} frame (ID 0x{msg.arbitration_id:03X}) "
                               "this master did not send: another sender uses its command IDs", self.cycle)
-                if monitor.safe_state and not was_safe:
+                if monitor.safe_state and not monitor.ramping and not was_safe:
                     self._send_safe_commands()
                 return
             if frame is None or frame.name not in RIG_FRAMES:
@@ -478,7 +547,7 @@ class RigSession:
                 cycles = 1 if previous is None else max(1, (frame.counter - previous) % 16)
                 self._last_counter[frame.name] = frame.counter
                 self._measure(frame.name, frame.signals, cycles)
-        if monitor.safe_state and not was_safe:
+        if monitor.safe_state and not monitor.ramping and not was_safe:
             self._send_safe_commands()
 
     def _measure(self, name: str, signals: dict[str, Any], cycles: int) -> None:
@@ -516,6 +585,9 @@ class RigSession:
                          f"rig's answer (at most {self.config.answer_timeout * 1e3:g} ms)")
         fault = self.monitor.fault
         state = "no fault" if fault in (Fault.NONE, Fault.SHUTDOWN) else "latched " + fault.name
+        if fault in RAMPED_FAULTS:
+            state += (f" (torques ramped to zero within {self.monitor.limits.ramp_down_time:g} s, "
+                      "motors disabled)")
         lines.append(f"rig safety: {state}"
                      + "".join(f"; cycle {r.cycle}: {r.fault.name} ({r.detail})"
                                for r in self.monitor.history[:5] if r.fault != Fault.SHUTDOWN))
@@ -538,6 +610,13 @@ class RigSession:
         self.print_report()
         try:
             if self.bus is not None:
+                # a ramp to zero in progress (an exception or the end of the run during it) is finished
+                limit = int(self.monitor.limits.ramp_down_time / self.config.cycle_time) + 2
+                while self.monitor.ramping and limit > 0:
+                    limit -= 1
+                    self._send_cycle(self.monitor.command(0.0, 0.0, self.cycle))
+                    self.clock.wait(self._idle)
+                    self.cycle += 1
                 self.monitor.disarm("end of run")
                 for _ in range(3):
                     self._send_cycle(self.monitor.safe_command())
@@ -643,6 +722,9 @@ class RigPlantUnit(_RigUnit):
         specs += [(n, "Real", "output", u, 0.0, d) for n, u, d in PLANT_OUTPUTS]
         specs += [(n, kind, "parameter", "1", value, "passed to the emulated plant (ignored by a real rig)")
                   for n, kind, value in _plant_parameters()]
+        limits = session.config.limits
+        specs += [(n, kind, "parameter", unit, getattr(limits, n), f"safety layer: {d}")
+                  for n, kind, unit, d in SAFETY_PARAMETERS]
         super().__init__(session, "sbw_plant", specs)
 
     def set(self, values: dict[str, Any]) -> None:
@@ -653,6 +735,8 @@ class RigPlantUnit(_RigUnit):
             if var.causality == "input":
                 if name in ("T_1", "T_2", "tau_road"):
                     session.requests[name] = float(value)
+                elif name in session.demands:
+                    session.demands[name] = float(value)
 
     def refresh(self) -> None:
         s = self.session
@@ -663,6 +747,8 @@ class RigPlantUnit(_RigUnit):
         v["tau_sw_meas"], v["tau_road_meas"] = m["tau_sw"], m["tau_road"]
         v["T_1_bus"], v["T_2_bus"] = s.last_command.t1, s.last_command.t2
         v["safety_fault"] = float(int(s.monitor.fault))
+        v["safety_faults"] = float(s.monitor.latched)
+        v["safe_state"] = float(s.monitor.safe_state and s._armed_once)
 
     def step(self, time: float, step_size: float) -> None:
         try:

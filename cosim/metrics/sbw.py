@@ -22,6 +22,12 @@ too: the measured angles are whole counts, so a limit below a few counts judges 
 the controller.  ``counts_per_turn`` comes from the system's ``sbw_sensors`` parameter (default
 72,000, the rig's encoders).
 
+On a rig the safety layer's faults are a claim too (``safety_fault``, the first fault's code, 0 when
+none): the columns ``sbw_bus.fault`` / ``sbw_bus.faults`` of a ``*_rig`` system (the simulated
+safety layer) or ``sbw_plant.safety_fault`` / ``sbw_plant.safety_faults`` of a ``--rig`` run; the
+line names each latched fault and when the first latched (:mod:`hil.safety`; a ``SHUTDOWN`` at
+the end of a rig run is no fault).
+
 ``compute`` returns ``.values`` (keys above plus ``theta_sw_peak``,
 ``e_limit``, ``e1_rms_after_1s``, ``e2_rms_after_1s``), ``.lines`` (one line
 per claim with PASS/FAIL, printed at the end of ``cosim run``) and
@@ -186,6 +192,7 @@ def compute(results: Any, system: Any = None) -> Metrics:
     elif len(missing) < len(ESTIMATES):
         values["estimate_drift_max"] = math.nan
         lines.append(f"  estimates settle: not judged (needs a run of at least {2 * DRIFT_WINDOW:g} s)")
+    _safety_claim(results, time, out)
     for key, column, limit, motor in (("T1_peak", "mrac.T_1", T1_LIMIT, "feedback motor"),
                                       ("T2_peak", "mrac.T_2", T2_LIMIT, "drive motor")):
         data = _column(results, column)
@@ -203,3 +210,39 @@ def compute(results: Any, system: Any = None) -> Metrics:
             out.violations.append(f"{column}: peak {peak_t:.3f} N.m exceeds the {motor}'s {limit:g} N.m "
                                   f"at t = {where:.3f} s")
     return out
+
+
+#: (first fault code, bitmask of every fault) columns of the safety layer: simulated, then the rig's
+SAFETY_COLUMNS = (("sbw_bus.fault", "sbw_bus.faults"), ("sbw_plant.safety_fault", "sbw_plant.safety_faults"))
+
+
+def _safety_claim(results: Any, time: np.ndarray, out: Metrics) -> None:
+    """The rig safety layer's line: no fault (PASS), or the faults it latched and when (FAIL)."""
+    from fmus.sbw_common.safety import Fault, fault_bit, fault_names
+
+    for code_column, mask_column in SAFETY_COLUMNS:
+        codes = _column(results, code_column)
+        if codes is None:
+            continue
+        codes = np.where(codes == int(Fault.SHUTDOWN), 0.0, codes)  # the end of a rig run
+        masks = _column(results, mask_column)
+        mask = int(np.max(masks)) if masks is not None and masks.size else 0
+        mask &= ~fault_bit(Fault.SHUTDOWN)
+        latched = np.flatnonzero(codes != 0)
+        if latched.size == 0 and not mask:
+            out.values["safety_fault"] = 0.0
+            out.lines.append(f"  rig safety ({code_column}): no fault: PASS")
+            return
+        first = int(latched[0]) if latched.size else 0
+        code = int(codes[first]) if latched.size else 0
+        out.values["safety_fault"] = float(code)
+        try:
+            name = Fault(code).name
+        except ValueError:
+            name = f"code {code}"
+        others = [n for n in fault_names(mask) if n != name]
+        also = f" (then also {', '.join(others)})" if others else ""
+        out.lines.append(f"  rig safety ({code_column}): {name} latched at t = {float(time[first]):.3f} s"
+                         f"{also}; the rig went to its safe state: FAIL")
+        out.violations.append(f"{code_column}: safety fault {name} latched at t = {float(time[first]):.3f} s")
+        return
