@@ -267,9 +267,10 @@ def apply_controller_settings(cfg: RigConfig, system: Any) -> list[str]:
     return [f"rig controller settings ({cfg.where} [controller.set]; --set overrides): {shown}"]
 
 
-def connect_demands(system: Any) -> list[tuple[str, str]]:
+def connect_demands(system: Any) -> list[Any]:
     """Connect the controller's ``T_i_demand`` outputs to the rig's ``sbw_plant`` (the safety
-    layer's demand check); the connections added, as (source, target) names.
+    layer's demand check); the :class:`cosim.engine.system.Connection` objects added (the rig
+    session removes them again when it closes, so the system runs without the rig afterwards).
 
     The controller is the instance whose ``T_1`` / ``T_2`` feed ``sbw_plant``; a controller
     without demand outputs is left alone (the demand check is then off).
@@ -290,9 +291,10 @@ def connect_demands(system: Any) -> list[tuple[str, str]]:
         connector = getattr(component, "connectors", {}).get(f"T_{i}_demand") if component else None
         if connector is None or connector.kind != "output":
             continue
-        connections.append(Connection((source, f"T_{i}_demand"), ("sbw_plant", f"T_{i}_demand"),
-                                      where="hil.rig.connect_demands (the safety layer's demand check)"))
-        added.append((f"{source}.T_{i}_demand", f"sbw_plant.T_{i}_demand"))
+        connection = Connection((source, f"T_{i}_demand"), ("sbw_plant", f"T_{i}_demand"),
+                                where="hil.rig.connect_demands (the safety layer's demand check)")
+        connections.append(connection)
+        added.append(connection)
     return added
 
 
@@ -318,6 +320,7 @@ def units_for(config: str | Path | RigConfig, system: Any, results_path: str | P
         for line in apply_controller_settings(cfg, system):
             if verbose:
                 print(line)
-        connect_demands(system)
     session = RigSession(cfg, results_path, verbose)
+    if system is not None:
+        session.connected = (system.connections, connect_demands(system))
     return session.units()

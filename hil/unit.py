@@ -198,6 +198,11 @@ class RigSession:
         self.requests = {"T_1": 0.0, "T_2": 0.0, "tau_road": 0.0}
         #: the controller's demands before its clamp (None: not connected, the demand check is off)
         self.demands: dict[str, float | None] = {"T_1_demand": None, "T_2_demand": None}
+        #: (time at the end of the step, record) of every fault latched while stepping: the time is
+        #: the results' row that first shows it, as the *_rig systems' sbw_bus.fault column does
+        self.fault_times: list[tuple[float, Any]] = []
+        #: connections hil.rig.units_for added to the system (removed again on close)
+        self.connected: tuple[list, list] | None = None
         self.plant_parameters: dict[str, Any] = {}
         self.driver_parameters: dict[str, Any] = {}
         self.measured = {"theta_1": 0.0, "dtheta_1": 0.0, "theta_2": 0.0, "dtheta_2": 0.0,
@@ -430,9 +435,11 @@ class RigSession:
 
     def _tell_driver(self, faults_before: int, time_: float) -> None:
         """Tell the person at the wheel (the run's console) at once what latched and what happens."""
+        new = self.monitor.history[faults_before:]
+        self.fault_times.extend((time_, record) for record in new)
         if not self.verbose:
             return
-        for record in self.monitor.history[faults_before:]:
+        for record in new:
             if record.fault == Fault.SHUTDOWN:
                 continue
             if record.fault in RAMPED_FAULTS and self.monitor.ramping:
@@ -607,6 +614,10 @@ class RigSession:
         if self._closed:
             return
         self._closed = True
+        if self.connected is not None:
+            connections, added = self.connected
+            connections[:] = [c for c in connections if not any(c is a for a in added)]
+            self.connected = None
         self.print_report()
         try:
             if self.bus is not None:

@@ -49,10 +49,10 @@ Policy (the tolerances are :class:`SafetyLimits` fields):
 Every fault latches the safe state until :meth:`SafetyMonitor.arm` is called
 explicitly (which refuses while the e-stop is pressed).  After a loss-of-control
 fault (:data:`RAMPED_FAULTS`: the bus and the sensors still work) the torques
-ramp to zero within ``ramp_down_time`` (each at ``limit * cycle_time /
-ramp_down_time`` per cycle) with the motors enabled, then both motors are
-disabled; after any other fault (bus, E2E, e-stop, rig, non-finite command) the
-torque is zero and the motors disabled at once.  After a re-arm, torque ramps
+ramp linearly from where they were to zero over ``ramp_down_time`` with the
+motors enabled, then both motors are disabled; after any other fault (bus, E2E,
+e-stop, rig, non-finite command) the torque is zero and the motors disabled at
+once.  After a re-arm, torque ramps
 up from zero at the rate limits.
 """
 
@@ -68,7 +68,7 @@ __all__ = [
     "CAN_ERR_RESTARTED", "CAN_ERR_TRX", "CAN_ERR_TX_TIMEOUT", "RAMPED_FAULTS", "Command", "Fault",
     "FaultRecord", "SafetyLimits", "SafetyMonitor", "beyond", "clamp_torque", "counter_delta", "counter_ok",
     "cycles_for", "encoder_step_ok", "error_frame_is_bus_off", "fault_bit", "fault_names", "is_stale",
-    "limit_command", "persisted", "ramp_step", "ramp_to_zero", "rate_limit", "tracking_error", "window_speed",
+    "limit_command", "persisted", "ramp_cycles", "ramp_value", "rate_limit", "tracking_error", "window_speed",
 ]
 
 #: SocketCAN error frame classes (linux/can/error.h), carried in the CAN ID
@@ -271,21 +271,17 @@ def window_speed(angle_then: float, angle_now: float, cycles: int, cycle_time: f
     return (angle_now - angle_then) / (max(1, cycles) * cycle_time)
 
 
-def ramp_step(limit: float, cycle_time: float, ramp_down_time: float) -> float:
-    """Per-cycle torque step of the ramp to zero: any torque within ``limit`` reaches 0 within
-    ``ramp_down_time`` (0: the whole limit, i.e. zero at once)."""
-    if ramp_down_time <= 0.0:
-        return math.inf
-    return limit * cycle_time / ramp_down_time
+def ramp_cycles(ramp_down_time: float, cycle_time: float) -> int:
+    """The cycles of the ramp to zero (0: none, the torque is cut at once)."""
+    return int(cycles_for(ramp_down_time, cycle_time))
 
 
-def ramp_to_zero(value: float, step: float) -> float:
-    """``value`` moved towards 0 by at most ``step`` (never past it)."""
-    if value > step:
-        return value - step
-    if value < -step:
-        return value + step
-    return 0.0
+def ramp_value(start: float, cycles_done: int, cycles: int) -> float:
+    """The ramp from ``start`` to 0 in ``cycles`` equal steps, after ``cycles_done`` of them:
+    ``start * ((cycles - done) / cycles)``, exactly 0 from the last step on."""
+    if cycles_done >= cycles:
+        return 0.0
+    return start * ((cycles - cycles_done) / cycles)
 
 
 # -- the state machine -----------------------------------------------------------
@@ -358,8 +354,9 @@ class SafetyMonitor:
         self._demand_cycles = 0
         self._tracking_allowed = cycles_for(lim.max_tracking_time, lim.cycle_time)
         self._demand_allowed = cycles_for(lim.max_demand_time, lim.cycle_time)
-        self._ramp_steps = (ramp_step(lim.t1_limit, lim.cycle_time, lim.ramp_down_time),
-                            ramp_step(lim.t2_limit, lim.cycle_time, lim.ramp_down_time))
+        self._ramp_cycles = ramp_cycles(lim.ramp_down_time, lim.cycle_time)
+        self._ramp_from = (0.0, 0.0)
+        self._ramp_done = 0
         self._ramping = False
 
     # -- state --------------------------------------------------------------
@@ -391,10 +388,12 @@ class SafetyMonitor:
             self.fault = fault
         was_armed = self.armed
         self.armed = False
-        ramp = (first and was_armed and fault in RAMPED_FAULTS and self.limits.ramp_down_time > 0.0
+        ramp = (first and was_armed and fault in RAMPED_FAULTS and self._ramp_cycles > 0
                 and (self._t1 != 0.0 or self._t2 != 0.0))
         if ramp:
             self._ramping = True
+            self._ramp_from = (self._t1, self._t2)
+            self._ramp_done = 0
         else:
             self._ramping = False
             self._t1 = self._t2 = 0.0
@@ -549,9 +548,10 @@ class SafetyMonitor:
 
     def _ramp_down(self) -> Command:
         """One cycle of the ramp to zero; at zero the motors are disabled and the ramp ends."""
-        self._t1 = ramp_to_zero(self._t1, self._ramp_steps[0])
-        self._t2 = ramp_to_zero(self._t2, self._ramp_steps[1])
-        if self._t1 == 0.0 and self._t2 == 0.0:
+        self._ramp_done += 1
+        self._t1 = ramp_value(self._ramp_from[0], self._ramp_done, self._ramp_cycles)
+        self._t2 = ramp_value(self._ramp_from[1], self._ramp_done, self._ramp_cycles)
+        if self._ramp_done >= self._ramp_cycles:
             self._ramping = False
             return Command(0.0, 0.0, False, self.fault)
         return Command(self._t1, self._t2, True, self.fault)
