@@ -9,7 +9,7 @@ same virtual channel sees every frame, as ``candump`` would.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import can
 import pytest
@@ -57,6 +57,9 @@ class Rig:
 def open_rig() -> Rig:
     cfg = load_config("emulated")
     cfg.on_fault = "continue"
+    # the requests here are constants, not a closed loop: the tracking check, which judges a loop
+    # (tests/test_rig_safety.py), would latch TRACKING after a re-arm on the sensor_jump's offset
+    cfg.limits = replace(cfg.limits, max_tracking_error=math.inf)
     units = units_for(cfg, None, verbose=False)
     plant, driver = units["sbw_plant"], units["driver"]
     driver.set({"profile": "step", "step_amplitude": 0.5, "step_time": 0.0})
