@@ -154,7 +154,9 @@ def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_st
     None: the MRAC's default dead zone (dead_zone_2 = 0.035 rad/s).  0.145 rad/s: a dead
     zone above the unquantised floor (0.035) plus the worst-case quantisation
     error of r_2 (hil.velocity: (alpha/h + mu_2/2) * q per encoder = 0.110
-    rad/s): it only delays the ratchet.  Measured: COMMAND_SATURATED within 2 s in both cases (in
+    rad/s): it only delays the ratchet.  Measured: the safety layer's demand check (the MRAC's
+    T_2_demand beyond the drive's 70 N.m for 15 ms) latches DEMAND_SATURATED at 0.26 s (slalom) and
+    0.96 s (circle); before the demand check it was COMMAND_SATURATED within 2 s in both cases (in
     the slalom with the 0.145 zone the rig's level-crossing torque estimate keeps r_2 inside the
     zone: no divergence within 6 s, so the circle shows it).  The pure loop with the same gains runs
     (the ``pure`` fixture).
@@ -172,14 +174,14 @@ def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_st
     if dead_zone_2 is not None:
         sets["mrac.dead_zone_2"] = dead_zone_2
     try:
-        with pytest.raises(SimulationError, match="COMMAND_SATURATED"):
+        with pytest.raises(SimulationError, match="DEMAND_SATURATED"):
             simulate(system, stop_time=2.5, set_values=sets, replace_units=units)
     finally:
         for unit in units.values():
             unit.close()
         system.close()
     session = units["sbw_plant"].session
-    assert session.monitor.fault.name == "COMMAND_SATURATED"
+    assert session.monitor.fault.name == "DEMAND_SATURATED"
 
 
 def fine_sensor_config(tmp_path):

@@ -400,3 +400,20 @@ def test_no_fault_where_the_loop_keeps_control(name: str, rig_systems) -> None:
     assert not np.any(res["sbw_bus.fault"]) and not np.any(res["sbw_bus.safe_state"])
     _, lag = true_lag(res)
     assert np.max(lag) < BOUND  # the bound is not merely out of reach of the check
+
+
+def test_a_limit_set_with_set_acts_alike_on_the_simulated_and_the_emulated_rig(rig_systems) -> None:
+    """``--set sbw_bus.max_tracking_error`` (simulation) and ``--set sbw_plant.max_tracking_error``
+    (the rig's unit, over the configuration's [limits]): a bound of half a count latches TRACKING
+    in the nominal circle, in the same cycle on both."""
+    tight = 0.5 * Q
+    res = simulate(rig_systems["circle"], stop_time=0.4, set_values={"sbw_bus.max_tracking_error": tight},
+                   quiet=True)
+    fault = np.asarray(res["sbw_bus.fault"])
+    assert np.any(fault) and Fault(int(fault[np.argmax(fault != 0)])) == Fault.TRACKING
+    latched = first_time(np.asarray(res.time), fault != 0)
+    session, error = rig_run("circle", 0.4, {"sbw_plant.max_tracking_error": tight}, {})
+    assert error is not None and "TRACKING" in str(error)
+    assert session.monitor.limits.max_tracking_error == tight
+    when, record = session.fault_times[0]
+    assert record.fault == Fault.TRACKING and when == pytest.approx(latched, abs=1e-9)
