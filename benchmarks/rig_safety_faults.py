@@ -6,7 +6,7 @@ tracking bound, and when: the loss of control), once with the defaults (the faul
 latched, and the latency from the crossing).  ``--emulated`` runs the injected cases through the
 emulated rig too (``--rig emulated``, real time) and prints the rig's fault and its time.
 
-    python benchmarks/rig_safety_faults.py                 # ~80 runs of 3 s, a few minutes
+    python benchmarks/rig_safety_faults.py                 # ~90 runs of 3 s, a few minutes
     python benchmarks/rig_safety_faults.py --injected      # only the injected losses of control
     python benchmarks/rig_safety_faults.py --emulated      # ... and the same through the emulated rig
 
@@ -130,6 +130,8 @@ def main() -> int:
         print("| case | lag (counts) | crossed (s) | fault | at (s) | latency (ms) |")
         print("|---|---|---|---|---|---|")
         for name, (sets, options) in cases.items():
+            if system_name == "slalom" and "driver.profile" in sets:
+                continue  # the two systems differ only in the driver's profile: the circle's row
             lag, crossed, fault, at = one(system, sets, args.stop_time)
             label = ("injected: " if options is not None else "") + name
             print(row(label, lag, crossed, fault, at), flush=True)
