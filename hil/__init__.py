@@ -4,7 +4,8 @@ Where the rig boundary is:
 
 * :mod:`hil.matrix` + ``sbw_rig.dbc``: the CAN matrix (cantools), AUTOSAR E2E
   profile 2 CRC and alive counters, bus load;
-* :mod:`hil.safety`: pure checks and the latching safety state machine;
+* :mod:`hil.safety`: pure checks and the latching safety state machine (written once in
+  :mod:`fmus.sbw_common.safety`, which the ``*_rig`` systems' ``sbw_bus`` unit runs too);
 * :mod:`hil.velocity`: velocity from encoder counts;
 * :mod:`hil.realtime`: the loop clock (absolute deadlines, overruns);
 * :mod:`hil.bus`: python-can buses from configuration, BLF/ASC traffic logs;

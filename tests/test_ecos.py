@@ -115,6 +115,14 @@ def fmu_start_values(system: Any) -> dict[str, Any]:
     return {f"{i}.{v}": system.components[i].fmu.variables[v].start for (i, v) in system.parameter_values()}
 
 
+#: unconnected direct-feedthrough outputs that depend on the unit's state as well (the MRAC's demand
+#: before its clamp, issue 22): Ecos reads them after the exchange, with the state before the next
+#: step, our master after that step, with its new estimates, so the one-row shift does not line them
+#: up (0.014 N.m, one adaptation step).  Where nothing clamps (the thesis systems) they equal T_1 /
+#: T_2, which are compared through the inputs they feed; in the *_rig systems they feed sbw_bus.
+NOT_SHIFTABLE = {"mrac.T_1_demand", "mrac.T_2_demand"}
+
+
 def compare(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> tuple[int, list[str]]:
     """(columns compared, failures).  Ecos logs after the step's exchange, so inputs and the
     direct-feedthrough outputs (re-read with those inputs) are one row early; a connected one of those
@@ -129,7 +137,7 @@ def compare(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> tuple[in
         is_input = system.components[inst].fmu.variables[var].causality == "input"
         c = np.asarray(ours[key], dtype=float)
         n = min(len(e), len(c) - 1)
-        if key in shifted and key in connected:
+        if key in shifted and (key in connected or key in NOT_SHIFTABLE):
             continue
         lead = 1 if is_input or key in shifted else 0
         error = float(np.max(np.abs(e[:n] - c[lead : n + lead])))
