@@ -417,3 +417,33 @@ def test_a_limit_set_with_set_acts_alike_on_the_simulated_and_the_emulated_rig(r
     assert session.monitor.limits.max_tracking_error == tight
     when, record = session.fault_times[0]
     assert record.fault == Fault.TRACKING and when == pytest.approx(latched, abs=1e-9)
+
+
+class _Results:
+    """Columns by name, as the metrics read them."""
+
+    def __init__(self, **columns) -> None:
+        self.columns = {name.replace("__", "."): np.asarray(v, dtype=float) for name, v in columns.items()}
+        self.time = np.arange(len(next(iter(self.columns.values())))) * H
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+
+def test_the_claim_lines_name_the_latched_faults() -> None:
+    from cosim.metrics import sbw
+
+    none = sbw.compute(_Results(sbw_bus__fault=[0, 0, 0], sbw_bus__faults=[0, 0, 0]))
+    assert "  rig safety (sbw_bus.fault): no fault: PASS" in none.lines and not none.violations
+    mask = fault_bit(Fault.TRACKING) | fault_bit(Fault.BUS_OFF)
+    hit = sbw.compute(_Results(sbw_bus__fault=[0, 14, 14, 14], sbw_bus__faults=[0, 16384, mask, mask]))
+    line = next(x for x in hit.lines if "rig safety" in x)
+    assert "TRACKING latched at t = 0.001 s" in line and "BUS_OFF" in line and line.endswith("FAIL")
+    assert hit.values["safety_fault"] == 14.0 and hit.violations
+    # a rig run's end (SHUTDOWN) is no fault
+    end = sbw.compute(_Results(sbw_plant__safety_fault=[0, 0, 11],
+                               sbw_plant__safety_faults=[0, 0, fault_bit(Fault.SHUTDOWN)]))
+    assert "  rig safety (sbw_plant.safety_fault): no fault: PASS" in end.lines
