@@ -26,7 +26,9 @@ from __future__ import annotations
 
 import base64
 import copy
+import os
 import pickle
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from operator import itemgetter
 from typing import Any, Protocol
@@ -198,6 +200,7 @@ class ShellSlave(Fmi2Slave):
                 self._values[var.name] = [cast(var.start_of(i)) for i in range(var.size)]
             for i, scalar in enumerate(var.scalar_names()):
                 self.register_variable(self._make_scalar(var, i, scalar), nested=False)
+        self._apply_declared_starts(kwargs.get("resources"))
 
         # value reference -> getter/setter by FMI type, for the batched get_*/set_* below
         self._access: dict[str, tuple[dict[int, Any], dict[int, Any]]] = {t: ({}, {}) for t in _TYPES}
@@ -206,6 +209,29 @@ class ShellSlave(Fmi2Slave):
             getters[vr] = scalar_var.getter
             if scalar_var.setter is not None:
                 setters[vr] = scalar_var.setter
+
+    def _apply_declared_starts(self, resources: Any) -> None:
+        """Start from the start values the FMU's own ``modelDescription.xml`` declares.
+
+        FMI 2.0: after ``fmi2Instantiate`` every variable has the start value of the model description.
+        A system's copy of a unit (``resources/<unit>.fmu`` of a bundled SSP) declares the system's
+        values there, with the same binaries and code, so a host that applies no binding (or cannot
+        set an Enumeration) runs the system.  The model description of the extracted FMU is the
+        parent folder's of ``resources``; without one (the build's probe), ``VARIABLES`` stand.
+        """
+        for scalar, text in _declared_starts(resources).items():
+            base, _, rest = scalar.partition("[")
+            var = self._by_name.get(base)
+            if var is None or var.causality not in ("parameter", "input"):
+                continue
+            try:
+                value = _parse_start(var.type, text)
+            except ValueError:
+                continue  # the host's validation reports a broken start value
+            if rest:
+                self._values[base][int(rest[:-1]) - 1] = value
+            else:
+                self._values[base] = value
 
     # -- value access: pythonfmu's get_*/set_* with one dict lookup per value --------------
     # (pythonfmu looks up, type-checks and casts each value in a Python loop: as much time as a
@@ -554,6 +580,56 @@ class ShellSlave(Fmi2Slave):
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
         return pickle.loads(base64.b64decode(state))
+
+
+#: model description path -> (size, mtime_ns, {scalar: start text}): one parse per process and file
+_STARTS_SEEN: dict[str, tuple[int, int, dict[str, str]]] = {}
+
+
+def _declared_starts(resources: Any) -> dict[str, str]:
+    """{scalar name: start text} of the parameters and inputs of the model description beside
+    ``resources`` (a path or a ``file:`` URI); {} when there is none."""
+    if not resources:
+        return {}
+    folder = str(resources)
+    if folder.startswith("file:"):
+        from urllib.parse import unquote, urlparse
+
+        folder = unquote(urlparse(folder).path)
+    path = os.path.join(os.path.dirname(os.path.normpath(folder)), "modelDescription.xml")
+    try:
+        st = os.stat(path)
+    except OSError:
+        return {}
+    seen = _STARTS_SEEN.get(path)
+    if seen is not None and seen[:2] == (st.st_size, st.st_mtime_ns):
+        return seen[2]
+    starts: dict[str, str] = {}
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return {}
+    for sv in root.iter("ScalarVariable"):
+        if sv.get("causality") not in ("parameter", "input"):
+            continue
+        node = next(iter(sv), None)
+        if node is not None and node.get("start") is not None:
+            starts[sv.get("name", "")] = node.get("start", "")
+    _STARTS_SEEN[path] = (st.st_size, st.st_mtime_ns, starts)
+    return starts
+
+
+def _parse_start(vtype: str, text: str) -> Any:
+    """A start attribute as the value the shell stores (an Enumeration's FMI value, an int)."""
+    if vtype == "Real":
+        return float(text)
+    if vtype in ("Integer", "Enumeration"):
+        return int(text)
+    if vtype == "Boolean":
+        if text.strip() not in ("true", "false", "1", "0"):
+            raise ValueError(text)
+        return text.strip() in ("true", "1")
+    return text
 
 
 def enumeration_parameter(name: str, items: Any, description: str, start: str | None = None) -> Var:

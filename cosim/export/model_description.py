@@ -65,6 +65,8 @@ class ScalarRecord:
     type_name: str = ""
     items: tuple[str, ...] = ()
     item_descriptions: tuple[str, ...] = ()
+    #: the unit's start value (``Var.start`` of this element)
+    start: Any = None
 
     @property
     def xml_tag(self) -> str:
@@ -93,6 +95,7 @@ def scalar_records(variables: Iterable[Any]) -> list[ScalarRecord]:
                     unit=unit or "1",
                     description=var.description or "",
                     depends_on=tuple(var.depends_on),
+                    start=var.start_of(index),
                     **_enumeration_fields(var),
                 )
             )
@@ -225,6 +228,10 @@ def patch_model_description(
         if record.type == "Real":
             type_node.set("unit", record.unit)
             units_used.append(record.unit)
+            if type_node.get("start") is not None and isinstance(record.start, (int, float)):
+                # pythonfmu writes 16 digits; the shell starts from this text (FMI 2.0: the start value
+                # is the value after instantiation), so it is the exact double
+                type_node.set("start", _format_number(record.start))
     missing = sorted(set(by_name) - set(index_of))
     if missing:
         raise ModelDescriptionError(f"variables in VARIABLES but not registered: {', '.join(missing)}")

@@ -196,7 +196,7 @@ def ssp_path(system: str, build_dir: Path = BUILD_DIR) -> Path:
 def _writer_digest() -> str:
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for name in ("../ssp/writer.py", "systems.py", "system_source.py"):
+    for name in ("../ssp/writer.py", "systems.py", "system_source.py", "system_fmu.py", "initial_inputs.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
 
@@ -240,9 +240,18 @@ def build_system(
     stamp = _expected_stamp(source, bundles)
     if not force and read_stamp(out) == stamp:
         return out, False
-    from ..ssp.writer import write_ssp  # only when (re)writing: the up-to-date check is every run's
+    import tempfile
 
-    write_ssp(source, fmus, out, stamp=stamp)
+    from ..ssp.writer import write_ssp  # only when (re)writing: the up-to-date check is every run's
+    from .initial_inputs import initial_inputs
+
+    # first the FMUs with the system's parameters, to initialize the system once; then its FMUs
+    # declare the driven inputs' values at the end of that initialization too (initial_inputs)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f".{out.stem}_", dir=out.parent) as tmp:
+        first = write_ssp(source, fmus, Path(tmp) / out.name, stamp=stamp)
+        inputs = initial_inputs(first)
+    write_ssp(source, fmus, out, stamp=stamp, input_starts=inputs)
     return out, True
 
 

@@ -126,8 +126,11 @@ class FmuInterface:
 
 
 class _Writer:
-    def __init__(self, source: SystemSource, fmus: Mapping[str, Path]) -> None:
+    def __init__(self, source: SystemSource, fmus: Mapping[str, Path],
+                 input_starts: Mapping[str, Mapping[str, Any]] | None = None) -> None:
         self.source = source
+        #: instance -> {input scalar: value when initialization ends} (docs/other_tools.md)
+        self.input_starts = {k: dict(v) for k, v in (input_starts or {}).items()}
         self.path = source.path
         missing = sorted(set(source.units) - set(fmus))
         if missing:
@@ -135,6 +138,8 @@ class _Writer:
         self.fmu_files = dict(fmus)
         self.interfaces = {unit: FmuInterface(Path(fmus[unit])) for unit in source.units}
         self.units_used: dict[str, Any] = {}
+        #: instance -> its FMU's archive member (set by fmu_members)
+        self.fmu_member: dict[str, str] = {}
 
     def fail(self, where: str, message: str) -> InputError:
         return InputError(f"{self.path}: {where}: {message}")
@@ -328,14 +333,53 @@ class _Writer:
         if len(node):
             parent.append(node)
 
+    # -- the system's FMUs: the unit's FMU with the system's start values ---------------------
+    def start_texts(self, comp: ComponentSource, values: Mapping[str, Any]) -> dict[str, str]:
+        """{scalar: start attribute text} of the default set's values and the initial inputs."""
+        from ..export.model_description import _format_number
+
+        fmu = self.interface(comp.name)
+        texts: dict[str, str] = {}
+        merged = {**values, **self.input_starts.get(comp.name, {})}
+        for name, value in merged.items():
+            var = fmu.variables.get(name)
+            if var is None:
+                raise self.fail(f"components.{comp.name}",
+                                f"the FMU {comp.unit}.fmu has no variable {name!r}")
+            if value is None:
+                continue
+            vtype, text = self.typed_value(f"components.{comp.name}.{name}", var, value)
+            texts[name] = _format_number(float(text)) if vtype == "Real" else text
+        return texts
+
+    def fmu_members(self, sets: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> dict[str, bytes]:
+        """``resources/<unit>.fmu`` per unit, its start values the system's (:mod:`cosim.export.system_fmu`);
+        a unit whose instances need different start values gets ``resources/<unit>.<instance>.fmu``."""
+        from ..export.system_fmu import system_fmu
+
+        src = self.source
+        by_unit: dict[str, dict[str, dict[str, str]]] = {}
+        for comp in src.components.values():
+            texts = self.start_texts(comp, sets[comp.name].get(src.default_set, {}))
+            by_unit.setdefault(comp.unit, {})[comp.name] = texts
+        members: dict[str, bytes] = {}
+        for unit in sorted(by_unit):
+            variants = by_unit[unit]
+            shared = len({repr(sorted(t.items())) for t in variants.values()}) == 1
+            for instance, texts in sorted(variants.items()):
+                member = f"resources/{unit}.fmu" if shared else f"resources/{unit}.{instance}.fmu"
+                self.fmu_member[instance] = member
+                if member not in members:
+                    members[member] = system_fmu(self.fmu_files[unit], texts,
+                                                 where=f"{self.path}: components.{instance} ({unit}.fmu)")
+        return members
+
     # -- the whole archive ----------------------------------------------------------
     def ssd_and_members(self) -> dict[str, bytes]:
         """``SystemStructure.ssd`` (default set), a variant SSD per named set, the FMUs and .ssv files."""
         src = self.source
-        members: dict[str, bytes] = {}
-        for unit in sorted(src.units):
-            members[f"resources/{unit}.fmu"] = Path(self.fmu_files[unit]).read_bytes()
         sets = {comp.name: self.parameter_sets(comp) for comp in src.components.values()}
+        members: dict[str, bytes] = self.fmu_members(sets)
         for comp_name, comp_sets in sets.items():
             comp = src.components[comp_name]
             for set_name, values in comp_sets.items():
@@ -356,7 +400,7 @@ class _Writer:
         elements = etree.SubElement(system, _q("ssd", "Elements"))
         for comp in src.components.values():
             el = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, type=FMU_TYPE,
-                                  source=f"resources/{comp.unit}.fmu")
+                                  source=self.fmu_member[comp.name])
             if comp.description:
                 el.set("description", comp.description)
             self.connectors(el, comp)
@@ -407,9 +451,11 @@ def schema_problems(ssd_bytes: bytes) -> list[str]:
     return [f"line {e.line}: {e.message}" for e in schema.error_log]
 
 
-def ssp_members(source: SystemSource, fmus: Mapping[str, Path]) -> dict[str, bytes]:
-    """Every member of the SSP archive of ``source`` (FMUs given per unit name)."""
-    return _Writer(source, fmus).ssd_and_members()
+def ssp_members(source: SystemSource, fmus: Mapping[str, Path],
+                input_starts: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, bytes]:
+    """Every member of the SSP archive of ``source`` (FMUs given per unit name; ``input_starts``:
+    instance -> {input: start value} for the system's FMUs, see :func:`write_ssp`)."""
+    return _Writer(source, fmus, input_starts).ssd_and_members()
 
 
 def write_ssp(
@@ -419,11 +465,16 @@ def write_ssp(
     *,
     stamp: dict[str, Any] | None = None,
     validate: bool = True,
+    input_starts: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
-    """Write the SSP archive of ``source`` to ``dest`` (sorted members, fixed dates, atomic)."""
+    """Write the SSP archive of ``source`` to ``dest`` (sorted members, fixed dates, atomic).
+
+    ``input_starts`` (instance -> {input scalar: value}): start values of driven inputs, the values
+    they have when the system's initialization ends (:func:`cosim.export.systems.initial_inputs`), so
+    that a host with no feedthrough pass at initialization starts where one with passes does."""
     from ..export.deterministic_zip import write_deterministic_zip
 
-    members = ssp_members(source, fmus)
+    members = ssp_members(source, fmus, input_starts)
     if validate:
         for name in [SSD_NAME] + [variant_member(s) for s in source.parameter_sets]:
             problems = schema_problems(members[name])
