@@ -76,12 +76,16 @@ def _record(ssp: str, stop: float, out: str) -> None:
     np.savez(out, **arrays)
 
 
-def run_libcosim(ssp: str | Path, stop: float, timeout: float = 600.0) -> tuple[dict[str, np.ndarray],
-                                                                            dict[str, np.ndarray], float]:
-    """(times, values, wall seconds) per Real output ``instance.variable``, from libcosim."""
+def run_libcosim(ssp: str | Path, stop: float, timeout: float = 600.0, *,
+                 view: bool = True) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], float]:
+    """(times, values, wall seconds) per Real output ``instance.variable``, from libcosim.
+
+    ``view``: run :func:`libcosim_view` of the SSP (its Enumerations settable); ``False``: the SSP as
+    it is (a bundled SSP's FMUs carry the system's values as start values, Enumerations included)."""
     with tempfile.TemporaryDirectory(prefix="cosim_libcosim_") as tmp:
         out = Path(tmp) / "run.npz"
-        target = str(libcosim_view(Path(ssp).resolve(), tmp))  # the child runs in its own folder
+        resolved = Path(ssp).resolve()
+        target = str(libcosim_view(resolved, tmp) if view else resolved)  # the child runs in its own folder
         command = [sys.executable, "-m", "cosim.libcosim_run", target, repr(float(stop)), str(out)]
         proc = subprocess.run(command, capture_output=True, text=True, timeout=timeout, cwd=tmp)
         if proc.returncode != 0 or not out.exists():

@@ -1,0 +1,135 @@
+"""Every bundled SSP is the same system in every SSP host (docs/other_tools.md).
+
+* A bundled SSP's FMUs are the unit's FMUs byte for byte, but for the start values in their model
+  descriptions (and the GUID that follows from them): the default set's parameters and the values
+  the driven inputs have when initialization ends.
+* That initialization is a fixed point: initializing the built SSP again gives the inputs' start
+  values back, so a host with any number of feedthrough passes starts where ours does.
+* libcosim runs the bundled SSP as it is (no Integer view: it cannot set an Enumeration, and need
+  not) and agrees with ``cosim run --algorithm jacobi`` to 1e-9 relative over 2 s.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.export.initial_inputs import initial_inputs
+from cosim.export.system_fmu import declared_starts, start_differences, with_start_values
+from cosim.export.systems import BUILD_DIR, build_system, list_systems
+from cosim.simulation import simulate
+from cosim.ssp import load_ssp
+
+SYSTEMS = sorted(list_systems())
+STOP = 2.0
+ROUNDOFF = 1e-12
+#: full-precision hosts agree to this, relative to a column's largest magnitude
+RELATIVE = 1e-9
+#: where last-bit differences of numpy kernels between libcosim's worker threads and our main thread
+#: are amplified: sbw_reference's finite-difference derivatives (1/h^2 = 1e6 on a second difference;
+#: measured up to 5.3e-8 over 2 s) and, in sbw_circle_rig, mrac's error and torque (2.6e-9).  The
+#: same figures with the SSPs from before the system FMUs, on libcosim's Integer view
+DIFFERENTIATED = {"sbw_reference.ddtheta_sw": 1e-7, "sbw_reference.ddtheta_sw_mean": 1e-7,
+                  "sbw_reference.ddy_rack": 1e-7, "sbw_reference.ddtheta_rw": 1e-7,
+                  "mrac.e_1": 1e-8, "mrac.r_1": 1e-8, "mrac.T_1": 1e-8}
+
+
+def _fmus(ssp: Path) -> dict[str, bytes]:
+    with zipfile.ZipFile(ssp) as zf:
+        return {name: zf.read(name) for name in zf.namelist() if name.endswith(".fmu")}
+
+
+def _unit_of(member: str) -> str:
+    return member.removeprefix("resources/").removesuffix(".fmu").split(".")[0]
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_a_systems_fmus_differ_from_the_units_only_in_start_values(name: str) -> None:
+    ssp, _ = build_system(list_systems()[name])
+    with load_ssp(ssp) as system:
+        bound = system.parameter_values()
+        components = {inst: comp.source for inst, comp in system.components.items()}
+    for member, data in _fmus(ssp).items():
+        unit_fmu = (BUILD_DIR / "fmus" / f"{_unit_of(member)}.fmu").read_bytes()
+        with zipfile.ZipFile(io.BytesIO(unit_fmu)) as a, zipfile.ZipFile(io.BytesIO(data)) as b:
+            assert a.namelist() == b.namelist() and a.comment == b.comment
+            for info in a.infolist():
+                if info.filename != "modelDescription.xml":
+                    assert a.read(info) == b.read(info.filename), (member, info.filename)
+            old, new = a.read("modelDescription.xml"), b.read("modelDescription.xml")
+        # the start values and the GUID are all that differ
+        starts = declared_starts(new)
+        assert with_start_values(old, starts) == new
+        if old != new:
+            strip = re.compile(rb'\s(?:guid|start)="[^"]*"')
+            assert strip.sub(b"", old) == strip.sub(b"", new)
+    # every bound value is its FMU's start value
+    fmus = _fmus(ssp)
+    for (inst, var), value in bound.items():
+        source = Path(str(components[inst])).name
+        member = next(m for m in fmus if m.endswith("/" + source))
+        with zipfile.ZipFile(io.BytesIO(fmus[member])) as zf:
+            text = declared_starts(zf.read("modelDescription.xml"))[var]
+        expected = value if isinstance(value, str) else value
+        if isinstance(value, bool):
+            assert text == ("true" if value else "false"), (inst, var)
+        elif isinstance(value, float):
+            assert float(text) == value, (inst, var, text, value)
+        elif isinstance(value, int):
+            assert int(text) == value, (inst, var)
+        else:
+            assert text == expected or text == str(expected), (inst, var)
+
+
+def test_the_slalom_fmu_runs_the_slalom_profile() -> None:
+    """The difference the enumeration makes: sbw_slalom's driver declares slalom (1), the unit circle (2)."""
+    ssp, _ = build_system(list_systems()["sbw_slalom"])
+    unit = (BUILD_DIR / "fmus" / "driver.fmu").read_bytes()
+    differences = start_differences(unit, _fmus(ssp)["resources/driver.fmu"])
+    assert differences["profile"] == ("2", "1")
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_initialization_is_a_fixed_point_of_the_declared_inputs(name: str) -> None:
+    ssp, _ = build_system(list_systems()[name])
+    found = initial_inputs(ssp)
+    assert found
+    fmus = _fmus(ssp)
+    with load_ssp(ssp) as system:
+        sources = {inst: Path(str(comp.source)).name for inst, comp in system.components.items()}
+    for inst, inputs in found.items():
+        member = next(m for m in fmus if m.endswith("/" + sources[inst]))
+        with zipfile.ZipFile(io.BytesIO(fmus[member])) as zf:
+            declared = declared_starts(zf.read("modelDescription.xml"))
+        for var, value in inputs.items():
+            assert float(declared[var]) == float(value), (inst, var, declared[var], value)
+
+
+libcosim_available = pytest.mark.skipif(
+    __import__("importlib.util").util.find_spec("libcosimpy") is None, reason="libcosimpy missing")
+
+
+@libcosim_available
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_libcosim_runs_the_bundled_ssp_as_it_is(name: str) -> None:
+    from cosim.libcosim_run import run_libcosim
+
+    ssp, _ = build_system(list_systems()[name])
+    ours = simulate(ssp, algorithm="jacobi", stop_time=STOP, record=["*"])
+    times, values, _ = run_libcosim(ssp, STOP, view=False)
+    compared, failures = 0, []
+    for key, x in values.items():
+        index = np.searchsorted(ours.time, times[key] - 1e-12)
+        assert len(index) >= round(STOP / ours.time[1]) - 1, key
+        mine = np.asarray(ours[key], dtype=float)[index]
+        scale = max(float(np.max(np.abs(x))), ROUNDOFF)
+        error = float(np.max(np.abs(mine - x))) / scale
+        compared += 1
+        if not error <= DIFFERENTIATED.get(key, RELATIVE):
+            failures.append(f"{key}: {error:.3g}")
+    assert compared > 20 and not failures, failures
