@@ -1,24 +1,17 @@
 """Ecos (``ecospy``'s C++ SSP host, by the authors of libcosim and pythonfmu) runs every bundled SSP.
 
-Ecos applies **no** parameter binding unless told ``--parameterSet NAME``, so without it each FMU runs
-with its own start values.  docs/parameter_sets.md: the units' defaults equal the bundled systems'
-defaults wherever no other bundled system needs another value, so for most systems that *is* the
-system; where it cannot be (sbw_slalom's driver profile, rehab_3link's arm), the test runs
-``cosim run --algorithm jacobi`` with the FMUs' start values as the reference and then Ecos with
-``--parameterSet <the default set>`` against the system itself.  That set holds FMI Enumerations
-(driver.profile, arm, ...), which Ecos 0.7 cannot set in any SSV encoding (it drops Enumeration
-variables; test_ecos_cannot_set_an_enumeration): the named run is on the SSP whose FMUs declare them
-as Integers (cosim.ssp.integer_enumerations, the binaries unchanged), and Ecos must apply every value.
+Ecos applies **no** parameter binding unless told ``--parameterSet NAME``, and it cannot set an FMI
+Enumeration in any SSV encoding (test_ecos_cannot_set_an_enumeration).  A bundled SSP's FMUs declare
+the system's values as their start values (cosim/export/system_fmu.py: the default set, Enumerations
+included, and the driven inputs as initialization leaves them), so Ecos without ``--parameterSet``
+runs the system the SSP names, whatever its initialization does.
 
-Ecos's CSV (6 decimals) against our Jacobi master to 1e-6 absolute: states and outputs without direct
-feedthrough row by row; Ecos logs a direct-feedthrough output after the step's exchange, with the new
-inputs, i.e. one row early (its known one-step shift): an unconnected one is compared with our next
-row, a connected one through the input it feeds, which both tools log with the value transferred.
-(An output declared feedthrough must be one: sbw_sensors' readings once were only sampled in the
-step, so Ecos logged them row for row with us, not one row early, and the unconnected counts showed it.)
-A system whose feedthrough chain is as long as its unit count (rehab: 4 links, 3 units) leaves Ecos's
-initialization one link short of ours and libcosim's (check_against_jacobi says how): there the start is
-compared, and the first step's inputs are asserted to be the only difference.
+Ecos's CSV (6 decimals) against our Jacobi master over 2 s, to 1e-6 absolute: states and outputs
+without direct feedthrough row by row; inputs one row early (Ecos logs after the step's exchange).
+A direct-feedthrough output is logged after the exchange too, from the step's new state and the next
+step's inputs, a point our master never samples: it is compared through what it is computed from
+(the states and the inputs it feeds).  (An output declared feedthrough must be one: sbw_sensors'
+readings once were only sampled in the step, and Ecos showed it.)
 """
 
 from __future__ import annotations
@@ -41,7 +34,7 @@ from cosim.simulation import simulate
 from cosim.ssp import load_ssp
 from cosim.ssp.integer_enumerations import integer_enumeration_view
 
-STOP = {"sbw": 1.0, "rehab": 0.2}  # simulated seconds: short (rehab plans its path at start)
+STOP = 2.0  # simulated seconds
 TOL = 1e-6  # Ecos writes 6 decimals: rounding 5e-7
 
 
@@ -57,10 +50,6 @@ def ecos(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert probe.returncode == 0, f"ecos does not start (libtbb12 missing? .ci/run installs it): " \
         f"{probe.stderr}"
     return exe
-
-
-def _stop(system: str) -> float:
-    return STOP["rehab" if system.startswith("rehab") else "sbw"]
 
 
 def run_ecos(exe: Path, ssp: Path, stop: float, step: float, workdir: Path,
@@ -110,17 +99,11 @@ def feedthrough_outputs(system: Any) -> set[str]:
     return found
 
 
-def fmu_start_values(system: Any) -> dict[str, Any]:
-    """What a host that applies no binding runs: every bound parameter at its FMU's start value."""
-    return {f"{i}.{v}": system.components[i].fmu.variables[v].start for (i, v) in system.parameter_values()}
-
-
 def compare(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> tuple[int, list[str]]:
     """(columns compared, failures).  Ecos logs after the step's exchange, so inputs and the
     direct-feedthrough outputs (re-read with those inputs) are one row early; a connected one of those
     outputs is checked through the input it feeds (the value transferred, the same in both tools)."""
     shifted = feedthrough_outputs(system)
-    connected = {str(c.source) for c in system.connections}
     failures, compared = [], 0
     for key, e in ecos_res.items():
         if key not in ours:
@@ -129,9 +112,12 @@ def compare(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> tuple[in
         is_input = system.components[inst].fmu.variables[var].causality == "input"
         c = np.asarray(ours[key], dtype=float)
         n = min(len(e), len(c) - 1)
-        if key in shifted and key in connected:
+        if key in shifted:
+            # logged after the exchange: the step's new state with the next step's inputs, a point our
+            # master never samples (row k + 1 has the old inputs, k + 2 the next state); a connected one
+            # is compared through the input it feeds, an unconnected one is only what it is computed from
             continue
-        lead = 1 if is_input or key in shifted else 0
+        lead = 1 if is_input else 0
         error = float(np.max(np.abs(e[:n] - c[lead : n + lead])))
         compared += 1
         if not error <= TOL:
@@ -139,86 +125,18 @@ def compare(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> tuple[in
     return compared, failures
 
 
-def first_step_input_differences(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> list[str]:
-    """Inputs a unit's first step sees differently in Ecos (its row 0) and in our master (row 1)."""
-    found = []
-    for key, e in ecos_res.items():
-        inst, var = key.split(".", 1)
-        if key in ours and system.components[inst].fmu.variables[var].causality == "input":
-            if abs(e[0] - float(ours[key][1])) > TOL:
-                found.append(key)
-    return found
-
-
-def start_differences(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> list[str]:
-    """Outputs without direct feedthrough (and parameters) that differ at t = 0."""
-    shifted = feedthrough_outputs(system)
-    return [k for k, e in ecos_res.items() if k in ours and k not in shifted
-            and system.components[k.split(".", 1)[0]].fmu.variables[k.split(".", 1)[1]].causality != "input"
-            and abs(e[0] - float(ours[k][0])) > TOL]
-
-
-def longest_feedthrough_chain(system: Any) -> int:
-    """Connections on the longest path output -> input -> (direct feedthrough) output -> input ..."""
-    feeds: dict[str, list[str]] = {}
-    for name, comp in system.components.items():
-        for out in comp.fmu.model_description.outputs:
-            for dep in out.dependencies or []:
-                if dep.causality == "input":
-                    feeds.setdefault(f"{name}.{dep.name}", []).append(f"{name}.{out.variable.name}")
-    targets: dict[str, list[str]] = {}
-    for c in system.connections:
-        targets.setdefault(str(c.source), []).append(str(c.target))
-    memo: dict[str, int] = {}
-
-    def links(output: str) -> int:
-        if output not in memo:
-            memo[output] = 0  # guards a (rejected anyway) algebraic loop
-            memo[output] = max((1 + max((links(o) for o in feeds.get(i, [])), default=0)
-                                for i in targets.get(output, [])), default=0)
-        return memo[output]
-
-    return max((links(o) for o in targets), default=0)
-
-
-def check_against_jacobi(ecos_res: dict[str, np.ndarray], ours: Any, system: Any) -> None:
-    compared, failures = compare(ecos_res, ours, system)
-    if longest_feedthrough_chain(system) >= len(system.components):
-        # Ecos's initialization propagates feedthrough chains one link less than libcosim and our
-        # Jacobi master (the transfer of its last initialization round is overwritten before it is
-        # set): a chain longer than that (rehab: controller.u -> patient.F -> arm.F_meas ->
-        # controller.tau_q -> arm.tau_q) reaches the first step with an older value, and the runs
-        # part from there.  What can be compared is the start: the same system, parameters and plan,
-        # and that the first step's inputs are the only difference.
-        assert first_step_input_differences(ecos_res, ours, system), "Ecos now initializes as we do"
-        assert not start_differences(ecos_res, ours, system), start_differences(ecos_res, ours, system)
-        assert compared > 20
-        return
-    assert compared > 20 and not failures, failures
-
-
 @pytest.mark.parametrize("name", sorted(list_systems()))
 def test_ecos_runs_the_bundled_ssp_without_parameter_set(name: str, ecos: Path, tmp_path: Path) -> None:
+    """No binding applied: the FMUs' start values are the system's (its parameters, Enumerations
+    included, and its driven inputs as initialization leaves them), so Ecos runs the system itself."""
     ssp, _ = build_system(list_systems()[name])
-    stop = _stop(name)
     with load_ssp(ssp) as system:
         step = system.experiment.step_size
-        defaults = system.parameter_values()
-        starts = fmu_start_values(system)
-        residual = {k: v for k, v in starts.items() if defaults[tuple(k.split(".", 1))] != v}
-        ecos_res, log = run_ecos(ecos, ssp, stop, step, tmp_path / "plain")
+        ecos_res, log = run_ecos(ecos, ssp, STOP, step, tmp_path / "plain")
         assert not unapplied(log), log[-2000:]  # no set applied, so none refused
-        ours = simulate(system, algorithm="jacobi", stop_time=stop, set_values=residual, record=["*"])
-        check_against_jacobi(ecos_res, ours, system)
-        if residual:  # the FMUs' own defaults cannot carry the whole system: select the set by name,
-            # in the SSP whose FMUs declare their Enumerations as Integers (Ecos cannot set an FMI
-            # Enumeration: test_ecos_cannot_set_an_enumeration), and every value must be applied
-            set_name = next(n for n in system.parameter_set_names if system.parameter_values(n) == defaults)
-            view = integer_enumeration_view(ssp, tmp_path / "view")
-            ecos_res, log = run_ecos(ecos, view, stop, step, tmp_path / "named", parameter_set=set_name)
-            assert not unapplied(log), sorted(unapplied(log))
-            ours = simulate(system, algorithm="jacobi", stop_time=stop, record=["*"])
-            check_against_jacobi(ecos_res, ours, system)
+        ours = simulate(system, algorithm="jacobi", stop_time=STOP, record=["*"])
+        compared, failures = compare(ecos_res, ours, system)
+        assert compared > 20 and not failures, failures
 
 
 def test_ecos_cannot_set_an_enumeration(ecos: Path, tmp_path: Path) -> None:
