@@ -133,3 +133,59 @@ def test_libcosim_runs_the_bundled_ssp_as_it_is(name: str) -> None:
         if not error <= DIFFERENTIATED.get(key, RELATIVE):
             failures.append(f"{key}: {error:.3g}")
     assert compared > 20 and not failures, failures
+
+
+def _fmpy_simulate_ssp(ssp: Path, stop: float, step: float, monkeypatch: pytest.MonkeyPatch) -> np.ndarray:
+    """FMPy's ``simulate_ssp``, its connectors starting at the FMUs' start values.
+
+    FMPy 0.3 (``fmpy/ssp/simulation.py``) sets every connector to 0.0 before the loop and its first
+    ``do_step`` writes those into the inputs, over the start values: the one change here reads each
+    input's start value into its connector after ``instantiate_fmu``.  It reads no step size from the
+    SSP (neither ``DefaultExperiment`` nor the OSP annotation: stop / 100 unless given)."""
+    import fmpy.ssp.simulation as fmpy_ssp
+
+    original = fmpy_ssp.instantiate_fmu
+
+    def instantiate_fmu(component, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202 - FMPy's
+        original(component, *args, **kwargs)
+        for connector in component.connectors:
+            if connector.kind == "input":
+                connector.value = fmpy_ssp.get_value(component, connector.name)
+
+    monkeypatch.setattr(fmpy_ssp, "instantiate_fmu", instantiate_fmu)
+    return fmpy_ssp.simulate_ssp(str(ssp), stop_time=stop, step_size=step)
+
+
+#: FMPy's run of the command bus (the second sbw_sensors instance of the rig systems) leaves ours from
+#: row 247 (circle) / 311 (slalom) on, with the SSPs from before the system FMUs too; not diagnosed
+FMPY_RIG = pytest.mark.xfail(strict=True, reason="FMPy's sbw_bus parts from ours (docs/other_tools.md)")
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=FMPY_RIG) if n.endswith("_rig") else n
+                                  for n in SYSTEMS])
+def test_fmpy_simulate_ssp_runs_the_bundled_ssp(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """FMPy applies no binding and makes no feedthrough pass at initialization: the system FMUs carry
+    both.  FMPy logs after the transfer: an output of its row k is ours of row k + 1, an input (the
+    value for the next step) ours of row k + 2."""
+    ssp, _ = build_system(list_systems()[name])
+    with load_ssp(ssp) as system:
+        step = float(system.experiment.step_size)
+        kinds = {f"{i}.{v}": var for i, c in system.components.items() for v, var in c.fmu.variables.items()}
+    theirs = _fmpy_simulate_ssp(ssp, STOP, step, monkeypatch)
+    ours = simulate(ssp, algorithm="jacobi", stop_time=STOP, record=["*"])
+    compared, failures = 0, []
+    for key in theirs.dtype.names[1:]:
+        var = kinds.get(key)
+        if var is None or var.type != "Real" or var.causality not in ("output", "input"):
+            continue
+        lead = 2 if var.causality == "input" else 1
+        x = np.asarray(theirs[key], dtype=float)
+        c = np.asarray(ours[key], dtype=float)
+        n = min(len(x), len(c) - lead)
+        assert n >= round(STOP / step) - 2, key
+        scale = max(float(np.max(np.abs(c))), ROUNDOFF)
+        error = float(np.max(np.abs(x[:n] - c[lead:n + lead]))) / scale
+        compared += 1
+        if not error <= RELATIVE:
+            failures.append(f"{key}: {error:.3g}")
+    assert compared > 20 and not failures, failures
