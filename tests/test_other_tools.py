@@ -189,3 +189,15 @@ def test_fmpy_simulate_ssp_runs_the_bundled_ssp(name: str, monkeypatch: pytest.M
         if not error <= RELATIVE:
             failures.append(f"{key}: {error:.3g}")
     assert compared > 20 and not failures, failures
+
+
+def test_inspect_shows_where_a_systems_fmu_differs_from_the_unit() -> None:
+    from cosim.commands.inspect import inspect_system
+
+    build_system(list_systems()["sbw_slalom"])
+    lines = inspect_system("sbw_slalom.ssp", show_all=False)
+    at = next(i for i, line in enumerate(lines)
+              if "differ from the unit's FMU" in line and "driver.fmu" in line)
+    assert lines[at + 1].strip() == "profile: 2 -> 1"
+    assert any("start values: those of the unit's FMU" in line and "sbw_reference.fmu" in line
+               for line in lines)
