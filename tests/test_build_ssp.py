@@ -13,6 +13,7 @@ from lxml import etree
 from cosim.errors import InputError
 from cosim.export.fmu_build import read_stamp
 from cosim.export.systems import build_system, is_ssp_fresh, list_systems, load_system, resolve_system
+from cosim.ssp import load_ssp
 from cosim.ssp.writer import NS, SSD_NAME, schema_problems
 
 HERE = Path(__file__).parent
@@ -345,5 +346,8 @@ def test_bundled_system_builds_to_a_valid_ssp(system: str) -> None:
     ssv_schema = etree.XMLSchema(etree.parse(str(SSV_SCHEMA)))
     for name in (n for n in members if n.endswith(".ssv")):
         assert ssv_schema.validate(etree.fromstring(members[name])), (name, ssv_schema.error_log)
-    assert {f"resources/{u}.fmu" for u in source.units} <= set(members)
+    with load_ssp(ssp) as system:  # every component's FMU is in the archive (one per unit and start values)
+        sources = {Path(str(comp.source)).name for comp in system.components.values()}
+    assert sources <= {Path(n).name for n in members if n.startswith("resources/") and n.endswith(".fmu")}
+    assert {n.split("/")[1].split(".")[0] for n in members if n.endswith(".fmu")} == set(source.units)
     assert is_ssp_fresh(list_systems()[system], ssp)

@@ -45,3 +45,13 @@ def test_fmutool_check_catches_a_broken_model_description(tmp_path: Path) -> Non
     proc = fmutool_check(broken)
     assert proc.returncode != 0
     assert "missing required attribute 'guid'" in proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize("unit", sorted(discover_units()))
+def test_a_tool_coupling_fmu_says_it_needs_its_tool(unit: str) -> None:
+    """It runs on the build machine's Python installation: ``needsExecutionTool="true"`` stays
+    (standalone FMUs say false: tests/test_standalone_fmu.py)."""
+    from fmpy import read_model_description
+
+    fmu = build_unit(discover_units()[unit], BUILD_DIR / "fmus")
+    assert read_model_description(str(fmu)).coSimulation.needsExecutionTool is True

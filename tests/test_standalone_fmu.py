@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import glob
 import importlib.util
+import io
 import shlex
 import shutil
 import subprocess
@@ -29,6 +30,7 @@ from c_host_runner import HostRun, compile_host, extracted, held_inputs, host_ar
 from cosim.export.fmu_build import build_unit, discover_units, read_stamp
 from cosim.export.libpython_link import patchelf_tool
 from cosim.export.standalone_runtime import build_paths
+from cosim.export.system_fmu import declared_starts
 from cosim.export.systems import build_system, list_systems
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,8 +195,15 @@ def sbw_ssps(standalone_fmus: dict[str, Path], tmp_path_factory: pytest.TempPath
     standalone_ssp, _ = _build_standalone_system(list_systems()["sbw_circle"], out_dir, force=False)
     with zipfile.ZipFile(ssp) as plain, zipfile.ZipFile(standalone_ssp) as alone:
         assert plain.read("SystemStructure.ssd") == alone.read("SystemStructure.ssd")
-        for unit in SBW_UNITS:
-            assert alone.read(f"resources/{unit}.fmu") == standalone_fmus[unit].read_bytes()
+        for unit in SBW_UNITS:  # the system's copy of the unit: only its start values differ
+            with zipfile.ZipFile(io.BytesIO(alone.read(f"resources/{unit}.fmu"))) as inside, \
+                    zipfile.ZipFile(standalone_fmus[unit]) as built:
+                assert inside.namelist() == built.namelist()
+                assert all(inside.read(n) == built.read(n) for n in built.namelist()
+                           if n != "modelDescription.xml"), unit
+                with zipfile.ZipFile(io.BytesIO(plain.read(f"resources/{unit}.fmu"))) as coupling:
+                    assert declared_starts(coupling.read("modelDescription.xml")) == declared_starts(
+                        inside.read("modelDescription.xml")), unit
     return ssp, standalone_ssp
 
 
@@ -276,3 +285,20 @@ def test_fmucontainer_of_the_standalone_sbw_units_runs_in_c_host_without_python(
     for got, want in zip(rows, expected, strict=True):
         assert got == pytest.approx(want, rel=1e-12, abs=1e-15)
     assert abs(rows[-1][4]) > 1e-3  # the road wheel turned: the units ran and exchanged values
+
+
+def test_standalone_fmus_need_no_execution_tool(standalone_fmus: dict[str, Path]) -> None:
+    """``needsExecutionTool="false"`` (PyFMI refuses an FMU that needs one), read by FMPy, and the FMU
+    still valid for FMPy's validator and fmutool (fmu-manipulation-toolbox)."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+    from test_fmutool import fmutool_check
+
+    for unit, fmu in standalone_fmus.items():
+        md = read_model_description(str(fmu))
+        assert md.coSimulation.needsExecutionTool is False, unit
+        with zipfile.ZipFile(fmu) as zf:
+            assert b'needsExecutionTool="false"' in zf.read("modelDescription.xml"), unit
+        assert not validate_fmu(str(fmu)), unit
+    proc = fmutool_check(standalone_fmus["mrac"])
+    assert proc.returncode == 0 and "No semantic error" in proc.stdout + proc.stderr, proc.stdout

@@ -114,8 +114,7 @@ def _build_standalone_system(toml: Path, out_dir: Path, *, force: bool) -> tuple
     import hashlib
 
     from ..export.fmu_build import build_unit, read_stamp
-    from ..export.systems import _writer_digest, load_system
-    from ..ssp.writer import write_ssp
+    from ..export.systems import _writer_digest, load_system, write_system_ssp
 
     source = load_system(toml)
     fmus = {unit: build_unit(d, out_dir, force=force, standalone=True)
@@ -130,7 +129,7 @@ def _build_standalone_system(toml: Path, out_dir: Path, *, force: bool) -> tuple
     out = out_dir / f"{toml.stem}.ssp"
     if not force and read_stamp(out) == stamp:
         return out, False
-    write_ssp(source, fmus, out, stamp=stamp)
+    write_system_ssp(source, fmus, out, stamp)
     return out, True
 
 

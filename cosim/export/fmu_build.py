@@ -541,7 +541,9 @@ def _finish_members(
             default_experiment=tuple(experiment) if experiment else None,
             description=getattr(cls, "description", None),
             generation_tool=f"PythonFMU {_pythonfmu_version()} + haptic-cosim build {BUILDER_REVISION}",
-            cosimulation_options=state_options,
+            # a standalone FMU carries its interpreter: it needs no tool (PyFMI refuses an FMU that says
+            # it does); a tool-coupling FMU needs the build's Python installation, and says so
+            cosimulation_options={**state_options, "needsExecutionTool": runtime is None},
         )
     except ModelDescriptionError as exc:
         raise BuildError(f"unit {bundle.unit}: {exc}") from None

@@ -240,19 +240,24 @@ def build_system(
     stamp = _expected_stamp(source, bundles)
     if not force and read_stamp(out) == stamp:
         return out, False
+    write_system_ssp(source, fmus, out, stamp)
+    return out, True
+
+
+def write_system_ssp(source: SystemSource, fmus: dict[str, Path], out: Path, stamp: dict[str, Any]) -> Path:
+    """Write the SSP of ``source`` whose FMUs are the system's (:mod:`cosim.export.system_fmu`): first
+    with the system's parameters as their start values, to initialize the system once; then with the
+    driven inputs' values at the end of that initialization as well (:mod:`cosim.export.initial_inputs`)."""
     import tempfile
 
     from ..ssp.writer import write_ssp  # only when (re)writing: the up-to-date check is every run's
     from .initial_inputs import initial_inputs
 
-    # first the FMUs with the system's parameters, to initialize the system once; then its FMUs
-    # declare the driven inputs' values at the end of that initialization too (initial_inputs)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{out.stem}_", dir=out.parent) as tmp:
         first = write_ssp(source, fmus, Path(tmp) / out.name, stamp=stamp)
         inputs = initial_inputs(first)
-    write_ssp(source, fmus, out, stamp=stamp, input_starts=inputs)
-    return out, True
+    return write_ssp(source, fmus, out, stamp=stamp, input_starts=inputs)
 
 
 def resolve_system(
