@@ -68,7 +68,10 @@ def test_archive_layout_and_osp_annotations(chain_ssp: Path) -> None:
     members = _members(chain_ssp)
     with zipfile.ZipFile(chain_ssp) as zf:
         assert zf.namelist() == sorted(zf.namelist())
-    assert {"resources/build_gain.fmu", "resources/build_integrator.fmu"} <= set(members)
+    # one FMU per unit, or per instance where two instances of a unit start differently (gain's inputs
+    # start at ramp's output, gain2's at gain's: the system's FMUs carry their start values)
+    assert {"resources/build_gain.gain.fmu", "resources/build_gain.gain2.fmu",
+            "resources/build_integrator.ramp.fmu", "resources/build_integrator.acc.fmu"} <= set(members)
     root = _ssd(chain_ssp)
     q = {k: f"{{{v}}}" for k, v in NS.items()}
     assert root.nsmap == NS, "the exact prefixes libcosim's parser reads literally"
@@ -76,7 +79,7 @@ def test_archive_layout_and_osp_annotations(chain_ssp: Path) -> None:
     assert system.get("name") == "build_chain"
     comps = {c.get("name"): c for c in system.iter(f"{q['ssd']}Component")}
     assert list(comps) == ["ramp", "gain", "gain2", "acc"]
-    assert comps["gain2"].get("source") == "resources/build_gain.fmu"
+    assert comps["gain2"].get("source") == "resources/build_gain.gain2.fmu"
     assert comps["gain"].get("type") == "application/x-fmu-sharedlibrary"
     connectors = {c.get("name"): (c.get("kind"), c[0]) for c in comps["gain"].iter(f"{q['ssd']}Connector")}
     assert connectors["u[2]"][0] == "input" and connectors["u[2]"][1].get("unit") == "rad"
@@ -346,8 +349,8 @@ def test_bundled_system_builds_to_a_valid_ssp(system: str) -> None:
     ssv_schema = etree.XMLSchema(etree.parse(str(SSV_SCHEMA)))
     for name in (n for n in members if n.endswith(".ssv")):
         assert ssv_schema.validate(etree.fromstring(members[name])), (name, ssv_schema.error_log)
-    with load_ssp(ssp) as system:  # every component's FMU is in the archive (one per unit and start values)
-        sources = {Path(str(comp.source)).name for comp in system.components.values()}
+    with load_ssp(ssp) as loaded:  # every component's FMU is in the archive (one per unit and start values)
+        sources = {Path(str(comp.source)).name for comp in loaded.components.values()}
     assert sources <= {Path(n).name for n in members if n.startswith("resources/") and n.endswith(".fmu")}
     assert {n.split("/")[1].split(".")[0] for n in members if n.endswith(".fmu")} == set(source.units)
     assert is_ssp_fresh(list_systems()[system], ssp)
