@@ -156,17 +156,13 @@ def _fmpy_simulate_ssp(ssp: Path, stop: float, step: float, monkeypatch: pytest.
     return fmpy_ssp.simulate_ssp(str(ssp), stop_time=stop, step_size=step)
 
 
-#: FMPy's run of the command bus (the second sbw_sensors instance of the rig systems) leaves ours from
-#: row 247 (circle) / 311 (slalom) on, with the SSPs from before the system FMUs too; not diagnosed
-FMPY_RIG = pytest.mark.xfail(strict=True, reason="FMPy's sbw_bus parts from ours (docs/other_tools.md)")
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=FMPY_RIG) if n.endswith("_rig") else n
-                                  for n in SYSTEMS])
+@pytest.mark.parametrize("name", SYSTEMS)
 def test_fmpy_simulate_ssp_runs_the_bundled_ssp(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """FMPy applies no binding and makes no feedthrough pass at initialization: the system FMUs carry
-    both.  FMPy logs after the transfer: an output of its row k is ours of row k + 1, an input (the
-    value for the next step) ours of row k + 2."""
+    both.  (The rig systems' bus has inputs nothing drives: the SSD leaves them out, or FMPy would wire
+    them to another input's source, cosim/ssp/writer.py ``connectors``.)  FMPy logs after the
+    transfer: an output of its row k is ours of row k + 1, an input (the value for the next step) ours
+    of row k + 2."""
     ssp, _ = build_system(list_systems()[name])
     with load_ssp(ssp) as system:
         step = float(system.experiment.step_size)

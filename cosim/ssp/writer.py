@@ -4,7 +4,7 @@ What the archive holds::
 
     SystemStructure.ssd                           the system with its default parameter set
     <set>.ssd                                     one variant per named parameter set
-    resources/<unit>.fmu                          one per unit (shared by its instances)
+    resources/<unit>.fmu                          one per unit: the system's FMU (start values, below)
     resources/parameters/<set>/<instance>.ssv     one per parameter set and component
 
 ``SystemStructure.ssd`` (namespace prefixes ``ssd``/``ssc``/``ssv``/``osp`` exactly as libcosim's
@@ -12,7 +12,8 @@ What the archive holds::
 
 * one ``ssd:System`` named after the system, with ``ssd:Elements`` of
   ``ssd:Component type="application/x-fmu-sharedlibrary" source="resources/<unit>.fmu"``;
-  each component lists every input, output and parameter of its FMU as an ``ssd:Connector``
+  each component lists every output and parameter of its FMU, and every input that a connection
+  drives or a set binds, as an ``ssd:Connector``
   (``ssc:Real unit=...`` with the FMU's unit, ``ssc:Integer``/``ssc:Boolean``/``ssc:String``);
 * ``ssd:Connections`` (vector base names expanded element-wise), with
   ``ssc:LinearTransformation factor offset`` where the source gave ``factor``/``offset`` and
@@ -42,6 +43,10 @@ one, as libcosim reads them), because each component binds exactly **one** ``.ss
 * a parameter some set mentions but the default set does not gets the FMU's start value in the
   default set.
 
+The system's FMUs (:mod:`cosim.export.system_fmu`): ``resources/<unit>.fmu`` is the unit's FMU with the
+default set's values (and ``input_starts``) as its start values, so a host that applies no binding runs
+the system; a unit whose instances start differently gets ``resources/<unit>.<instance>.fmu`` each.
+
 Values are typed by the FMU variable (``ssv:Real``/``Integer``/``Boolean``/``String``); a
 vector parameter can be given as a list for its base name (``q0 = [0.1, 0.2]``).
 """
@@ -49,7 +54,7 @@ vector parameter can be given as a list for its base name (``q0 = [0.1, 0.2]``).
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -271,11 +276,29 @@ class _Writer:
                 raise InputError(f"{fmu.path}: {exc}") from None
         self.units_used[unit_name] = attrs
 
-    def connectors(self, parent: etree._Element, comp: ComponentSource) -> None:
+    def driven_inputs(self) -> set[tuple[str, str]]:
+        """(instance, input scalar) of every input a connection drives."""
+        found = set()
+        for conn in self.source.connections:
+            (ei, ev) = conn.end
+            found.update((ei, e) for e in self.interface(ei).expand(ev))
+        return found
+
+    def connectors(self, parent: etree._Element, comp: ComponentSource, bound: Iterable[str] = ()) -> None:
+        """Every output and parameter of the FMU, and the inputs that a connection drives or a set binds.
+
+        An input nothing drives is left out: FMPy's ``get_connections`` (``fmpy/ssp/ssd.py``, 0.3.32)
+        wires an input connector that no connection names to the source of the input before it (its
+        loop keeps the last ``start_p``), so the rig systems' bus read the torque sensor as its encoder
+        angles; every host reads the variables from the FMU itself."""
         fmu = self.interface(comp.name)
+        driven = self.driven_inputs()
+        keep = set(bound)
         node = etree.SubElement(parent, _q("ssd", "Connectors"))
         for var in fmu.variables.values():
             if var.causality not in ("input", "output", "parameter"):
+                continue
+            if var.causality == "input" and (comp.name, var.name) not in driven and var.name not in keep:
                 continue
             c = etree.SubElement(node, _q("ssd", "Connector"), name=var.name, kind=var.causality)
             vtype = "Integer" if var.type == "Enumeration" else var.type
@@ -403,7 +426,7 @@ class _Writer:
                                   source=self.fmu_member[comp.name])
             if comp.description:
                 el.set("description", comp.description)
-            self.connectors(el, comp)
+            self.connectors(el, comp, bound=sets[comp.name].get(set_name, {}))
             if sets[comp.name]:
                 bindings = etree.SubElement(el, _q("ssd", "ParameterBindings"))
                 etree.SubElement(bindings, _q("ssd", "ParameterBinding"),
