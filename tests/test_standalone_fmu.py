@@ -254,9 +254,13 @@ def test_cli_build_standalone_writes_build_standalone(
     with zipfile.ZipFile(ssp) as zf:
         inner = [n for n in zf.namelist() if n.endswith(".fmu")]
         assert inner
-        for name in inner:
-            assert read_stamp(tmp_path / "standalone" / Path(name).name)["standalone"] is True
-            assert zf.read(name) == (tmp_path / "standalone" / Path(name).name).read_bytes()
+        for name in inner:  # the system's copy of a standalone unit: only its start values differ
+            unit_fmu = tmp_path / "standalone" / (Path(name).name.split(".")[0] + ".fmu")
+            assert read_stamp(unit_fmu)["standalone"] is True
+            with zipfile.ZipFile(io.BytesIO(zf.read(name))) as inside, zipfile.ZipFile(unit_fmu) as built:
+                assert inside.comment == built.comment and inside.namelist() == built.namelist()
+                assert all(inside.read(n) == built.read(n) for n in built.namelist()
+                           if n != "modelDescription.xml"), name
     assert not (tmp_path / "ssp").exists()
 
 

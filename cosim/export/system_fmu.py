@@ -10,8 +10,9 @@ host).  Every other member, the binaries and the code, is the byte-for-byte copy
 ``build/fmus/<unit>.fmu``; the shell (``fmus/shell.py``) starts from the declared start values.
 
 The model description is edited as text, attribute by attribute: nothing else in it changes but the
-``guid``, which is derived from the unit's GUID and the new start values, because hosts cache an
-extracted FMU by its GUID (a cached copy of the unit would bring back its defaults).
+``guid``, which is derived from the unit's GUID and the new start values, so that a host that caches
+extracted FMUs by GUID cannot hand out the unit's copy (with its defaults); pythonfmu's binary does not
+compare the GUID it is given.
 """
 
 from __future__ import annotations
