@@ -49,8 +49,14 @@ def _unit_of(member: str) -> str:
 
 
 @pytest.mark.parametrize("name", SYSTEMS)
-def test_a_systems_fmus_differ_from_the_units_only_in_start_values(name: str) -> None:
+def test_a_systems_fmus_differ_from_the_units_only_in_start_values(name: str, tmp_path: Path) -> None:
+    from fmpy.validation import validate_fmu
+
     ssp, _ = build_system(list_systems()[name])
+    for member, data in _fmus(ssp).items():  # each a valid FMU for FMPy's validator
+        copy = tmp_path / Path(member).name
+        copy.write_bytes(data)
+        assert not validate_fmu(str(copy)), member
     with load_ssp(ssp) as system:
         bound = system.parameter_values()
         components = {inst: comp.source for inst, comp in system.components.items()}
