@@ -68,6 +68,8 @@ class ScalarRecord:
     #: FMI min / max of a Real (None: none declared)
     minimum: float | None = None
     maximum: float | None = None
+    #: the unit's start value (``Var.start`` of this element)
+    start: Any = None
 
     @property
     def xml_tag(self) -> str:
@@ -96,6 +98,7 @@ def scalar_records(variables: Iterable[Any]) -> list[ScalarRecord]:
                     unit=unit or "1",
                     description=var.description or "",
                     depends_on=tuple(var.depends_on),
+                    start=var.start_of(index),
                     **_enumeration_fields(var),
                     **_bounds(var, index),
                 )
@@ -242,6 +245,10 @@ def patch_model_description(
                 type_node.set("min", _format_number(record.minimum))
             if record.maximum is not None:
                 type_node.set("max", _format_number(record.maximum))
+            if type_node.get("start") is not None and isinstance(record.start, (int, float)):
+                # pythonfmu writes 16 digits; the shell starts from this text (FMI 2.0: the start value
+                # is the value after instantiation), so it is the exact double
+                type_node.set("start", _format_number(record.start))
     missing = sorted(set(by_name) - set(index_of))
     if missing:
         raise ModelDescriptionError(f"variables in VARIABLES but not registered: {', '.join(missing)}")

@@ -4,7 +4,7 @@ What the archive holds::
 
     SystemStructure.ssd                           the system with its default parameter set
     <set>.ssd                                     one variant per named parameter set
-    resources/<unit>.fmu                          one per unit (shared by its instances)
+    resources/<unit>.fmu                          one per unit: the system's FMU (start values, below)
     resources/parameters/<set>/<instance>.ssv     one per parameter set and component
 
 ``SystemStructure.ssd`` (namespace prefixes ``ssd``/``ssc``/``ssv``/``osp`` exactly as libcosim's
@@ -12,7 +12,8 @@ What the archive holds::
 
 * one ``ssd:System`` named after the system, with ``ssd:Elements`` of
   ``ssd:Component type="application/x-fmu-sharedlibrary" source="resources/<unit>.fmu"``;
-  each component lists every input, output and parameter of its FMU as an ``ssd:Connector``
+  each component lists every output and parameter of its FMU, and every input that a connection
+  drives or a set binds, as an ``ssd:Connector``
   (``ssc:Real unit=...`` with the FMU's unit, ``ssc:Integer``/``ssc:Boolean``/``ssc:String``);
 * ``ssd:Connections`` (vector base names expanded element-wise), with
   ``ssc:LinearTransformation factor offset`` where the source gave ``factor``/``offset`` and
@@ -42,6 +43,10 @@ one, as libcosim reads them), because each component binds exactly **one** ``.ss
 * a parameter some set mentions but the default set does not gets the FMU's start value in the
   default set.
 
+The system's FMUs (:mod:`cosim.export.system_fmu`): ``resources/<unit>.fmu`` is the unit's FMU with the
+default set's values (and ``input_starts``) as its start values, so a host that applies no binding runs
+the system; a unit whose instances start differently gets ``resources/<unit>.<instance>.fmu`` each.
+
 Values are typed by the FMU variable (``ssv:Real``/``Integer``/``Boolean``/``String``); a
 vector parameter can be given as a list for its base name (``q0 = [0.1, 0.2]``).
 """
@@ -49,7 +54,7 @@ vector parameter can be given as a list for its base name (``q0 = [0.1, 0.2]``).
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -126,8 +131,11 @@ class FmuInterface:
 
 
 class _Writer:
-    def __init__(self, source: SystemSource, fmus: Mapping[str, Path]) -> None:
+    def __init__(self, source: SystemSource, fmus: Mapping[str, Path],
+                 input_starts: Mapping[str, Mapping[str, Any]] | None = None) -> None:
         self.source = source
+        #: instance -> {input scalar: value when initialization ends} (docs/other_tools.md)
+        self.input_starts = {k: dict(v) for k, v in (input_starts or {}).items()}
         self.path = source.path
         missing = sorted(set(source.units) - set(fmus))
         if missing:
@@ -135,6 +143,8 @@ class _Writer:
         self.fmu_files = dict(fmus)
         self.interfaces = {unit: FmuInterface(Path(fmus[unit])) for unit in source.units}
         self.units_used: dict[str, Any] = {}
+        #: instance -> its FMU's archive member (set by fmu_members)
+        self.fmu_member: dict[str, str] = {}
 
     def fail(self, where: str, message: str) -> InputError:
         return InputError(f"{self.path}: {where}: {message}")
@@ -266,11 +276,29 @@ class _Writer:
                 raise InputError(f"{fmu.path}: {exc}") from None
         self.units_used[unit_name] = attrs
 
-    def connectors(self, parent: etree._Element, comp: ComponentSource) -> None:
+    def driven_inputs(self) -> set[tuple[str, str]]:
+        """(instance, input scalar) of every input a connection drives."""
+        found = set()
+        for conn in self.source.connections:
+            (ei, ev) = conn.end
+            found.update((ei, e) for e in self.interface(ei).expand(ev))
+        return found
+
+    def connectors(self, parent: etree._Element, comp: ComponentSource, bound: Iterable[str] = ()) -> None:
+        """Every output and parameter of the FMU, and the inputs that a connection drives or a set binds.
+
+        An input nothing drives is left out: FMPy's ``get_connections`` (``fmpy/ssp/ssd.py``, 0.3.32)
+        wires an input connector that no connection names to the source of the input before it (its
+        loop keeps the last ``start_p``), so the rig systems' bus read the torque sensor as its encoder
+        angles; every host reads the variables from the FMU itself."""
         fmu = self.interface(comp.name)
+        driven = self.driven_inputs()
+        keep = set(bound)
         node = etree.SubElement(parent, _q("ssd", "Connectors"))
         for var in fmu.variables.values():
             if var.causality not in ("input", "output", "parameter"):
+                continue
+            if var.causality == "input" and (comp.name, var.name) not in driven and var.name not in keep:
                 continue
             c = etree.SubElement(node, _q("ssd", "Connector"), name=var.name, kind=var.causality)
             vtype = "Integer" if var.type == "Enumeration" else var.type
@@ -328,14 +356,53 @@ class _Writer:
         if len(node):
             parent.append(node)
 
+    # -- the system's FMUs: the unit's FMU with the system's start values ---------------------
+    def start_texts(self, comp: ComponentSource, values: Mapping[str, Any]) -> dict[str, str]:
+        """{scalar: start attribute text} of the default set's values and the initial inputs."""
+        from ..export.model_description import _format_number
+
+        fmu = self.interface(comp.name)
+        texts: dict[str, str] = {}
+        merged = {**values, **self.input_starts.get(comp.name, {})}
+        for name, value in merged.items():
+            var = fmu.variables.get(name)
+            if var is None:
+                raise self.fail(f"components.{comp.name}",
+                                f"the FMU {comp.unit}.fmu has no variable {name!r}")
+            if value is None:
+                continue
+            vtype, text = self.typed_value(f"components.{comp.name}.{name}", var, value)
+            texts[name] = _format_number(float(text)) if vtype == "Real" else text
+        return texts
+
+    def fmu_members(self, sets: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> dict[str, bytes]:
+        """``resources/<unit>.fmu`` per unit, its start values the system's (:mod:`cosim.export.system_fmu`);
+        a unit whose instances need different start values gets ``resources/<unit>.<instance>.fmu``."""
+        from ..export.system_fmu import system_fmu
+
+        src = self.source
+        by_unit: dict[str, dict[str, dict[str, str]]] = {}
+        for comp in src.components.values():
+            texts = self.start_texts(comp, sets[comp.name].get(src.default_set, {}))
+            by_unit.setdefault(comp.unit, {})[comp.name] = texts
+        members: dict[str, bytes] = {}
+        for unit in sorted(by_unit):
+            variants = by_unit[unit]
+            shared = len({repr(sorted(t.items())) for t in variants.values()}) == 1
+            for instance, texts in sorted(variants.items()):
+                member = f"resources/{unit}.fmu" if shared else f"resources/{unit}.{instance}.fmu"
+                self.fmu_member[instance] = member
+                if member not in members:
+                    members[member] = system_fmu(self.fmu_files[unit], texts,
+                                                 where=f"{self.path}: components.{instance} ({unit}.fmu)")
+        return members
+
     # -- the whole archive ----------------------------------------------------------
     def ssd_and_members(self) -> dict[str, bytes]:
         """``SystemStructure.ssd`` (default set), a variant SSD per named set, the FMUs and .ssv files."""
         src = self.source
-        members: dict[str, bytes] = {}
-        for unit in sorted(src.units):
-            members[f"resources/{unit}.fmu"] = Path(self.fmu_files[unit]).read_bytes()
         sets = {comp.name: self.parameter_sets(comp) for comp in src.components.values()}
+        members: dict[str, bytes] = self.fmu_members(sets)
         for comp_name, comp_sets in sets.items():
             comp = src.components[comp_name]
             for set_name, values in comp_sets.items():
@@ -356,10 +423,10 @@ class _Writer:
         elements = etree.SubElement(system, _q("ssd", "Elements"))
         for comp in src.components.values():
             el = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, type=FMU_TYPE,
-                                  source=f"resources/{comp.unit}.fmu")
+                                  source=self.fmu_member[comp.name])
             if comp.description:
                 el.set("description", comp.description)
-            self.connectors(el, comp)
+            self.connectors(el, comp, bound=sets[comp.name].get(set_name, {}))
             if sets[comp.name]:
                 bindings = etree.SubElement(el, _q("ssd", "ParameterBindings"))
                 etree.SubElement(bindings, _q("ssd", "ParameterBinding"),
@@ -407,9 +474,11 @@ def schema_problems(ssd_bytes: bytes) -> list[str]:
     return [f"line {e.line}: {e.message}" for e in schema.error_log]
 
 
-def ssp_members(source: SystemSource, fmus: Mapping[str, Path]) -> dict[str, bytes]:
-    """Every member of the SSP archive of ``source`` (FMUs given per unit name)."""
-    return _Writer(source, fmus).ssd_and_members()
+def ssp_members(source: SystemSource, fmus: Mapping[str, Path],
+                input_starts: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, bytes]:
+    """Every member of the SSP archive of ``source`` (FMUs given per unit name; ``input_starts``:
+    instance -> {input: start value} for the system's FMUs, see :func:`write_ssp`)."""
+    return _Writer(source, fmus, input_starts).ssd_and_members()
 
 
 def write_ssp(
@@ -419,11 +488,16 @@ def write_ssp(
     *,
     stamp: dict[str, Any] | None = None,
     validate: bool = True,
+    input_starts: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
-    """Write the SSP archive of ``source`` to ``dest`` (sorted members, fixed dates, atomic)."""
+    """Write the SSP archive of ``source`` to ``dest`` (sorted members, fixed dates, atomic).
+
+    ``input_starts`` (instance -> {input scalar: value}): start values of driven inputs, the values
+    they have when the system's initialization ends (:func:`cosim.export.systems.initial_inputs`), so
+    that a host with no feedthrough pass at initialization starts where one with passes does."""
     from ..export.deterministic_zip import write_deterministic_zip
 
-    members = ssp_members(source, fmus)
+    members = ssp_members(source, fmus, input_starts)
     if validate:
         for name in [SSD_NAME] + [variant_member(s) for s in source.parameter_sets]:
             problems = schema_problems(members[name])
