@@ -36,7 +36,9 @@ RELATIVE = 1e-9
 #: same figures with the SSPs from before the system FMUs, on libcosim's Integer view
 DIFFERENTIATED = {"sbw_reference.ddtheta_sw": 1e-7, "sbw_reference.ddtheta_sw_mean": 1e-7,
                   "sbw_reference.ddy_rack": 1e-7, "sbw_reference.ddtheta_rw": 1e-7,
-                  "mrac.e_1": 1e-8, "mrac.r_1": 1e-8, "mrac.T_1": 1e-8}
+                  "mrac.e_1": 1e-8, "mrac.r_1": 1e-8, "mrac.T_1": 1e-8,
+                  # the law's torque before its clamp: T_1 itself wherever the clamp is idle
+                  "mrac.T_1_demand": 1e-8, "mrac.T_2_demand": 1e-8}
 
 
 def _fmus(ssp: Path) -> dict[str, bytes]:
