@@ -42,10 +42,11 @@ master (``"instance.variable" = value``, like ``cosim run --set``): what the
 controller needs on this rig's sensors.  ``units_for`` writes them into every
 parameter set of the system it is given; ``--set`` (``set_values``) still
 overrides them.  Precedence: the SSP's parameter set < the rig configuration <
-the command line.  The bundled configurations carry none: the MRAC's default
-gains run on the rig (its drive regressors are built on the reference's
-noise-free trajectory, docs/design/rig_mrac.md).  The emulator also reads
-``command_delay`` and ``measurement_delay`` (cycles, default 0) from
+the command line.  The bundled configurations carry two, what the ``*_rig`` systems
+carry too (issue 22, docs/sbw_rig.md): the road-load estimate starting at its nominal
+1 and the reference governor; the MRAC's default gains run on the rig (its drive
+regressors are built on the reference's noise-free trajectory, docs/design/rig_mrac.md).
+The emulator also reads ``command_delay`` and ``measurement_delay`` (cycles, default 0) from
 ``[emulator]``: the transport delays of :mod:`fmus.sbw_sensors.model`.
 
 ``units_for(config, system)`` returns ``{instance: unit}`` for

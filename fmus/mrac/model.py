@@ -394,7 +394,8 @@ class Mrac:
         pd_2 = _clip(g.k_2 * r_2, self.pd_bound[1])
         T_2u = pd_2 + ff_2
         T_2 = _limit(base_2, T_2u, g.T_2_limit, g.T_2_rate)
-        return {"T_1": T_1, "T_2": T_2, "e_1": e_1, "e_2": e_2, "r_1": r_1, "r_2": r_2,
+        return {"T_1": T_1, "T_2": T_2, "T_1_demand": T_1u, "T_2_demand": T_2u,
+                "e_1": e_1, "e_2": e_2, "r_1": r_1, "r_2": r_2,
                 "Y_1": Y_1, "Y_2": Y_2, "dT_1": T_1 - T_1u, "dT_2": T_2 - T_2u, "pd_1": pd_1, "pd_2": pd_2,
                 "clamp_1": _clip(T_1u, g.T_1_limit) - T_1u, "clamp_2": _clip(T_2u, g.T_2_limit) - T_2u,
                 "bounded_1": pd_1 != g.k_1 * r_1, "bounded_2": pd_2 != g.k_2 * r_2}
@@ -408,6 +409,7 @@ class Mrac:
         zones = self.zones()
         return {
             "T_1": values["T_1"], "T_2": values["T_2"],
+            "T_1_demand": values["T_1_demand"], "T_2_demand": values["T_2_demand"],
             "e_1": values["e_1"], "e_2": values["e_2"],
             "r_1": values["r_1"], "r_2": values["r_2"],
             "phi1_hat": list(self.phi1_hat), "phi2_hat": list(self.phi2_hat),

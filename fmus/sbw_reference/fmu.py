@@ -58,6 +58,8 @@ class sbw_reference(ShellSlave):
         Var("tau_fr_sc", "output", "N.m", "steering column dry friction torque"),
         Var("F_fr_rack", "output", "N", "rack friction force"),
         Var("tau_fr_kp", "output", "N.m", "kingpin friction torque"),
+        Var("tau_sw_governed", "output", "N.m", "driver torque the governor (wheel_torque_limit) kept from "
+            "the model at the last step: what the driver feels as a stiff wheel"),
         _param("Isw", "kg.m2", "steering wheel and column inertia"),
         _param("Bsc", "N.m.s/rad", "spool valve damping"),
         _param("Ksc", "N.m/rad", "spool valve centring stiffness"),
@@ -75,6 +77,9 @@ class sbw_reference(ShellSlave):
         _param("boost_twist", "deg", "boost table breakpoints: torsion bar twist (first 0, increasing)"),
         _param("boost_force", "N", "boost table values at boost_twist (first 0); odd, held beyond"),
         _param("boost_scale", "1", "factor on every boost_force value (steering feel)"),
+        _param("wheel_torque_limit", "N.m", "reference governor: the driver torque the model steers on is "
+               "limited to the torque whose road wheel holds this at rest, so the road load stays within a "
+               "drive motor's authority (1e12: off)"),
         _param("sc_friction_speed", "rad/s", "column friction breakpoints: dtheta_sp (first 0)"),
         _param("sc_friction_torque", "N.m", "column friction torque at sc_friction_speed; odd, held beyond"),
         _param("rack_friction_speed", "m/s", "rack friction breakpoints: dy_rack (first 0)"),

@@ -159,10 +159,15 @@ DEFAULTS: dict[str, Any] = {
     "rtol": 1e-4,
     "min_substep": 1e-3 / 16,
     "exact_linear_steps": True,
+    #: N.m, the reference governor (issue 22): the driver torque the model steers on is limited to the
+    #: torque whose road wheel holds this at rest (quasi_static_wheel_torque), so the road load asked of
+    #: a drive motor stays within its authority; 1e12: off (the FMI model description carries no inf)
+    "wheel_torque_limit": 1e12,
 }
 
 _POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep", "min_substep")
-_NON_NEGATIVE = ("Ksc", "KT", "Brack", "KL", "Bw", "Iwy", "boost_scale", "tolerance", "rtol")
+_NON_NEGATIVE = ("wheel_torque_limit", "Ksc", "KT", "Brack", "KL", "Bw", "Iwy", "boost_scale", "tolerance",
+                 "rtol")
 
 
 class SbwReference:
@@ -257,6 +262,9 @@ class SbwReference:
         #: (piece bounds, step) -> the exact step's coefficients (see _exact_coefficients)
         self._exact: dict[tuple[tuple[float, ...], float], tuple[Any, ...]] = {}
         self.exact_steps = 0
+        #: the governor's bound on the driver torque (inf: off), and the last sample it limited
+        self.tau_sw_max = self._governed_torque(float(p["wheel_torque_limit"]))
+        self.governed = 0.0
 
     # -- the equations ----------------------------------------------------------
     def aligning_torque(self, theta_rw: float) -> tuple[float, float]:
@@ -815,12 +823,14 @@ class SbwReference:
         ``derivative``: the sample and the input ``dtau_sw`` as its slope.  ``zoh``: constant.
         The first step (and a step after a jump back in time) holds the sample constant.
         """
-        tau = float(inputs["tau_sw"])
+        raw = float(inputs["tau_sw"])
+        tau = self.govern(raw) if self.tau_sw_max < math.inf else raw
+        self.governed = raw - tau
         hold = self.input_hold
         if hold == "zoh":
             return tau, 0.0
         if hold == "derivative":
-            return tau, float(inputs.get("dtau_sw", 0.0))
+            return tau, (float(inputs.get("dtau_sw", 0.0)) if tau == raw else 0.0)
         last_t, last_tau = self._last_t, self._last_tau
         self._last_t, self._last_tau = t, tau
         if last_t is None or not t > last_t:
@@ -944,6 +954,35 @@ class SbwReference:
             sides.append((a, self.aligning_torque(a)[0] + spin * a))
         return sides[0], sides[1]
 
+    def _governed_torque(self, wheel_torque: float) -> float:
+        """The driver torque whose road wheel holds ``wheel_torque`` at rest (inf for >= 1e12: off).
+
+        :meth:`quasi_static_wheel_torque` rises with the driver torque (the boost table is odd and
+        non-decreasing), so bisection finds it; the side of negative torques is its mirror."""
+        if wheel_torque >= 1e12:
+            return math.inf
+        lo, hi = 0.0, 1.0
+        while self.quasi_static_wheel_torque(hi) < wheel_torque:
+            hi *= 2.0
+            if hi > 1e6:
+                return math.inf
+        for _ in range(100):
+            mid = 0.5 * (lo + hi)
+            if self.quasi_static_wheel_torque(mid) < wheel_torque:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    def govern(self, tau_sw: float) -> float:
+        """The driver torque the model steers on: ``tau_sw`` within +-:attr:`tau_sw_max` (the governor)."""
+        limit = self.tau_sw_max
+        if tau_sw > limit:
+            return limit
+        if tau_sw < -limit:
+            return -limit
+        return tau_sw
+
     def quasi_static_wheel_torque(self, tau_sw: float) -> float:
         """The torque the linkage puts on the road wheel at rest under a constant ``tau_sw``.
 
@@ -1014,6 +1053,8 @@ class SbwReference:
         tau = float(inputs.get("tau_sw", 0.0))
         if self._tau_sample is not None and tau == self._tau_sample:
             tau = self._tau_end
+        elif self.tau_sw_max < math.inf:
+            tau = self.govern(tau)
         th, w, sp, y, u, rw, wrw = self.x
         rates = self._rhs(th, w, sp, y, u, rw, wrw, tau)
         s, du, dwrw, tb = rates[2], rates[4], rates[6], rates[13]
@@ -1039,4 +1080,5 @@ class SbwReference:
             "tau_fr_sc": self.sc_friction(s),
             "F_fr_rack": self.rack_friction(u),
             "tau_fr_kp": self.kp_friction(wrw),
+            "tau_sw_governed": self.governed,
         }

@@ -61,6 +61,8 @@ class sbw_sensors(ShellSlave):
             ("crossings", "the reading's level crossings (exact samples), within the reading's cell"),
             ("reading", "the quantised reading itself"),
         ), "driver torque for the reference, before the low-pass", start=_D.torque_estimator),
+        _param("torque_hold_time", "s", "the level-crossing estimate relaxes to the reading once the torque "
+               "stays in one cell this long since its last crossing: a held torque (0: never)"),
         _param("T_1_limit", "N.m", "safety layer clamp of T_1"),
         _param("T_2_limit", "N.m", "safety layer clamp of T_2"),
         _param("T_1_rate", "N.m", "safety layer rate limit of T_1 per cycle"),

@@ -40,6 +40,9 @@ TAU_SW_SENSOR = (5.0, 0.1)
 TAU_ROAD_SENSOR = (70.0, 1.0)
 #: how the reference's driver torque is made from the sensor reading (SensorParameters.torque_estimator)
 TORQUE_ESTIMATORS = ("crossings", "reading")
+#: s, a signal that stays in one cell of its reading this long since its last crossing is held: the
+#: level-crossing estimate then relaxes to the reading (LevelCrossingEstimator, issue 22)
+TORQUE_HOLD_TIME = 0.25
 
 
 def rad_per_count(counts_per_turn: int) -> float:
@@ -164,10 +167,17 @@ class LevelCrossingEstimator:
     ``[reading - q/2, reading + q/2]``, where the signal is known to be: the estimate is never
     further from the signal than the reading is (at most q/2), and on a smooth signal it is much
     closer.  Resolution 0 (an ideal sensor): the reading itself.
+
+    A signal that stays in one cell for longer than ``hold_time`` since its last crossing is held
+    (a person holding the wheel): the extrapolation has then run to the cell's edge, half a step
+    off (a held 0.9 N.m reached the reference as 0.85), so from then on the estimate relaxes to the
+    reading, the cell's centre, with the time constant ``hold_time/4`` (0: never; the signal moving
+    through the cells, as in the slalom, crosses one within 0.15 s and is not touched).
     """
 
-    def __init__(self, resolution: float) -> None:
+    def __init__(self, resolution: float, hold_time: float = TORQUE_HOLD_TIME) -> None:
         self.q = float(resolution)
+        self.hold_time = float(hold_time)
         self.t = 0.0
         self.level: float | None = None
         self.boundary: float | None = None  # the last crossing: its boundary and time
@@ -195,9 +205,14 @@ class LevelCrossingEstimator:
         if self.boundary is None:
             self.estimate = reading
         else:
-            value = self.boundary + self.slope * (self.t - self.t_boundary)
+            since = self.t - self.t_boundary
+            value = self.boundary + self.slope * since
             half = 0.5 * self.q
-            self.estimate = min(reading + half, max(reading - half, value))
+            value = min(reading + half, max(reading - half, value))
+            hold = self.hold_time
+            if hold and since > hold:  # held in this cell: towards its centre, the reading
+                value = reading + (value - reading) * math.exp(-4.0 * (since - hold) / hold)
+            self.estimate = value
         return self.estimate
 
 
@@ -239,6 +254,9 @@ class SensorParameters:
     #: the driver torque for the reference: "crossings" (the reading's level crossings,
     #: LevelCrossingEstimator) or "reading" (the quantised reading); either through the low-pass
     torque_estimator: str = "crossings"
+    #: s, the level-crossing estimate relaxes to the reading once the torque stays in one cell this
+    #: long (a held torque; 0: never)
+    torque_hold_time: float = TORQUE_HOLD_TIME
     T_1_limit: float = 5.0  # N.m, master's safety layer (clamp)
     T_2_limit: float = 70.0
     T_1_rate: float = 0.5  # N.m per cycle
@@ -273,7 +291,7 @@ class SensorParameters:
             if not float(getattr(self, name)) > 0.0:
                 raise ValueError(f"sbw_sensors: {name} must be > 0 (inf: off), got {getattr(self, name)!r}")
         for name in ("tau_sw_resolution", "tau_road_resolution", "torque_filter_hz", "T_1_resolution",
-                     "T_2_resolution", "road_load_resolution"):
+                     "T_2_resolution", "road_load_resolution", "torque_hold_time"):
             value = float(getattr(self, name))
             if not (value >= 0.0 and math.isfinite(value)):
                 raise ValueError(f"sbw_sensors: {name} must be >= 0 and finite, got {getattr(self, name)!r}")
@@ -329,7 +347,7 @@ class SbwSensors:
         self.torque = TorqueFilter(p.torque_filter_hz)
         self.torque.update(0.0, p.cycle_time)
         self.crossings = LevelCrossingEstimator(
-            p.tau_sw_resolution if p.torque_estimator == "crossings" else 0.0)
+            p.tau_sw_resolution if p.torque_estimator == "crossings" else 0.0, p.torque_hold_time)
         self.delay: TransportDelay | None = None  # made at the first reading
         self.commands = (0.0, 0.0)  # at the motors (CAN resolution, after the command delay)
         self.command_line = TransportDelay(p.command_delay, (0.0, 0.0))

@@ -1,0 +1,165 @@
+"""The rig loop across the envelope (issue 22): a subset of benchmarks/sbw_rig_envelope.py for CI.
+
+What the cases assert: no runaway for driver torques up to 4.5 N.m (the true road-wheel lag
+|theta_1 - theta_2| within 100 counts after 1 s) and the claim recovered after a let-go, the
+reference governor against its closed form, the demand outputs against the law before the clamp,
+an unbiased driver torque at the reference for a held torque, the rig under Jacobi stepping with
+its ``jacobi`` parameter set, a told CAN delay, and a chirp bounded with estimates not growing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.metrics import sbw as metrics
+from cosim.simulation import open_system, simulate
+from fmus.mrac.model import Mrac
+from fmus.sbw_reference.model import SbwReference
+from fmus.sbw_sensors.model import LevelCrossingEstimator, quantise_sensor
+
+Q = 2.0 * math.pi / 72_000  # one encoder count, rad
+LAG_BOUND = 100  # counts, issue 22 section 1
+
+
+def _rig(case: str, stop: float, set_values: dict | None = None, algorithm: str = "gauss-seidel",
+         parameter_set: str | None = None):
+    system, owned = open_system(f"sbw_{case}_rig.ssp")
+    try:
+        res = simulate(system, stop_time=stop, set_values=set_values or {}, algorithm=algorithm,
+                       parameter_set=parameter_set)
+        return res, metrics.compute(res, system)
+    finally:
+        if owned:
+            system.close()
+
+
+def _true_errors(res, t0: float, t1: float = math.inf) -> tuple[float, float]:
+    """max |theta_sw - theta_1|, |theta_1 - theta_2| of the plant (not the readings) over [t0, t1], counts."""
+    t = np.asarray(res.time)
+    window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+    th_sw, th_1, th_2 = (np.asarray(res[n])[window] for n in
+                         ("sbw_reference.theta_sw", "sbw_plant.theta_1", "sbw_plant.theta_2"))
+    return float(np.max(np.abs(th_sw - th_1))) / Q, float(np.max(np.abs(th_1 - th_2))) / Q
+
+
+def test_the_demand_is_the_law_before_the_clamp_and_the_rate_limit() -> None:
+    """T_i = the demand clamped to +-T_i_limit and reached from the last command by at most T_i_rate."""
+    limits, rates = (0.05, 1.0), (0.01, 0.2)
+    mrac = Mrac({"T_1_limit": limits[0], "T_2_limit": limits[1], "T_1_rate": rates[0], "T_2_rate": rates[1],
+                 "pd_rate_margin": 1e12})
+    inputs = {"theta_sw": 0.02, "dtheta_sw": 0.5, "ddtheta_sw": 0.0, "theta_1": 0.0, "dtheta_1": 0.0,
+              "theta_2": -0.01, "dtheta_2": 0.0, "tau_sw_meas": 0.5, "tau_road_meas": 3.0}
+    previous, clamped, free = [0.0, 0.0], 0, 0
+    for k in range(60):
+        mrac.step(k * 1e-3, 1e-3, inputs)
+        out = mrac.outputs((k + 1) * 1e-3, inputs)
+        for i in (0, 1):
+            demand, command = out[f"T_{i + 1}_demand"], out[f"T_{i + 1}"]
+            expected = min(limits[i], max(-limits[i], demand))
+            expected = min(previous[i] + rates[i], max(previous[i] - rates[i], expected))
+            assert command == pytest.approx(expected, abs=1e-15)
+            clamped += abs(demand) > limits[i]
+            free += command == demand
+            previous[i] = command
+        if k == 30:  # on the reference from now on: the demand falls within the clamp
+            inputs = {**inputs, "theta_1": 0.02, "dtheta_1": 0.5, "theta_2": 0.02, "dtheta_2": 0.5,
+                      "tau_road_meas": 0.0}
+    assert clamped > 0 and free > 0  # both sides of the clamp are met
+
+
+def test_the_governor_bounds_the_road_load_at_its_closed_form() -> None:
+    ref, free = SbwReference({"wheel_torque_limit": 40.0}), SbwReference()
+    tau_max = ref.tau_sw_max
+    # the closed form: NL/2*(tau/Rp + F_boost(tau/KT)) = 40 N.m at rest
+    assert 0.5 * ref.NL * (tau_max / ref.Rp + ref.boost(tau_max / ref.KT)) == pytest.approx(40.0, rel=1e-9)
+    assert free.tau_sw_max == math.inf  # off by default (the thesis systems)
+    road, free_road = [], []
+    for k in range(2000):  # 2 s of a held 4.5 N.m
+        for model, seen in ((ref, road), (free, free_road)):
+            model.step(k * 1e-3, 1e-3, {"tau_sw": 4.5})
+            seen.append(abs(model.outputs((k + 1) * 1e-3, {"tau_sw": 4.5})["tau_road"]))
+    assert max(road) <= 40.0
+    assert max(free_road) > 45.0  # without the governor the road load runs past the bound
+    assert ref.outputs(2.0, {"tau_sw": 4.5})["tau_sw_governed"] == pytest.approx(4.5 - tau_max)
+
+
+@pytest.mark.parametrize("torque", [0.9, 1.4, -0.5, 2.0])
+def test_a_held_driver_torque_reaches_the_reference_unbiased(torque: float) -> None:
+    """Within one sensor quantum / 10 (0.01 N.m) once held; before, a held 0.9 N.m was seen as 0.85."""
+    q = 0.1
+    for ramp in (0.0, 0.3):  # a step, and a ramp to the torque
+        estimator = LevelCrossingEstimator(q)
+        old = LevelCrossingEstimator(q, hold_time=0.0)
+        worst = old_worst = 0.0
+        for k in range(1, 2001):
+            t = k * 1e-3
+            tau = torque * min(1.0, (t - 0.1) / ramp) if ramp else torque
+            tau = tau if t >= 0.1 else 0.0
+            reading = quantise_sensor(tau, (5.0, q))
+            estimate, previous = estimator.update(reading, 1e-3), old.update(reading, 1e-3)
+            assert abs(estimate - reading) <= 0.5 * q + 1e-12  # never outside the reading's cell
+            if t >= 0.1 + ramp + 0.75:
+                worst, old_worst = max(worst, abs(estimate - tau)), max(old_worst, abs(previous - tau))
+        assert worst <= 0.01, (ramp, worst)
+        assert old_worst >= 0.04  # the estimate without the hold sat at the cell's edge
+
+
+def test_a_moving_torque_keeps_the_level_crossing_estimate() -> None:
+    """The slalom's torque crosses a cell within 0.15 s: the hold never acts, the estimate is unchanged."""
+    new, old = LevelCrossingEstimator(0.1), LevelCrossingEstimator(0.1, hold_time=0.0)
+    for k in range(1, 10001):
+        t = k * 1e-3
+        reading = quantise_sensor(0.8 * math.sin(5 * t) * (1 - math.exp(-3 * t)), (5.0, 0.1))
+        assert new.update(reading, 1e-3) == old.update(reading, 1e-3)
+
+
+@pytest.mark.parametrize("amplitude", [4.5, -1.75])
+def test_no_runaway_on_a_driver_torque_step(amplitude: float) -> None:
+    """A 1.75 N.m step ran the road wheel 6.7 turns behind (issue 22); now every step up to 4.5 N.m
+    keeps the true lag within 100 counts after 1 s and the drive within its motor."""
+    res, _ = _rig("circle", 2.5, {"driver.profile": "step", "driver.step_amplitude": amplitude})
+    e_1, e_2 = _true_errors(res, 1.0)
+    assert e_2 <= LAG_BOUND and e_1 <= LAG_BOUND, (e_1, e_2)
+    assert np.max(np.abs(res["sbw_plant.T_2_motor"])) < 70.0
+    if abs(amplitude) > 1.3:  # beyond the governor's 1.22 N.m the driver feels the stiff wheel
+        assert np.max(np.abs(res["sbw_reference.tau_sw_governed"])) > 0.0
+
+
+def test_after_letting_go_the_loop_recovers_its_claim() -> None:
+    """Let go from 2 N.m at 1.5 s: bounded while it settles, and within the nominal claim after it."""
+    times, torques = [0.0, 0.3, 1.5, 1.501], [0.0, 2.0, 2.0, 0.0]
+    sets = {"driver.profile": "table", "driver.table_points": 4}
+    for i, (t, v) in enumerate(zip(times, torques, strict=True), start=1):
+        sets[f"driver.table_time[{i}]"], sets[f"driver.table_torque[{i}]"] = t, v
+    res, m = _rig("circle", 3.5, sets)
+    assert max(_true_errors(res, 1.0)) <= LAG_BOUND
+    assert max(_true_errors(res, 2.5)) <= m.values["e_limit"] / Q
+
+
+def test_the_rig_meets_its_claims_under_jacobi_stepping() -> None:
+    """libcosim, FMPy and fmusim step like Jacobi: the circle rig's claims hold with its ``jacobi`` set
+    (without it, e_2 was 311 counts against 34: FAIL)."""
+    res, m = _rig("circle", 4.0, algorithm="jacobi", parameter_set="jacobi")
+    assert not m.violations, m.violations
+
+
+def test_a_told_can_delay_keeps_the_claims() -> None:
+    """Two cycles on the commands and two on the readings, the MRAC told: every claim holds."""
+    delay = {"sbw_bus.command_delay": 2, "sbw_sensors.measurement_delay": 2,
+             "mrac.command_delay": 2, "mrac.measurement_delay": 2}
+    res, m = _rig("circle", 4.0, delay)
+    assert not m.violations, m.violations
+
+
+def test_a_chirp_stays_bounded_and_the_estimates_do_not_grow() -> None:
+    res, _ = _rig("circle", 4.0, {"driver.profile": "chirp", "driver.chirp_amplitude": 0.8,
+                                  "driver.chirp_duration": 4.0})
+    assert max(_true_errors(res, 1.0)) <= LAG_BOUND
+    t = np.asarray(res.time)
+    est = np.array([np.asarray(res[n]) for n in metrics.ESTIMATES])
+    half = t >= t[-1] / 2
+    first, second = np.ptp(est[:, ~half], axis=1).max(), np.ptp(est[:, half], axis=1).max()
+    assert second <= 3.0 * max(first, 1e-12), (first, second)
