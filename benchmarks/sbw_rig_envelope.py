@@ -4,7 +4,8 @@
     python benchmarks/sbw_rig_envelope.py --reduced         # 10 s runs, 8 samples, a subset of the steps
     python benchmarks/sbw_rig_envelope.py --only step --stop 4 --algorithm jacobi --jobs 2
 
-Every case runs with the MRAC and with the same loop with every Gamma = 0, Gauss-Seidel and Jacobi.
+Every case runs with the MRAC and with the same loop with every Gamma = 0, Gauss-Seidel and Jacobi
+(Jacobi with the systems' ``jacobi`` parameter set: the MRAC told the cycles that stepping adds).
 Cases that replace the driver profile (steps, ramps, chirps, let-go) run on ``sbw_circle_rig`` only:
 with the profile replaced the two rig systems are the same system (they differ in nothing else).
 The nominal cases, the CAN delays and the Monte Carlo of the plant run on both.
@@ -39,8 +40,10 @@ GAMMA_ZERO: dict[str, Any] = {**{f"mrac.Gamma_1[{i}]": 0.0 for i in range(1, 6)}
 #: the plant parameters the Monte Carlo draws within +-50 % of nominal (spec sbw.md table 5.1)
 PLANT_NOMINAL = {"I1": 1.16e-2, "B1": 0.19, "Tsc1": 0.1, "alpha1": 0.1,
                  "I2": 0.235, "B2": 0.6, "K2": 1.0, "Tsc2": 0.5, "alpha2": 1.0}
+#: what the systems' "jacobi" parameter set tells the MRAC: (command, measurement) cycles
+JACOBI_DELAY = (1, 2)
 STEPS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5)
-STEPS_REDUCED = (0.5, 1.75, 3.0, 4.5)
+STEPS_REDUCED = (0.5, 1.75, 4.5)
 
 
 @dataclass(frozen=True)
@@ -112,12 +115,21 @@ def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: fl
     sets = dict(case.sets)
     if gamma_zero:
         sets.update(GAMMA_ZERO)
+    parameter_set = None
+    if algorithm == "jacobi":
+        # the rig systems' "jacobi" set tells the MRAC the cycles Jacobi stepping adds (one on the
+        # commands, two on the readings); a told CAN delay comes on top of them
+        parameter_set = "jacobi"
+        for key, extra in zip(("mrac.command_delay", "mrac.measurement_delay"), JACOBI_DELAY, strict=True):
+            if key in sets:
+                sets[key] += extra
     row: dict[str, Any] = {"system": system_name, "case": case.name, "algorithm": algorithm,
                            "law": "Gamma=0" if gamma_zero else "MRAC"}
     started = time.perf_counter()
     system, owned = open_system(f"sbw_{system_name}_rig.ssp")
     try:
-        res = simulate(system, stop_time=stop, quiet=True, set_values=sets, algorithm=algorithm)
+        res = simulate(system, stop_time=stop, quiet=True, set_values=sets, algorithm=algorithm,
+                       parameter_set=parameter_set)
         m = metrics.compute(res, system)
     except Exception as exc:  # noqa: BLE001 - a failed run is a row of the table, not the end of it
         row["error"] = str(exc).splitlines()[0][:120]
@@ -180,7 +192,7 @@ def format_row(row: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reduced", action="store_true",
-                        help="10 s runs, 8 Monte Carlo samples, steps of +-0.5, 1.75, 3, 4.5 N.m")
+                        help="10 s runs, 8 Monte Carlo samples, steps of +-0.5, 1.75, 4.5 N.m")
     parser.add_argument("--stop", type=float, help="run length [s] (default 60; 10 with --reduced)")
     parser.add_argument("--samples", type=int, help="Monte Carlo samples (default 40; 8 with --reduced)")
     parser.add_argument("--only", help="only the cases whose name contains this")

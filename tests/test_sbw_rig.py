@@ -305,7 +305,12 @@ def test_step_0p9_on_the_rig_meets_the_claims_with_the_rate_limit() -> None:
     limit = m.values["e_limit"]
     assert _after(res, "mrac.e_1", 1.1) <= limit and _after(res, "mrac.e_2", 1.1) <= limit
     assert m.values["estimate_drift_max"] < metrics.DRIFT_FRACTION
-    clamp = step_run("sbw_circle_rig.ssp", 0.9, {"mrac.pd_rate_margin": 1e12}, stop=1.0)
+    # the rig system's road-load estimate starts at its nominal 1 and its estimates are kept in a box
+    # (issue 22); from the thesis's 0 and without the box the plain rate clamp falls into the limit cycle
+    unboxed = {f"mrac.phi{k}_hat_{side}[{i}]": sign * 1e12 for k, n in ((1, 5), (2, 10))
+               for side, sign in (("min", -1.0), ("max", 1.0)) for i in range(1, n + 1)}
+    clamp = step_run("sbw_circle_rig.ssp", 0.9, {"mrac.pd_rate_margin": 1e12, "mrac.phi2_hat_0[9]": 0.0,
+                                                 **unboxed}, stop=1.0)
     assert _after(clamp, "mrac.e_2", 0.5) > 100 * Q and np.max(np.abs(clamp["mrac.T_2"])) == 70.0
 
 
@@ -314,15 +319,26 @@ def test_step_0p9_on_the_rig_meets_the_claims_with_the_rate_limit() -> None:
 def test_larger_steps_stay_within_the_motors_without_windup(system: str, amplitude: float) -> None:
     """2 and 4 N.m: the reference's aligning torque exceeds the 70 N.m drive motor (92 N.m at 10 s for
     2 N.m), so theta_2 cannot follow (no controller can); what the MRAC must do is keep its commands
-    within the limits at every step and its estimates bounded and settled by the end of 10 s."""
+    within the limits at every step and its estimates bounded and settled by the end of 10 s.  On the rig
+    system the reference governor (``sbw_reference.wheel_torque_limit`` = 40 N.m) keeps the road load
+    within the drive, and theta_2 follows."""
     res = _default_step(system, amplitude)
     _within_the_rig(res)
     est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
     assert est < 500.0  # measured: at most 22
     drift = max(metrics.estimate_drift(res.time, np.asarray(res[n])) for n in metrics.ESTIMATES)
-    assert drift < metrics.DRIFT_FRACTION
-    # the road torque the drive motor would have to hold
-    assert np.max(np.abs(res["sbw_reference.tau_road"])) > 70.0
+    road = np.max(np.abs(res["sbw_reference.tau_road"]))
+    if system == "sbw_circle_rig.ssp":
+        # the rig system's reference governor (issue 22) keeps the road load within the drive, and the
+        # road wheel then follows: no runaway (tests/test_sbw_rig_envelope.py); the estimates keep
+        # learning there (not frozen behind a clamp) and stay in their projection box, but need not
+        # settle: on a held wheel the K2 estimate wanders within its box (measured at -2 N.m: 72 % of
+        # its swing over the last 2 s; docs/sbw_rig.md)
+        assert road <= 40.0
+        assert _after(res, "mrac.e_2", 1.1) <= 100 * Q
+    else:
+        assert drift < metrics.DRIFT_FRACTION
+        assert road > 70.0  # the road torque the drive motor would have to hold
 
 
 @pytest.mark.parametrize("amplitude", [2.0, -2.0, 4.0])
