@@ -57,7 +57,8 @@ def test_controller_settings_go_below_the_command_line(tmp_path: Path) -> None:
     from hil.rig import apply_controller_settings
 
     cfg = load_config("emulated")
-    assert cfg.controller_set == {}  # the bundled rigs run the MRAC's default gains (issue 10)
+    # the bundled rigs run the MRAC's default gains (issue 10) with what the *_rig systems carry (issue 22)
+    assert cfg.controller_set == {"mrac.phi2_hat_0[9]": 1.0, "sbw_reference.wheel_torque_limit": 40.0}
     cfg.controller_set = {f"mrac.Gamma_2[{i}]": 0.0 for i in (1, 5, 6, 10)}  # a user's own rig settings
     system, owned = open_system("sbw_circle.ssp")
     try:
@@ -113,7 +114,8 @@ def test_cli_rig_run_writes_results_and_can_log(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "bit stuffing" in proc.stdout and "period median" in proc.stdout and "p99" in proc.stdout
     assert "rig safety: no fault" in proc.stdout
-    assert "rig controller settings" not in proc.stdout  # no [controller.set] in the bundled rigs
+    # the bundled rigs' [controller.set]: the road-load estimate's start and the governor (issue 22)
+    assert "rig controller settings" in proc.stdout and "wheel_torque_limit=40.0" in proc.stdout
     log = out.with_suffix(".blf")
     assert out.is_file() and log.is_file()
     frames = list(can.BLFReader(log))

@@ -46,7 +46,8 @@ bounded to ``pd_rate_margin*inertia_i*T_i_rate/(k_i*h)`` (the torque the rate li
 the loop's time constant ``inertia_i/k_i``; beyond it a rate-limited loop overshoots into a growing
 limit cycle), each loop's estimates hold while its command is clamped or its feedback part bounded,
 and with ``command_delay``/``measurement_delay`` > 0 the law acts on the states predicted over that
-delay with the commands still in flight (a Smith-style predictor).
+delay with the commands still in flight (a Smith-style predictor).  ``T_1_demand``/``T_2_demand`` are
+the law's requests before the clamp and the rate limit (what a safety layer watches, issue 22).
 
 Run-time deps: stdlib only.
 """
