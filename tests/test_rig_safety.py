@@ -272,7 +272,9 @@ def _step(amplitude: float) -> dict:
 
 #: name -> (system, stop time, the injection as the *_rig system's --set, as the emulator's options)
 INJECTED = {
-    "step, drive cut to 20 N.m": ("circle", 1.1, {**_step(1.5), "sbw_bus.drive_limit": 20.0},
+    # with the rig systems' reference governor (a 40 N.m road wheel), the 20 N.m drive loses the wheel
+    # at 2.22 s, not within the first second as the ungoverned loop did
+    "step, drive cut to 20 N.m": ("circle", 2.5, {**_step(1.5), "sbw_bus.drive_limit": 20.0},
                                   _step(1.5), {"drive_limit": 20.0}),
     "drive stops responding": ("circle", 0.65, {"sbw_bus.drive_stop_time": 0.3},
                                {}, {"drive_stop_time": 0.3}),
