@@ -1,4 +1,4 @@
-"""``cosim build [UNIT_OR_SYSTEM ...] [--force] [--standalone] [--build-dir DIR]``: FMUs and SSPs.
+"""``cosim build [UNIT_OR_SYSTEM ...] [--force] [--standalone] [--fmi 2|3] [--build-dir DIR]``: FMUs and SSPs.
 
 Without names: every unit of ``fmus/`` into ``build/fmus/<unit>.fmu`` and every
 ``systems/*.toml`` into ``build/ssp/<system>.ssp``.  ``--standalone`` builds the units into
@@ -9,6 +9,10 @@ on the command line into ``build/standalone/<system>.ssp``, holding those FMUs (
 A name is a unit of ``fmus/``, a bundled system (``sbw_circle`` or ``sbw_circle.ssp``), a unit
 folder (with an ``fmu.py``) or a system ``.toml`` file.  Only what changed is rebuilt
 (``--force`` rebuilds everything named).
+
+``--fmi 3`` builds the units (those named, or all) as FMI 3.0 co-simulation FMUs into
+``build/fmus3/<unit>.fmu``, from the same models, through the FMI 3.0 shell on PythonFMU3
+(:mod:`cosim.export.fmu3_build`); systems and ``--standalone`` are FMI 2.0 only for now.
 """
 
 from __future__ import annotations
@@ -35,6 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="into build/standalone/<unit>.fmu (and build/standalone/<system>.ssp for the "
                         "systems named): each FMU carries libpython, the standard library and numpy, and "
                         "runs where no Python is installed (linux64)")
+    parser.add_argument("--fmi", choices=("2", "3"), default="2",
+                        help="FMI version of the unit FMUs (default 2); 3: FMI 3.0 co-simulation FMUs "
+                        "(arrays for vectors) into build/fmus3/<unit>.fmu, units only")
     parser.add_argument("--build-dir", type=Path, default=None, help="output root (default: <repo>/build)")
     parser.set_defaults(func=run)
 
@@ -79,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
+    if getattr(args, "fmi", "2") == "3":
+        return _build_fmi3(args)
     from ..export.fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
     from ..export.systems import BUILD_DIR, build_system
 
@@ -106,6 +115,27 @@ def _build(args: argparse.Namespace) -> int:
             ssp, rebuilt = build_system(toml, build_dir, force=args.force)
         state = f"built in {time.perf_counter() - started:.2f} s" if rebuilt else "up to date"
         print(f"{_show(ssp)}: {state}")
+    return 0
+
+
+def _build_fmi3(args: argparse.Namespace) -> int:
+    from ..errors import InputError
+    from ..export.fmu3_build import build_unit3, fmu3_path, is_up_to_date3
+    from ..export.systems import BUILD_DIR
+
+    if getattr(args, "standalone", False):
+        raise InputError("--fmi 3: --standalone is not supported yet (FMI 3.0 units are tool-coupling FMUs)")
+    unit_dirs, system_files = _classify(list(args.names))
+    if args.names and system_files:
+        raise InputError(f"--fmi 3 builds units only; {', '.join(str(s) for s in system_files)} "
+                         "is a system")
+    out_dir = (args.build_dir or BUILD_DIR) / "fmus3"
+    for unit_dir in unit_dirs:
+        started = time.perf_counter()
+        fresh = not args.force and is_up_to_date3(unit_dir, out_dir)
+        build_unit3(unit_dir, out_dir, force=args.force)
+        state = "up to date" if fresh else f"built in {time.perf_counter() - started:.2f} s"
+        print(f"{_show(fmu3_path(unit_dir.name, out_dir))}: {state}")
     return 0
 
 
