@@ -1,7 +1,8 @@
 """FMI 3.0 units (``cosim build --fmi 3``): every unit, built from the same model as its FMI 2.0 FMU, run
 alone in two independent FMI 3.0 hosts (FMPy and the Reference-FMUs' fmusim v0.0.39), agrees with the
 FMI 2.0 FMU run alone in FMPy with the same inputs to 1e-12; FMPy's validator finds nothing; vectors
-are FMI 3.0 arrays with their units."""
+are FMI 3.0 arrays with their units.  And the thesis systems with FMI 3.0 components, run by our
+master (in-process and in worker processes), give the FMI 2.0 systems' trajectories to 1e-12."""
 
 from __future__ import annotations
 
@@ -38,6 +39,12 @@ def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, Path
     two = build_all(root / "fmus")
     three = build_all3(root / "fmus3")
     return {unit: (two[unit][0], three[unit]) for unit in UNITS}
+
+
+@pytest.fixture(scope="session")
+def build_root(fmus: dict[str, tuple[Path, Path]]) -> Path:
+    """The session's build folder (``fmus/``, ``fmus3/``; ``ssp/`` as the systems ask for it)."""
+    return next(iter(fmus.values()))[0].parents[1]
 
 
 def _variables(fmu: Path) -> list[ET.Element]:
@@ -174,3 +181,47 @@ def _unit_class(unit: str) -> type:
     import importlib
 
     return getattr(importlib.import_module(f"fmus.{unit}.fmu"), unit)
+
+
+THESIS_SYSTEMS = ("sbw_circle", "sbw_slalom", "rehab_2link", "rehab_3link")
+
+
+def _fmi3_system(ssp2: Path, fmus3: Path, dest: Path) -> Path:
+    """``ssp2`` with every FMU in its resources replaced by the FMI 3.0 FMU of the same unit (the SSD,
+    its parameter bindings and everything else as they are)."""
+    with zipfile.ZipFile(ssp2) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as out:
+        replaced = 0
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename.startswith("resources/") and info.filename.endswith(".fmu"):
+                data = (fmus3 / Path(info.filename).name).read_bytes()
+                replaced += 1
+            out.writestr(info.filename, data)
+    assert replaced, f"{ssp2}: no FMU in resources/"
+    return dest
+
+
+@pytest.mark.parametrize("system", THESIS_SYSTEMS)
+def test_a_system_of_fmi3_units_runs_as_the_fmi2_system(build_root: Path, system: str,
+                                                        tmp_path: Path) -> None:
+    from cosim.export.systems import build_system, list_systems
+    from cosim.simulation import simulate
+
+    ssp2, _ = build_system(list_systems()[system], build_root)
+    ssp3 = _fmi3_system(ssp2, build_root / "fmus3", tmp_path / f"{system}_fmi3.ssp")
+    isolate = "all" if system == "sbw_circle" else "none"  # one through worker processes too
+    ref = simulate(ssp2, stop_time=0.2, output=tmp_path / "fmi2.csv", isolate=isolate)
+    got = simulate(ssp3, stop_time=0.2, output=tmp_path / "fmi3.csv", isolate=isolate)
+    with zipfile.ZipFile(ssp3) as zf:
+        versions = {ET.fromstring(zipfile.ZipFile(zf.open(n)).read("modelDescription.xml")).get("fmiVersion")
+                    for n in zf.namelist() if n.endswith(".fmu")}
+    assert versions == {"3.0"}
+    assert got.names == ref.names
+    compared = 0
+    for name in ref.names:
+        a, b = np.asarray(ref[name], dtype=float), np.asarray(got[name], dtype=float)
+        assert a.shape == b.shape, name
+        err = np.max(np.abs(b - a) / np.maximum(1.0, np.abs(a))) if a.size else 0.0
+        assert err <= TOL, f"{system}: {name} differs by {err:.3g} with FMI 3.0 units"
+        compared += bool(np.any(a != 0))
+    assert compared > 5, f"{system}: too few non-zero columns to compare"

@@ -38,6 +38,7 @@ from .fmu_build import (
     Bundle,
     _forget_modules,
     _package_files,
+    _record,
     _stage,
     _variables_of,
     collect_bundle,
@@ -152,6 +153,7 @@ def _build_unit3(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, 
         if problems:
             dest.unlink()
             raise BuildError(f"{dest}: fmpy validation failed: " + "; ".join(problems))
+    _record(dest)  # built by this checkout: cosim run runs it in-process (not isolated as a foreign FMU)
     return dest
 
 

@@ -372,7 +372,12 @@ def _prepared_call(slave: Any, prepare: str, method_name: str, vrs: list[int]) -
 
 
 def make_fmu_unit(name: str, fmu: FmuFile, loader: str = "auto") -> Unit:
-    """The unit for one instance of ``fmu``, on the path ``loader`` chooses."""
+    """The unit for one instance of ``fmu``, on the path ``loader`` chooses (an FMI 3.0 FMU: through
+    its binary, :mod:`cosim.units.fmu3_unit`)."""
+    if getattr(fmu, "fmi_version", "2.0") == "3.0":
+        from .fmu3_unit import Fmu3Unit
+
+        return Fmu3Unit(name, fmu)
     if choose_direct(fmu, loader):
         return DirectFmuUnit(name, fmu)
     return FmuUnit(name, fmu)

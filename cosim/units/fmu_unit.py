@@ -293,13 +293,22 @@ class FmuFile:
         if b"<!DOCTYPE" in head or b"<!ENTITY" in head:
             raise InputError(f"{self.path}: modelDescription.xml declares a DOCTYPE/ENTITY (refused)")
         self._model_description: Any = None
-        summary = model_summary_cache.read(head)
-        if summary is None:
+        #: FMI 3.0: master scalar name -> where it lives (:mod:`cosim.units.fmu3_unit`); empty for FMI 2.0
+        self.elements: dict[str, Any] = {}
+        summary = None if b'fmiVersion="3.0"' in head else model_summary_cache.read(head)
+        if summary is None and b'fmiVersion="3.0"' in head:  # not cached: the summary holds the arrays
+            from .fmu3_unit import summary3
+
+            md = self._model_description = self._parse()
+            self._check_kind(md.fmiVersion, md.coSimulation is not None)
+            summary, self.elements = summary3(md, self.path)
+        elif summary is None:
             md = self._model_description = self._parse()
             self._check_kind(md.fmiVersion, md.coSimulation is not None)
             summary = _summary(md)
             model_summary_cache.write(head, summary)
         self._check_kind(summary["fmiVersion"], summary["modelIdentifier"] is not None)
+        self.fmi_version: str = summary["fmiVersion"]
         self._model_identifier: str = check_model_identifier(summary["modelIdentifier"], self.path)
         self.variables: dict[str, Variable] = {v.name: v for v in summary["variables"]}
         self.output_dependencies: dict[str, list[str]] | None = summary["output_dependencies"]
@@ -309,8 +318,9 @@ class FmuFile:
             summary["unit_definitions"]
 
     def _check_kind(self, fmi_version: str, co_simulation: bool) -> None:
-        if fmi_version != "2.0":
-            raise InputError(f"{self.path}: FMI version {fmi_version} is not supported (FMI 2.0 only)")
+        if fmi_version not in ("2.0", "3.0"):
+            raise InputError(f"{self.path}: FMI version {fmi_version} is not supported "
+                             "(FMI 2.0 and 3.0 only)")
         if not co_simulation:
             raise InputError(f"{self.path}: the FMU does not support co-simulation")
 

@@ -130,7 +130,11 @@ class _Worker:
         self.name = name
         self.fault = _injected_fault(name)
         fmu = FmuFile(path)
-        if direct:
+        if fmu.fmi_version == "3.0":
+            from .fmu3_unit import Fmu3Unit
+
+            self.unit = Fmu3Unit(name, fmu, logging=logging)
+        elif direct:
             from .direct_unit import DirectFmuUnit
 
             self.unit = DirectFmuUnit(name, fmu, logging=logging)

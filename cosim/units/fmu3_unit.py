@@ -1,0 +1,289 @@
+"""FMI 3.0 co-simulation FMUs in the master (FMPy's ``FMU3Slave``).
+
+The master and the SSP layer speak FMI 2.0 scalar names.  An FMI 3.0 FMU is seen the same way: an
+array variable ``phi1_hat`` of 5 elements is the five scalars ``phi1_hat[1]`` .. ``phi1_hat[5]``
+(the names the same unit's FMI 2.0 FMU has), ``Float64`` is Real, ``Int32``/``Int64`` Integer, an
+``Enumeration`` an Enumeration (``fmi3GetInt64`` on the wire).  :func:`summary3` gives
+:class:`cosim.units.fmu_unit.FmuFile` those variables and the element map; :class:`Fmu3Unit` reads
+and writes whole arrays and picks or replaces their elements.
+
+Tool-coupling and standalone FMI 3.0 FMUs of other builders load the same way; clocks, model
+exchange and scheduled execution are not supported (a clear error at load).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from ..engine.component import Reader, Variable, Writer, enumeration_items
+from ..errors import InputError, SimulationError
+from .fmu_unit import FmuFile, FmuValueAccess
+
+#: FMI 3.0 type -> the master's (FMI 2.0) type name
+_TYPES = {"Float64": "Real", "Float32": "Real", "Int32": "Integer", "Int64": "Integer", "Int16": "Integer",
+          "Int8": "Integer", "UInt32": "Integer", "UInt16": "Integer", "UInt8": "Integer",
+          "Boolean": "Boolean", "String": "String", "Enumeration": "Enumeration"}
+#: the FMPy accessor per FMI 3.0 type (``get<T>``/``set<T>``)
+_ACCESS = {"Float32": "Float64"}
+_STATUS = {0: "fmi3OK", 1: "fmi3Warning", 2: "fmi3Discard", 3: "fmi3Error", 4: "fmi3Fatal"}
+
+
+class Element:
+    """Where one master scalar lives: the FMI 3.0 variable's value reference, its type, its size (0: a
+    scalar) and the element's index (-1: a scalar)."""
+
+    __slots__ = ("vr", "fmi3_type", "size", "index")
+
+    def __init__(self, vr: int, fmi3_type: str, size: int, index: int) -> None:
+        self.vr, self.fmi3_type, self.size, self.index = vr, fmi3_type, size, index
+
+
+def _start_values(text: Any, vtype: str, count: int) -> list[Any]:
+    from .fmu_unit import _typed_start
+
+    if text is None:
+        return [None] * count
+    if count == 1:
+        return [_typed_start(vtype, text)]
+    parts = str(text).split()
+    if not parts:
+        return [None] * count
+    if len(parts) != count:  # one start value for every element
+        parts = (parts * count)[:count]
+    return [_typed_start(vtype, p) for p in parts]
+
+
+def summary3(md: Any, path: Any) -> tuple[dict[str, Any], dict[str, Element]]:
+    """The summary :class:`FmuFile` keeps (as :func:`cosim.units.fmu_unit._summary`) for an FMI 3.0
+    model description, with array elements as FMI 2.0 scalars, and the element map."""
+    from .. import si_units as unitlib
+
+    variables: list[Variable] = []
+    elements: dict[str, Element] = {}
+    names_of: dict[str, list[str]] = {}
+    for sv in md.modelVariables:
+        if sv.type not in _TYPES:
+            raise InputError(f"{path}: variable {sv.name!r} of FMI 3.0 type {sv.type} is not supported")
+        vtype = _TYPES[sv.type]
+        dims = list(getattr(sv, "dimensions", None) or [])
+        if len(dims) > 1 or any(d.start is None for d in dims):
+            raise InputError(f"{path}: variable {sv.name!r}: only one-dimensional arrays of fixed size "
+                             "are supported")
+        size = int(dims[0].start) if dims else 0
+        unit = sv.unit
+        if unit is None and sv.declaredType is not None:
+            unit = getattr(sv.declaredType, "unit", None)
+        starts = _start_values(sv.start, vtype, max(size, 1))
+        scalars = [f"{sv.name}[{i + 1}]" for i in range(size)] if size else [sv.name]
+        names_of[sv.name] = scalars
+        for i, scalar in enumerate(scalars):
+            # a unique reference per element (nothing calls the FMU with it: Fmu3Unit uses the map)
+            vr = int(sv.valueReference) if not size else (int(sv.valueReference) + 1) * 100_000 + i
+            elements[scalar] = Element(int(sv.valueReference), sv.type, size, i if size else -1)
+            variables.append(Variable(
+                name=scalar, value_reference=vr, type=vtype,
+                causality=sv.causality or "local",
+                variability=sv.variability or ("continuous" if vtype == "Real" else "discrete"),
+                unit=unit, start=starts[i], description=sv.description or "", initial=sv.initial,
+                items=enumeration_items(sv.declaredType) if vtype == "Enumeration" else (),
+            ))
+    dependencies: dict[str, list[str]] | None = None
+    declared = {}
+    for u in md.outputs or []:
+        if u.dependencies is None:
+            continue
+        inputs = [s for d in u.dependencies if d.causality == "input" for s in names_of[d.name]]
+        for scalar in names_of[u.variable.name]:
+            declared[scalar] = inputs
+    dependencies = declared or None
+    unit_definitions: dict[str, tuple[tuple[int, ...], float, float] | None] = {}
+    for ud in md.unitDefinitions or []:
+        if unit_definitions.get(ud.name) is not None:
+            continue
+        b = ud.baseUnit
+        unit_definitions[ud.name] = None if b is None else (
+            tuple(int(getattr(b, k, 0) or 0) for k in unitlib.BASE), float(b.factor or 1.0),
+            float(b.offset or 0.0))
+    summary = {"fmiVersion": md.fmiVersion,
+               "modelIdentifier": None if md.coSimulation is None else md.coSimulation.modelIdentifier,
+               "variables": variables, "output_dependencies": dependencies,
+               "unit_definitions": unit_definitions}
+    return summary, elements
+
+
+class Fmu3Unit(FmuValueAccess):
+    """One instance of an FMI 3.0 co-simulation FMU in the master."""
+
+    can_reset = True
+
+    def __init__(self, name: str, fmu: FmuFile, logging: bool = True) -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        self.name = name
+        self.fmu_file = fmu
+        self._owns_file = False
+        self._variables = fmu.variables
+        self._elements: dict[str, Element] = fmu.elements
+        self.time = 0.0
+        self._messages: list[str] = []
+        self._instantiated = False
+        self._terminated = False
+        self._fatal = False
+        self._logging = logging
+        self.will_reset = False
+        self._start_time = 0.0
+        self._stop_time: float | None = None
+        fmu.complete()
+        md = fmu.model_description
+        try:
+            self._slave = FMU3Slave(guid=md.guid, unzipDirectory=fmu.unzip_dir,
+                                    modelIdentifier=fmu.model_identifier, instanceName=name)
+        except Exception as exc:  # missing or broken binary
+            text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputError(f"{fmu.path}: unit {name!r}: cannot load the FMU's binary ({text})") from None
+
+    # -- errors -----------------------------------------------------------------
+    call_label = staticmethod(lambda call, names: f"{call}({list(names)[:4]})")
+
+    def _fail(self, call: str, status: int | None = None, detail: str = "") -> SimulationError:
+        if status == 4:
+            self._fatal = True
+        what = f" returned {_STATUS.get(status, status)}" if status is not None else " failed"
+        log = "; ".join(self._messages[-3:])
+        text = f"unit {self.name!r}: {call}{what} at t={self.time:.9g}"
+        if detail:
+            text += f": {detail}"
+        if log:
+            text += f" (FMU log: {log})"
+        return SimulationError(text)
+
+    def _guard(self, call: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except SimulationError:
+            raise
+        except Exception as exc:
+            status = getattr(exc, "status", None)
+            raise self._fail(call, status, "" if status is not None else str(exc)) from exc
+
+    # -- life cycle -------------------------------------------------------------
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        self.time = self._start_time = start_time
+        self._stop_time = stop_time
+        if not self._instantiated:
+            def log(_env: Any, status: int, category: Any, message: Any) -> None:
+                text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+                self._messages.append(text)
+                del self._messages[:-20]
+
+            self._guard("fmi3InstantiateCoSimulation", self._slave.instantiate, loggingOn=self._logging,
+                        logMessage=log)
+            self._instantiated = True
+
+    def enter_initialization(self) -> None:
+        self._guard("fmi3EnterInitializationMode", self._slave.enterInitializationMode,
+                    startTime=self._start_time, stopTime=self._stop_time)
+
+    def exit_initialization(self) -> None:
+        self._guard("fmi3ExitInitializationMode", self._slave.exitInitializationMode)
+
+    def step(self, time: float, step_size: float) -> None:
+        self.time = time
+        _event, terminate, _early, _last = self._guard(
+            f"fmi3DoStep(t={time:.9g}, h={step_size:.9g})", self._slave.doStep, time, step_size)
+        if terminate:
+            raise self._fail(f"fmi3DoStep(t={time:.9g}, h={step_size:.9g})", None,
+                             "the FMU asked to terminate the simulation")
+        self.time = time + step_size
+
+    def terminate(self) -> None:
+        if self._instantiated and not self._terminated and not self._fatal:
+            self._terminated = True
+            self._guard("fmi3Terminate", self._slave.terminate)
+
+    def reset(self) -> None:
+        if self._fatal:
+            raise self._fail("fmi3Reset", 4, "the instance returned fmi3Fatal before: it cannot be reset")
+        if self._instantiated:
+            self.time = 0.0
+            self._guard("fmi3Reset", self._slave.reset)
+        self._terminated = False
+        self._messages.clear()
+
+    def close(self) -> None:
+        if self._instantiated and not self._fatal:
+            self._instantiated = False
+            try:
+                self._slave.freeInstance()
+            except Exception:  # noqa: BLE001 - best effort on shutdown
+                pass
+
+    # -- values -----------------------------------------------------------------
+    def _plan(self, names: Sequence[str]) -> tuple[str, list[int], int, list[int]]:
+        """(FMI 3.0 accessor type, value references, number of values, position of each name in them)."""
+        variables = self._lookup(names)
+        elements = [self._elements[v.name] for v in variables]
+        kinds = {_ACCESS.get(e.fmi3_type, "Int64" if e.fmi3_type == "Enumeration" else e.fmi3_type)
+                 for e in elements}
+        if len(kinds) != 1:
+            raise ValueError("reader()/writer(): all names must have one type")
+        vrs: list[int] = []
+        offset: dict[int, int] = {}
+        total = 0
+        for e in elements:
+            if e.vr not in offset:
+                offset[e.vr] = total
+                vrs.append(e.vr)
+                total += max(e.size, 1)
+        positions = [offset[e.vr] + max(e.index, 0) for e in elements]
+        return kinds.pop(), vrs, total, positions
+
+    def reader(self, names: Sequence[str]) -> Reader:
+        kind, vrs, total, positions = self._plan(names)
+        get = getattr(self._slave, f"get{kind}")
+        unit = self
+        label = list(names)
+
+        def read() -> list[Any]:
+            values = unit._guard(unit.call_label(f"fmi3Get{kind}", label), get, vrs, total)
+            picked = [values[p] for p in positions]
+            if kind == "Float64":
+                bad = [n for n, x in zip(label, picked, strict=True) if not math.isfinite(x)]
+                if bad:
+                    raise SimulationError(f"unit {unit.name!r}: output {bad[0]!r} = "
+                                          f"{picked[label.index(bad[0])]!r} at t={unit.time:.9g}")
+            elif kind == "Boolean":
+                picked = [bool(x) for x in picked]
+            elif kind == "String":
+                picked = [(x or b"").decode() if isinstance(x, bytes) else str(x) for x in picked]
+            return picked
+
+        return read
+
+    def writer(self, names: Sequence[str]) -> Writer:
+        kind, vrs, total, positions = self._plan(names)
+        get = getattr(self._slave, f"get{kind}")
+        put = getattr(self._slave, f"set{kind}")
+        unit = self
+        label = list(names)
+        whole = total == len(positions) and sorted(positions) == list(range(total))
+
+        def write(values: Sequence[Any]) -> None:
+            if kind == "String":
+                values = [str(v).encode() for v in values]
+            elif kind in ("Int64", "Int32"):
+                values = [int(v) for v in values]
+            # part of an array: the others keep their values (fmi3Set writes whole arrays)
+            buf = [None] * total if whole else unit._guard(unit.call_label(f"fmi3Get{kind}", label),
+                                                          get, vrs, total)
+            for p, v in zip(positions, values, strict=True):
+                buf[p] = v
+            unit._guard(unit.call_label(f"fmi3Set{kind}", label), put, vrs, buf)
+
+        return write
+
+
+def make_fmu3_unit(name: str, fmu: FmuFile) -> Fmu3Unit:
+    return Fmu3Unit(name, fmu)
