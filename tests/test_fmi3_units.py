@@ -225,3 +225,41 @@ def test_a_system_of_fmi3_units_runs_as_the_fmi2_system(build_root: Path, system
         assert err <= TOL, f"{system}: {name} differs by {err:.3g} with FMI 3.0 units"
         compared += bool(np.any(a != 0))
     assert compared > 5, f"{system}: too few non-zero columns to compare"
+
+
+def test_a_standalone_fmi3_unit_runs_in_fmusim_with_every_python_hidden(
+        fmus: dict[str, tuple[Path, Path]], tmp_path: Path) -> None:
+    """``--standalone`` for FMI 3.0: the unit carries its runtime, says it needs no tool, and fmusim runs it
+    where no Python is visible (the hiding of tests/test_standalone_fmu.py), as the FMI 2.0 unit runs."""
+    from fmpy.validation import validate_fmu
+    from test_standalone_fmu import _run_without_python
+
+    from cosim.export.fmu3_build import build_unit3
+
+    unit = "sbw_plant"
+    fmu2, fmu3 = fmus[unit]
+    standalone = build_unit3(discover_units()[unit], tmp_path / "standalone3", standalone=True)
+    assert validate_fmu(str(standalone)) == []
+    with zipfile.ZipFile(standalone) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+        names = set(zf.namelist())
+    assert root.find("CoSimulation").get("needsExecutionTool") == "false"
+    assert {"binaries/x86_64-linux/sbw_plant.so", "binaries/linux64/libhc_pyinit.so"} <= names
+    inputs3, inputs2 = _inputs(fmu3)
+    out = tmp_path / "hidden.csv"
+    if not FMUSIM.is_file():
+        pytest.fail(f"fmusim not found at {FMUSIM}: see ../shared/tools/README.md or set HC_FMUSIM")
+    argv = [str(FMUSIM), "--interface-type", "cs", "--stop-time", str(STOP), "--output-interval", str(STEP),
+            "--output-file", str(out)]
+    for name, value in inputs3.items():
+        text = " ".join(map(repr, value)) if isinstance(value, list) else repr(value)
+        argv += ["--start-value", name, text]
+    run = _run_without_python([*argv, str(standalone)])
+    assert run.returncode == 0 and out.is_file(), \
+        f"fmusim without Python: {run.stdout[-800:]} {run.stderr[-800:]}"
+    with open(out, newline="") as f:
+        rows = list(csv.reader(f))
+    got = {name: np.array([[float(x) for x in row[j].split()] for row in rows[1:]])
+           for j, name in enumerate(rows[0])}
+    _assert_agree(unit, _as_fmi2(got, _outputs3(fmu3)), _fmpy(fmu2, inputs2),
+                  "fmusim, standalone, no Python")

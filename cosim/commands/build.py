@@ -11,8 +11,9 @@ folder (with an ``fmu.py``) or a system ``.toml`` file.  Only what changed is re
 (``--force`` rebuilds everything named).
 
 ``--fmi 3`` builds the units (those named, or all) as FMI 3.0 co-simulation FMUs into
-``build/fmus3/<unit>.fmu``, from the same models, through the FMI 3.0 shell on PythonFMU3
-(:mod:`cosim.export.fmu3_build`); systems and ``--standalone`` are FMI 2.0 only for now.
+``build/fmus3/<unit>.fmu`` (with ``--standalone``: ``build/standalone3/<unit>.fmu``), from the same
+models, through the FMI 3.0 shell on PythonFMU3 (:mod:`cosim.export.fmu3_build`); systems are FMI 2.0
+only for now.
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "runs where no Python is installed (linux64)")
     parser.add_argument("--fmi", choices=("2", "3"), default="2",
                         help="FMI version of the unit FMUs (default 2); 3: FMI 3.0 co-simulation FMUs "
-                        "(arrays for vectors) into build/fmus3/<unit>.fmu, units only")
+                        "(arrays for vectors) into build/fmus3/<unit>.fmu (--standalone: build/standalone3), "
+                        "units only")
     parser.add_argument("--build-dir", type=Path, default=None, help="output root (default: <repo>/build)")
     parser.set_defaults(func=run)
 
@@ -123,17 +125,16 @@ def _build_fmi3(args: argparse.Namespace) -> int:
     from ..export.fmu3_build import build_unit3, fmu3_path, is_up_to_date3
     from ..export.systems import BUILD_DIR
 
-    if getattr(args, "standalone", False):
-        raise InputError("--fmi 3: --standalone is not supported yet (FMI 3.0 units are tool-coupling FMUs)")
+    standalone = bool(getattr(args, "standalone", False))
     unit_dirs, system_files = _classify(list(args.names))
     if args.names and system_files:
         raise InputError(f"--fmi 3 builds units only; {', '.join(str(s) for s in system_files)} "
                          "is a system")
-    out_dir = (args.build_dir or BUILD_DIR) / "fmus3"
+    out_dir = (args.build_dir or BUILD_DIR) / ("standalone3" if standalone else "fmus3")
     for unit_dir in unit_dirs:
         started = time.perf_counter()
-        fresh = not args.force and is_up_to_date3(unit_dir, out_dir)
-        build_unit3(unit_dir, out_dir, force=args.force)
+        fresh = not args.force and is_up_to_date3(unit_dir, out_dir, standalone=standalone)
+        build_unit3(unit_dir, out_dir, force=args.force, standalone=standalone)
         state = "up to date" if fresh else f"built in {time.perf_counter() - started:.2f} s"
         print(f"{_show(fmu3_path(unit_dir.name, out_dir))}: {state}")
     return 0
