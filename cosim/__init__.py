@@ -8,13 +8,14 @@ Where things are (each folder's ``__init__`` says more):
   flattened system (``system``), the fixed-step master (``master``), who
   watches a run (``observers``, ``results_csv``), wall-clock limits
   (``watchdog``) and real-time pacing (``pacing``).
-* ``units/``: loading FMUs as units: FMPy's binary path (``fmu_unit``), the
-  direct path for our own pythonfmu FMUs (``direct_unit``, chosen by
+* ``units/``: loading FMUs as units: FMPy's binary path (``fmu_unit``; FMI 3.0
+  units in ``fmu3_unit``), the direct path for our own pythonfmu FMUs (``direct_unit``, chosen by
   ``provenance``), out-of-process units (``isolated_unit``, ``unit_worker``,
   ``worker_channel``), the bytecode cache, the shared-library check, the unit
   pool of a sweep.
 * ``export/``: making artifacts: FMUs from ``fmus/`` (``fmu_build``,
-  ``model_description``, ``libpython_link``, ``standalone_runtime``), SSPs
+  ``model_description``, ``libpython_link``, ``standalone_runtime``; FMI 3.0
+  units in ``fmu3_build``), SSPs
   from ``systems/*.toml`` (``systems``, ``system_source``), reproducible zips.
 * ``ssp/``: reading and writing SSP 1.0 archives; ``sweep/``, ``validation/``,
   ``identification/``, ``metrics/``, ``report/``, ``tuning/``: the studies
