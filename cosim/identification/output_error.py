@@ -22,7 +22,9 @@ output's own residual variance ``s_o^2 = SSR_o / (n_o - p_o)``:
 correlations ``Cov_ij / sqrt(Cov_ii Cov_jj)``.  They are valid when the
 residual is the measurement noise (white, here the encoders' quantisation:
 uniform, +-half a count); a model that cannot fit the data leaves a
-structured residual, and the report's fit metrics show it.
+structured residual, and the report's fit metrics show it.  Beside them the
+robust intervals: the same Jacobian in a HAC (Newey-West) sandwich
+(:mod:`.robust_covariance`), which holds when the residual is coloured.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from .model_replay import ModelReplay
+from .robust_covariance import sandwich
 from .settings import ParameterSpec
 
 REL_STEP = 1e-7
@@ -54,6 +57,17 @@ class OutputErrorFit:
     evaluations: int = 0
     residual_rms: dict[str, float] = field(default_factory=dict)
     message: str = ""
+    #: model - data at the optimum per output [the output's unit], over the samples not excluded
+    residuals: dict[str, np.ndarray] = field(default_factory=dict)
+    #: d(model output)/d(parameter) at the optimum per output [output unit / parameter unit]
+    sensitivities: dict[str, np.ndarray] = field(default_factory=dict)
+    #: each output's residual variance s_o^2 [output unit^2] (its weight in the information)
+    variances: dict[str, float] = field(default_factory=dict)
+    #: the HAC (Newey-West sandwich) intervals, which hold under coloured residuals
+    sigma_robust: np.ndarray | None = None
+    ci_low_robust: np.ndarray | None = None
+    ci_high_robust: np.ndarray | None = None
+    hac_lags: int = 0  # the Newey-West bandwidth [samples]
 
 
 def _groups(specs: list[ParameterSpec], outputs: list[str]) -> list[list[int]]:
@@ -157,6 +171,7 @@ def fit(replay: ModelReplay, specs: list[ParameterSpec], data: dict[str, np.ndar
     J = best.jac / scale  # d r / d p (the solver's last Jacobian, at the solution)
     info = np.zeros((len(specs), len(specs)))
     rms = {}
+    residuals, sensitivities, variances = {}, {}, {}
     for o, block in problem.blocks.items():
         p_o = sum(1 for a in problem.affects if o in a)
         ro = r[block]
@@ -164,6 +179,9 @@ def fit(replay: ModelReplay, specs: list[ParameterSpec], data: dict[str, np.ndar
         rms[o] = float(np.sqrt(np.mean(ro**2))) * problem.norm[o]
         Jo = J[block]
         info += Jo.T @ Jo / max(s2, 1e-300)
+        residuals[o] = ro * problem.norm[o]
+        sensitivities[o] = Jo * problem.norm[o]
+        variances[o] = s2 * problem.norm[o] ** 2
     try:
         cov = np.linalg.inv(info)
     except np.linalg.LinAlgError:
@@ -174,9 +192,12 @@ def fit(replay: ModelReplay, specs: list[ParameterSpec], data: dict[str, np.ndar
     estimates = x * scale
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sigma, sigma)
+    hac = sandwich(sensitivities, residuals, variances)
+    sigma_robust = np.sqrt(np.clip(np.diag(hac.covariance), 0.0, None))
     return OutputErrorFit([p.name for p in specs], estimates, sigma, estimates - tq * sigma,
                           estimates + tq * sigma, corr, float(best.cost), tried, replay.evaluations, rms,
-                          str(best.message))
+                          str(best.message), residuals, sensitivities, variances, sigma_robust,
+                          estimates - tq * sigma_robust, estimates + tq * sigma_robust, hac.lags)
 
 
 def start_values(specs: list[ParameterSpec], base: dict[str, Any]) -> dict[str, float]:

@@ -20,12 +20,18 @@ from ..errors import InputError
 NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
 
-def write_ssv(path: Path, instance: str, values: dict[str, float], units: dict[str, str | None],
-              name: str = "identified") -> Path:
+def write_ssv(path: Path, instance: str, values: dict[str, Any], units: dict[str, str | None],
+              name: str = "identified", types: dict[str, str] | None = None) -> Path:
+    """Real values with their unit; a value whose type is ``Enumeration`` (a structure's choice,
+    e.g. ``friction = "sign"``) or ``String`` is written as such, by its item name."""
     root = etree.Element(f"{{{NS}}}ParameterSet", nsmap={"ssv": NS}, version="1.0", name=name)
     params = etree.SubElement(root, f"{{{NS}}}Parameters")
     for var, value in values.items():
         p = etree.SubElement(params, f"{{{NS}}}Parameter", name=f"{instance}.{var}")
+        kind = (types or {}).get(var, "Real")
+        if kind in ("Enumeration", "String"):
+            etree.SubElement(p, f"{{{NS}}}{kind}", value=str(value))
+            continue
         attrs = {"value": repr(float(value))}
         if units.get(var):
             attrs["unit"] = str(units[var])

@@ -23,6 +23,16 @@
     coulomb = "Tsc1"
     torque = { T_1 = 1.0, tau_sw = "alpha1" }   # input -> gain (a number or a parameter name)
     cutoff_hz = 40.0                 # zero-phase low-pass applied to both sides of the equation
+    criterion = "bic"                # structure choice: "bic" or "aic" (with [[identify.structures]])
+    [[identify.structures]]          # candidate model structures (output_error): each is fitted, the
+    name = "sign friction, lags"     # one of the lowest criterion kept; none listed: the case's own
+    set = { friction = "sign" }      # parameter values the structure fixes (not estimated)
+    [[identify.structures.parameters]]   # parameters it estimates beside [[identify.parameters]]
+    name = "T_1_lag"
+    min = 0.0
+    max = 0.02
+    start = 1e-3
+    outputs = ["theta_1"]
 """
 
 from __future__ import annotations
@@ -34,6 +44,7 @@ from typing import Any
 from ..errors import InputError
 
 METHODS = ("output_error", "equation_error")
+CRITERIA = ("bic", "aic")
 
 
 @dataclass
@@ -57,12 +68,23 @@ class AxisEquation:
 
 
 @dataclass
+class Structure:
+    """A candidate model structure: values it fixes, parameters it estimates beside the case's."""
+
+    name: str
+    fixed: dict[str, Any] = field(default_factory=dict)
+    parameters: list[ParameterSpec] = field(default_factory=list)
+
+
+@dataclass
 class IdentifySettings:
     method: str = "output_error"
     parameters: list[ParameterSpec] = field(default_factory=list)
     equations: list[AxisEquation] = field(default_factory=list)
     starts: int = 0
     seed: int = 0
+    structures: list[Structure] = field(default_factory=list)
+    criterion: str = "bic"
 
     @property
     def names(self) -> list[str]:
@@ -75,6 +97,60 @@ def _number(where: str, key: str, value: Any) -> float:
     return float(value)
 
 
+def _parameter(w: str, item: Any, outputs: set[str]) -> ParameterSpec:
+    if not isinstance(item, dict) or not isinstance(item.get("name"), str):
+        raise InputError(f"{w}: needs name = \"...\"")
+    extra = sorted(set(item) - {"name", "min", "max", "start", "outputs"})
+    if extra:
+        raise InputError(f"{w}: unknown key(s) {', '.join(extra)} "
+                         "(known: name, min, max, start, outputs)")
+    if "min" not in item or "max" not in item:
+        raise InputError(f"{w} ({item['name']}): needs bounds min and max")
+    low, high = _number(w, "min", item["min"]), _number(w, "max", item["max"])
+    if not low < high:
+        raise InputError(f"{w} ({item['name']}): min {low} must be below max {high}")
+    start = _number(w, "start", item["start"]) if "start" in item else None
+    outs = item.get("outputs")
+    if outs is not None:
+        if not isinstance(outs, list) or not all(isinstance(o, str) for o in outs):
+            raise InputError(f"{w}: outputs must be a list of output variable names")
+        bad = sorted(set(outs) - outputs)
+        if bad:
+            raise InputError(f"{w}: outputs {', '.join(bad)} are not compared outputs of the case "
+                             f"({', '.join(sorted(outputs))})")
+    return ParameterSpec(item["name"], low, high, start, outs)
+
+
+def _structures(where: str, raw: Any, outputs: set[str], names: list[str]) -> list[Structure]:
+    if not isinstance(raw, list) or not raw:
+        raise InputError(f"{where}: structures must be a list of [[identify.structures]] tables")
+    result = []
+    for i, item in enumerate(raw):
+        w = f"{where} structures[{i}]"
+        if not isinstance(item, dict) or not isinstance(item.get("name"), str):
+            raise InputError(f"{w}: needs name = \"...\"")
+        extra = sorted(set(item) - {"name", "set", "parameters"})
+        if extra:
+            raise InputError(f"{w} ({item['name']}): unknown key(s) {', '.join(extra)} "
+                             "(known: name, set, parameters)")
+        fixed = item.get("set", {})
+        if not isinstance(fixed, dict):
+            raise InputError(f"{w} ({item['name']}): set must be a table parameter = value")
+        specs = [_parameter(f"{w} parameters[{j}]", p, outputs)
+                 for j, p in enumerate(item.get("parameters", []))]
+        clash = sorted((set(fixed) | {p.name for p in specs}) & set(names))
+        if clash:
+            raise InputError(f"{w} ({item['name']}): {', '.join(clash)} already estimated by "
+                             "[[identify.parameters]]")
+        both = sorted(set(fixed) & {p.name for p in specs})
+        if both:
+            raise InputError(f"{w} ({item['name']}): {', '.join(both)} both set and estimated")
+        result.append(Structure(item["name"], dict(fixed), specs))
+    if len({s.name for s in result}) != len(result):
+        raise InputError(f"{where}: two structures have the same name")
+    return result
+
+
 def read_settings(case: Any) -> IdentifySettings:
     """The case's ``[identify]`` table, checked (errors name the case file and key)."""
     where = f"{case.path}: [identify]"
@@ -83,7 +159,7 @@ def read_settings(case: Any) -> IdentifySettings:
         raise InputError(f"{case.path}: no [identify] table: which parameters to estimate?")
     if case.kind != "time_series":
         raise InputError(f"{case.path}: identification needs a time_series case, not {case.kind}")
-    known = {"method", "parameters", "equations", "starts", "seed"}
+    known = {"method", "parameters", "equations", "starts", "seed", "structures", "criterion"}
     unknown = sorted(set(table) - known)
     if unknown:
         raise InputError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
@@ -95,28 +171,7 @@ def read_settings(case: Any) -> IdentifySettings:
     if not isinstance(raw, list) or not raw:
         raise InputError(f"{where}: needs [[identify.parameters]] (name, min, max)")
     for i, item in enumerate(raw):
-        w = f"{where} parameters[{i}]"
-        if not isinstance(item, dict) or not isinstance(item.get("name"), str):
-            raise InputError(f"{w}: needs name = \"...\"")
-        extra = sorted(set(item) - {"name", "min", "max", "start", "outputs"})
-        if extra:
-            raise InputError(f"{w}: unknown key(s) {', '.join(extra)} "
-                             "(known: name, min, max, start, outputs)")
-        if "min" not in item or "max" not in item:
-            raise InputError(f"{w} ({item['name']}): needs bounds min and max")
-        low, high = _number(w, "min", item["min"]), _number(w, "max", item["max"])
-        if not low < high:
-            raise InputError(f"{w} ({item['name']}): min {low} must be below max {high}")
-        start = _number(w, "start", item["start"]) if "start" in item else None
-        outs = item.get("outputs")
-        if outs is not None:
-            if not isinstance(outs, list) or not all(isinstance(o, str) for o in outs):
-                raise InputError(f"{w}: outputs must be a list of output variable names")
-            bad = sorted(set(outs) - outputs)
-            if bad:
-                raise InputError(f"{w}: outputs {', '.join(bad)} are not compared outputs of the case "
-                                 f"({', '.join(sorted(outputs))})")
-        settings.parameters.append(ParameterSpec(item["name"], low, high, start, outs))
+        settings.parameters.append(_parameter(f"{where} parameters[{i}]", item, outputs))
     names = settings.names
     if len(set(names)) != len(names):
         raise InputError(f"{where}: a parameter is listed twice")
@@ -138,6 +193,13 @@ def read_settings(case: Any) -> IdentifySettings:
             str(item["coulomb"]), dict(torque), _number(w, "cutoff_hz", item.get("cutoff_hz", 40.0))))
     if settings.method == "equation_error" and not settings.equations:
         raise InputError(f"{where}: method = 'equation_error' needs [[identify.equations]]")
+    if "structures" in table:
+        if settings.method != "output_error":
+            raise InputError(f"{where}: structures need method = 'output_error'")
+        settings.structures = _structures(where, table["structures"], outputs, names)
+    settings.criterion = str(table.get("criterion", "bic"))
+    if settings.criterion not in CRITERIA:
+        raise InputError(f"{where}: criterion = {settings.criterion!r}: must be one of {', '.join(CRITERIA)}")
     settings.starts = int(table.get("starts", 0 if settings.equations else 4))
     settings.seed = int(table.get("seed", 0))
     if settings.starts < 0:

@@ -28,10 +28,10 @@ from ..validation.data import DataSet, check_increasing, load_case_data
 from ..validation.drive import unit_factor, variable_unit
 from ..validation.metrics import SignalMetrics, compare
 from ..validation.runner import ValidationResult, _data_to_model, open_unit, validate
-from . import equation_error, output_error
+from . import equation_error, output_error, residual_analysis, residual_plots, structure_choice
 from .model_replay import ModelReplay
 from .parameter_file import write_ssv
-from .settings import IdentifySettings, read_settings
+from .settings import IdentifySettings, Structure, read_settings
 
 RIG_RUN_KEYS = {"config", "duration", "seed", "log", "excitation", "plant"}
 
@@ -57,6 +57,10 @@ class IdentifyResult:
     files: dict[str, Path] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     lines: list[str] = field(default_factory=list)
+    ci_robust: dict[str, tuple[float, float]] = field(default_factory=dict)  # HAC; empty: not computed
+    analysis: residual_analysis.ResidualAnalysis | None = None
+    structure: Structure | None = None  # the kept one of [[identify.structures]]
+    candidates: list[structure_choice.Candidate] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -113,8 +117,9 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     t0 = time.perf_counter()
     path, truth = case_data(case, out_dir, data_path)
     if truth:
+        names = settings.names + [p.name for st in settings.structures for p in st.parameters]
         echo(f"bench run: {path} (true plant: "
-             + ", ".join(f"{k}={truth[k]:g}" for k in settings.names if k in truth) + ")")
+             + ", ".join(f"{k}={truth[k]:g}" for k in dict.fromkeys(names) if k in truth) + ")")
     timings["bench run"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     data = load_case_data(case, path)
@@ -123,8 +128,8 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     try:
         parameters = {**base, **case.parameters}
         t_s, inputs, outputs, units = _arrays(case, data, unit)
-        param_units = {n: unit.variables[n].unit if n in unit.variables else None for n in settings.names}
-        missing = [n for n in settings.names if n not in unit.variables]
+        known_parameters = {n: v for n, v in unit.variables.items() if v.causality == "parameter"}
+        missing = [n for n in settings.names if n not in known_parameters]
         if missing:
             raise InputError(f"{case.path}: [identify] {', '.join(missing)}: not parameters of the unit")
         defaults = {n: unit.variables[n].start for n in unit.variables
@@ -139,7 +144,6 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
         before = validate(case, data=data)
         timings["validate start (FMU)"] = time.perf_counter() - t0
     start = output_error.start_values(settings.parameters, fixed)
-    replay = ModelReplay(case, t_s, inputs, list(outputs), parameters)
     eq = None
     starts: list[tuple[str, dict[str, float]]] = []
     if settings.equations:
@@ -150,35 +154,74 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     else:
         starts.append(("case start", start))
     oe = None
+    structure: Structure | None = None
+    candidates: list[structure_choice.Candidate] = []
     t0 = time.perf_counter()
+    replay = ModelReplay(case, t_s, inputs, list(outputs), parameters)
+    sim_after = None
     if settings.method == "output_error":
-        oe = output_error.fit(replay, settings.parameters, outputs, keep, starts, settings.starts,
-                              settings.seed)
+        for candidate in settings.structures or [None]:
+            specs = settings.parameters + (candidate.parameters if candidate else [])
+            if candidate is not None:
+                _check_structure(case, candidate, known_parameters)
+                replay = ModelReplay(case, t_s, inputs, list(outputs), {**parameters, **candidate.fixed})
+            extra = output_error.start_values(candidate.parameters, fixed) if candidate else {}
+            fit = output_error.fit(replay, specs, outputs, keep,
+                                   [(label, {**s, **extra}) for label, s in starts], settings.starts,
+                                   settings.seed)
+            if candidate is not None:
+                echo(f"structure {candidate.name!r}: cost {fit.cost:.6g}, {fit.evaluations} replays")
+                candidates.append(structure_choice.Candidate(
+                    candidate, specs, fit, structure_choice.information_criterion(fit, settings.criterion),
+                    replay))
+            oe = fit
+        if candidates:
+            kept = structure_choice.choose(candidates)
+            oe, structure, replay = kept.fit, kept.structure, kept.replay
+            start = {**start, **output_error.start_values(structure.parameters, fixed)}
+        assert oe is not None
         estimates = dict(zip(oe.names, oe.estimates.tolist(), strict=True))
         sigma = dict(zip(oe.names, oe.sigma.tolist(), strict=True))
         ci = {n: (float(lo), float(hi)) for n, lo, hi in zip(oe.names, oe.ci_low, oe.ci_high, strict=True)}
+        assert oe.ci_low_robust is not None and oe.ci_high_robust is not None
+        ci_robust = {n: (float(lo), float(hi))
+                     for n, lo, hi in zip(oe.names, oe.ci_low_robust, oe.ci_high_robust, strict=True)}
         correlation = oe.correlation
+        residuals = oe.residuals
     else:
         assert eq is not None
         estimates = {n: eq.estimates.get(n, start[n]) for n in settings.names}
         sigma = {n: eq.sigma.get(n, math.nan) for n in settings.names}
         ci = {n: (estimates[n] - 1.96 * sigma[n], estimates[n] + 1.96 * sigma[n]) for n in settings.names}
+        ci_robust = {}
         correlation = np.full((len(settings.names),) * 2, np.nan)
+        sim_after = replay.simulate(estimates)
+        residuals = {o: sim_after[o][keep] - outputs[o][keep] for o in outputs}
     timings["estimation"] = time.perf_counter() - t0
-    result = IdentifyResult(case, settings, settings.names, start, estimates, ci, sigma, truth, correlation,
-                            [], [], eq, oe, data, before)
-    result.files["ssv"] = write_ssv(out_dir / "identified.ssv", case.unit.instance, estimates, param_units)
+    kept_inputs = {k: v[keep] for k, v in inputs.items()}
+    analysis = residual_analysis.analyse(residuals, {o: kept_inputs for o in outputs})
+    names = list(estimates)
+    result = IdentifyResult(case, settings, names, start, estimates, ci, sigma, truth, correlation,
+                            [], [], eq, oe, data, before, ci_robust=ci_robust, analysis=analysis,
+                            structure=structure, candidates=candidates)
+    result.files["residuals"] = residual_plots.write(out_dir / "residuals.png", analysis, case.name)
+    applied = {**(structure.fixed if structure else {}), **estimates}
+    param_units = {n: known_parameters[n].unit for n in applied}
+    types = {n: known_parameters[n].type for n in applied}
+    result.files["ssv"] = write_ssv(out_dir / "identified.ssv", case.unit.instance, applied, param_units,
+                                    types=types)
     result.files["estimates"] = write_estimates(out_dir / "estimates.csv", result)
     if validate_fmu:
         t0 = time.perf_counter()
-        result.after = validate(case, {**estimates}, data=data)
+        result.after = validate(case, applied, data=data)
         timings["validate identified (FMU)"] = time.perf_counter() - t0
         # the fit before/after: the FMU's own (the same samples, the same equations as the replay)
         assert before is not None
         result.fit_before, result.fit_after = before.signals, result.after.signals
     else:
         result.fit_before = _metrics(replay.simulate(start), outputs, keep, t_s, units)
-        result.fit_after = _metrics(replay.simulate(estimates), outputs, keep, t_s, units)
+        result.fit_after = _metrics(sim_after if sim_after is not None else replay.simulate(estimates),
+                                    outputs, keep, t_s, units)
     result.timings = timings
     result.lines = report_lines(result, path)
     report = out_dir / "identify.txt"
@@ -187,14 +230,37 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     return result
 
 
+def _check_structure(case: Case, structure: Structure, known: dict[str, Any]) -> None:
+    names = list(structure.fixed) + [p.name for p in structure.parameters]
+    missing = [n for n in names if n not in known]
+    if missing:
+        raise InputError(f"{case.path}: [identify] structure {structure.name!r}: {', '.join(missing)}: "
+                         "not parameters of the unit")
+
+
+#: what each interval column of estimates.csv is (the ci_kind / ci_robust_kind columns)
+WHITE_KIND = "95 % white-noise: t * sqrt(diag (J^T W J)^-1), residual samples independent"
+ROBUST_KIND = "95 % HAC: Newey-West sandwich H^-1 S H^-1, Bartlett, {lags} lags; holds for coloured residuals"
+EQUATION_KIND = "95 % equation error: white equation errors assumed (filtered, so too narrow)"
+
+
 def write_estimates(path: Path, result: IdentifyResult) -> Path:
+    """``parameter,true,estimate,ci_low,ci_high,ci_kind,ci_low_robust,ci_high_robust,ci_robust_kind``."""
+    if result.oe is not None:
+        kind, robust_kind = WHITE_KIND, ROBUST_KIND.format(lags=result.oe.hac_lags)
+    else:
+        kind, robust_kind = EQUATION_KIND, "not computed (output_error only)"
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["parameter", "true", "estimate", "ci_low", "ci_high"])
+        writer.writerow(["parameter", "true", "estimate", "ci_low", "ci_high", "ci_kind", "ci_low_robust",
+                         "ci_high_robust", "ci_robust_kind"])
         for n in result.names:
             true = result.truth.get(n)
+            robust = result.ci_robust.get(n)
             writer.writerow([n, "" if true is None else repr(true), repr(result.estimates[n]),
-                             repr(result.ci[n][0]), repr(result.ci[n][1])])
+                             repr(result.ci[n][0]), repr(result.ci[n][1]), kind,
+                             *(("", "") if robust is None else (repr(robust[0]), repr(robust[1]))),
+                             robust_kind])
     return path
 
 
@@ -215,16 +281,37 @@ def report_lines(r: IdentifyResult, path: Path) -> list[str]:
     if r.oe is not None:
         lines.append(f"  stage 2, output error: {r.oe.evaluations} replays; starts: "
                      + "; ".join(f"{label}: cost {_g(c)}" for label, c in r.oe.starts))
-    lines.append(f"  {'parameter':<9} {'true':>9} {'start':>9} {'estimate':>14} {'95 % interval':>31} "
-                 f"{'+-':>9} {'vs true':>10}")
+    if r.candidates:
+        lines += structure_choice.report_lines(r.candidates, next(c for c in r.candidates
+                                                                   if c.structure is r.structure),
+                                               s.criterion)
+    robust = bool(r.ci_robust)
+    head = (f"  {'parameter':<9} {'true':>9} {'start':>9} {'estimate':>14} {'95 % interval (white)':>31} "
+            f"{'+-':>9}")
+    if robust:
+        head += f" {'95 % interval (HAC)':>31} {'+-':>9}"
+    lines.append(head + f" {'vs true':>10}")
     for n in r.names:
         true = r.truth.get(n)
-        lo, hi = r.ci[n]
+        intervals = [r.ci[n]] + ([r.ci_robust[n]] if robust else [])
         err = f"{100 * (r.estimates[n] - true) / true:+.4f} %" if true else ""
-        half = f"{100 * (hi - lo) / 2 / abs(r.estimates[n]):.4f} %" if r.estimates[n] else ""
-        inside = "" if true is None else ("  (true inside)" if lo <= true <= hi else "  (true OUTSIDE)")
-        lines.append(f"  {n:<9} {'' if true is None else _g(true):>9} {_g(r.start[n]):>9} "
-                     f"{r.estimates[n]:>14.8g} [{lo:>14.8g}, {hi:>14.8g}] {half:>9} {err:>10}{inside}")
+        row = f"  {n:<9} {'' if true is None else _g(true):>9} {_g(r.start[n]):>9} {r.estimates[n]:>14.8g}"
+        for lo, hi in intervals:
+            half = f"{100 * (hi - lo) / 2 / abs(r.estimates[n]):.4f} %" if r.estimates[n] else ""
+            row += f" [{lo:>14.8g}, {hi:>14.8g}] {half:>9}"
+        inside = ""
+        if true is not None:
+            inside = "  (true inside: " + ", ".join(
+                f"{label} {'yes' if lo <= true <= hi else 'NO'}"
+                for label, (lo, hi) in zip(("white", "HAC"), intervals, strict=False)) + ")"
+        lines.append(row + f" {err:>10}{inside}")
+    if r.oe is not None:
+        lines.append(f"  intervals: white = {WHITE_KIND}; HAC = {ROBUST_KIND.format(lags=r.oe.hac_lags)}")
+    if r.analysis is not None:
+        lines += ["  " + line for line in r.analysis.lines()]
+        if not r.analysis.adequate:
+            lines.append("  the residuals carry what the model misses: trust the HAC intervals, not the "
+                         "white ones; try other structures ([[identify.structures]])")
     if r.oe is not None and len(r.names) > 1:
         lines.append("  correlations of the estimates:")
         lines.append("    " + " ".join(f"{n:>7}" for n in r.names))
