@@ -9,7 +9,8 @@ HAC (robust) interval.  Two model classes:
 * ``right``: the bench plant is ``sbw_plant`` itself (``rig_sbw_plant``);
 * ``mismatch``: the bench plant has stiction and motor lags (``rig_sbw_plant_mismatch``:
   ``friction = "sign"``, ``T_1_lag = 0.002``, ``T_2_lag = 0.005``), the fitted structure as
-  today (tanh friction, ideal motors: the case's ``[[identify.structures]]`` left out).
+  today (tanh friction, ideal motors: ``keep_structure`` = the case's first structure; the
+  other candidates only widen the robust intervals, no structure is chosen).
 
 Prints per run the parameters outside each interval and the residual verdict, then the
 coverage per class (goal: HAC >= 90 % when the class is right, >= 80 % on the mismatch).
@@ -58,7 +59,10 @@ def main() -> int:
     summary = []
     for cls in classes:
         case = load_case(CASES[cls])
-        case.identify = {k: v for k, v in case.identify.items() if k != "structures"}
+        if case.identify.get("structures"):
+            # the structure held as today (the first candidate): no choice, the others only widen
+            # the robust intervals (structure sensitivity)
+            case.identify = {**case.identify, "keep_structure": case.identify["structures"][0]["name"]}
         extra = dict(case.rig_run.get("plant", {})) if case.rig_run else {}
         white = robust = total = adequate = 0
         t_start = time.perf_counter()

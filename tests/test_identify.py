@@ -50,15 +50,33 @@ def test_bundled_example_recovers_the_true_plant(bundled):
     rows = _estimates(bundled / "estimates.csv")
     true = true_plant_parameters("rig_sbw_plant")
     assert list(rows) == ["I1", "B1", "Tsc1", "I2", "B2", "K2", "Tsc2"]
-    assert list(next(iter(rows.values()))) == ["parameter", "true", "estimate", "ci_low", "ci_high"]
+    assert list(next(iter(rows.values()))) == ["parameter", "true", "estimate", "ci_low", "ci_high",
+                                               "ci_kind", "ci_low_robust", "ci_high_robust", "ci_robust_kind"]
+    assert all(r["ci_kind"].startswith("95 % white-noise") and r["ci_robust_kind"].startswith("95 % HAC")
+               for r in rows.values())
     assert {n: float(r["true"]) for n, r in rows.items()} == true
     # the perturbation is real: every true value is 14 % or more off the nominal one
     assert all(abs(true[n] / NOMINAL[n] - 1) >= 0.14 for n in true)
     _check({n: float(r["estimate"]) for n, r in rows.items()},
            {n: (float(r["ci_low"]), float(r["ci_high"])) for n, r in rows.items()}, true)
+    # same model class: the HAC intervals hold the truth too
+    _check({n: float(r["estimate"]) for n, r in rows.items()},
+           {n: (float(r["ci_low_robust"]), float(r["ci_high_robust"])) for n, r in rows.items()}, true)
     report = (bundled / "identify.txt").read_text()
     assert "start parameters (FMU): verdict: FAIL (worst signal theta_" in report
     assert "identified parameters (FMU): verdict: PASS" in report
+
+
+def test_bundled_example_residuals_are_white(bundled):
+    """The residual of the right model class is the encoders' quantisation: white, and free of the
+    inputs; the verdict says so and residuals.png shows it."""
+    report = (bundled / "identify.txt").read_text().splitlines()
+    assert "  model adequate: yes (residuals white and independent of the inputs)" in report
+    for output in ("theta_1", "theta_2"):
+        line = next(x for x in report if x.startswith(f"    {output}: "))
+        assert line.startswith(f"    {output}: ok") and "FAILED" not in line
+    png = (bundled / "residuals.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
 def test_validate_with_the_identified_ssv(bundled, capsys, tmp_path):
@@ -151,3 +169,78 @@ def test_jacobian_groups_and_starts():
         column = sorted(p[j] for p in points)
         # one point in each fifth of every parameter's range
         assert [int(5 * (v - spec.low) / (spec.high - spec.low)) for v in column] == [0, 1, 2, 3, 4]
+
+
+MISMATCH = "rig_sbw_plant_mismatch"
+TODAY = "tanh friction, ideal motors"
+
+
+@pytest.fixture(scope="module")
+def mismatch(tmp_path_factory) -> Path:
+    """``cosim identify rig_sbw_plant_mismatch -o DIR``: a bench plant with stiction and motor lags,
+    the structure chosen among the case's candidates, then validated."""
+    out = tmp_path_factory.mktemp("mismatch")
+    code = main(["identify", MISMATCH, "-o", str(out)])
+    report = (out / "identify.txt").read_text() if (out / "identify.txt").exists() else ""
+    assert code == 0, report
+    return out
+
+
+def test_mismatch_choice_keeps_stiction_and_lags_and_passes_validation(mismatch):
+    report = (mismatch / "identify.txt").read_text().splitlines()
+    kept = next(x for x in report if x.startswith("  kept "))
+    assert kept.startswith("  kept 'sign friction, motor lags': the lowest BIC")
+    bic = {x.split("'")[1]: float(x.split("BIC ")[1].split(",")[0]) for x in report
+           if x.startswith("    '") and " BIC " in x}
+    assert set(bic) == {TODAY, "tanh friction, motor lags", "sign friction, motor lags"}
+    assert bic["sign friction, motor lags"] < bic["tanh friction, motor lags"] < bic[TODAY]
+    assert any("identified parameters (FMU): verdict: PASS" in x for x in report)
+    rows = _estimates(mismatch / "estimates.csv")
+    assert set(rows) == set(NOMINAL) | {"T_1_lag", "T_2_lag"}
+    for name, row in rows.items():  # the right class: close to the truth, inside the intervals
+        true, value = float(row["true"]), float(row["estimate"])
+        assert abs(value / true - 1) < 0.01, (name, value, true)
+        assert float(row["ci_low_robust"]) <= true <= float(row["ci_high_robust"]), name
+    ssv = (mismatch / "identified.ssv").read_text()
+    assert '<ssv:Enumeration value="sign"/>' in ssv and "sbw_plant.T_2_lag" in ssv
+
+
+def test_mismatch_with_today_structure_says_not_adequate_and_robust_intervals_hold(mismatch, tmp_path):
+    """Structure held as today (tanh friction, no lags): the white intervals miss the truth, the
+    residual analysis says why, the robust intervals hold it for at least 6 of the 7 parameters."""
+    case = load_case(MISMATCH)
+    case.identify = {**case.identify, "keep_structure": TODAY}
+    result = identify(case, tmp_path, mismatch / "rig_sbw_plant_mismatch.blf", validate_fmu=False,
+                      echo=lambda *a: None)
+    true = true_plant_parameters("rig_sbw_plant")
+    assert list(result.estimates) == list(NOMINAL)
+    assert result.analysis is not None and not result.analysis.adequate
+    verdict = result.analysis.verdict()
+    assert verdict.startswith("model adequate: no: theta_1 whiteness (lags 1, 2, 3")
+    assert "theta_2 whiteness" in verdict and "theta_1 independence from T_1" in verdict
+    white = [n for n in NOMINAL if result.ci[n][0] <= true[n] <= result.ci[n][1]]
+    robust = [n for n in NOMINAL if result.ci_robust[n][0] <= true[n] <= result.ci_robust[n][1]]
+    assert len(white) <= 1, white
+    assert len(robust) >= 6, robust
+    # the robust intervals are wider than the white ones, but still say something (under 5 %)
+    for n in NOMINAL:
+        lo, hi = result.ci_robust[n]
+        assert lo <= result.ci[n][0] and result.ci[n][1] <= hi
+        assert (hi - lo) / 2 < 0.05 * result.estimates[n], n
+    assert (tmp_path / "residuals.png").is_file()
+    kinds = {r["ci_robust_kind"] for r in _estimates(tmp_path / "estimates.csv").values()}
+    assert len(kinds) == 1 and "T_1_lag, T_2_lag free" in kinds.pop()
+
+
+def test_structure_settings_errors(tmp_path, capsys):
+    text = Path(load_case(MISMATCH).path).read_text()
+    case = tmp_path / "case.toml"
+    case.write_text(text.replace('name = "sign friction, motor lags"', 'name = "tanh friction, motor lags"'))
+    assert main(["identify", str(case), "-o", str(tmp_path)]) == 2
+    assert "two structures have the same name" in capsys.readouterr().err
+    assert main(["identify", MISMATCH, "-o", str(tmp_path), "--structure", "none such"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "keep_structure = 'none such' is none of the structures" in err and "\n" not in err
+    case.write_text(text.replace('set = { friction = "sign" }', 'set = { I1 = 0.1 }'))
+    assert main(["identify", str(case), "-o", str(tmp_path)]) == 2
+    assert "I1 already estimated" in capsys.readouterr().err

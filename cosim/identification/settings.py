@@ -24,6 +24,8 @@
     torque = { T_1 = 1.0, tau_sw = "alpha1" }   # input -> gain (a number or a parameter name)
     cutoff_hz = 40.0                 # zero-phase low-pass applied to both sides of the equation
     criterion = "bic"                # structure choice: "bic" or "aic" (with [[identify.structures]])
+    keep_structure = "NAME"          # no choice: fit this one of the structures; the others only
+                                     # widen the robust intervals (structure sensitivity)
     [[identify.structures]]          # candidate model structures (output_error): each is fitted, the
     name = "sign friction, lags"     # one of the lowest criterion kept; none listed: the case's own
     set = { friction = "sign" }      # parameter values the structure fixes (not estimated)
@@ -85,6 +87,7 @@ class IdentifySettings:
     seed: int = 0
     structures: list[Structure] = field(default_factory=list)
     criterion: str = "bic"
+    keep_structure: str | None = None
 
     @property
     def names(self) -> list[str]:
@@ -159,7 +162,8 @@ def read_settings(case: Any) -> IdentifySettings:
         raise InputError(f"{case.path}: no [identify] table: which parameters to estimate?")
     if case.kind != "time_series":
         raise InputError(f"{case.path}: identification needs a time_series case, not {case.kind}")
-    known = {"method", "parameters", "equations", "starts", "seed", "structures", "criterion"}
+    known = {"method", "parameters", "equations", "starts", "seed", "structures", "criterion",
+             "keep_structure"}
     unknown = sorted(set(table) - known)
     if unknown:
         raise InputError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
@@ -197,6 +201,12 @@ def read_settings(case: Any) -> IdentifySettings:
         if settings.method != "output_error":
             raise InputError(f"{where}: structures need method = 'output_error'")
         settings.structures = _structures(where, table["structures"], outputs, names)
+    if "keep_structure" in table:
+        settings.keep_structure = str(table["keep_structure"])
+        known_names = [st.name for st in settings.structures]
+        if settings.keep_structure not in known_names:
+            raise InputError(f"{where}: keep_structure = {settings.keep_structure!r} is none of the "
+                             f"structures ({', '.join(map(repr, known_names)) or 'none listed'})")
     settings.criterion = str(table.get("criterion", "bic"))
     if settings.criterion not in CRITERIA:
         raise InputError(f"{where}: criterion = {settings.criterion!r}: must be one of {', '.join(CRITERIA)}")

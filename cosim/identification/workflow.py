@@ -28,7 +28,14 @@ from ..validation.data import DataSet, check_increasing, load_case_data
 from ..validation.drive import unit_factor, variable_unit
 from ..validation.metrics import SignalMetrics, compare
 from ..validation.runner import ValidationResult, _data_to_model, open_unit, validate
-from . import equation_error, output_error, residual_analysis, residual_plots, structure_choice
+from . import (
+    equation_error,
+    output_error,
+    residual_analysis,
+    residual_plots,
+    structure_choice,
+    structure_sensitivity,
+)
 from .model_replay import ModelReplay
 from .parameter_file import write_ssv
 from .settings import IdentifySettings, Structure, read_settings
@@ -61,6 +68,7 @@ class IdentifyResult:
     analysis: residual_analysis.ResidualAnalysis | None = None
     structure: Structure | None = None  # the kept one of [[identify.structures]]
     candidates: list[structure_choice.Candidate] = field(default_factory=list)
+    structure_steps: list[structure_sensitivity.StructureStep] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -160,7 +168,10 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     replay = ModelReplay(case, t_s, inputs, list(outputs), parameters)
     sim_after = None
     if settings.method == "output_error":
-        for candidate in settings.structures or [None]:
+        to_fit = settings.structures or [None]
+        if settings.keep_structure is not None:
+            to_fit = [st for st in settings.structures if st.name == settings.keep_structure]
+        for candidate in to_fit:
             specs = settings.parameters + (candidate.parameters if candidate else [])
             if candidate is not None:
                 _check_structure(case, candidate, known_parameters)
@@ -181,11 +192,14 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
             start = {**start, **output_error.start_values(structure.parameters, fixed)}
         assert oe is not None
         estimates = dict(zip(oe.names, oe.estimates.tolist(), strict=True))
+        fitted_specs = settings.parameters + (structure.parameters if structure else [])
+        steps = _structure_steps(settings, structure, replay, oe, fitted_specs, fixed, keep, outputs, echo)
         sigma = dict(zip(oe.names, oe.sigma.tolist(), strict=True))
         ci = {n: (float(lo), float(hi)) for n, lo, hi in zip(oe.names, oe.ci_low, oe.ci_high, strict=True)}
         assert oe.ci_low_robust is not None and oe.ci_high_robust is not None
-        ci_robust = {n: (float(lo), float(hi))
-                     for n, lo, hi in zip(oe.names, oe.ci_low_robust, oe.ci_high_robust, strict=True)}
+        ci_hac = {n: (float(lo), float(hi))
+                  for n, lo, hi in zip(oe.names, oe.ci_low_robust, oe.ci_high_robust, strict=True)}
+        ci_robust = structure_sensitivity.widen(ci_hac, estimates, steps)
         correlation = oe.correlation
         residuals = oe.residuals
     else:
@@ -194,6 +208,7 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
         sigma = {n: eq.sigma.get(n, math.nan) for n in settings.names}
         ci = {n: (estimates[n] - 1.96 * sigma[n], estimates[n] + 1.96 * sigma[n]) for n in settings.names}
         ci_robust = {}
+        steps = []
         correlation = np.full((len(settings.names),) * 2, np.nan)
         sim_after = replay.simulate(estimates)
         residuals = {o: sim_after[o][keep] - outputs[o][keep] for o in outputs}
@@ -203,7 +218,7 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     names = list(estimates)
     result = IdentifyResult(case, settings, names, start, estimates, ci, sigma, truth, correlation,
                             [], [], eq, oe, data, before, ci_robust=ci_robust, analysis=analysis,
-                            structure=structure, candidates=candidates)
+                            structure=structure, candidates=candidates, structure_steps=steps)
     result.files["residuals"] = residual_plots.write(out_dir / "residuals.png", analysis, case.name)
     applied = {**(structure.fixed if structure else {}), **estimates}
     param_units = {n: known_parameters[n].unit for n in applied}
@@ -230,6 +245,31 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     return result
 
 
+def _structure_steps(settings: IdentifySettings, structure: Structure | None, replay: ModelReplay,
+                     fit: output_error.OutputErrorFit, specs: list, fixed: dict[str, Any], keep: np.ndarray,
+                     outputs: dict[str, np.ndarray], echo: Any) -> list[structure_sensitivity.StructureStep]:
+    """One Gauss-Newton step per other candidate structure with continuous parameters the fitted one
+    holds: how far the estimates would move (see :mod:`.structure_sensitivity`)."""
+    fitted = {p.name for p in specs}
+    held = {**fixed, **(structure.fixed if structure else {})}
+    steps = []
+    seen: set[tuple[str, ...]] = set()
+    for other in settings.structures:
+        if structure is not None and other.name == structure.name:
+            continue
+        extra = [p for p in other.parameters if p.name not in fitted]
+        key = tuple(p.name for p in extra)
+        if not extra or key in seen:
+            continue
+        seen.add(key)
+        base = {p.name: float(held[p.name]) for p in extra}
+        step = structure_sensitivity.one_step(replay, fit, specs, extra, base, keep, outputs)
+        step.notes.append(f"from structure {other.name!r}")
+        echo(f"structure sensitivity ({', '.join(key)} free): {step.replays} replays")
+        steps.append(step)
+    return steps
+
+
 def _check_structure(case: Case, structure: Structure, known: dict[str, Any]) -> None:
     names = list(structure.fixed) + [p.name for p in structure.parameters]
     missing = [n for n in names if n not in known]
@@ -241,26 +281,34 @@ def _check_structure(case: Case, structure: Structure, known: dict[str, Any]) ->
 #: what each interval column of estimates.csv is (the ci_kind / ci_robust_kind columns)
 WHITE_KIND = "95 % white-noise: t * sqrt(diag (J^T W J)^-1), residual samples independent"
 ROBUST_KIND = "95 % HAC: Newey-West sandwich H^-1 S H^-1, Bartlett, {lags} lags; holds for coloured residuals"
+
+
+def robust_kind(result: IdentifyResult) -> str:
+    assert result.oe is not None
+    text = ROBUST_KIND.format(lags=result.oe.hac_lags)
+    if result.structure_steps:
+        freed = "; ".join(", ".join(s.extra) for s in result.structure_steps)
+        text += f"; widened to the one-step estimate with {freed} free (structure sensitivity)"
+    return text
 EQUATION_KIND = "95 % equation error: white equation errors assumed (filtered, so too narrow)"
 
 
 def write_estimates(path: Path, result: IdentifyResult) -> Path:
     """``parameter,true,estimate,ci_low,ci_high,ci_kind,ci_low_robust,ci_high_robust,ci_robust_kind``."""
     if result.oe is not None:
-        kind, robust_kind = WHITE_KIND, ROBUST_KIND.format(lags=result.oe.hac_lags)
+        kind, robust = WHITE_KIND, robust_kind(result)
     else:
-        kind, robust_kind = EQUATION_KIND, "not computed (output_error only)"
+        kind, robust = EQUATION_KIND, "not computed (output_error only)"
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["parameter", "true", "estimate", "ci_low", "ci_high", "ci_kind", "ci_low_robust",
                          "ci_high_robust", "ci_robust_kind"])
         for n in result.names:
             true = result.truth.get(n)
-            robust = result.ci_robust.get(n)
+            ci = result.ci_robust.get(n)
             writer.writerow([n, "" if true is None else repr(true), repr(result.estimates[n]),
                              repr(result.ci[n][0]), repr(result.ci[n][1]), kind,
-                             *(("", "") if robust is None else (repr(robust[0]), repr(robust[1]))),
-                             robust_kind])
+                             *(("", "") if ci is None else (repr(ci[0]), repr(ci[1]))), robust])
     return path
 
 
@@ -281,7 +329,10 @@ def report_lines(r: IdentifyResult, path: Path) -> list[str]:
     if r.oe is not None:
         lines.append(f"  stage 2, output error: {r.oe.evaluations} replays; starts: "
                      + "; ".join(f"{label}: cost {_g(c)}" for label, c in r.oe.starts))
-    if r.candidates:
+    if s.keep_structure is not None:
+        lines.append(f"  structure: {s.keep_structure!r}, held (keep_structure: no choice; the other "
+                     "candidates only widen the robust intervals)")
+    elif r.candidates:
         lines += structure_choice.report_lines(r.candidates, next(c for c in r.candidates
                                                                    if c.structure is r.structure),
                                                s.criterion)
@@ -289,7 +340,7 @@ def report_lines(r: IdentifyResult, path: Path) -> list[str]:
     head = (f"  {'parameter':<9} {'true':>9} {'start':>9} {'estimate':>14} {'95 % interval (white)':>31} "
             f"{'+-':>9}")
     if robust:
-        head += f" {'95 % interval (HAC)':>31} {'+-':>9}"
+        head += f" {'95 % interval (robust)':>31} {'+-':>9}"
     lines.append(head + f" {'vs true':>10}")
     for n in r.names:
         true = r.truth.get(n)
@@ -303,14 +354,20 @@ def report_lines(r: IdentifyResult, path: Path) -> list[str]:
         if true is not None:
             inside = "  (true inside: " + ", ".join(
                 f"{label} {'yes' if lo <= true <= hi else 'NO'}"
-                for label, (lo, hi) in zip(("white", "HAC"), intervals, strict=False)) + ")"
+                for label, (lo, hi) in zip(("white", "robust"), intervals, strict=False)) + ")"
         lines.append(row + f" {err:>10}{inside}")
     if r.oe is not None:
-        lines.append(f"  intervals: white = {WHITE_KIND}; HAC = {ROBUST_KIND.format(lags=r.oe.hac_lags)}")
+        lines.append(f"  intervals: white = {WHITE_KIND}; robust = {robust_kind(r)}")
+        for step in r.structure_steps:
+            lines.append(f"  structure sensitivity, {', '.join(step.extra)} free ({'; '.join(step.notes)}; "
+                         "one Gauss-Newton step): "
+                         + ", ".join(f"{k} -> {_g(v)}" for k, v in step.extra_values.items()) + "; "
+                         + ", ".join(f"{k} {100 * v / r.estimates[k]:+.3f} %" for k, v in step.shift.items()
+                                     if r.estimates[k]))
     if r.analysis is not None:
         lines += ["  " + line for line in r.analysis.lines()]
         if not r.analysis.adequate:
-            lines.append("  the residuals carry what the model misses: trust the HAC intervals, not the "
+            lines.append("  the residuals carry what the model misses: trust the robust intervals, not the "
                          "white ones; try other structures ([[identify.structures]])")
     if r.oe is not None and len(r.names) > 1:
         lines.append("  correlations of the estimates:")
