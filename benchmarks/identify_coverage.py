@@ -83,10 +83,10 @@ def main() -> int:
             worst = max(abs(result.estimates[n] / plant[n] - 1.0) for n in NOMINAL)
             assert result.oe is not None
             print(f"{cls} run {i}: largest error {100 * worst:.2f} %, HAC lags {result.oe.hac_lags}, "
-                  f"outside white: {', '.join(out_white) or 'none'}; outside HAC: "
+                  f"outside white: {', '.join(out_white) or 'none'}; outside robust: "
                   f"{', '.join(out_robust) or 'none'}; model adequate: {'yes' if ok else 'no'}", flush=True)
         line = (f"{cls} ({CASES[cls]}, {args.runs} runs, {total} parameter-runs): coverage white "
-                f"{100 * white / total:.1f} %, HAC {100 * robust / total:.1f} % (goal >= "
+                f"{100 * white / total:.1f} %, robust {100 * robust / total:.1f} % (goal >= "
                 f"{100 * GOALS[cls]:g} %: {'met' if robust >= GOALS[cls] * total else 'NOT met'}); "
                 f"model adequate in {adequate} of {args.runs} runs; {time.perf_counter() - t_start:.0f} s")
         print(line, flush=True)

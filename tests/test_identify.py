@@ -176,60 +176,59 @@ TODAY = "tanh friction, ideal motors"
 
 
 @pytest.fixture(scope="module")
-def mismatch(tmp_path_factory) -> Path:
-    """``cosim identify rig_sbw_plant_mismatch -o DIR``: a bench plant with stiction and motor lags,
-    the structure chosen among the case's candidates, then validated."""
+def mismatch(tmp_path_factory):
+    """``cosim identify rig_sbw_plant_mismatch``: a bench plant with stiction and motor lags, every
+    candidate structure fitted (today's first), the one of the lowest BIC kept and validated."""
     out = tmp_path_factory.mktemp("mismatch")
-    code = main(["identify", MISMATCH, "-o", str(out)])
-    report = (out / "identify.txt").read_text() if (out / "identify.txt").exists() else ""
-    assert code == 0, report
-    return out
+    result = identify(load_case(MISMATCH), out, echo=lambda *a: None)
+    return result, out
 
 
 def test_mismatch_choice_keeps_stiction_and_lags_and_passes_validation(mismatch):
-    report = (mismatch / "identify.txt").read_text().splitlines()
+    result, out = mismatch
+    report = (out / "identify.txt").read_text().splitlines()
     kept = next(x for x in report if x.startswith("  kept "))
     assert kept.startswith("  kept 'sign friction, motor lags': the lowest BIC")
-    bic = {x.split("'")[1]: float(x.split("BIC ")[1].split(",")[0]) for x in report
-           if x.startswith("    '") and " BIC " in x}
-    assert set(bic) == {TODAY, "tanh friction, motor lags", "sign friction, motor lags"}
+    bic = {c.structure.name: c.criterion for c in result.candidates}
+    assert list(bic) == [TODAY, "tanh friction, motor lags", "sign friction, motor lags"]
     assert bic["sign friction, motor lags"] < bic["tanh friction, motor lags"] < bic[TODAY]
-    assert any("identified parameters (FMU): verdict: PASS" in x for x in report)
-    rows = _estimates(mismatch / "estimates.csv")
+    assert result.passed and any("identified parameters (FMU): verdict: PASS" in x for x in report)
+    assert all(m.max_abs < 1e-3 for m in result.fit_after)  # the case's limit
+    rows = _estimates(out / "estimates.csv")
     assert set(rows) == set(NOMINAL) | {"T_1_lag", "T_2_lag"}
-    for name, row in rows.items():  # the right class: close to the truth, inside the intervals
+    for name, row in rows.items():  # the right class now: close to the truth, inside the intervals
         true, value = float(row["true"]), float(row["estimate"])
         assert abs(value / true - 1) < 0.01, (name, value, true)
         assert float(row["ci_low_robust"]) <= true <= float(row["ci_high_robust"]), name
-    ssv = (mismatch / "identified.ssv").read_text()
+    ssv = (out / "identified.ssv").read_text()
     assert '<ssv:Enumeration value="sign"/>' in ssv and "sbw_plant.T_2_lag" in ssv
 
 
-def test_mismatch_with_today_structure_says_not_adequate_and_robust_intervals_hold(mismatch, tmp_path):
-    """Structure held as today (tanh friction, no lags): the white intervals miss the truth, the
-    residual analysis says why, the robust intervals hold it for at least 6 of the 7 parameters."""
-    case = load_case(MISMATCH)
-    case.identify = {**case.identify, "keep_structure": TODAY}
-    result = identify(case, tmp_path, mismatch / "rig_sbw_plant_mismatch.blf", validate_fmu=False,
-                      echo=lambda *a: None)
+def test_mismatch_with_today_structure_says_not_adequate_and_robust_intervals_hold(mismatch):
+    """Today's structure (tanh friction, no lags), the first candidate: the white intervals miss the
+    truth, the residual analysis says why, the robust intervals hold it for 6 of 7 parameters or more."""
+    result, out = mismatch
+    today = result.candidates[0]
+    assert today.structure.name == TODAY and today.fit.names == list(NOMINAL)
     true = true_plant_parameters("rig_sbw_plant")
-    assert list(result.estimates) == list(NOMINAL)
-    assert result.analysis is not None and not result.analysis.adequate
-    verdict = result.analysis.verdict()
+    assert today.analysis is not None and not today.analysis.adequate
+    verdict = today.analysis.verdict()
     assert verdict.startswith("model adequate: no: theta_1 whiteness (lags 1, 2, 3")
     assert "theta_2 whiteness" in verdict and "theta_1 independence from T_1" in verdict
-    white = [n for n in NOMINAL if result.ci[n][0] <= true[n] <= result.ci[n][1]]
-    robust = [n for n in NOMINAL if result.ci_robust[n][0] <= true[n] <= result.ci_robust[n][1]]
+    fit = today.fit
+    white = [n for n, lo, hi in zip(fit.names, fit.ci_low, fit.ci_high, strict=True) if lo <= true[n] <= hi]
+    robust = [n for n, (lo, hi) in today.ci_robust.items() if lo <= true[n] <= hi]
     assert len(white) <= 1, white
     assert len(robust) >= 6, robust
-    # the robust intervals are wider than the white ones, but still say something (under 5 %)
-    for n in NOMINAL:
-        lo, hi = result.ci_robust[n]
-        assert lo <= result.ci[n][0] and result.ci[n][1] <= hi
-        assert (hi - lo) / 2 < 0.05 * result.estimates[n], n
-    assert (tmp_path / "residuals.png").is_file()
-    kinds = {r["ci_robust_kind"] for r in _estimates(tmp_path / "estimates.csv").values()}
-    assert len(kinds) == 1 and "T_1_lag, T_2_lag free" in kinds.pop()
+    # wider than the white ones, but still saying something (within +-5 %)
+    for j, n in enumerate(fit.names):
+        lo, hi = today.ci_robust[n]
+        assert lo <= fit.ci_low[j] and fit.ci_high[j] <= hi
+        assert (hi - lo) / 2 < 0.05 * fit.estimates[j], n
+    assert [s.extra for s in today.steps] == [["T_1_lag", "T_2_lag"]]
+    report = (out / "identify.txt").read_text()
+    assert f"    '{TODAY}' (as the case): BIC " in report and ", adequate no" in report
+    assert (out / "residuals.png").is_file()
 
 
 def test_structure_settings_errors(tmp_path, capsys):

@@ -21,11 +21,13 @@ so the choice can be checked.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from .output_error import OutputErrorFit
+from .residual_analysis import ResidualAnalysis
 from .settings import ParameterSpec, Structure
+from .structure_sensitivity import StructureStep
 
 
 @dataclass
@@ -35,6 +37,9 @@ class Candidate:
     fit: OutputErrorFit
     criterion: float
     replay: Any  # the ModelReplay with the structure's fixed values
+    ci_robust: dict[str, tuple[float, float]] = field(default_factory=dict)
+    analysis: ResidualAnalysis | None = None
+    steps: list[StructureStep] = field(default_factory=list)
 
 
 def information_criterion(fit: OutputErrorFit, kind: str = "bic") -> float:
@@ -59,8 +64,10 @@ def report_lines(candidates: list[Candidate], chosen: Candidate, kind: str) -> l
         extra = ", ".join(p.name for p in c.structure.parameters)
         rms = ", ".join(f"{o} {v:.3g}" for o, v in c.fit.residual_rms.items())
         mark = "  <- kept" if c is chosen else ""
+        adequate = "" if c.analysis is None else f", adequate {'yes' if c.analysis.adequate else 'no'}"
         lines.append(f"    {c.structure.name!r} ({fixed}{'; estimates ' + extra if extra else ''}): "
-                     f"{kind.upper()} {c.criterion:.1f}, rms {rms}, {len(c.fit.names)} parameters{mark}")
+                     f"{kind.upper()} {c.criterion:.1f}, rms {rms}, {len(c.fit.names)} parameters"
+                     f"{adequate}{mark}")
     others = sorted(c.criterion for c in candidates if c is not chosen)
     if others:
         lines.append(f"  kept {chosen.structure.name!r}: the lowest {kind.upper()}, "

@@ -91,8 +91,7 @@ def one_step(replay: ModelReplay, fit: OutputErrorFit, specs: list[ParameterSpec
                          replay.evaluations - before)
 
 
-def widen(ci: dict[str, tuple[float, float]], estimates: dict[str, float],
-          steps: list[StructureStep]) -> dict[str, tuple[float, float]]:
+def widen(ci: dict[str, tuple[float, float]], steps: list[StructureStep]) -> dict[str, tuple[float, float]]:
     """The hull of each interval and its copies moved by every step's shift."""
     out = {}
     for n, (lo, hi) in ci.items():

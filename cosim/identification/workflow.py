@@ -167,6 +167,7 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
     t0 = time.perf_counter()
     replay = ModelReplay(case, t_s, inputs, list(outputs), parameters)
     sim_after = None
+    kept_inputs = {k: v[keep] for k, v in inputs.items()}
     if settings.method == "output_error":
         to_fit = settings.structures or [None]
         if settings.keep_structure is not None:
@@ -177,31 +178,33 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
                 _check_structure(case, candidate, known_parameters)
                 replay = ModelReplay(case, t_s, inputs, list(outputs), {**parameters, **candidate.fixed})
             extra = output_error.start_values(candidate.parameters, fixed) if candidate else {}
-            fit = output_error.fit(replay, specs, outputs, keep,
-                                   [(label, {**s, **extra}) for label, s in starts], settings.starts,
-                                   settings.seed)
+            these = [(label, {**s, **extra}) for label, s in starts]
+            warm = _warm_start(candidates, specs)
+            if warm is not None:
+                # a structure that contains an earlier one's parameters starts from its optimum
+                these = [(f"estimate of {warm.structure.name!r}", {
+                    **these[0][1], **dict(zip(warm.fit.names, warm.fit.estimates.tolist(), strict=True))})]
+            fit = output_error.fit(replay, specs, outputs, keep, these, settings.starts, settings.seed)
             if candidate is not None:
                 echo(f"structure {candidate.name!r}: cost {fit.cost:.6g}, {fit.evaluations} replays")
+            steps = _structure_steps(settings, candidate, replay, fit, specs, fixed, keep, outputs, echo)
+            ci_robust = structure_sensitivity.widen(_intervals(fit, robust=True), steps)
+            analysis = residual_analysis.analyse(fit.residuals, {o: kept_inputs for o in outputs})
+            if candidate is not None:
                 candidates.append(structure_choice.Candidate(
                     candidate, specs, fit, structure_choice.information_criterion(fit, settings.criterion),
-                    replay))
+                    replay, ci_robust, analysis, steps))
             oe = fit
         if candidates:
             kept = structure_choice.choose(candidates)
             oe, structure, replay = kept.fit, kept.structure, kept.replay
+            ci_robust, analysis, steps = kept.ci_robust, kept.analysis, kept.steps
             start = {**start, **output_error.start_values(structure.parameters, fixed)}
         assert oe is not None
         estimates = dict(zip(oe.names, oe.estimates.tolist(), strict=True))
-        fitted_specs = settings.parameters + (structure.parameters if structure else [])
-        steps = _structure_steps(settings, structure, replay, oe, fitted_specs, fixed, keep, outputs, echo)
         sigma = dict(zip(oe.names, oe.sigma.tolist(), strict=True))
-        ci = {n: (float(lo), float(hi)) for n, lo, hi in zip(oe.names, oe.ci_low, oe.ci_high, strict=True)}
-        assert oe.ci_low_robust is not None and oe.ci_high_robust is not None
-        ci_hac = {n: (float(lo), float(hi))
-                  for n, lo, hi in zip(oe.names, oe.ci_low_robust, oe.ci_high_robust, strict=True)}
-        ci_robust = structure_sensitivity.widen(ci_hac, estimates, steps)
+        ci = _intervals(oe, robust=False)
         correlation = oe.correlation
-        residuals = oe.residuals
     else:
         assert eq is not None
         estimates = {n: eq.estimates.get(n, start[n]) for n in settings.names}
@@ -212,9 +215,8 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
         correlation = np.full((len(settings.names),) * 2, np.nan)
         sim_after = replay.simulate(estimates)
         residuals = {o: sim_after[o][keep] - outputs[o][keep] for o in outputs}
+        analysis = residual_analysis.analyse(residuals, {o: kept_inputs for o in outputs})
     timings["estimation"] = time.perf_counter() - t0
-    kept_inputs = {k: v[keep] for k, v in inputs.items()}
-    analysis = residual_analysis.analyse(residuals, {o: kept_inputs for o in outputs})
     names = list(estimates)
     result = IdentifyResult(case, settings, names, start, estimates, ci, sigma, truth, correlation,
                             [], [], eq, oe, data, before, ci_robust=ci_robust, analysis=analysis,
@@ -268,6 +270,19 @@ def _structure_steps(settings: IdentifySettings, structure: Structure | None, re
         echo(f"structure sensitivity ({', '.join(key)} free): {step.replays} replays")
         steps.append(step)
     return steps
+
+
+def _intervals(fit: output_error.OutputErrorFit, robust: bool) -> dict[str, tuple[float, float]]:
+    low, high = (fit.ci_low_robust, fit.ci_high_robust) if robust else (fit.ci_low, fit.ci_high)
+    assert low is not None and high is not None
+    return {n: (float(lo), float(hi)) for n, lo, hi in zip(fit.names, low, high, strict=True)}
+
+
+def _warm_start(done: list[structure_choice.Candidate], specs: list) -> structure_choice.Candidate | None:
+    """The best of the structures fitted so far whose estimated parameters are all in ``specs``."""
+    names = {p.name for p in specs}
+    inside = [c for c in done if set(c.fit.names) <= names]
+    return min(inside, key=lambda c: c.fit.cost) if inside else None
 
 
 def _check_structure(case: Case, structure: Structure, known: dict[str, Any]) -> None:
