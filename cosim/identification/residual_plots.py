@@ -23,7 +23,7 @@ def _panel(ax, test: CorrelationTest, title: str) -> None:  # noqa: ANN001 - a m
     ax.set_title(f"{title}: {'ok' if test.passed else 'FAILED'}", fontsize=9)
     ax.set_xlabel("lag [samples]")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="best", framealpha=0.6)
 
 
 def write(path: Path, analysis: ResidualAnalysis, case_name: str) -> Path:
@@ -43,7 +43,10 @@ def write(path: Path, analysis: ResidualAnalysis, case_name: str) -> Path:
             _panel(axes[i][j], test, f"{o.output} x {test.label.removeprefix('independence from ')}")
         for j in range(1 + len(o.independence), columns):
             axes[i][j].axis("off")
-    fig.suptitle(f"{case_name}: {analysis.verdict()}", fontsize=9)
+    failed = [f"{o.output} {t.label}" for o in rows for t in o.failures()]
+    fig.suptitle(f"{case_name}: model adequate: {'yes' if analysis.adequate else 'no'}"
+                 + (f" ({len(failed)} tests failed; the report names them and their lags)" if failed else ""),
+                 fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)

@@ -188,7 +188,11 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
             if candidate is not None:
                 echo(f"structure {candidate.name!r}: cost {fit.cost:.6g}, {fit.evaluations} replays")
             steps = _structure_steps(settings, candidate, replay, fit, specs, fixed, keep, outputs, echo)
-            ci_robust = structure_sensitivity.widen(_intervals(fit, robust=True), steps)
+            # never narrower than the white-noise interval: with a white residual the HAC estimate
+            # is the white one plus the noise of estimating correlations that are zero
+            white, hac = _intervals(fit, robust=False), _intervals(fit, robust=True)
+            hull = {n: (min(white[n][0], hac[n][0]), max(white[n][1], hac[n][1])) for n in white}
+            ci_robust = structure_sensitivity.widen(hull, steps)
             analysis = residual_analysis.analyse(fit.residuals, {o: kept_inputs for o in outputs})
             if candidate is not None:
                 candidates.append(structure_choice.Candidate(
@@ -295,7 +299,8 @@ def _check_structure(case: Case, structure: Structure, known: dict[str, Any]) ->
 
 #: what each interval column of estimates.csv is (the ci_kind / ci_robust_kind columns)
 WHITE_KIND = "95 % white-noise: t * sqrt(diag (J^T W J)^-1), residual samples independent"
-ROBUST_KIND = "95 % HAC: Newey-West sandwich H^-1 S H^-1, Bartlett, {lags} lags; holds for coloured residuals"
+ROBUST_KIND = ("95 % HAC: Newey-West sandwich H^-1 S H^-1, Bartlett, {lags} lags (at least the white-noise "
+               "interval); holds for coloured residuals")
 
 
 def robust_kind(result: IdentifyResult) -> str:
