@@ -50,15 +50,33 @@ def test_bundled_example_recovers_the_true_plant(bundled):
     rows = _estimates(bundled / "estimates.csv")
     true = true_plant_parameters("rig_sbw_plant")
     assert list(rows) == ["I1", "B1", "Tsc1", "I2", "B2", "K2", "Tsc2"]
-    assert list(next(iter(rows.values()))) == ["parameter", "true", "estimate", "ci_low", "ci_high"]
+    assert list(next(iter(rows.values()))) == ["parameter", "true", "estimate", "ci_low", "ci_high",
+                                               "ci_kind", "ci_low_robust", "ci_high_robust", "ci_robust_kind"]
+    assert all(r["ci_kind"].startswith("95 % white-noise") and r["ci_robust_kind"].startswith("95 % HAC")
+               for r in rows.values())
     assert {n: float(r["true"]) for n, r in rows.items()} == true
     # the perturbation is real: every true value is 14 % or more off the nominal one
     assert all(abs(true[n] / NOMINAL[n] - 1) >= 0.14 for n in true)
     _check({n: float(r["estimate"]) for n, r in rows.items()},
            {n: (float(r["ci_low"]), float(r["ci_high"])) for n, r in rows.items()}, true)
+    # same model class: the HAC intervals hold the truth too
+    _check({n: float(r["estimate"]) for n, r in rows.items()},
+           {n: (float(r["ci_low_robust"]), float(r["ci_high_robust"])) for n, r in rows.items()}, true)
     report = (bundled / "identify.txt").read_text()
     assert "start parameters (FMU): verdict: FAIL (worst signal theta_" in report
     assert "identified parameters (FMU): verdict: PASS" in report
+
+
+def test_bundled_example_residuals_are_white(bundled):
+    """The residual of the right model class is the encoders' quantisation: white, and free of the
+    inputs; the verdict says so and residuals.png shows it."""
+    report = (bundled / "identify.txt").read_text().splitlines()
+    assert "  model adequate: yes (residuals white and independent of the inputs)" in report
+    for output in ("theta_1", "theta_2"):
+        line = next(x for x in report if x.startswith(f"    {output}: "))
+        assert line.startswith(f"    {output}: ok") and "FAILED" not in line
+    png = (bundled / "residuals.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
 def test_validate_with_the_identified_ssv(bundled, capsys, tmp_path):
@@ -151,3 +169,84 @@ def test_jacobian_groups_and_starts():
         column = sorted(p[j] for p in points)
         # one point in each fifth of every parameter's range
         assert [int(5 * (v - spec.low) / (spec.high - spec.low)) for v in column] == [0, 1, 2, 3, 4]
+
+
+MISMATCH = "rig_sbw_plant_mismatch"
+TODAY = "tanh friction, ideal motors"
+
+
+@pytest.fixture(scope="module")
+def mismatch(tmp_path_factory):
+    """``cosim identify rig_sbw_plant_mismatch``: a bench plant with stiction and motor lags, every
+    candidate structure fitted (today's first), the one of the lowest BIC kept and validated."""
+    out = tmp_path_factory.mktemp("mismatch")
+    result = identify(load_case(MISMATCH), out, echo=lambda *a: None)
+    return result, out
+
+
+def test_mismatch_choice_keeps_stiction_and_lags_and_passes_validation(mismatch):
+    result, out = mismatch
+    report = (out / "identify.txt").read_text().splitlines()
+    kept = next(x for x in report if x.startswith("  kept "))
+    assert kept.startswith("  kept 'sign friction, motor lags': the lowest BIC")
+    bic = {c.structure.name: c.criterion for c in result.candidates}
+    assert list(bic) == [TODAY, "tanh friction, motor lags", "sign friction, motor lags"]
+    assert bic["sign friction, motor lags"] < bic["tanh friction, motor lags"] < bic[TODAY]
+    assert result.passed and any("identified parameters (FMU): verdict: PASS" in x for x in report)
+    assert all(m.max_abs < 1e-3 for m in result.fit_after)  # the case's limit
+    rows = _estimates(out / "estimates.csv")
+    assert set(rows) == set(NOMINAL) | {"T_1_lag", "T_2_lag"}
+    inside = []
+    for name, row in rows.items():  # the right class now: within 0.2 % of the truth
+        true, value = float(row["true"]), float(row["estimate"])
+        assert abs(value / true - 1) < 2e-3, (name, value, true)
+        if float(row["ci_low_robust"]) <= true <= float(row["ci_high_robust"]):
+            inside.append(name)
+    # the drive axis fits to its quantisation; the stiction fit of the wheel axis stops short of it
+    # (rms 4.1e-5 against 2.5e-5 rad: the verdict says so), and B1, Tsc1, T_1_lag miss by 0.003 ... 0.15 %
+    assert {"I2", "B2", "K2", "Tsc2", "T_2_lag"} <= set(inside)
+    lines = [x for x in report if x.startswith("    theta_")]
+    assert lines[1].startswith("    theta_2: ok")
+    ssv = (out / "identified.ssv").read_text()
+    assert '<ssv:Enumeration value="sign"/>' in ssv and "sbw_plant.T_2_lag" in ssv
+
+
+def test_mismatch_with_today_structure_says_not_adequate_and_robust_intervals_hold(mismatch):
+    """Today's structure (tanh friction, no lags), the first candidate: the white intervals miss the
+    truth, the residual analysis says why, the robust intervals hold it for 6 of 7 parameters or more."""
+    result, out = mismatch
+    today = result.candidates[0]
+    assert today.structure.name == TODAY and today.fit.names == list(NOMINAL)
+    true = true_plant_parameters("rig_sbw_plant")
+    assert today.analysis is not None and not today.analysis.adequate
+    verdict = today.analysis.verdict()
+    assert verdict.startswith("model adequate: no: theta_1 whiteness (lags 1, 2, 3")
+    assert "theta_2 whiteness" in verdict and "theta_1 independence from T_1" in verdict
+    fit = today.fit
+    white = [n for n, lo, hi in zip(fit.names, fit.ci_low, fit.ci_high, strict=True) if lo <= true[n] <= hi]
+    robust = [n for n, (lo, hi) in today.ci_robust.items() if lo <= true[n] <= hi]
+    assert len(white) <= 1, white
+    assert len(robust) >= 6, robust
+    # wider than the white ones, but still saying something (within +-5 %)
+    for j, n in enumerate(fit.names):
+        lo, hi = today.ci_robust[n]
+        assert lo <= fit.ci_low[j] and fit.ci_high[j] <= hi
+        assert (hi - lo) / 2 < 0.05 * fit.estimates[j], n
+    assert [s.extra for s in today.steps] == [["T_1_lag", "T_2_lag"]]
+    report = (out / "identify.txt").read_text()
+    assert f"    '{TODAY}' (as the case): BIC " in report and ", adequate no" in report
+    assert (out / "residuals.png").is_file()
+
+
+def test_structure_settings_errors(tmp_path, capsys):
+    text = Path(load_case(MISMATCH).path).read_text()
+    case = tmp_path / "case.toml"
+    case.write_text(text.replace('name = "sign friction, motor lags"', 'name = "tanh friction, motor lags"'))
+    assert main(["identify", str(case), "-o", str(tmp_path)]) == 2
+    assert "two structures have the same name" in capsys.readouterr().err
+    assert main(["identify", MISMATCH, "-o", str(tmp_path), "--structure", "none such"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "keep_structure = 'none such' is none of the structures" in err and "\n" not in err
+    case.write_text(text.replace('set = { friction = "sign" }', 'set = { I1 = 0.1 }'))
+    assert main(["identify", str(case), "-o", str(tmp_path)]) == 2
+    assert "I1 already estimated" in capsys.readouterr().err
