@@ -38,6 +38,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 # an Enumeration is an FMI Integer on the wire (fmi2Get/SetInteger): pythonfmu registers it as an
 # Integer and the builder declares it in TypeDefinitions (cosim/export/model_description)
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String, "Enumeration": Integer}
+_INF = float("inf")
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str, "Enumeration": int}
 
 
@@ -72,6 +73,9 @@ class Var:
     depends_on: tuple[str, ...] = ()
     items: tuple[str | tuple[str, str], ...] = ()
     enum_type: str = ""
+    #: a Real parameter for which +-inf is a value ("inf: no limit", "inf: off"); every other Real
+    #: parameter is a physical quantity and must be finite (checked before the model is built)
+    infinite: bool = False
 
     def __post_init__(self) -> None:
         if self.type != "Enumeration":
@@ -478,9 +482,23 @@ class ShellSlave(Fmi2Slave):
         # Parameters are fixed once stepping starts (tunable ones are read by
         # the model through ``inputs``-like access if a unit wants that).
         if self._model is None or (self._params_changed and not self._stepping):
+            self._check_finite()
             self._model = self.make_model(self.parameters())
             self._params_changed = False
         return self._model
+
+    def _check_finite(self) -> None:
+        """NaN is never a parameter value; +-inf only where the variable declares it (``infinite``)."""
+        for var in self.VARIABLES:
+            if var.causality != "parameter" or var.type != "Real":
+                continue
+            value = self._values[var.name]
+            for scalar, x in zip(var.scalar_names(), [value] if var.size == 0 else value, strict=True):
+                x = float(x)
+                if x != x or (not var.infinite and x in (_INF, -_INF)):
+                    allowed = " or inf (no limit)" if var.infinite else ""
+                    raise ValueError(f"{type(self).__name__}: parameter {scalar} = {x!r}: must be a finite "
+                                     f"number{allowed}")
 
     def _refresh_outputs(self) -> None:
         if not self._outputs_stale:

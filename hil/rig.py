@@ -62,7 +62,6 @@ checking a configuration needs no python-can.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -109,14 +108,9 @@ def load_config(config: str | Path | RigConfig) -> RigConfig:
         return config
     path = resolve_config_path(config)
     where = str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{where}: not valid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{where}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    except OSError as exc:
-        raise InputError(f"{where}: cannot read ({exc.strerror})") from None
+    from cosim.structured_text import read_toml
+
+    data = read_toml(path, "rig configuration")
     known = {"name", "description", "replaces", "cycle_time", "dbc", "log_format", "on_fault", "auto_arm",
              "startup_timeout", "bus", "limits", "velocity", "realtime", "emulator", "controller"}
     unknown = sorted(set(data) - known)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -81,12 +80,9 @@ def _find_unit(path: Path, where: str, unit: Any, search: list[Path]) -> Path:
 def load_system(path: Path | str) -> SystemSource:
     """Parse and check a system source TOML; errors name the file and the key."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such system source file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    from ..structured_text import read_toml
+
+    data = read_toml(path, "system source", "no such system source file")
     unknown = set(data) - _TOP_KEYS
     if unknown:
         raise _fail(path, "top level", f"unknown key(s) {', '.join(sorted(unknown))}")

@@ -23,6 +23,7 @@ from typing import Any
 
 from ..engine.results_csv import write_atomically
 from ..errors import InputError
+from ..structured_text import read_json
 from .design import Design
 from .execute import RunSettings, execute_run
 from .output import Outcome, ResultsWriter, resume_state
@@ -338,8 +339,8 @@ def _check_provenance(output: Path, design: Design, settings: RunSettings, resum
         raise InputError(f"{output}: cannot resume: {path.name} (the settings its rows were computed "
                          f"with) is missing; {hint}")
     try:
-        old = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
+        old = read_json(path, "settings file")
+    except InputError as exc:
         raise InputError(f"{path}: cannot resume: the settings file is corrupt ({exc}); {hint}") from None
     if not isinstance(old, dict):
         raise InputError(f"{path}: cannot resume: the settings file is corrupt (not an object); {hint}")

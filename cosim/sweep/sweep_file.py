@@ -30,12 +30,12 @@ Command-line options override the file's values.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..structured_text import read_toml
 
 _KEYS = {"system", "samples", "seed", "stop_time", "start_time", "step_size", "algorithm", "parameter_set",
          "parameter_bindings",
@@ -58,23 +58,14 @@ def is_sweep_file(path: str | Path) -> bool:
     if path.suffix != ".toml" or not path.is_file():
         return False
     try:
-        return "vary" in tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return "vary" in read_toml(path, "sweep file")
+    except InputError:
         return False
 
 
 def load_sweep_file(path: str | Path) -> SweepFile:
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: sweep file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    raw = read_toml(path, "sweep file", "sweep file not found")
     unknown = sorted(set(raw) - _KEYS)
     if unknown:
         raise InputError(f"{path}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(_KEYS))})")

@@ -22,6 +22,7 @@ frame of the messages the case uses.
 
 from __future__ import annotations
 
+import math
 import re
 import struct
 import zlib
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..errors import InputError
+from ..file_paths import input_file, open_regular
 from .log_resample import LogQuality, ZohResampler
 
 CAN_SUFFIXES = (".blf", ".asc")
@@ -44,12 +46,47 @@ _ASC_OK = re.compile(
 def load_dbc(path: Path) -> Any:
     import cantools
 
+    path = input_file(path, "DBC", "DBC file not found")
     try:
-        return cantools.database.load_file(str(path), strict=True)
-    except FileNotFoundError:
-        raise InputError(f"{path}: DBC file not found") from None
+        with open_regular(path, "DBC") as f:
+            text = f.read(MAX_DBC_BYTES + 1).decode("cp1252", errors="replace")  # cantools' encoding
+        if len(text) > MAX_DBC_BYTES:
+            raise InputError(f"{path}: the DBC is larger than {MAX_DBC_BYTES // (1024 * 1024)} MiB (refused)")
+        db = cantools.database.load_string(text, database_format="dbc", strict=True)
+    except InputError:
+        raise
     except Exception as exc:  # noqa: BLE001 - cantools raises many kinds (parse errors, signal checks)
         raise InputError(f"{path}: the DBC does not load: {exc}") from None
+    check_dbc_numbers(db, path)
+    return db
+
+
+#: largest DBC file read (bytes)
+MAX_DBC_BYTES = 16 * 1024 * 1024
+#: largest magnitude a decoded signal may reach (scale x the largest raw value + offset): far beyond any
+#: physical value, and far enough from the double range that arithmetic on it stays finite
+MAX_DBC_MAGNITUDE = 1e300
+
+
+def check_dbc_numbers(db: Any, path: Path) -> None:
+    """Every signal's scale, offset and limits finite, the scale non-zero and every decoded value
+    finite: a scale of 1e308 turns a raw value into infinity."""
+    for message in db.messages:
+        for sig in message.signals:
+            conv = getattr(sig, "conversion", None)
+            scale = float(getattr(conv, "scale", getattr(sig, "scale", 1)))
+            offset = float(getattr(conv, "offset", getattr(sig, "offset", 0)))
+            where = f"{path}: message {message.name}, signal {sig.name}"
+            for name, value in (("scale", scale), ("offset", offset), ("minimum", sig.minimum),
+                                ("maximum", sig.maximum)):
+                if value is not None and not math.isfinite(float(value)):
+                    raise InputError(f"{where}: {name} {value!r} is not finite")
+            if scale == 0:
+                raise InputError(f"{where}: scale 0 (every raw value would decode to the offset)")
+            reach = abs(scale) * 2.0 ** max(1, int(sig.length)) + abs(offset)
+            if not reach <= MAX_DBC_MAGNITUDE:
+                raise InputError(f"{where}: scale {scale!r} and offset {offset!r} take a {sig.length}-bit "
+                                 f"raw value beyond {MAX_DBC_MAGNITUDE:g} (refused)")
 
 
 class _AscLines:
@@ -91,8 +128,7 @@ def _frames(path: Path) -> Iterator[tuple[Any, int, str]]:
     import can
 
     suffix = path.suffix.lower()
-    if not path.is_file():
-        raise InputError(f"{path}: CAN log not found")
+    input_file(path, "CAN log", "CAN log not found")
     if suffix == ".asc":
         lines = _AscLines(path)
         reader = can.ASCReader(lines)  # type: ignore[arg-type]
@@ -232,6 +268,7 @@ def read_can_log(path: Path, columns: list[str], dbc_path: Path | None, sample_t
                          f"{resampler.frames} frames: not a log of {dbc_path.name}'s matrix{detail}")
     time, values_by_column, excluded, positions, quality = resampler.result()
     account = LogQuality(str(path), len(time), excluded, quality, resampler.frames, unknown, unused, errors)
+    account.replayed_rows = resampler.replayed_rows
     base = f"one sample per {sync_frame} (sync) frame" if sync_frame else "uniform"
     account.notes.append(f"time base: {base}, sample time {sample_time:g} s; DBC {dbc_path}")
     return {"time": time, **values_by_column}, account, positions

@@ -80,12 +80,14 @@ Bundled cases live in ``cosim/cases/<name>.toml``; ``cosim validate NAME`` finds
 from __future__ import annotations
 
 import math
-import tomllib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..file_paths import check_spelling, input_file, input_file_or_folder
+from ..structured_text import read_toml
 from .metrics import LIMITS
 
 CASES_DIR = Path(__file__).resolve().parent.parent / "cases"
@@ -246,7 +248,14 @@ def _signal(table: _Table, with_limits: bool) -> SignalMap:
                 if key not in LIMITS:
                     raise InputError(f"{table.path}: unknown limit {limits.where}.{key} "
                                      f"(known: {', '.join(LIMITS)})")
-                signal.limits[key] = limits.get(key, float)
+                value = limits.get(key, float)
+                if key == "r2" and not value <= 1:
+                    raise InputError(f"{table.path}: {limits.where}.r2 = {value!r}: a lower bound of R^2 "
+                                     "must be at most 1 (1 is a perfect fit)")
+                if key != "r2" and not value >= 0:
+                    raise InputError(f"{table.path}: {limits.where}.{key} = {value!r}: an upper bound of an "
+                                     "error must be >= 0")
+                signal.limits[key] = value
         if not signal.limits:
             # without a limit the verdict would be PASS whatever the model does
             raise InputError(f"{table.path}: {table.where} (column {signal.column!r} -> "
@@ -266,14 +275,7 @@ def _signals(root: _Table, key: str, with_limits: bool) -> list[SignalMap]:
 
 def load_case(name_or_path: str | Path) -> Case:
     path = find_case(name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    raw = read_toml(path, "case file")
     root = _Table(path, "", raw)
     base = path.parent
     kind = root.get("kind", str, required=True)
@@ -289,7 +291,14 @@ def load_case(name_or_path: str | Path) -> Case:
     )
     fmu = unit_table.get("fmu", str)
     if fmu is not None:
-        source.fmu = (base / fmu) if not Path(fmu).is_absolute() else Path(fmu)
+        check_spelling(fmu, f"{path}: unit.fmu")
+        source.fmu = input_file(base / fmu, f"{path}: unit.fmu", "FMU not found")
+    if source.ssp is not None:
+        check_spelling(source.ssp, f"{path}: unit.ssp")
+        candidate = base / source.ssp
+        if os.path.lexists(candidate) or os.path.lexists(source.ssp):
+            found = candidate if os.path.lexists(candidate) else Path(source.ssp)
+            input_file_or_folder(found, f"{path}: unit.ssp")
     chosen = [k for k in ("fmu", "unit", "ssp") if unit_table.table.get(k) is not None]
     if len(chosen) != 1:
         raise InputError(f"{path}: [unit] needs exactly one of fmu, unit, ssp "
@@ -304,7 +313,7 @@ def load_case(name_or_path: str | Path) -> Case:
         name=root.get("name", str, path.stem),
         path=path,
         kind=kind,
-        data=(base / root.get("data", str, required=True)).resolve(),
+        data=(base / check_spelling(root.get("data", str, required=True), f"{path}: data")).resolve(),
         unit=source,
         description=root.get("description", str, ""),
     )
@@ -369,7 +378,7 @@ def load_case(name_or_path: str | Path) -> Case:
     if log is not None:
         dbc = log.get("dbc", str)
         case.log = LogSettings(
-            dbc=(base / dbc).resolve() if dbc is not None else None,
+            dbc=(base / check_spelling(dbc, f"{path}: log.dbc")).resolve() if dbc is not None else None,
             sync_frame=log.get("sync_frame", str),
             sample_time=log.get("sample_time", float),
             e2e=log.get("e2e", bool, True),

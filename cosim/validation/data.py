@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import si_units as unit_table
 from ..errors import InputError
+from ..file_paths import input_file, open_regular
 
 
 @dataclass
@@ -93,11 +94,10 @@ def _records(text: str) -> list[tuple[int, str]]:
 
 def load_data(path: str | Path) -> DataSet:
     """Read a data CSV; checks every value is a finite number."""
-    path = Path(path)
+    path = input_file(path, "data file", "data file not found")
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: data file not found") from None
+        with open_regular(path, "data file") as f:
+            text = f.read().decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read data file: {exc}") from None
     comments: list[str] = []
@@ -172,7 +172,8 @@ LOG_SUFFIXES = (".blf", ".asc", ".mf4", ".mdf", ".dat")
 
 def load_case_data(case: Any, path: str | Path | None = None) -> DataSet:
     """The case's data (or ``path``): a CSV, a CAN log (BLF/ASC + DBC) or an MDF4 file."""
-    path = Path(path) if path is not None else Path(case.data)
+    # a device, a FIFO or a link to one would be read without end: refused before it is opened
+    path = input_file(path if path is not None else case.data, "data file", "data file not found")
     suffix = path.suffix.lower()
     if suffix not in LOG_SUFFIXES:
         return load_data(path)

@@ -10,19 +10,35 @@ through the same zero-order-hold resampler as a CAN log
 same samples.  A group with a ``COUNTER`` channel has its alive counter
 checked; CRCs are not in decoded signals and cannot be checked.  asammdf
 reads MDF 4 and MDF 3 files; the named channels are read whole (an MDF file
-is indexed by channel, not a frame stream).
+is indexed by channel, not a frame stream), so the groups' sample counts are
+bounded (:data:`MAX_SAMPLES`) before any is read, and the samples reach the
+resampler in chunks.  A sample that is NaN or infinite is refused, naming
+group, channel, sample and time, as a CSV's is.
 """
 
 from __future__ import annotations
 
+import gc
 import heapq
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
+from ..file_paths import input_file
 from .log_resample import LogQuality, ZohResampler
+
+#: most samples read from the channel groups a case uses, together (checked on the groups' sample
+#: counts before any channel is read: 1e7 samples of a few channels are a few hundred MB at most)
+MAX_SAMPLES = 10_000_000
+#: samples turned into frames at a time (the resampler is fed chunk by chunk)
+CHUNK = 65536
+
+
+def _ignore_unraisable(_: Any) -> None:
+    return None
 
 
 def _open(path: Path) -> Any:
@@ -30,12 +46,33 @@ def _open(path: Path) -> Any:
         from asammdf import MDF
     except ImportError:
         raise InputError(f"{path}: reading MDF4 needs asammdf (pip install 'haptic-cosim[logs]')") from None
-    if not path.is_file():
-        raise InputError(f"{path}: MDF file not found")
+    input_file(path, "MDF file", "MDF file not found")
+    # a file asammdf cannot read leaves a half-made MDF4 object whose __del__ raises (an
+    # "Exception ignored in MDF4.__del__" traceback after our one line): it is collected here, quietly
+    hook = sys.unraisablehook
+    sys.unraisablehook = _ignore_unraisable
     try:
-        return MDF(str(path))
-    except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on a broken file
-        raise InputError(f"{path}: not a readable MDF file: {exc}") from None
+        try:
+            return MDF(str(path))
+        except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on a broken file
+            error = f"{path}: not a readable MDF file: {' '.join(str(exc).split())[:300]}"
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    raise InputError(error)
+
+
+def _sample_count(mdf: Any, g: int) -> int:
+    cg = mdf.groups[g].channel_group
+    return int(getattr(cg, "cycles_nr", 0) or 0)
+
+
+def _finite(path: Path, label: str, name: str, values: np.ndarray, timestamps: np.ndarray | None) -> None:
+    bad = np.nonzero(~np.isfinite(values))[0]
+    if bad.size:
+        i = int(bad[0])
+        at = f" (t = {timestamps[i]:.6f} s)" if timestamps is not None and i < timestamps.size else ""
+        raise InputError(f"{path}: channel group {label}, {name}: sample {i}{at} is {values[i]} (not finite)")
 
 
 def _group_names(mdf: Any) -> dict[str, int]:
@@ -78,6 +115,11 @@ def read_mdf(path: Path, columns: list[str], sample_time: float | None, sync_fra
                 raise InputError(f"{path}: sync_frame {sync_frame!r} is not a channel group of the MDF file "
                                  f"(groups: {', '.join(sorted(groups))})")
             group_label[groups[sync_frame]] = sync_frame
+        total = sum(_sample_count(mdf, g) for g in group_label)
+        if total > MAX_SAMPLES:
+            counts = ", ".join(f"{label} {_sample_count(mdf, g)}" for g, label in sorted(group_label.items()))
+            raise InputError(f"{path}: the channel groups the case uses hold {total} samples ({counts}), "
+                             f"more than {MAX_SAMPLES}: cut the measurement, or resample it first")
         streams = []
         for order, (g, label) in enumerate(sorted(group_label.items())):
             wanted = sorted({ch for gg, ch in located.values() if gg == g})
@@ -88,10 +130,17 @@ def read_mdf(path: Path, columns: list[str], sample_time: float | None, sync_fra
             timestamps = None
             for ch in wanted or [mdf.groups[g].channels[0].name]:
                 sig = mdf.get(ch, group=g)
-                samples = np.asarray(sig.samples, dtype=float)
-                signals[ch] = samples
+                try:
+                    samples = np.asarray(sig.samples, dtype=float)
+                except (TypeError, ValueError):
+                    raise InputError(f"{path}: channel group {label}, channel {ch}: not numeric samples "
+                                     f"({sig.samples.dtype})") from None
                 timestamps = np.asarray(sig.timestamps, dtype=float)
+                if ch in wanted:
+                    _finite(path, label, f"channel {ch}", samples, timestamps)
+                signals[ch] = samples
             assert timestamps is not None
+            _finite(path, label, "time stamp", timestamps, None)
             if np.any(np.diff(timestamps) < 0):
                 i = int(np.nonzero(np.diff(timestamps) < 0)[0][0]) + 1
                 raise InputError(f"{path}: channel group {label}: sample {i} at t = {timestamps[i]:.6f} s is "
@@ -111,11 +160,13 @@ def read_mdf(path: Path, columns: list[str], sample_time: float | None, sync_fra
 
     def events(order: int, label: str, ts: np.ndarray, sig: dict, counter: np.ndarray | None):
         names = list(sig)
-        cols = [sig[n].tolist() for n in names]
-        counts = counter.tolist() if counter is not None else None
-        for i, t in enumerate(ts.tolist()):
-            yield t, order, i, label, {n: c[i] for n, c in zip(names, cols, strict=True)}, \
-                (counts[i] if counts is not None else None)
+        for start in range(0, ts.size, CHUNK):  # Python floats for one chunk at a time, not the whole file
+            stop = start + CHUNK
+            cols = [sig[n][start:stop].tolist() for n in names]
+            counts = counter[start:stop].tolist() if counter is not None else None
+            for j, t in enumerate(ts[start:stop].tolist()):
+                yield t, order, start + j, label, {n: c[j] for n, c in zip(names, cols, strict=True)}, \
+                    (counts[j] if counts is not None else None)
 
     position = 0
     for position, (t, _, i, label, values, counter) in enumerate(
@@ -124,6 +175,7 @@ def read_mdf(path: Path, columns: list[str], sample_time: float | None, sync_fra
     resampler.finish(position)
     time, values_by_column, excluded, positions, quality = resampler.result()
     account = LogQuality(str(path), len(time), excluded, quality, resampler.frames)
+    account.replayed_rows = resampler.replayed_rows
     base = f"one sample per {sync_frame} sample" if sync_frame else "uniform"
     account.notes.append(f"time base: {base}, sample time {sample_time:g} s; E2E CRCs not checkable in "
                          "decoded MDF channels")

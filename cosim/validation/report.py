@@ -60,7 +60,8 @@ def verdict_line(result: ValidationResult) -> str:
         parts.append(f"worst signal {worst.name}: max|err| {_fmt(worst.max_abs)} {worst.unit} at "
                      f"{name} = {_fmt(worst.worst_at)} {unit.rstrip(']')}".rstrip())
     if result.excluded is not None:
-        parts.append(f"{result.excluded[0]} of {result.excluded[1]} samples excluded")
+        replayed = f", {result.replayed} of them with replayed frames" if result.replayed else ""
+        parts.append(f"{result.excluded[0]} of {result.excluded[1]} samples excluded{replayed}")
     tail = f" ({'; '.join(parts)})" if parts else ""
     return f"verdict: {'PASS' if result.passed else 'FAIL'}{tail}"
 

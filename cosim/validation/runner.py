@@ -43,6 +43,7 @@ class ValidationResult:
     failures: list[str] = field(default_factory=list)  # case-level (coverage)
     steps: int = 0
     excluded: tuple[int, int] | None = None  # (samples excluded from the metrics, samples) of a log
+    replayed: int = 0  # of the excluded samples, those with replayed frames (a replayed window)
 
     @property
     def passed(self) -> bool:
@@ -144,6 +145,7 @@ def _time_series(unit: Unit, case: Case, data: DataSet, parameters: dict[str, An
         result.excluded = (excluded, len(time_s))
         if data.quality is not None:
             result.notes.extend(data.quality.lines())
+            result.replayed = int(getattr(data.quality, "replayed_rows", 0))
         if excluded > case.log.max_excluded * len(time_s):
             result.failures.append(f"{excluded} of {len(time_s)} samples excluded (bad or missing frames), "
                                    f"more than log.max_excluded = {case.log.max_excluded:g}")

@@ -10,8 +10,8 @@ from .model import FRICTION_MODELS, TAU_ROAD_SOURCES, PlantParameters, SbwPlant
 _D = PlantParameters()
 
 
-def _param(name: str, unit: str, description: str, type: str = "Real") -> Var:
-    return Var(name, "parameter", unit, description, start=getattr(_D, name), type=type)
+def _param(name: str, unit: str, description: str, type: str = "Real", infinite: bool = False) -> Var:
+    return Var(name, "parameter", unit, description, start=getattr(_D, name), type=type, infinite=infinite)
 
 
 class sbw_plant(ShellSlave):
@@ -77,8 +77,8 @@ class sbw_plant(ShellSlave):
         enumeration_parameter("mz_angle_unit", ("deg", "rad"), "angle unit of the fit argument",
                               _D.mz_angle_unit),
         _param("mz_sign", "1", "sign of tau_fb = mz_sign*Mz; tau_road = -tau_fb"),
-        _param("T_1_max", "N.m", "feedback motor torque limit (inf: none)"),
-        _param("T_2_max", "N.m", "drive motor torque limit (inf: none)"),
+        _param("T_1_max", "N.m", "feedback motor torque limit (inf: none)", infinite=True),
+        _param("T_2_max", "N.m", "drive motor torque limit (inf: none)", infinite=True),
         _param("T_1_lag", "s", "feedback motor torque time constant (0: ideal)"),
         _param("T_2_lag", "s", "drive motor torque time constant (0: ideal)"),
     )

@@ -11,8 +11,8 @@ _D = SensorParameters()
 _STATES = ("theta_1", "dtheta_1", "theta_2", "dtheta_2")
 
 
-def _param(name: str, unit: str, description: str, type: str = "Real") -> Var:
-    return Var(name, "parameter", unit, description, start=getattr(_D, name), type=type)
+def _param(name: str, unit: str, description: str, type: str = "Real", infinite: bool = False) -> Var:
+    return Var(name, "parameter", unit, description, start=getattr(_D, name), type=type, infinite=infinite)
 
 
 class sbw_sensors(ShellSlave):
@@ -52,19 +52,19 @@ class sbw_sensors(ShellSlave):
         _param("cycle_time", "s", "the rig's control cycle (must equal the macro step)"),
         _param("counts_per_turn", "1", "encoder counts per turn (0: ideal angles and velocities)", "Integer"),
         _param("velocity_cutoff_hz", "Hz", "low-pass of the velocity from counts"),
-        _param("tau_sw_range", "N.m", "driver torque sensor range"),
+        _param("tau_sw_range", "N.m", "driver torque sensor range", infinite=True),
         _param("tau_sw_resolution", "N.m", "driver torque sensor resolution (0: not rounded)"),
-        _param("tau_road_range", "N.m", "road torque sensor range"),
+        _param("tau_road_range", "N.m", "road torque sensor range", infinite=True),
         _param("tau_road_resolution", "N.m", "road torque sensor resolution (0: not rounded)"),
         _param("torque_filter_hz", "Hz", "low-pass of the driver torque reading for the reference (0: raw)"),
         enumeration_parameter("torque_estimator", (
             ("crossings", "the reading's level crossings (exact samples), within the reading's cell"),
             ("reading", "the quantised reading itself"),
         ), "driver torque for the reference, before the low-pass", start=_D.torque_estimator),
-        _param("T_1_limit", "N.m", "safety layer clamp of T_1"),
-        _param("T_2_limit", "N.m", "safety layer clamp of T_2"),
-        _param("T_1_rate", "N.m", "safety layer rate limit of T_1 per cycle"),
-        _param("T_2_rate", "N.m", "safety layer rate limit of T_2 per cycle"),
+        _param("T_1_limit", "N.m", "safety layer clamp of T_1", infinite=True),
+        _param("T_2_limit", "N.m", "safety layer clamp of T_2", infinite=True),
+        _param("T_1_rate", "N.m", "safety layer rate limit of T_1 per cycle", infinite=True),
+        _param("T_2_rate", "N.m", "safety layer rate limit of T_2 per cycle", infinite=True),
         _param("T_1_resolution", "N.m", "CAN signal resolution of T_1 (0: exact)"),
         _param("T_2_resolution", "N.m", "CAN signal resolution of T_2 (0: exact)"),
         _param("road_load_resolution", "N.m", "CAN signal resolution of the road-load setpoint (0: exact)"),
