@@ -73,7 +73,37 @@ def make_parser(only: str | None = None) -> argparse.ArgumentParser:
                 continue  # command not part of this installation
             raise
         module.register(sub)
+    _strict_number_types(parser)
     return parser
+
+
+def _number(text: str) -> float:
+    from .number_text import real
+
+    return real(text)
+
+
+def _whole_number(text: str) -> int:
+    from .number_text import xsd_integer
+
+    return xsd_integer(text)
+
+
+_number.__name__ = "number"  # argparse names the type in its message: "invalid number value: '1_0'"
+_whole_number.__name__ = "integer"
+
+
+def _strict_number_types(parser: argparse.ArgumentParser) -> None:
+    """Every ``type=float``/``type=int`` option parsed by :mod:`cosim.number_text`'s grammar
+    (``float("1_0")`` is 10, ``int("٣")`` is 3: neither is a number on this command line)."""
+    for action in parser._actions:
+        if action.type is float:
+            action.type = _number
+        elif action.type is int:
+            action.type = _whole_number
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _strict_number_types(child)
 
 
 def _terminate(signum: int, frame: object) -> None:

@@ -17,9 +17,11 @@ from __future__ import annotations
 import errno
 import os
 import stat
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, SimulationError
 
 #: longest path accepted (bytes, Linux PATH_MAX less the terminating NUL)
 MAX_PATH_BYTES = 4095
@@ -163,3 +165,33 @@ def open_regular(path: str | os.PathLike[str], what: str, mode: str = "rb"):  # 
         raise InputError(f"{what} {_shown(str(checked))}: {_kind(info.st_mode)}, expected a regular file")
     os.set_blocking(fd, True)
     return os.fdopen(fd, mode)
+
+
+def read_bounded(path: str | os.PathLike[str], what: str, limit: int) -> bytes:
+    """The bytes of a checked input file of at most ``limit`` bytes (more is refused, exit 2); read in
+    pieces, so the limit is never allocated up front."""
+    checked = input_file(path, what)
+    chunks: list[bytes] = []
+    size = 0
+    with open_regular(checked, what) as f:
+        while True:
+            chunk = f.read(1 << 16)
+            if not chunk:
+                break
+            size += len(chunk)
+            if size > limit:
+                raise InputError(f"{what} {_shown(str(checked))}: larger than {limit} bytes (refused)")
+            chunks.append(chunk)
+    return b"".join(chunks)
+
+
+@contextmanager
+def writing(what: str) -> Iterator[None]:
+    """Around the writing of a command's outputs: an ``OSError`` (disk full, a file-size limit, a
+    folder that vanished) becomes one :class:`~cosim.errors.SimulationError` line (exit 1) naming the
+    file, instead of an unexpected error."""
+    try:
+        yield
+    except OSError as exc:
+        name = exc.filename or what
+        raise SimulationError(f"{name}: cannot write {what} ({exc.strerror or exc})") from None

@@ -12,7 +12,9 @@ integer exponent written straight after a symbol (``m2``, ``s-1``).
 
 from __future__ import annotations
 
+import math
 import re
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 #: the FMI 2.0 BaseUnit exponents, in the order FMI lists them
@@ -134,3 +136,48 @@ def conversion(from_unit: str | None, to_unit: str | None) -> tuple[float, float
     factor = a.factor / b.factor
     offset = (a.offset - b.offset) / b.factor
     return factor, offset
+
+
+#: a table of unit definitions: name -> Unit, or an FMU UnitDefinitions entry (exponents, factor,
+#: offset), or None (declared without a BaseUnit: the name is then parsed)
+UnitTable = Mapping[str, "Unit | tuple[tuple[int, ...], float, float] | None"]
+
+
+def lookup(name: str, tables: Iterable[UnitTable] = ()) -> Unit | None:
+    """The definition of ``name``: the first table that defines it, else the unit string parsed;
+    None when neither knows it."""
+    for table in tables:
+        definition = table.get(name)
+        if definition is not None:
+            return definition if isinstance(definition, Unit) else Unit(*definition)
+    try:
+        return parse(name)
+    except UnitError:
+        return None
+
+
+def value_conversion(from_name: str | None, to_name: str | None, where: str,
+                     from_tables: Iterable[UnitTable] = (),
+                     to_tables: Iterable[UnitTable] = ()) -> tuple[float, float]:
+    """``(factor, offset)`` taking a value in ``from_name`` to ``to_name``: the one conversion every
+    value that comes with a unit goes through (an SSD connection, an SSD parameter binding, an SSV
+    file given to ``--parameters``).  No unit on either side, or the same unit: no conversion.
+    An unknown unit, other dimensions or a conversion that is not finite is an
+    :class:`~cosim.errors.InputError` naming ``where`` and both units."""
+    from .errors import InputError
+
+    if not from_name or not to_name or from_name == to_name:
+        return 1.0, 0.0
+    a, b = lookup(from_name, from_tables), lookup(to_name, to_tables)
+    if a is None or b is None:
+        unknown = from_name if a is None else to_name
+        raise InputError(f"{where}: unit {unknown!r} is not defined, cannot convert {from_name!r} "
+                         f"to {to_name!r}")
+    if not a.same_dimension(b):
+        raise InputError(f"{where}: unit {from_name!r} does not convert to {to_name!r} "
+                         "(different dimensions)")
+    if not (b.factor != 0 and math.isfinite(a.factor / b.factor)
+            and math.isfinite((a.offset - b.offset) / b.factor)):
+        raise InputError(f"{where}: converting {from_name!r} to {to_name!r} is not finite "
+                         "(a unit factor is 0 or extreme)")
+    return a.factor / b.factor, (a.offset - b.offset) / b.factor

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .file_paths import input_file, open_regular
+from .file_paths import input_file, read_bounded
 
 #: largest TOML or JSON file read (bytes)
 MAX_BYTES = 16 * 1024 * 1024
@@ -41,10 +41,7 @@ def nesting_depth(text: str) -> int:
 def read_text(path: str | Path, what: str, missing: str = "not found") -> str:
     """The UTF-8 text of a regular file of at most :data:`MAX_BYTES`."""
     checked = input_file(path, what, missing)
-    with open_regular(checked, what) as f:
-        data = f.read(MAX_BYTES + 1)
-    if len(data) > MAX_BYTES:
-        raise InputError(f"{what} {checked}: larger than {MAX_BYTES // (1024 * 1024)} MiB (refused)")
+    data = read_bounded(checked, what, MAX_BYTES)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -25,6 +25,10 @@ Hardening (any local process can reach a loopback port):
   (a stream without delimiters) is dropped, a client whose socket does not
   take a frame within :data:`SEND_TIMEOUT` is disconnected, at most
   :data:`MAX_CLIENTS` clients;
+* a connection that has not opened its channel with the token within
+  :data:`AUTH_TIMEOUT` is closed; such connections have their own
+  :data:`MAX_PENDING` slots (the oldest closed for a new one), so idle
+  connections never keep the token holder out;
 * malformed commands (bad hex, lengths, unknown verbs) are dropped and
   counted (:attr:`LoopbackHub.malformed`), never a dead thread or a traceback.
 """
@@ -46,7 +50,9 @@ from can.interfaces.socketcand.socketcand import SocketCanDaemonBus
 LOOPBACK = "127.0.0.1"
 #: bounds of the hub (docs/reliability.md)
 MAX_COMMAND = 256  # bytes between '<' and '>' (a frame command needs about 40)
-MAX_CLIENTS = 16
+MAX_CLIENTS = 16  # authenticated clients (those that opened a channel with the token)
+MAX_PENDING = 16  # connections that have not sent the token yet (the oldest is closed for a new one)
+AUTH_TIMEOUT = 2.0  # s for a new connection to open its channel with the token, else it is closed
 SEND_TIMEOUT = 0.5  # s for a client's socket to take one frame
 MAX_MALFORMED = 1000  # a client sending more malformed commands is disconnected
 _HEX_ID = re.compile(r"[0-9A-Fa-f]{1,8}")
@@ -60,6 +66,7 @@ class _Client:
         self.raw = False
         self.lock = threading.Lock()
         self.malformed = 0
+        self.deadline = time.monotonic() + AUTH_TIMEOUT  # to authenticate by
 
     def send(self, text: str) -> None:
         with self.lock:
@@ -90,7 +97,8 @@ class LoopbackHub:
         self._server.bind((LOOPBACK, port))
         self._server.listen(8)
         self.port = self._server.getsockname()[1]
-        self._clients: list[_Client] = []
+        self._clients: list[_Client] = []  # authenticated
+        self._pending: list[_Client] = []  # connected, not yet authenticated
         self._lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self._running = False
@@ -120,12 +128,13 @@ class LoopbackHub:
         except OSError:
             pass
         with self._lock:
-            for client in self._clients:
+            for client in self._clients + self._pending:
                 try:
                     client.sock.close()
                 except OSError:
                     pass
             self._clients.clear()
+            self._pending.clear()
 
     def _accept(self) -> None:
         while self._running:
@@ -137,11 +146,13 @@ class LoopbackHub:
             sock.settimeout(SEND_TIMEOUT)
             client = _Client(sock)
             with self._lock:
-                if len(self._clients) >= MAX_CLIENTS:
+                # unauthenticated connections have their own slots and a deadline: idle ones never
+                # hold a slot of the token holder; the oldest makes room for a new one
+                if len(self._pending) >= MAX_PENDING:
+                    oldest = self._pending.pop(0)
                     self.rejected += 1
-                    sock.close()
-                    continue
-                self._clients.append(client)
+                    _shut(oldest.sock)
+                self._pending.append(client)
             self._threads = [t for t in self._threads if t.is_alive()]
             thread = threading.Thread(target=self._serve, args=(client,), name="can-hub-client", daemon=True)
             thread.start()
@@ -158,6 +169,9 @@ class LoopbackHub:
         try:
             client.send("< hi >")
             while self._running:
+                if client.channel is None and time.monotonic() > client.deadline:
+                    self.rejected += 1  # no token within AUTH_TIMEOUT
+                    return
                 try:
                     data = client.sock.recv(4096)
                 except TimeoutError:
@@ -198,6 +212,8 @@ class LoopbackHub:
             with self._lock:
                 if client in self._clients:
                     self._clients.remove(client)
+                if client in self._pending:
+                    self._pending.remove(client)
             try:
                 client.sock.close()
             except OSError:
@@ -218,7 +234,20 @@ class LoopbackHub:
                 except OSError:
                     pass
                 return False
-            client.channel = channel
+            with self._lock:
+                full = len(self._clients) >= MAX_CLIENTS
+                if client in self._pending:
+                    self._pending.remove(client)
+                if not full:
+                    self._clients.append(client)
+                    client.channel = channel
+            if full:
+                self.rejected += 1
+                try:
+                    client.send("< error too many clients >")
+                except OSError:
+                    pass
+                return False
             client.send("< ok >")
             return True
         if verb == "rawmode" and len(words) == 1:
@@ -254,6 +283,14 @@ class LoopbackHub:
                     target.sock.close()
                 except OSError:
                     pass
+
+
+def _shut(sock: socket.socket) -> None:
+    """End a connection another thread serves (its recv returns, the thread closes the socket)."""
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
 
 
 class HubClientBus(SocketCanDaemonBus):

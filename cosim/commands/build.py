@@ -35,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="into build/standalone/<unit>.fmu (and build/standalone/<system>.ssp for the "
                         "systems named): each FMU carries libpython, the standard library and numpy, and "
                         "runs where no Python is installed (linux64)")
-    parser.add_argument("--build-dir", type=Path, default=None, help="output root (default: <repo>/build)")
+    parser.add_argument("--build-dir", default=None, help="output root (default: <repo>/build)")
     parser.set_defaults(func=run)
 
 
@@ -79,10 +79,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from ..export.fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
-    from ..export.systems import BUILD_DIR, build_system
+    from ..export.systems import BUILD_DIR
+    from ..file_paths import output_folder, writing
 
-    build_dir = args.build_dir or BUILD_DIR
+    build_dir = output_folder(args.build_dir, "--build-dir") if args.build_dir is not None else BUILD_DIR
+    with writing("the build"):
+        return _build_into(args, build_dir)
+
+
+def _build_into(args: argparse.Namespace, build_dir: Path) -> int:
+    from ..export.fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
+    from ..export.systems import build_system
+
     standalone = bool(getattr(args, "standalone", False))
     unit_dirs, system_files = _classify(list(args.names))
     if standalone and not args.names:

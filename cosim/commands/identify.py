@@ -22,9 +22,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "estimates.csv, then validates the unit with the identified values.",
     )
     parser.add_argument("case", help="case file (TOML) or bundled case name")
-    parser.add_argument("-o", "--output-dir", type=Path, default=None,
+    parser.add_argument("-o", "--output-dir", default=None,
                         help="where the files go (default: results/identify/<case>)")
-    parser.add_argument("--data", type=Path, default=None,
+    parser.add_argument("--data", default=None,
                         help="data file instead of the case's (log or CSV)")
     parser.add_argument("--no-validate", action="store_true",
                         help="skip the FMU validations before and after (the estimation only)")
@@ -32,11 +32,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..file_paths import input_file, make_output_folder, writing
     from ..identification.workflow import identify
     from ..validation.case import load_case
 
     case = load_case(args.case)
-    out_dir = args.output_dir or Path("results") / "identify" / case.name
-    result = identify(case, out_dir, args.data, validate_fmu=not args.no_validate)
+    out_dir = make_output_folder(args.output_dir if args.output_dir is not None
+                                 else Path("results") / "identify" / case.name, "-o")
+    data = input_file(args.data, "--data", "data file not found") if args.data is not None else None
+    with writing("the identification results"):
+        result = identify(case, out_dir, data, validate_fmu=not args.no_validate)
     print("\n".join(result.lines))
     return 0 if result.passed else 1

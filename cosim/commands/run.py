@@ -77,18 +77,30 @@ def parse_assignments(items: list[str]) -> dict[str, str]:
     return values
 
 
-def parameter_file_values(paths: list[str]) -> dict[str, str]:
-    """``--parameters FILE.ssv``: ``{"instance.variable": value text}`` like ``--set``."""
+def parameter_file_values(paths: list[str], system: Any = None) -> dict[str, str]:
+    """``--parameters FILE.ssv``: ``{"instance.variable": value text}`` like ``--set``, each Real value
+    converted from its ``unit`` to the variable's (:func:`cosim.ssp.ssv.converted_value`, the path an
+    SSD binding takes)."""
     values: dict[str, str] = {}
     if not paths:
         return values
-    from ..identification.parameter_file import read_ssv_values
+    from ..identification.parameter_file import read_ssv_parameters
+    from ..ssp.ssv import converted_value
 
     for path in paths:
-        for name, value in read_ssv_values(path).items():
-            if "." not in name:
-                raise InputError(f"{path}: parameter {name!r}: expected INSTANCE.VARIABLE names")
-            values[name] = repr(value) if isinstance(value, float) else str(value)
+        pset = read_ssv_parameters(path)
+        for p in pset.parameters:
+            if "." not in p.name:
+                raise InputError(f"{path}: parameter {p.name!r}: expected INSTANCE.VARIABLE names")
+            value = p.value
+            inst, _, vname = p.name.partition(".")
+            comp = system.components.get(inst) if system is not None else None
+            var = comp.fmu.variables.get(vname) if comp is not None and comp.fmu is not None else None
+            if isinstance(value, float) and var is not None and var.type == "Real":
+                tables = (pset.units, comp.fmu.unit_definitions)
+                value = converted_value(value, p.unit, var.unit, f"{path}: parameter {p.name!r}", tables,
+                                        tables)
+            values[p.name] = repr(value) if isinstance(value, float) else str(value)
     return values
 
 
@@ -152,18 +164,22 @@ def check_output(output: Path, inputs: list[str | None]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..engine.observers import summary_lines
+    from ..file_paths import output_file
     from ..simulation import open_system, simulate
 
     args.system = system_argument(args)
-    set_values = parameter_file_values(args.parameters)
-    set_values.update(parse_assignments(args.set))
+    assignments = parse_assignments(args.set)
     check_options(args)
-    output = Path(args.output) if args.output else default_output(args.system)
+    if args.output is not None and not args.output.strip():
+        raise InputError("-o '': name the results file (or leave -o out for results/<system>.csv)")
+    output = output_file(args.output, "-o") if args.output else default_output(args.system)
     if output.suffix.lower() != ".csv":
         raise InputError(f"-o {output}: the results file must end in .csv")
     check_output(output, [args.system, args.rig, *args.parameters])
     system, owned = open_system(args.system, args.parameter_bindings)
     try:
+        set_values = parameter_file_values(args.parameters, system)
+        set_values.update(assignments)
         replace = rig_units(args.rig, system, output) if args.rig else None
         try:
             results = simulate(

@@ -20,6 +20,8 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from .. import number_text
+
 #: FMI 2.0 scalar types the master moves between units
 TYPES = ("Real", "Integer", "Boolean", "String")
 
@@ -59,11 +61,7 @@ class Variable:
         cast = _CAST.get(self.type, int)  # Enumeration is an integer
         if self.type in ("Integer", "Enumeration"):
             if isinstance(value, str):
-                text = value.strip()
-                try:
-                    value = int(text)
-                except ValueError:
-                    value = float(text)  # "1e3" is an integer written as a float
+                value = number_text.integer(value)  # "1e3" is an integer written as a float
             if isinstance(value, float) and not value.is_integer():
                 raise ValueError(f"not an Integer: {value!r}")
             number = int(value)
@@ -72,7 +70,7 @@ class Variable:
             return number
         if self.type == "Real":
             try:
-                number = float(value)
+                number = number_text.real(value) if isinstance(value, str) else float(value)
             except OverflowError:  # an integer of 400 digits
                 raise ValueError(f"{str(value)[:15]}... is beyond the range of a double") from None
             if math.isnan(number):  # +-inf is a value (e.g. sbw_plant.T_1_max = inf: no limit)

@@ -105,23 +105,69 @@ def write_atomically(path: Path, data: bytes | str) -> None:
         out.write(payload)
 
 
+def lock_in_place(path: Path) -> int:
+    """Lock the file at ``path`` (made empty if absent) without truncating it: the lock ``cosim run``
+    takes, for a writer that appends to or resumes a file (``cosim sweep``).  Returns the descriptor
+    (closing it releases the lock).  A file replaced while the lock was being taken is locked again."""
+    import fcntl
+    import stat
+
+    for _ in range(8):
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write the results ({exc.strerror})") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise InputError(f"{path}: not a regular file (a device, FIFO or socket): cannot write results")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise InputError(f"{path}: another run or sweep is writing this file (it is locked); "
+                             "choose another -o or wait for it to finish") from None
+        try:
+            if os.path.samestat(os.fstat(fd), os.stat(path)):
+                return fd
+        except OSError:
+            pass
+        os.close(fd)  # renamed over meanwhile (another writer's atomic rewrite): lock the new file
+    raise InputError(f"{path}: the file keeps being replaced by another process; cannot lock it")
+
+
 @contextmanager
-def atomic_output(path: Path) -> Iterator[io.BufferedWriter]:
-    """``with atomic_output(p) as f: f.write(...)``: ``p`` appears complete, or not at all."""
+def atomic_output(path: Path, lock: list[int] | None = None) -> Iterator[io.BufferedWriter]:
+    """``with atomic_output(p) as f: f.write(...)``: ``p`` appears complete, or not at all.
+
+    ``lock`` (a one-element list holding the descriptor of a :func:`lock_in_place` lock on ``p``):
+    the new file is locked before it is renamed over ``p`` and the descriptor in the list replaced,
+    so the lock never lapses (another writer can never lock the new file first)."""
+    import fcntl
+
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    held = None
     try:
         with open(tmp, "wb") as out:
             yield out
             out.flush()
             os.fsync(out.fileno())
+        if lock is not None:
+            held = os.open(tmp, os.O_RDONLY | os.O_CLOEXEC)
+            fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
         os.replace(tmp, path)
     except BaseException:
+        if held is not None:
+            os.close(held)
         try:
             tmp.unlink()
         except OSError:
             pass
         raise
+    if lock is not None and held is not None:
+        old, lock[0] = lock[0], held
+        os.close(old)
     try:
         dir_fd = os.open(path.parent, os.O_RDONLY)
     except OSError:

@@ -35,12 +35,33 @@ def write_ssv(path: Path, instance: str, values: dict[str, float], units: dict[s
     return path
 
 
-def read_ssv_values(path: str | Path) -> dict[str, Any]:
-    """``{"instance.variable": value}`` of a ``.ssv`` file."""
+def read_ssv_parameters(path: str | Path) -> Any:
+    """The :class:`cosim.ssp.ssv.ParameterSet` of a ``.ssv`` file (a regular file, checked first)."""
+    from ..file_paths import input_file
     from ..ssp.ssv import read_ssv_file
 
-    pset = read_ssv_file(Path(path))
-    return {p.name: p.value for p in pset.parameters}
+    return read_ssv_file(input_file(path, "parameter values file", "parameter values file not found"))
+
+
+def read_ssv_values(path: str | Path) -> dict[str, Any]:
+    """``{"instance.variable": value}`` of a ``.ssv`` file, as written (no unit conversion)."""
+    return {p.name: p.value for p in read_ssv_parameters(path).parameters}
+
+
+def parameters_for_instance(path: str | Path, instance: str) -> dict[str, Any]:
+    """The file's :class:`~cosim.ssp.ssv.Parameter` records for ``instance`` by variable name (names
+    ``instance.var``; unqualified names too), with the file's ParameterSet itself under ``""``."""
+    pset = read_ssv_parameters(path)
+    found: dict[str, Any] = {}
+    for p in pset.parameters:
+        owner, dot, var = p.name.partition(".")
+        if dot and owner == instance:
+            found[var] = p
+        elif not dot:
+            found[p.name] = p
+    if not found:
+        raise InputError(f"{path}: no parameter for instance {instance!r} (names {instance}.VARIABLE)")
+    return {"": pset, **found}
 
 
 def values_for_instance(path: str | Path, instance: str) -> dict[str, Any]:

@@ -59,7 +59,7 @@ from ..engine.system import Component, Connection, Connector, Experiment, System
 from ..errors import InputError
 from .archive import SSD_NAME, SspSource
 from .safe_xml import describe, local, parse_xml, q
-from .ssv import ParameterSet, finite_real, read_parameter_set, read_ssv_file, read_units
+from .ssv import ParameterSet, converted_value, finite_real, read_parameter_set, read_ssv_file, read_units
 
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 SSP_TYPE = "application/x-ssp-package"
@@ -423,36 +423,16 @@ class SsdReader:
             return var.unit if var is not None else None
         return None
 
-    def resolve_unit(self, name: str, comp: Component | None) -> unitlib.Unit | None:
-        if name in self.units:
-            return self.units[name]
+    def unit_tables(self, comp: Component | None) -> tuple[unitlib.UnitTable, ...]:
+        """Where a unit name is defined: the SSD's ssd:Units, then the component FMU's UnitDefinitions."""
         if comp is not None and comp.fmu is not None:
-            definition = comp.fmu.unit_definitions.get(name)
-            if definition is not None:
-                return unitlib.Unit(*definition)
-        try:
-            return unitlib.parse(name)
-        except unitlib.UnitError:
-            return None
+            return (self.units, comp.fmu.unit_definitions)
+        return (self.units,)
 
     def conversion(self, from_name: str | None, from_comp: Component | None,
                    to_name: str | None, to_comp: Component | None, where: str) -> tuple[float, float]:
-        if not from_name or not to_name or from_name == to_name:
-            return 1.0, 0.0
-        a = self.resolve_unit(from_name, from_comp)
-        b = self.resolve_unit(to_name, to_comp)
-        if a is None or b is None:
-            unknown = from_name if a is None else to_name
-            raise InputError(f"{where}: unit {unknown!r} is not defined, cannot convert {from_name!r} "
-                             f"to {to_name!r}")
-        if not a.same_dimension(b):
-            raise InputError(f"{where}: unit {from_name!r} does not convert to {to_name!r} "
-                             "(different dimensions)")
-        if not (b.factor != 0 and math.isfinite(a.factor / b.factor)
-                and math.isfinite((a.offset - b.offset) / b.factor)):
-            raise InputError(f"{where}: converting {from_name!r} to {to_name!r} is not finite "
-                             "(a unit factor is 0 or extreme)")
-        return a.factor / b.factor, (a.offset - b.offset) / b.factor
+        return unitlib.value_conversion(from_name, to_name, where, self.unit_tables(from_comp),
+                                        self.unit_tables(to_comp))
 
     def downstream(self, key: tuple[tuple[str, ...], str]) -> list[tuple[_Edge, float, float]]:
         """The final edges (ending at a component connector) reached from the system connector
@@ -702,15 +682,9 @@ class SsdReader:
             else:
                 raise InputError(f"{where}: a {param.type} value for {comp.name}.{var.name}, "
                                  f"which is {var.type}")
-        if vtype == "Real" and param.unit and var.unit and param.unit != var.unit:
-            units = dict(self.units)
-            units.update(pset.units)
-            saved, self.units = self.units, units
-            try:
-                f, o = self.conversion(param.unit, comp, var.unit, comp, where)
-            finally:
-                self.units = saved
-            value = f * value + o
+        if vtype == "Real":
+            tables = (pset.units, *self.unit_tables(comp))
+            value = converted_value(value, param.unit, var.unit, where, tables, tables)
         return value
 
     def binding_values(self, pset: ParameterSet, path: tuple[str, ...],

@@ -18,6 +18,7 @@ from lxml import etree
 
 from .. import si_units as unitlib
 from ..errors import InputError
+from ..number_text import xsd_double, xsd_integer
 from .safe_xml import describe, local, parse_xml, q
 
 _VALUE_TAGS = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
@@ -40,20 +41,16 @@ class ParameterSet:
 
 
 def parse_real(text: str | None, where: str) -> float:
-    """A Real attribute value (xs:double lexical space: also INF, -INF, NaN)."""
+    """A Real attribute value: XML Schema's xs:double (``-1.5E3``, ``INF``, ``-INF``, ``NaN``; ASCII
+    digits only: ``1_0`` or ``٣`` are not numbers, see :mod:`cosim.number_text`)."""
     if text is None:
         raise InputError(f"{where}: missing number")
-    raw = text.strip()
-    special = {"INF": math.inf, "+INF": math.inf, "-INF": -math.inf, "NaN": math.nan}
-    if raw in special:
-        return special[raw]
     try:
-        value = float(raw)
+        return xsd_double(text)
     except ValueError:
-        raise InputError(f"{where}: {text!r} is not a number") from None
-    if raw.lower() in ("inf", "+inf", "-inf", "infinity", "nan"):  # python spellings, not xs:double
-        raise InputError(f"{where}: {text!r} is not a number (use INF, -INF or NaN)")
-    return value
+        hint = " (use INF, -INF or NaN)" if text.strip().lower().lstrip("+-") in (
+            "inf", "infinity", "nan") else ""
+        raise InputError(f"{where}: {text!r} is not a number{hint}") from None
 
 
 def parse_typed(vtype: str, text: str | None, where: str) -> Any:
@@ -64,7 +61,7 @@ def parse_typed(vtype: str, text: str | None, where: str) -> Any:
         return parse_real(text, where)
     if vtype == "Integer":
         try:
-            return int(text.strip())
+            return xsd_integer(text)
         except ValueError:
             raise InputError(f"{where}: {text!r} is not an integer") from None
     if vtype == "Boolean":
@@ -154,3 +151,13 @@ def read_ssv_file(path: Path, label: str | None = None) -> ParameterSet:
     if not path.is_file():
         raise InputError(f"{name}: parameter values file not found")
     return read_parameter_set(parse_xml(path, label=name), name)
+
+
+def converted_value(value: float, from_unit: str | None, to_unit: str | None, where: str,
+                    from_tables: tuple = (), to_tables: tuple = ()) -> float:
+    """A Real parameter value given in ``from_unit`` (an ``ssv:Real unit``) in the variable's unit
+    ``to_unit``, by :func:`cosim.si_units.value_conversion`: the one path an SSD binding and
+    ``--parameters FILE.ssv`` share.  A value without a unit, or for a variable without one, is
+    taken as it is (SSP 1.0: the unit is the variable's)."""
+    f, o = unitlib.value_conversion(from_unit, to_unit, where, from_tables, to_tables)
+    return value if (f, o) == (1.0, 0.0) else f * value + o

@@ -16,13 +16,16 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .. import number_text
 from ..engine.results_csv import atomic_output
-from ..errors import InputError
+from ..errors import InputError, SimulationError
 from .design import Design
 
 
@@ -77,10 +80,12 @@ def _same(a: Any, b: Any) -> bool:
 class Existing:
     columns: list[str]
     rows: list[dict[str, str]]
+    lines: list[int] = field(default_factory=list)  # the line of each row in the file (1: the header)
 
 
-def read_results(path: Path) -> Existing:
-    """Rows of a results file (complete rows only)."""
+def read_results(path: Path, strict: bool = False) -> Existing:
+    """Rows of a results file (complete rows only); ``strict``: a row with another number of fields
+    than the header is an error naming its line (else it is skipped)."""
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
@@ -90,26 +95,37 @@ def read_results(path: Path) -> Existing:
     lines = text.splitlines(keepends=True)
     if lines and not lines[-1].endswith("\n"):
         lines = lines[:-1]  # the last line was cut off mid-write
-    reader = csv.reader(io.StringIO("".join(lines)))
+    reader = csv.reader(io.StringIO("".join(lines)), strict=True)
     try:
         header = next(reader)
         rows = []
+        numbers = []
+        start = reader.line_num + 1
         for row in reader:
             if len(row) != len(header):
+                if strict:
+                    raise InputError(f"{path}: line {start}: {len(row)} fields, the header has {len(header)} "
+                                     "(a damaged results file: use --fresh or another -o)")
+                start = reader.line_num + 1
                 continue
             rows.append(dict(zip(header, row, strict=True)))
+            numbers.append(start)
+            start = reader.line_num + 1
     except StopIteration:
         return Existing([], [])
     except csv.Error as exc:
         raise InputError(f"{path}: malformed CSV ({exc})") from None
-    return Existing(header, rows)
+    return Existing(header, rows, numbers)
 
 
 class ResultsWriter:
     """Appends one row per outcome; the header is fixed by the first successful run.
 
     Failed runs that finish before any run succeeds are held back until the
-    header is known (or the sweep ends), so every row has every column.
+    header is known (or the sweep ends), so every row has every column.  Each row
+    is one ``write(2)`` to the file; a write that fails (disk full) cuts the file
+    back to its last whole row and is a :class:`~cosim.errors.SimulationError`
+    (exit 1) naming the file, as the run CSV's.
     """
 
     def __init__(self, path: Path, parameter_names: Sequence[str], metric_names: Sequence[str] | None = None,
@@ -120,22 +136,51 @@ class ResultsWriter:
         self.pending: list[Outcome] = []
         self.dropped_metrics: set[str] = set()
         self.rows_written = 0
+        self.failed = False
         if header is None and metric_names is not None:
             self.header = self._make_header(metric_names)
-        self._file: Any = None
+        self._fd: int | None = None
         if header is not None:
-            self._file = path.open("a", encoding="utf-8", newline="")
+            self._fd = self._open(os.O_APPEND)
         elif self.header is not None:
             self._open_new()
 
     def _make_header(self, metrics: Sequence[str]) -> list[str]:
         return ["run", *self.parameter_names, "status", *metrics, "wall_time_s"]
 
+    def _open(self, mode: int) -> int:
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            return os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC | mode, 0o644)
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot write the sweep results ({exc.strerror})") from None
+
     def _open_new(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("w", encoding="utf-8", newline="")
-        csv.writer(self._file, lineterminator="\n").writerow(self.header)
-        self._file.flush()
+        self._fd = self._open(os.O_TRUNC | os.O_APPEND)
+        self._append([self.header])
+
+    def _append(self, rows: list[list[str] | None]) -> None:
+        assert self._fd is not None
+        if self.failed:
+            raise SimulationError(f"{self.path}: the sweep results could not be written (see above)")
+        text = io.StringIO()
+        writer = csv.writer(text, lineterminator="\n")
+        for row in rows:
+            writer.writerow(row)
+        data = memoryview(text.getvalue().encode("utf-8"))
+        start = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            while data:
+                data = data[os.write(self._fd, data):]
+        except OSError as exc:
+            self.failed = True
+            try:
+                os.ftruncate(self._fd, start)
+            except OSError:
+                pass
+            raise SimulationError(f"{self.path}: cannot write the sweep results ({exc.strerror}); the file "
+                                  f"ends with its last whole row ({self.rows_written} rows written by this "
+                                  "sweep): free space, then run the same command to resume") from None
 
     def write(self, outcome: Outcome) -> None:
         if self.header is None:
@@ -160,73 +205,131 @@ class ResultsWriter:
         row.append(status)
         row += [format_value(outcome.metrics[m]) if m in outcome.metrics else "" for m in metric_cols]
         row.append(f"{outcome.wall_time:.4f}")
-        csv.writer(self._file, lineterminator="\n").writerow(row)
-        self._file.flush()
+        self._append([row])
         self.rows_written += 1
 
     def close(self) -> None:
-        if self.pending:
-            if self.header is None:
-                self.header = self._make_header([])
-                self._open_new()
-            for held in self.pending:
-                self._row(held)
-            self.pending.clear()
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+        try:
+            if self.pending and not self.failed:
+                if self.header is None:
+                    self.header = self._make_header([])
+                    self._open_new()
+                for held in self.pending:
+                    self._row(held)
+                self.pending.clear()
+        finally:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None
 
 
-def resume_state(path: Path, design: Design, retry_failed: bool = False,
-                 check: Any = None) -> tuple[set[int], list[str] | None]:
-    """Runs already in ``path`` (finished, and matching the design) and the file's header.
+#: a stale temporary file of an atomic rewrite of ``NAME.csv`` or its provenance (a SIGKILL during a
+#: resume leaves one; under the file's lock no other process can be writing it)
+def stale_temporaries(path: Path) -> list[Path]:
+    pattern = re.compile(rf"\.{re.escape(path.name)}(\.sweep\.json)?\.[0-9]+\.tmp")
+    try:
+        return [p for p in path.parent.iterdir() if pattern.fullmatch(p.name)]
+    except OSError:
+        return []
 
-    ``check(resuming)`` runs before anything is written (the settings check: it raises when the
-    rows were computed under other settings).  The file is then replaced, atomically (temporary
-    file, fsync, rename), without a cut-off last line (and without failed rows when
-    ``retry_failed``), so appending continues a valid CSV and a kill during the rewrite loses
-    nothing.
-    """
-    if not path.exists() or path.stat().st_size == 0:
-        return set(), None
-    existing = read_results(path)
-    if not existing.columns:
-        return set(), None
+
+def check_header(path: Path, columns: list[str], design: Design, expected: list[str] | None) -> None:
+    """The header of a results file to resume: this sweep's layout, and the provenance's columns."""
+    n = len(design.names)
     needed = ["run", *design.names, "status"]
-    missing = [c for c in needed if c not in existing.columns]
+    missing = [c for c in needed if c not in columns]
     if missing:
         raise InputError(f"{path}: cannot resume: the file has no column(s) {', '.join(missing)} "
                          "(is it the results of this sweep? use another -o or delete it)")
-    if existing.columns[1:1 + len(design.names)] != design.names:
+    if columns[1:1 + n] != design.names:
         raise InputError(f"{path}: cannot resume: its parameter columns are "
-                         f"{existing.columns[1:1 + len(design.names)]}, this sweep varies {design.names}")
-    done: set[int] = set()
-    keep: list[dict[str, str]] = []
+                         f"{columns[1:1 + n]}, this sweep varies {design.names}")
+    problems = []
+    if columns[0] != "run" or columns[1 + n] != "status" or columns[-1] != "wall_time_s":
+        problems.append("the columns must be run, the parameters, status, the metrics, wall_time_s")
+    duplicates = sorted({c for c in columns if columns.count(c) > 1})
+    if duplicates:
+        problems.append(f"column(s) {', '.join(duplicates)} appear twice")
+    if expected is not None and columns != expected:
+        problems.append(f"the header is {columns}, the sweep wrote {expected}")
+    if problems:
+        raise InputError(f"{path}: line 1: cannot resume: the header is damaged ({'; '.join(problems)}); "
+                         "use --fresh or another -o")
+
+
+def check_rows(path: Path, existing: Existing, design: Design) -> None:
+    """Every row a resume keeps: a run of the design, once, with its parameters, a status, numbers
+    where numbers belong; anything else is an :class:`InputError` naming the line."""
     by_index = {run.index: run for run in design.runs}
-    for row in existing.rows:
+    n = len(design.names)
+    metric_cols = existing.columns[2 + n:-1]
+    seen: dict[int, int] = {}
+    for row, line in zip(existing.rows, existing.lines or [0] * len(existing.rows), strict=True):
+        where = f"{path}: line {line}: cannot resume"
         try:
-            index = int(row["run"])
+            index = number_text.xsd_integer(row["run"])
         except ValueError:
-            raise InputError(f"{path}: cannot resume: run {row['run']!r} is not an integer") from None
+            raise InputError(f"{where}: run {row['run']!r} is not an integer") from None
         run = by_index.get(index)
         if run is None:
-            raise InputError(f"{path}: cannot resume: run {index} is not in this sweep's design "
-                             f"({len(design.runs)} runs)")
+            raise InputError(f"{where}: run {index} is not in this sweep's design ({len(design.runs)} runs)")
+        if index in seen:
+            raise InputError(f"{where}: run {index} appears again (first at line {seen[index]}): a damaged "
+                             "file, use --fresh or another -o")
+        seen[index] = line
         for name in design.names:
             if not _same(parse_value(row[name]), run.parameters[name]):
                 raise InputError(f"{path}: cannot resume: run {index} has {name} = {row[name]}, this sweep's "
                                  f"design has {format_value(run.parameters[name])} (other seed or SPEC?)")
+        if not row["status"].strip():
+            raise InputError(f"{where}: run {index} has no status")
+        for name in metric_cols:
+            cell = row[name]
+            if cell and not number_text.is_number(cell):
+                raise InputError(f"{where}: run {index}: metric {name} = {cell[:40]!r} is not a number")
+        try:
+            wall = number_text.real(row["wall_time_s"])
+        except ValueError:
+            wall = math.nan
+        if not (math.isfinite(wall) and wall >= 0):
+            raise InputError(f"{where}: run {index}: wall_time_s = {row['wall_time_s'][:40]!r} is not a "
+                             "time >= 0")
+
+
+def resume_state(path: Path, design: Design, retry_failed: bool = False,
+                 check: Any = None, lock: list[int] | None = None) -> tuple[set[int], list[str] | None]:
+    """Runs already in ``path`` (finished, and matching the design) and the file's header.
+
+    ``check(resuming)`` runs before anything is written (the settings check: it raises when the
+    rows were computed under other settings; it returns the header the provenance records, or
+    None).  The header and every row kept are checked (:func:`check_header`, :func:`check_rows`).
+    The file is then replaced, atomically (temporary file, fsync, rename; under ``lock``, see
+    :func:`cosim.engine.results_csv.atomic_output`), without a cut-off last line (and without
+    failed rows when ``retry_failed``), so appending continues a valid CSV and a kill during the
+    rewrite loses nothing.
+    """
+    if not path.exists() or path.stat().st_size == 0:
+        return set(), None
+    existing = read_results(path, strict=True)
+    if not existing.columns:
+        return set(), None
+    check_header(path, existing.columns, design, None)
+    check_rows(path, existing, design)
+    expected = check(bool(existing.rows)) if check is not None else None
+    if expected is not None:
+        check_header(path, existing.columns, design, list(expected))
+    done: set[int] = set()
+    keep: list[dict[str, str]] = []
+    for row in existing.rows:
         if retry_failed and row["status"] != "ok":
             continue
-        done.add(index)
+        done.add(int(row["run"]))
         keep.append(row)
-    if check is not None:
-        check(bool(existing.rows))
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(existing.columns)
     for row in keep:
         writer.writerow([row[c] for c in existing.columns])
-    with atomic_output(path) as f:
+    with atomic_output(path, lock=lock) as f:
         f.write(text.getvalue().encode("utf-8"))
     return done, existing.columns

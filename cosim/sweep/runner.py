@@ -14,19 +14,23 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
+import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..engine.results_csv import write_atomically
-from ..errors import InputError
+from ..engine.results_csv import lock_in_place, write_atomically
+from ..errors import InputError, SimulationError
+from ..file_paths import output_file
 from ..structured_text import read_json
 from .design import Design
 from .execute import RunSettings, execute_run
-from .output import Outcome, ResultsWriter, resume_state
+from .output import Outcome, ResultsWriter, resume_state, stale_temporaries
 
 
 @dataclass
@@ -117,6 +121,7 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
 
     t0 = time.perf_counter()
     cluster = None
+    scratch = None
     if scheduler:
         client = connect(scheduler)
         # remote workers may not see our disk: ship the SSP bytes once to every worker
@@ -126,9 +131,19 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
         shipped = SystemRef.from_path(path, ship=True)
         ref_future = client.scatter(shipped, broadcast=True)
     else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)
-        client = Client(cluster)
+        # the workers' scratch space in a folder of ours, removed after the cluster (dask's default,
+        # $TMPDIR/dask-scratch-space, would stay behind after every sweep)
+        scratch = tempfile.mkdtemp(prefix="cosim-dask-")
+        try:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR,
+                                   local_directory=scratch)
+            client = Client(cluster)
+        except BaseException:
+            if cluster is not None:
+                cluster.close()
+            shutil.rmtree(scratch, ignore_errors=True)
+            raise
         ref_future = None
         shipped = None
     try:
@@ -164,6 +179,8 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
         client.close()
         if cluster is not None:
             cluster.close()
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
 
 
 #: seconds to wait for a --scheduler to answer
@@ -224,21 +241,45 @@ def run_sweep(design: Design, settings: RunSettings, output: Path | None = None,
               on_outcome: Callable[[Outcome], None] | None = None) -> SweepSummary:
     """Run every run of ``design`` not yet in ``output``; rows are appended as runs finish."""
     started = time.perf_counter()
+    if output is None:
+        return _run_sweep(design, settings, None, workers, scheduler, serial, fresh, retry_failed, progress,
+                          on_outcome, started, None, False)
+    output = output_file(output, "-o")
+    results_existed = output.exists()
+    # the lock cosim run takes: a second sweep (or run) on the same -o is refused, not interleaved
+    lock = [lock_in_place(output)]
+    try:
+        for stale in stale_temporaries(output):  # of a resume killed mid-rewrite; ours, under the lock
+            stale.unlink(missing_ok=True)
+        return _run_sweep(design, settings, output, workers, scheduler, serial, fresh, retry_failed, progress,
+                          on_outcome, started, lock, results_existed)
+    finally:
+        os.close(lock[0])
+
+
+def _run_sweep(design: Design, settings: RunSettings, output: Path | None, workers: int,
+               scheduler: str | None, serial: bool, fresh: bool, retry_failed: bool, progress: bool,
+               on_outcome: Callable[[Outcome], None] | None, started: float, lock: list[int] | None,
+               results_existed: bool) -> SweepSummary:
     done: set[int] = set()
     header = None
     if output is not None and not fresh:
-        def check(resuming: bool) -> None:
-            _check_provenance(output, design, settings, resuming)
+        def check(resuming: bool) -> list[str] | None:
+            return _check_provenance(output, design, settings, resuming)
 
-        done, header = resume_state(output, design, retry_failed, check=check)
+        try:
+            done, header = resume_state(output, design, retry_failed, check=check, lock=lock)
+        except OSError as exc:
+            raise SimulationError(f"{output}: cannot rewrite the results to resume ({exc.strerror}); the "
+                                  "file is unchanged") from None
     provenance_existed = output is not None and provenance_path(output).exists()
-    results_existed = output is not None and output.exists()
     if output is not None:
-        _write_provenance(output, design, settings)
+        _write_provenance(output, design, settings, header)
     todo = [run for run in design.runs if run.index not in done]
     summary = SweepSummary(total=len(design.runs), skipped=len(done), output=output)
     writer = ResultsWriter(output, design.names, header=header) if output is not None else None
     bar = Progress(len(todo), enabled=progress)
+    columns_recorded = [header is not None]
 
     def record(outcome: Outcome) -> None:
         summary.outcomes.append(outcome)
@@ -250,6 +291,9 @@ def run_sweep(design: Design, settings: RunSettings, output: Path | None = None,
             summary.errors[outcome.status] = summary.errors.get(outcome.status, 0) + 1
         if writer is not None:
             writer.write(outcome)
+            if not columns_recorded[0] and writer.header is not None and output is not None:
+                _write_provenance(output, design, settings, writer.header)  # so a resume can check it
+                columns_recorded[0] = True
         bar.update(outcome)
         if on_outcome is not None:
             on_outcome(outcome)
@@ -321,19 +365,25 @@ _OLD_DEFAULTS = {"system_metrics": (None, True), "start_time": (None, True), "re
                  "parameter_bindings": ("ssp",)}
 
 
-def _write_provenance(output: Path, design: Design, settings: RunSettings) -> None:
+def _write_provenance(output: Path, design: Design, settings: RunSettings,
+                      columns: list[str] | None = None) -> None:
     output.parent.mkdir(parents=True, exist_ok=True)
+    info = provenance(design, settings)
+    if columns is not None:
+        info["columns"] = list(columns)  # the results file's header, once known
     try:
-        write_atomically(provenance_path(output), json.dumps(provenance(design, settings), indent=1) + "\n")
+        write_atomically(provenance_path(output), json.dumps(info, indent=1) + "\n")
     except OSError as exc:
         raise InputError(f"{provenance_path(output)}: cannot write ({exc.strerror})") from None
 
 
-def _check_provenance(output: Path, design: Design, settings: RunSettings, resuming: bool) -> None:
-    """Refuse to resume when the rows of ``output`` were computed under other settings (exit 2)."""
+def _check_provenance(output: Path, design: Design, settings: RunSettings,
+                      resuming: bool) -> list[str] | None:
+    """Refuse to resume when the rows of ``output`` were computed under other settings (exit 2);
+    the header the provenance records (None: not recorded)."""
     path = provenance_path(output)
     if not resuming:
-        return
+        return None
     hint = "use --fresh to start over, or another -o"
     if not path.is_file():
         raise InputError(f"{output}: cannot resume: {path.name} (the settings its rows were computed "
@@ -357,6 +407,10 @@ def _check_provenance(output: Path, design: Design, settings: RunSettings, resum
     if changes:
         raise InputError(f"{output}: cannot resume: its rows were computed with other settings: "
                          + "; ".join(changes) + f" ({hint})")
+    columns = old.get("columns")
+    if columns is not None and not (isinstance(columns, list) and all(isinstance(c, str) for c in columns)):
+        raise InputError(f"{path}: cannot resume: the settings file is corrupt (columns); {hint}")
+    return columns
 
 
 def outcomes_by_index(outcomes: Iterable[Outcome]) -> dict[int, Outcome]:

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..errors import InputError
-from ..file_paths import input_file, open_regular
+from ..file_paths import input_file, read_bounded
 from .log_resample import LogQuality, ZohResampler
 
 CAN_SUFFIXES = (".blf", ".asc")
@@ -48,10 +48,7 @@ def load_dbc(path: Path) -> Any:
 
     path = input_file(path, "DBC", "DBC file not found")
     try:
-        with open_regular(path, "DBC") as f:
-            text = f.read(MAX_DBC_BYTES + 1).decode("cp1252", errors="replace")  # cantools' encoding
-        if len(text) > MAX_DBC_BYTES:
-            raise InputError(f"{path}: the DBC is larger than {MAX_DBC_BYTES // (1024 * 1024)} MiB (refused)")
+        text = read_bounded(path, "DBC", MAX_DBC_BYTES).decode("cp1252", errors="replace")  # cantools'
         db = cantools.database.load_string(text, database_format="dbc", strict=True)
     except InputError:
         raise

@@ -478,9 +478,10 @@ def parse_set(items: list[str] | None, instance: str) -> dict[str, Any]:
 
 def parse_value(text: str) -> Any:
     """A number when the text is one, else the string itself (``rad``, ``true``)."""
-    try:
-        number = float(text)
-    except ValueError:
+    from ..number_text import integer, is_number, real
+
+    raw = text.strip()
+    if not is_number(raw):
         return text
     # the digits themselves: int(float(text)) rounds past 2^53 and overflows past 1e308
-    return int(text) if text.lstrip("+-").isdigit() else number
+    return integer(raw) if raw.isascii() and raw.lstrip("+-").isdigit() else real(raw)

@@ -20,6 +20,7 @@ import numpy as np
 from .. import si_units as unit_table
 from ..errors import InputError
 from ..file_paths import input_file, open_regular
+from ..number_text import real
 
 
 @dataclass
@@ -131,7 +132,7 @@ def load_data(path: str | Path) -> DataSet:
         values = []
         for name, cell in zip(header, cells, strict=True):
             try:
-                value = float(cell)
+                value = real(cell)
             except ValueError:
                 raise InputError(f"{path}: line {line_no}, column {name!r}: "
                                  f"{cell.strip()!r} is not a number") from None

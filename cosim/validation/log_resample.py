@@ -23,12 +23,13 @@ verdict.  :class:`ZohResampler` turns the stream into rows on one time base:
   *E2E counter failed* (a repeated counter: stuck or replayed); a frame
   failing E2E is discarded, so its row is also missing; *replayed*: a second
   valid frame of the message in the same cycle whose alive counter repeats the
-  first's (AUTOSAR E2E's repetition check) and whose data differ: old frames with valid CRCs re-sent beside the genuine
-  ones, which the counter alone cannot tell apart when the replay is a whole
-  number of counter cycles old; neither frame can be trusted, the row is
-  excluded and the account says how many rows were.  A row flagged for any
-  message whose signals the case maps is *excluded*: replayed (inputs held at
-  the latest valid value, as the rig held them) but left out of the metrics.
+  first's (AUTOSAR E2E's repetition check) and whose data differ: old frames
+  with valid CRCs re-sent beside the genuine ones, which the counter alone
+  cannot tell apart when the replay is a whole number of counter cycles old;
+  neither frame can be trusted, the row is excluded and the account says how
+  many rows were.  A row flagged for any message whose signals the case maps
+  is *excluded*: replayed (inputs held at the latest valid value, as the rig
+  held them) but left out of the metrics.
 
 Memory: the resampler keeps one value per mapped signal per row (8 bytes
 each, ``array('d')``) and a flag byte per row, for at most :data:`MAX_ROWS`

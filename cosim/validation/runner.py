@@ -76,6 +76,29 @@ def _model_to_data_abscissa(values: np.ndarray, data: DataSet, signal: SignalMap
     return ((values - signal.offset) / signal.factor - b) / k
 
 
+def _converted(overrides: dict[str, Any], unit: Unit) -> dict[str, Any]:
+    """``overrides`` with every :class:`cosim.ssp.ssv.Parameter` (from ``--parameters FILE.ssv``; its
+    :class:`~cosim.ssp.ssv.ParameterSet` under the key ``""``) converted to the unit variable's unit,
+    by the conversion an SSD binding takes."""
+    from ..ssp.ssv import Parameter, converted_value
+
+    pset = overrides.get("")
+    tables = (getattr(pset, "units", {}), getattr(unit, "unit_definitions", None) or {})
+    source = getattr(pset, "source", "--parameters")
+    result: dict[str, Any] = {}
+    for name, value in overrides.items():
+        if name == "":
+            continue
+        if isinstance(value, Parameter):
+            param, value = value, value.value
+            var = unit.variables.get(name)
+            if isinstance(value, float) and var is not None and var.type == "Real":
+                value = converted_value(value, param.unit, var.unit, f"{source}: parameter {param.name!r}",
+                                        tables, tables)
+        result[name] = value
+    return result
+
+
 def validate(case: Case | str | Path, overrides: dict[str, Any] | None = None,
              unit: Unit | None = None, data: DataSet | None = None,
              data_path: str | Path | None = None) -> ValidationResult:
@@ -93,7 +116,7 @@ def validate(case: Case | str | Path, overrides: dict[str, Any] | None = None,
     base_parameters: dict[str, Any] = {}
     if unit is None:
         unit, base_parameters = open_unit(case)
-    parameters = {**base_parameters, **case.parameters, **(overrides or {})}
+    parameters = {**base_parameters, **case.parameters, **_converted(overrides or {}, unit)}
     try:
         result = ValidationResult(case, unit.name, parameters)
         if case.kind == "time_series":
