@@ -68,7 +68,7 @@ def check_spelling(path: str | os.PathLike[str], what: str) -> Path:
     return Path(text)
 
 
-def _stat(path: Path, what: str) -> os.stat_result | None:
+def _stat(path: Path, what: str, verb: str = "cannot use it") -> os.stat_result | None:
     """``os.stat`` (following links) or None when nothing is there; other failures are bad input."""
     try:
         return os.stat(path)
@@ -76,11 +76,12 @@ def _stat(path: Path, what: str) -> os.stat_result | None:
         return None
     except OSError as exc:
         if exc.errno == errno.ENOTDIR:
-            raise InputError(f"{what} {_shown(str(path))}: a part of the path is a file, "
+            raise InputError(f"{what} {_shown(str(path))}: {verb}: a part of the path is a file, "
                              "not a folder") from None
         if exc.errno == errno.ELOOP:
-            raise InputError(f"{what} {_shown(str(path))}: too many symbolic links (a loop?)") from None
-        raise InputError(f"{what} {_shown(str(path))}: cannot use it ({exc.strerror})") from None
+            raise InputError(f"{what} {_shown(str(path))}: {verb}: too many symbolic links "
+                             "(a loop?)") from None
+        raise InputError(f"{what} {_shown(str(path))}: {verb} ({exc.strerror})") from None
 
 
 def input_file(path: str | os.PathLike[str], what: str, missing: str = "not found") -> Path:
@@ -108,11 +109,11 @@ def input_file_or_folder(path: str | os.PathLike[str], what: str, missing: str =
 def output_file(path: str | os.PathLike[str], what: str) -> Path:
     """A file to write: absent, or a regular file; its folder absent or a folder."""
     checked = check_spelling(path, what)
-    info = _stat(checked, what)
+    info = _stat(checked, what, "cannot write the results")
     if info is not None and not stat.S_ISREG(info.st_mode):
-        raise InputError(f"{what} {_shown(str(checked))}: {_kind(info.st_mode)}, expected a regular file "
-                         "(or a new file) to write")
-    _output_parent(checked, what)
+        raise InputError(f"{what} {_shown(str(checked))}: cannot write the results: {_kind(info.st_mode)}, "
+                         "expected a regular file (or a new file)")
+    _output_parent(checked, what, "cannot write the results")
     return checked
 
 
@@ -131,13 +132,14 @@ def output_folder(path: str | os.PathLike[str], what: str) -> Path:
     return checked
 
 
-def _output_parent(path: Path, what: str) -> None:
+def _output_parent(path: Path, what: str, verb: str = "cannot write there") -> None:
     for parent in path.absolute().parents:
-        info = _stat(parent, what)
+        info = _stat(parent, what, verb)
         if info is None:
             continue
         if not stat.S_ISDIR(info.st_mode):
-            raise InputError(f"{what} {_shown(str(path))}: {parent} is {_kind(info.st_mode)}, not a folder")
+            raise InputError(f"{what} {_shown(str(path))}: {verb}: {parent} is {_kind(info.st_mode)}, "
+                             "not a folder")
         return
 
 

@@ -82,12 +82,18 @@ def lock_output(path: Path) -> int:
     Returns the file descriptor (keep it open while writing; closing it releases the lock).
     """
     import fcntl
+    import stat
 
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o644)
+        # O_NONBLOCK: a FIFO put at the path cannot block the open (it fails, or is refused below)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK, 0o644)
     except OSError as exc:
         raise InputError(f"{path}: cannot write the results ({exc.strerror})") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise InputError(f"{path}: cannot write the results: not a regular file (a device, FIFO or socket)")
+    os.set_blocking(fd, True)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:

@@ -69,10 +69,38 @@ class IdentifySettings:
         return [p.name for p in self.parameters]
 
 
-def _number(where: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+#: most extra random starts (each is one least-squares fit over the whole replay)
+MAX_STARTS = 64
+#: largest magnitude of a parameter bound or start (a physical parameter; 1e308 bounds overflow the
+#: scaled problem and hang LAPACK)
+MAX_BOUND = 1e12
+#: the seed of the random starts: a non-negative 64-bit integer
+MAX_SEED = 2**63 - 1
+
+
+def _number(where: str, key: str, value: Any, bound: float = MAX_BOUND) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"{where}: {key} must be a finite number, not {value!r}")
-    return float(value)
+    try:
+        number = float(value)
+    except OverflowError:
+        raise InputError(f"{where}: {key} = {str(value)[:20]}... is beyond the range of a double") from None
+    if not (math.isfinite(number) and abs(number) <= bound):
+        raise InputError(f"{where}: {key} must be a finite number of magnitude at most {bound:g}, "
+                         f"not {value!r}")
+    return number
+
+
+def _count(where: str, key: str, value: Any, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= high:
+        raise InputError(f"{where}: {key} must be an integer from 0 to {high}, not {value!r}")
+    return value
+
+
+def _name(where: str, key: str, value: Any) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise InputError(f"{where}: {key} must be a parameter name (a string), not {value!r}")
+    return value
 
 
 def read_settings(case: Any) -> IdentifySettings:
@@ -108,6 +136,11 @@ def read_settings(case: Any) -> IdentifySettings:
         if not low < high:
             raise InputError(f"{w} ({item['name']}): min {low} must be below max {high}")
         start = _number(w, "start", item["start"]) if "start" in item else None
+        if start is not None and not low <= start <= high:
+            raise InputError(f"{w} ({item['name']}): start {start} must lie within [min, max] = "
+                             f"[{low}, {high}]")
+        if item["name"] in outputs:
+            raise InputError(f"{w}: {item['name']!r} is a compared output of the case, not a parameter")
         outs = item.get("outputs")
         if outs is not None:
             if not isinstance(outs, list) or not all(isinstance(o, str) for o in outs):
@@ -120,7 +153,10 @@ def read_settings(case: Any) -> IdentifySettings:
     names = settings.names
     if len(set(names)) != len(names):
         raise InputError(f"{where}: a parameter is listed twice")
-    for i, item in enumerate(table.get("equations", [])):
+    equations = table.get("equations", [])
+    if not isinstance(equations, list):
+        raise InputError(f"{where}: equations must be an array of tables ([[identify.equations]])")
+    for i, item in enumerate(equations):
         w = f"{where} equations[{i}]"
         need = ("output", "inertia", "damping", "stiffness", "coulomb", "torque")
         if not isinstance(item, dict) or any(k not in item for k in need):
@@ -133,13 +169,18 @@ def read_settings(case: Any) -> IdentifySettings:
         torque = item["torque"]
         if not isinstance(torque, dict) or not torque:
             raise InputError(f"{w}: torque must be a table input = gain")
+        gains: dict[str, float | str] = {}
+        for name, gain in torque.items():
+            gains[name] = _name(w, f"torque.{name}", gain) if isinstance(gain, str) else \
+                _number(w, f"torque.{name}", gain)
+        cutoff = _number(w, "cutoff_hz", item.get("cutoff_hz", 40.0))
+        if not cutoff > 0:
+            raise InputError(f"{w}: cutoff_hz must be > 0, not {cutoff!r}")
         settings.equations.append(AxisEquation(
-            item["output"], str(item["inertia"]), str(item["damping"]), str(item["stiffness"]),
-            str(item["coulomb"]), dict(torque), _number(w, "cutoff_hz", item.get("cutoff_hz", 40.0))))
+            item["output"], *(_name(w, k, item[k]) for k in ("inertia", "damping", "stiffness", "coulomb")),
+            gains, cutoff))
     if settings.method == "equation_error" and not settings.equations:
         raise InputError(f"{where}: method = 'equation_error' needs [[identify.equations]]")
-    settings.starts = int(table.get("starts", 0 if settings.equations else 4))
-    settings.seed = int(table.get("seed", 0))
-    if settings.starts < 0:
-        raise InputError(f"{where}: starts must be >= 0")
+    settings.starts = _count(where, "starts", table.get("starts", 0 if settings.equations else 4), MAX_STARTS)
+    settings.seed = _count(where, "seed", table.get("seed", 0), MAX_SEED)
     return settings

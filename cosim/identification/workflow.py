@@ -133,6 +133,9 @@ def identify(case: Case, out_dir: Path, data_path: Path | None = None, validate_
         unit.close()
     fixed = {**defaults, **parameters}
     keep = ~data.excluded if data.excluded is not None else np.ones(len(t_s), dtype=bool)
+    if not keep.any():
+        raise InputError(f"{path}: every one of the {len(t_s)} samples is excluded (bad or missing frames: "
+                         "see cosim validate's frame account): nothing to identify from")
     before = None
     if validate_fmu:
         t0 = time.perf_counter()

@@ -133,11 +133,14 @@ def _dask(settings: RunSettings, runs: list, on_outcome: Callable[[Outcome], Non
     else:
         # the workers' scratch space in a folder of ours, removed after the cluster (dask's default,
         # $TMPDIR/dask-scratch-space, would stay behind after every sweep)
+        import dask
+
         scratch = tempfile.mkdtemp(prefix="cosim-dask-")
         try:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR,
-                                   local_directory=scratch)
+            with dask.config.set({"temporary-directory": scratch}):
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0", silence_logs=logging.ERROR,
+                                       local_directory=scratch)
             client = Client(cluster)
         except BaseException:
             if cluster is not None:
