@@ -7,12 +7,14 @@ Each command module has ``register(subparsers)`` that adds its parser and sets
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import signal
 import sys
 
 from .errors import CosimError
+from .file_paths import MAX_NAME_BYTES, MAX_PATH_BYTES
 
 #: subcommand modules, in the order ``cosim --help`` lists them
 COMMANDS = ("build", "run", "inspect", "plot", "report", "plan", "validate", "identify", "sweep")
@@ -202,9 +204,26 @@ def _main(argv: list[str] | None) -> int:
     except MemoryError:
         print(f"cosim {args.command}: error: out of memory", file=sys.stderr)
         return 1
+    except OSError as exc:
+        if exc.errno != errno.ENAMETOOLONG:  # a path no file can have: bad input wherever it is met
+            return _unexpected(args, exc)
+        name = str(exc.filename or "")
+        shown = name if len(name) <= 200 else name[:100] + f"...({len(name)} characters)"
+        print(f"cosim {args.command}: error: {shown}: the path is too long for this system "
+              f"(at most {MAX_PATH_BYTES} bytes, {MAX_NAME_BYTES} per name)", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        if "embedded null" not in str(exc):  # os functions refuse a NUL byte in a path this way
+            return _unexpected(args, exc)
+        print(f"cosim {args.command}: error: a path holds a NUL byte ({_one_line(exc)})", file=sys.stderr)
+        return 2
     except Exception as exc:  # the exit-code promise: one line, no traceback (COSIM_DEBUG=1 shows it)
-        if os.environ.get("COSIM_DEBUG"):
-            raise
-        print(f"cosim {args.command}: error: unexpected {type(exc).__name__}: {_one_line(exc)} "
-              "(please report; COSIM_DEBUG=1 shows the traceback)", file=sys.stderr)
-        return 1
+        return _unexpected(args, exc)
+
+
+def _unexpected(args: argparse.Namespace, exc: Exception) -> int:
+    if os.environ.get("COSIM_DEBUG"):
+        raise exc
+    print(f"cosim {args.command}: error: unexpected {type(exc).__name__}: {_one_line(exc)} "
+          "(please report; COSIM_DEBUG=1 shows the traceback)", file=sys.stderr)
+    return 1

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import signal
 import sys
@@ -175,11 +176,12 @@ def open_system(system: str | Path | System, bindings: str = "ssp") -> tuple[Sys
     """
     if isinstance(system, System):
         return system, False
+    from .file_paths import check_spelling, input_file_or_folder
     from .ssp import load_ssp
 
-    path = Path(system)
-    if path.exists():
-        return load_ssp(path, bindings), True
+    path = check_spelling(system, "system")  # empty, NUL byte, too long: bad input, not an OSError
+    if os.path.lexists(path):
+        return load_ssp(input_file_or_folder(path, "system"), bindings), True
     if path.parent == Path(".") and path.suffix in ("", ".ssp"):  # a bundled system by name
         try:
             from .export.systems import resolve_system

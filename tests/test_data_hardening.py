@@ -41,10 +41,23 @@ def one_line(capsys: pytest.CaptureFixture[str], argv: list[str], code: int = 2,
     return err
 
 
+#: address space of a command run by :func:`cosim`: a runaway read (``/dev/zero``) ends in a
+#: MemoryError there instead of taking the machine's memory
+MEMORY_LIMIT = 4 * 1024**3
+
+
+def _limit_memory() -> None:
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+
+
 def cosim(*argv: str, timeout: float = 120, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """``cosim ARGV`` in a fresh process (a hang or a runaway read is a timeout, not a stuck suite)."""
+    """``cosim ARGV`` in a fresh process, its memory bounded (a hang is a timeout, a runaway read a
+    MemoryError: a failed test, not a stuck suite or machine)."""
     return subprocess.run([sys.executable, "-m", "cosim", *argv], capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd or ROOT, env=dict(os.environ, COSIM_DEBUG=""))
+                          timeout=timeout, cwd=cwd or ROOT, env=dict(os.environ, COSIM_DEBUG=""),
+                          preexec_fn=_limit_memory)
 
 
 def ssv(path: Path, values: list[tuple[str, str, str | None]], vtype: str = "Real") -> Path:
@@ -353,7 +366,7 @@ def _real_parameters() -> list[tuple[str, str, bool]]:
         cls = getattr(module, folder.name)
         for var in cls.VARIABLES:
             if var.causality == "parameter" and var.type == "Real":
-                found.append((folder.name, var.name, var.infinite))
+                found.append((folder.name, var.name, getattr(var, "infinite", False)))
     return found
 
 
@@ -413,22 +426,26 @@ def test_empty_output_is_refused(msd, tmp_path, capsys):
 
 
 # -- 3. bounded log resampling, bounded MDF reads -----------------------------------------------------
-def test_a_stray_time_stamp_cannot_stretch_the_grid(bench_log, tmp_path, capsys):
-    from cosim.validation.case import load_case
-    from cosim.validation.data import load_case_data
-
+def test_a_stray_time_stamp_cannot_stretch_the_grid(bench_log, tmp_path):
+    """Without sync_frame the grid runs from the first frame to the last: a frame 1e6 s after the
+    rest, or sample_time = 1e-12, is refused before the grid grows (in a process of its own, its
+    memory bounded: before the bound the grid took gigabytes)."""
     frames = list(can.BLFReader(str(bench_log)))[:400]
     last = frames[-1]
     stray = can.Message(timestamp=last.timestamp + 1e6, arbitration_id=last.arbitration_id,
                         data=bytes(last.data), is_extended_id=last.is_extended_id)
     log = _write_blf(tmp_path / "stray.blf", [*frames, stray])
-    case = load_case(CASE)
-    case.log.sync_frame = None
-    with pytest.raises(InputError, match=r"frame #401.*more than 5000000 samples"):
-        load_case_data(case, log)
-    case.log.sample_time = 1e-12
-    with pytest.raises(InputError, match=r"sample_time = 1e-12"):
-        load_case_data(case, _write_blf(tmp_path / "short.blf", frames))
+    text = (ROOT / "cosim" / "cases" / f"{CASE}.toml").read_text(encoding="utf-8")
+    uniform = text.replace('sync_frame = "RIG_CONTROL"', "")
+    case = _case(tmp_path, uniform)
+    proc = cosim("validate", str(case), "--data", str(log), "--no-plots", "-o", str(tmp_path / "v"))
+    assert proc.returncode == 2, proc.stderr
+    assert "frame #401" in proc.stderr and "more than 5000000 samples" in proc.stderr, proc.stderr
+    tiny = _case(tmp_path, uniform.replace("sample_time = 1e-3", "sample_time = 1e-12"), "tiny.toml")
+    short = _write_blf(tmp_path / "short.blf", frames)
+    proc = cosim("validate", str(tiny), "--data", str(short), "--no-plots", "-o", str(tmp_path / "v"),
+                 timeout=120)
+    assert proc.returncode == 2 and "sample_time = 1e-12" in proc.stderr, proc.stderr
 
 
 def test_mdf_sample_counts_are_bounded_before_reading(bench_log, tmp_path, monkeypatch):
@@ -543,6 +560,15 @@ def test_odd_path_spellings_are_bad_input(tmp_path, capsys, text):
         input_file(text, "--data")
     if "\0" not in text:  # a command line cannot carry a NUL byte
         one_line(capsys, ["run", "sbw_circle.ssp", "-o", str(tmp_path / text)[:7000], "-q"], 2, "-o")
+
+
+@FEW
+@given(command=st.sampled_from([("run", ".ssp"), ("validate", ".toml"), ("identify", ".toml"),
+                                ("inspect", ".fmu"), ("sweep", ".ssp")]))
+def test_a_6000_character_path_is_bad_input_for_every_command(capsys, command):
+    name, suffix = command
+    extra = ["--vary", "a.b=1,2", "--serial"] if name == "sweep" else []
+    one_line(capsys, [name, "x" * 6000 + suffix, *extra], 2, "too long")
 
 
 @pytest.mark.parametrize("opening", ["[", "{x="])

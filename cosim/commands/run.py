@@ -164,10 +164,14 @@ def check_output(output: Path, inputs: list[str | None]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..engine.observers import summary_lines
-    from ..file_paths import output_file
+    from ..file_paths import check_spelling, output_file
     from ..simulation import open_system, simulate
 
     args.system = system_argument(args)
+    for option, value in (("SYSTEM", args.system), ("--rig", args.rig),
+                          *(("--parameters", v) for v in args.parameters)):
+        if value is not None:
+            check_spelling(value, option)  # a NUL byte or an over-long path: bad input, not an OSError
     assignments = parse_assignments(args.set)
     check_options(args)
     if args.output is not None and not args.output.strip():
