@@ -292,7 +292,9 @@ def load_case(name_or_path: str | Path) -> Case:
     fmu = unit_table.get("fmu", str)
     if fmu is not None:
         check_spelling(fmu, f"{path}: unit.fmu")
-        source.fmu = input_file(base / fmu, f"{path}: unit.fmu", "FMU not found")
+        source.fmu = base / fmu
+        if os.path.lexists(source.fmu):  # missing: said when the unit is opened (a test may pass its own)
+            input_file(source.fmu, f"{path}: unit.fmu")
     if source.ssp is not None:
         check_spelling(source.ssp, f"{path}: unit.ssp")
         candidate = base / source.ssp

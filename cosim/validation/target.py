@@ -29,7 +29,9 @@ def open_case_unit(case: Case) -> tuple[Unit, dict[str, Any]]:
 
     source = case.unit
     if source.fmu is not None:
-        return FmuUnit(source.instance, source.fmu), {}
+        from ..file_paths import input_file
+
+        return FmuUnit(source.instance, input_file(source.fmu, f"{case.path}: unit.fmu", "FMU not found")), {}
     if source.unit is not None:
         return FmuUnit(source.instance, project_unit_fmu(source.unit)), {}
     assert source.ssp is not None
