@@ -59,12 +59,12 @@ def check_spelling(path: str | os.PathLike[str], what: str) -> Path:
     except UnicodeError:
         raise InputError(f"{what} {_shown(text)!r}: the path cannot be encoded for this system") from None
     if len(raw) > MAX_PATH_BYTES:
-        raise InputError(f"{what} {_shown(text)!r}: the path is {len(raw)} bytes long, more than "
-                         f"{MAX_PATH_BYTES}")
+        raise InputError(f"{what} {_shown(text)!r}: the path is too long ({len(raw)} bytes, more than "
+                         f"{MAX_PATH_BYTES})")
     longest = max((len(part) for part in raw.split(b"/")), default=0)
     if longest > MAX_NAME_BYTES:
-        raise InputError(f"{what} {_shown(text)!r}: a name in the path is {longest} bytes long, more than "
-                         f"{MAX_NAME_BYTES}")
+        raise InputError(f"{what} {_shown(text)!r}: a name in the path is too long ({longest} bytes, more "
+                         f"than {MAX_NAME_BYTES})")
     return Path(text)
 
 
