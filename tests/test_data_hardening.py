@@ -91,6 +91,23 @@ def test_an_unknown_or_wrong_unit_in_parameters_is_refused(msd, tmp_path, capsys
              str(file), "spring.k", repr(unit), "'N/m'", why)
 
 
+def test_validate_parameters_take_the_same_conversion(tmp_path, capsys):
+    from cosim.engine.component import Variable
+    from cosim.identification.parameter_file import parameters_for_instance
+    from cosim.validation.runner import _converted
+
+    file = ssv(tmp_path / "rp.ssv", [("sbw_reference.Rp", "8", "mm"), ("sbw_reference.Mrack", "29.4", None)])
+
+    class Unit:
+        variables = {"Rp": Variable("Rp", 1, unit="m"), "Mrack": Variable("Mrack", 2, unit="kg")}
+
+    values = _converted(parameters_for_instance(file, "sbw_reference"), Unit())
+    assert values == {"Rp": 8e-3, "Mrack": 29.4}
+    bad = ssv(tmp_path / "bad.ssv", [("sbw_reference.Rp", "8", "furlong")])
+    one_line(capsys, ["validate", "carsim_aligning_torque", "--parameters", str(bad), "--no-plots", "-o",
+                      str(tmp_path / "v")], 2, str(bad), "sbw_reference.Rp", "'furlong'", "'m'")
+
+
 # -- 1. two sweeps on one -o, resume under a damaged file -----------------------------------------------
 def test_a_sweep_takes_the_output_lock(msd, tmp_path, capsys):
     from cosim.engine.results_csv import lock_in_place
