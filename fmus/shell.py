@@ -40,6 +40,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 # an Enumeration is an FMI Integer on the wire (fmi2Get/SetInteger): pythonfmu registers it as an
 # Integer and the builder declares it in TypeDefinitions (cosim/export/model_description)
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String, "Enumeration": Integer}
+_INF = float("inf")
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str, "Enumeration": int}
 
 
@@ -77,6 +78,9 @@ class Var:
     #: FMI ``min``/``max`` of a Real (a tuple: one per vector element; None: no bound)
     minimum: float | tuple[float, ...] | None = None
     maximum: float | tuple[float, ...] | None = None
+    #: a Real parameter for which +-inf is a value ("inf: no limit", "inf: off"); every other Real
+    #: parameter is a physical quantity and must be finite (checked before the model is built)
+    infinite: bool = False
 
     def __post_init__(self) -> None:
         if self.type != "Enumeration":
@@ -535,6 +539,7 @@ class ShellSlave(Fmi2Slave):
         # Fixed parameters are fixed once stepping starts; a tunable one set since the last step
         # reaches the model through its ``retune`` (states kept), before the next outputs or step.
         if self._model is None or (self._params_changed and not self._stepping):
+            self._check_finite()
             self._model = self.make_model(self.parameters())
             self._params_changed = False
             self._retune = False
@@ -548,6 +553,19 @@ class ShellSlave(Fmi2Slave):
                 self._retune_failure = f"{type(self).__name__}: retune refused: {exc}"
                 self.log(self._retune_failure, status=Fmi2Status.error)
         return self._model
+
+    def _check_finite(self) -> None:
+        """NaN is never a parameter value; +-inf only where the variable declares it (``infinite``)."""
+        for var in self.VARIABLES:
+            if var.causality != "parameter" or var.type != "Real":
+                continue
+            value = self._values[var.name]
+            for scalar, x in zip(var.scalar_names(), [value] if var.size == 0 else value, strict=True):
+                x = float(x)
+                if x != x or (not var.infinite and x in (_INF, -_INF)):
+                    allowed = " or inf (no limit)" if var.infinite else ""
+                    raise ValueError(f"{type(self).__name__}: parameter {scalar} = {x!r}: must be a finite "
+                                     f"number{allowed}")
 
     def _refresh_outputs(self) -> None:
         if not self._outputs_stale:

@@ -44,7 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="FMI version of the unit FMUs (default 2); 3: FMI 3.0 co-simulation FMUs "
                         "(arrays for vectors) into build/fmus3/<unit>.fmu (--standalone: build/standalone3), "
                         "units only")
-    parser.add_argument("--build-dir", type=Path, default=None, help="output root (default: <repo>/build)")
+    parser.add_argument("--build-dir", default=None, help="output root (default: <repo>/build)")
     parser.set_defaults(func=run)
 
 
@@ -90,10 +90,18 @@ def run(args: argparse.Namespace) -> int:
 def _build(args: argparse.Namespace) -> int:
     if getattr(args, "fmi", "2") == "3":
         return _build_fmi3(args)
-    from ..export.fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
-    from ..export.systems import BUILD_DIR, build_system
+    from ..export.systems import BUILD_DIR
+    from ..file_paths import output_folder, writing
 
-    build_dir = args.build_dir or BUILD_DIR
+    build_dir = output_folder(args.build_dir, "--build-dir") if args.build_dir is not None else BUILD_DIR
+    with writing("the build"):
+        return _build_into(args, build_dir)
+
+
+def _build_into(args: argparse.Namespace, build_dir: Path) -> int:
+    from ..export.fmu_build import build_unit, collect_bundle, fmu_path, read_stamp
+    from ..export.systems import build_system
+
     standalone = bool(getattr(args, "standalone", False))
     unit_dirs, system_files = _classify(list(args.names))
     if standalone and not args.names:
@@ -130,7 +138,10 @@ def _build_fmi3(args: argparse.Namespace) -> int:
     if args.names and system_files:
         raise InputError(f"--fmi 3 builds units only; {', '.join(str(s) for s in system_files)} "
                          "is a system")
-    out_dir = (args.build_dir or BUILD_DIR) / ("standalone3" if standalone else "fmus3")
+    from ..file_paths import output_folder
+
+    root = output_folder(args.build_dir, "--build-dir") if args.build_dir is not None else BUILD_DIR
+    out_dir = root / ("standalone3" if standalone else "fmus3")
     for unit_dir in unit_dirs:
         started = time.perf_counter()
         fresh = not args.force and is_up_to_date3(unit_dir, out_dir, standalone=standalone)

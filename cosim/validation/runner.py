@@ -43,6 +43,7 @@ class ValidationResult:
     failures: list[str] = field(default_factory=list)  # case-level (coverage)
     steps: int = 0
     excluded: tuple[int, int] | None = None  # (samples excluded from the metrics, samples) of a log
+    replayed: int = 0  # of the excluded samples, those with replayed frames (a replayed window)
 
     @property
     def passed(self) -> bool:
@@ -75,6 +76,29 @@ def _model_to_data_abscissa(values: np.ndarray, data: DataSet, signal: SignalMap
     return ((values - signal.offset) / signal.factor - b) / k
 
 
+def _converted(overrides: dict[str, Any], unit: Unit) -> dict[str, Any]:
+    """``overrides`` with every :class:`cosim.ssp.ssv.Parameter` (from ``--parameters FILE.ssv``; its
+    :class:`~cosim.ssp.ssv.ParameterSet` under the key ``""``) converted to the unit variable's unit,
+    by the conversion an SSD binding takes."""
+    from ..ssp.ssv import Parameter, converted_value
+
+    pset = overrides.get("")
+    tables = (getattr(pset, "units", {}), getattr(unit, "unit_definitions", None) or {})
+    source = getattr(pset, "source", "--parameters")
+    result: dict[str, Any] = {}
+    for name, value in overrides.items():
+        if name == "":
+            continue
+        if isinstance(value, Parameter):
+            param, value = value, value.value
+            var = unit.variables.get(name)
+            if isinstance(value, float) and var is not None and var.type == "Real":
+                value = converted_value(value, param.unit, var.unit, f"{source}: parameter {param.name!r}",
+                                        tables, tables)
+        result[name] = value
+    return result
+
+
 def validate(case: Case | str | Path, overrides: dict[str, Any] | None = None,
              unit: Unit | None = None, data: DataSet | None = None,
              data_path: str | Path | None = None) -> ValidationResult:
@@ -92,7 +116,7 @@ def validate(case: Case | str | Path, overrides: dict[str, Any] | None = None,
     base_parameters: dict[str, Any] = {}
     if unit is None:
         unit, base_parameters = open_unit(case)
-    parameters = {**base_parameters, **case.parameters, **(overrides or {})}
+    parameters = {**base_parameters, **case.parameters, **_converted(overrides or {}, unit)}
     try:
         result = ValidationResult(case, unit.name, parameters)
         if case.kind == "time_series":
@@ -144,6 +168,7 @@ def _time_series(unit: Unit, case: Case, data: DataSet, parameters: dict[str, An
         result.excluded = (excluded, len(time_s))
         if data.quality is not None:
             result.notes.extend(data.quality.lines())
+            result.replayed = int(getattr(data.quality, "replayed_rows", 0))
         if excluded > case.log.max_excluded * len(time_s):
             result.failures.append(f"{excluded} of {len(time_s)} samples excluded (bad or missing frames), "
                                    f"more than log.max_excluded = {case.log.max_excluded:g}")

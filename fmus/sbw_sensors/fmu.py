@@ -11,8 +11,8 @@ _D = SensorParameters()
 _STATES = ("theta_1", "dtheta_1", "theta_2", "dtheta_2")
 
 
-def _param(name: str, unit: str, description: str, type: str = "Real") -> Var:
-    return Var(name, "parameter", unit, description, start=getattr(_D, name), type=type)
+def _param(name: str, unit: str, description: str, type: str = "Real", infinite: bool = False) -> Var:
+    return Var(name, "parameter", unit, description, start=getattr(_D, name), type=type, infinite=infinite)
 
 
 class sbw_sensors(ShellSlave):
@@ -66,9 +66,9 @@ class sbw_sensors(ShellSlave):
         _param("cycle_time", "s", "the rig's control cycle (must equal the macro step)"),
         _param("counts_per_turn", "1", "encoder counts per turn (0: ideal angles and velocities)", "Integer"),
         _param("velocity_cutoff_hz", "Hz", "low-pass of the velocity from counts"),
-        _param("tau_sw_range", "N.m", "driver torque sensor range"),
+        _param("tau_sw_range", "N.m", "driver torque sensor range", infinite=True),
         _param("tau_sw_resolution", "N.m", "driver torque sensor resolution (0: not rounded)"),
-        _param("tau_road_range", "N.m", "road torque sensor range"),
+        _param("tau_road_range", "N.m", "road torque sensor range", infinite=True),
         _param("tau_road_resolution", "N.m", "road torque sensor resolution (0: not rounded)"),
         _param("torque_filter_hz", "Hz", "low-pass of the driver torque reading for the reference (0: raw)"),
         enumeration_parameter("torque_estimator", (
@@ -77,29 +77,32 @@ class sbw_sensors(ShellSlave):
         ), "driver torque for the reference, before the low-pass", start=_D.torque_estimator),
         _param("torque_hold_time", "s", "the level-crossing estimate relaxes to the reading once the torque "
                "stays in one cell this long since its last crossing: a held torque (0: never)"),
-        _param("T_1_limit", "N.m", "safety layer clamp of T_1"),
-        _param("T_2_limit", "N.m", "safety layer clamp of T_2"),
-        _param("T_1_rate", "N.m", "safety layer rate limit of T_1 per cycle"),
-        _param("T_2_rate", "N.m", "safety layer rate limit of T_2 per cycle"),
+        _param("T_1_limit", "N.m", "safety layer clamp of T_1", infinite=True),
+        _param("T_2_limit", "N.m", "safety layer clamp of T_2", infinite=True),
+        _param("T_1_rate", "N.m", "safety layer rate limit of T_1 per cycle", infinite=True),
+        _param("T_2_rate", "N.m", "safety layer rate limit of T_2 per cycle", infinite=True),
         _param("T_1_resolution", "N.m", "CAN signal resolution of T_1 (0: exact)"),
         _param("T_2_resolution", "N.m", "CAN signal resolution of T_2 (0: exact)"),
         _param("road_load_resolution", "N.m", "CAN signal resolution of the road-load setpoint (0: exact)"),
         _param("measurement_delay", "1", "cycles of transport delay on the measurements", "Integer"),
         _param("command_delay", "1", "cycles of transport delay on the commands", "Integer"),
         _param("max_tracking_error", "rad", "safety: |theta_1 - theta_2| beyond this for max_tracking_time "
-               "latches TRACKING (inf: off)"),
-        _param("max_tracking_time", "s", "safety: how long the tracking error may stay beyond its bound"),
-        _param("speed_range_1", "rad/s", "safety: the steering-wheel encoder's range (OVERSPEED beyond it)"),
-        _param("speed_range_2", "rad/s", "safety: the drive encoder's range (OVERSPEED beyond it)"),
+               "latches TRACKING (inf: off)", infinite=True),
+        _param("max_tracking_time", "s", "safety: how long the tracking error may stay beyond its bound",
+               infinite=True),
+        _param("speed_range_1", "rad/s", "safety: the steering-wheel encoder's range (OVERSPEED beyond it)",
+               infinite=True),
+        _param("speed_range_2", "rad/s", "safety: the drive encoder's range (OVERSPEED beyond it)",
+               infinite=True),
         _param("speed_window_cycles", "1", "safety: cycles the speed check averages over", "Integer"),
         _param("max_demand_time", "s", "safety: how long a demand may stay beyond its motor's limit "
-               "(DEMAND_SATURATED)"),
+               "(DEMAND_SATURATED)", infinite=True),
         _param("ramp_down_time", "s", "safety: after a loss-of-control fault the torques reach 0 "
                "within this"),
         _param("max_saturated_cycles", "1", "safety: requests beyond a limit this many cycles in a row latch "
                "COMMAND_SATURATED (0: off)", "Integer"),
         _param("drive_limit", "N.m", "injected fault: the drive delivers at most this torque "
-               "(70: its motor)"),
+               "(70: its motor)", infinite=True),
         _param("drive_stop_time", "s", "injected fault: the drive applies no torque from this time on "
                "(negative: never)"),
     )
