@@ -58,7 +58,16 @@ def test_controller_settings_go_below_the_command_line(tmp_path: Path) -> None:
 
     cfg = load_config("emulated")
     # the bundled rigs run the MRAC's default gains (issue 10) with what the *_rig systems carry (issue 22)
-    assert cfg.controller_set == {"mrac.phi2_hat_0[9]": 1.0, "sbw_reference.wheel_torque_limit": 40.0}
+    assert {k: cfg.controller_set[k] for k in ("mrac.phi2_hat_0[9]", "sbw_reference.wheel_torque_limit")} == \
+        {"mrac.phi2_hat_0[9]": 1.0, "sbw_reference.wheel_torque_limit": 40.0}
+    # ... and the projection box, element by element as sbw_circle_rig.toml binds it
+    import tomllib
+
+    rig = tomllib.loads((Path(__file__).resolve().parents[1] / "systems" / "sbw_circle_rig.toml").read_text())
+    box = {f"mrac.{name}[{i}]": float(x) for name, values in rig["components"]["mrac"]["parameters"].items()
+           if name.endswith(("_min", "_max")) for i, x in enumerate(values, 1)}
+    assert len(box) == 30 and len(cfg.controller_set) == 32
+    assert {k: cfg.controller_set[k] for k in box} == box
     cfg.controller_set = {f"mrac.Gamma_2[{i}]": 0.0 for i in (1, 5, 6, 10)}  # a user's own rig settings
     system, owned = open_system("sbw_circle.ssp")
     try:
