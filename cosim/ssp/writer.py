@@ -395,6 +395,7 @@ class _Writer:
                 if member not in members:
                     members[member] = system_fmu(self.fmu_files[unit], texts,
                                                  where=f"{self.path}: components.{instance} ({unit}.fmu)")
+                    _record_if_ours(Path(self.fmu_files[unit]), members[member])
         return members
 
     # -- the whole archive ----------------------------------------------------------
@@ -507,3 +508,15 @@ def write_ssp(
     dest = Path(dest)
     write_deterministic_zip(dest, members, stamp or {"system": source.name})
     return dest
+
+
+def _record_if_ours(unit_fmu: Path, system_fmu_bytes: bytes) -> None:
+    """A system's copy of an FMU this checkout built is this checkout's too: its digest goes into the
+    build registry, so ``cosim run`` keeps the direct, in-process path for the bundled systems
+    (:mod:`cosim.units.provenance`; a copy of a third-party FMU stays third-party)."""
+    import hashlib
+
+    from ..units.provenance import is_recorded, record_built
+
+    if is_recorded(hashlib.sha256(unit_fmu.read_bytes()).hexdigest()):
+        record_built(hashlib.sha256(system_fmu_bytes).hexdigest())

@@ -34,6 +34,7 @@ numbers.  Run-time deps: stdlib only.
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
 from dataclasses import dataclass, fields
 from typing import Any
@@ -284,9 +285,16 @@ class SensorParameters:
     drive_stop_time: float = -1.0  # s from which the drive applies no torque (negative: never)
 
     def safety_limits(self) -> safety.SafetyLimits:
-        """The safety layer's limits (:class:`..sbw_common.safety.SafetyLimits`) of these parameters."""
+        """The safety layer's limits (:class:`..sbw_common.safety.SafetyLimits`) of these parameters.
+
+        The unit's clamp and rate limits take inf for "off" (a simulated bus without that limit); the
+        rig's layer wants numbers, and the largest double clamps nothing either."""
+        def off(value: float) -> float:
+            return sys.float_info.max if value == math.inf else value
+
         return safety.SafetyLimits(
-            t1_limit=self.T_1_limit, t2_limit=self.T_2_limit, t1_rate=self.T_1_rate, t2_rate=self.T_2_rate,
+            t1_limit=off(self.T_1_limit), t2_limit=off(self.T_2_limit), t1_rate=off(self.T_1_rate),
+            t2_rate=off(self.T_2_rate),
             cycle_time=self.cycle_time, counts_per_turn=self.counts_per_turn or COUNTS_PER_TURN,
             max_saturated_cycles=self.max_saturated_cycles, max_tracking_error=self.max_tracking_error,
             max_tracking_time=self.max_tracking_time, speed_range_1=self.speed_range_1,
