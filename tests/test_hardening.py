@@ -556,6 +556,9 @@ def test_file_size_limit_leaves_whole_rows_and_exit_1(tmp_path: Path, writer: st
     assert text.endswith("\n") and 0 < out.stat().st_size <= 1024 * 1024
     table = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
     assert table.shape[1] == 4 and len(table) > 100
+    # every whole row that fits is kept, not only whole flushes: the file ends within one row
+    # (4 numbers of at most 24 characters) of the limit
+    assert 1024 * 1024 - out.stat().st_size < 100
 
 
 def test_full_disk_leaves_whole_rows_and_exit_1(tmp_path: Path) -> None:
@@ -578,8 +581,46 @@ def test_full_disk_leaves_whole_rows_and_exit_1(tmp_path: Path) -> None:
         assert out.read_text().endswith("\n")
         table = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
         assert table.shape[1] == 4 and len(table) > 100
+        # every whole row that fits is kept, not only whole flushes: the disk is full up to a page
+        # (tmpfs allocates 4 KiB pages) and a row
+        assert 1200 * 1024 - out.stat().st_size < 4096 + 100
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+_ONE_FLUSH = """
+import resource, sys
+from cosim.engine.observers import CsvWriter, CsvWriterProcess
+from cosim.errors import SimulationError
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[3]), resource.RLIM_INFINITY))
+writer = (CsvWriterProcess if sys.argv[2] == "process" else CsvWriter)(sys.argv[1], flush_interval=1e9)
+writer.start(["i", "x"], {}, ["Integer", "Real"])
+for i in range(20_000):  # 20 000 rows, about 500 KB: one frame (no flush before finish)
+    writer.sample(i * 1e-3, [i, i / 7])
+try:
+    writer.finish()
+except SimulationError as exc:
+    print(exc)
+"""
+
+
+@pytest.mark.parametrize("writer", ["inline", "process"])
+def test_a_limit_smaller_than_one_flush_keeps_every_row_that_fits(tmp_path: Path, writer: str) -> None:
+    """The rows reach the file as frames (a flush's worth each); a write that fails in the middle of
+    a frame keeps the frame's rows that fit, so a file-size limit below one flush still keeps rows."""
+    out = tmp_path / "limited.csv"
+    limit = 64 * 1024
+    proc = subprocess.run([sys.executable, "-c", _ONE_FLUSH, str(out), writer, str(limit)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert str(out) in proc.stdout and "writing the results failed" in proc.stdout
+    text = out.read_text()
+    assert text.endswith("\n") and limit - 100 < len(text) <= limit
+    rows = text.splitlines()
+    assert rows[0] == "time,i,x" and len(rows) > 1000
+    for i, row in enumerate(rows[1:]):
+        t, n, x = row.split(",")
+        assert (float(t), int(n), float(x)) == (i * 1e-3, i, i / 7)
 
 
 # -- the exit-code promise --------------------------------------------------------------------------

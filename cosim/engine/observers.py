@@ -251,7 +251,8 @@ def _append_frames(path: str, kinds: str) -> int:
     integer).  It ignores SIGINT/SIGTERM and stops at the end of its input, so whatever happens
     to the parent (Ctrl-C, failure, SIGKILL) every frame it sent ends up in the file, and a frame
     cut off by the parent's death is dropped: the file always ends in a whole row.  A write that
-    fails cuts the file back to its last whole frame; returns 3 then, else 0.
+    fails cuts the file back to its last whole row (rows of the failed frame included); returns 3
+    then, else 0.
     """
     from array import array
 
@@ -284,7 +285,11 @@ def _append_frames(path: str, kinds: str) -> int:
                 while view:
                     view = view[os.write(fd, view):]
             except OSError as exc:
-                os.ftruncate(fd, whole)  # the file ends in a whole row
+                # keep the frame's rows that made it into the file whole: a write stopped by a
+                # file-size limit or a full disk writes what fits first, and one frame can hold more
+                # than the limit (a flush's worth of rows), so cutting back to the frame would lose them
+                written = len(frame) - len(view)
+                os.ftruncate(fd, whole + frame.rfind(b"\n", 0, written) + 1)  # the file ends in a whole row
                 os.write(2, f"{path}: writing the results failed ({exc.strerror})\n".encode())
                 return 3
             whole += len(frame)
