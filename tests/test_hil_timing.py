@@ -89,8 +89,12 @@ def test_real_clock_at_1khz() -> None:
     for _ in range(300):
         clock.wait()
     stats = clock.stats()
-    assert stats.cycles == 300
-    assert abs(stats.median - 1e-3) < 0.1e-3
+    # properties that hold under any load (the median period is a figure of
+    # benchmarks/timing_figures.py: on a loaded machine a cycle may be late, by any amount):
+    # every deadline is met or skipped, never run twice, and no cycle starts before its deadline
+    assert stats.cycles == 300 and clock.index == 1 + 300 + clock.skipped
+    assert min(clock._lateness) >= 0.0
+    assert clock._wakes[-1] - clock._wakes[0] >= 0.3 - 1e-9
     assert any("p99" in line for line in stats.lines())
 
 

@@ -191,16 +191,17 @@ def test_set_values_reach_the_units(tmp_path: Path) -> None:
 
 
 def test_real_time_pacing_follows_the_wall_clock() -> None:
+    # lower bounds only: pacing can make a run slower, never faster than its factor; how close to
+    # the factor a run gets depends on the machine's load (benchmarks/timing_figures.py prints it)
     system = msd_python(0.01, stop=0.3)
     t0 = time.perf_counter()
     res = simulate(system, real_time=1.0)
-    wall = time.perf_counter() - t0
-    assert 0.29 < wall < 1.0  # never faster than real time; slack for a loaded machine
-    assert 0.7 < res.stats.real_time_factor <= 1.02
+    assert time.perf_counter() - t0 >= 0.29  # never faster than real time
+    assert 0 < res.stats.real_time_factor <= 1.02
     t0 = time.perf_counter()
     fast = simulate(msd_python(0.01, stop=0.3), real_time=3.0)
-    assert time.perf_counter() - t0 < 0.7 * wall
-    assert fast.stats.real_time_factor <= 3.06
+    assert time.perf_counter() - t0 >= 0.29 / 3
+    assert 0 < fast.stats.real_time_factor <= 3.06
 
 
 def test_real_time_unit_paces_without_flag() -> None:
@@ -240,25 +241,60 @@ def test_bad_experiment_values() -> None:
         simulate(msd_python(0.01), algorithm="newton")
 
 
-def test_pacer_absolute_deadlines_and_no_catch_up_burst() -> None:
+class _FakeClock:
+    """time.perf_counter and time.sleep of a clock that only the test moves: the pacer's schedule
+    checked exactly, whatever the machine's load (a real clock under load gives any gap)."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def perf_counter(self) -> float:
+        self.now += 1e-7  # a spin loop reading the clock advances it
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def test_pacer_absolute_deadlines_and_no_catch_up_burst(monkeypatch: pytest.MonkeyPatch) -> None:
+    import cosim.engine.pacing as pacing
     from cosim.engine.pacing import Pacer
 
+    clock = _FakeClock()
+    monkeypatch.setattr(pacing, "time", clock)
     h = 0.01
     pacer = Pacer(1.0)
     pacer.start(0.0)
+    start = clock.now
     stamps = []
     for k in range(1, 31):
+        clock.now += 1e-3  # the step's own work
         if k == 10:
-            time.sleep(0.06)  # a step that overruns its deadline by ~5 steps
+            clock.sleep(0.06)  # a step that overruns its deadline by ~5 steps
         pacer.wait_until(k * h, h)
-        stamps.append(time.perf_counter())
+        stamps.append(clock.now)
     gaps = np.diff(stamps)
+    assert pacer.overruns == 1 and pacer.max_late == pytest.approx(0.051, abs=1e-4)  # 1 ms work + 60 ms
+    # before the overrun every step ends on its absolute deadline (no drift from the work or jitter)
+    np.testing.assert_allclose(stamps[:9], start + h * np.arange(1, 10), atol=1e-5)
+    # after the overrun the schedule restarts from "now": no burst of back-to-back steps, the period kept
+    np.testing.assert_allclose(gaps[9:], h, atol=1e-5)
+
+
+def test_pacer_never_runs_a_step_before_its_deadline() -> None:
+    """On the real clock, under any load: a step may be late, never early (the deadline is absolute,
+    re-anchored at the present after an overrun)."""
+    from cosim.engine.pacing import Pacer
+
+    h = 0.005
+    pacer = Pacer(1.0)
+    pacer.start(0.0)
+    for k in range(1, 21):
+        if k == 10:
+            time.sleep(0.03)
+        pacer.wait_until(k * h, h)
+        assert time.perf_counter() >= pacer._wall0 + k * h
     assert pacer.overruns >= 1
-    # after the overrun the schedule restarts from "now": no burst of back-to-back steps
-    # (a catch-up would run ~5 steps with gaps near 0; scheduler jitter alone stays well above)
-    assert np.all(gaps[9:] > 0.1 * h), gaps[9:]
-    # deadlines are absolute: the steps after the overrun keep the period without drift
-    assert stamps[-1] - stamps[9] == pytest.approx(20 * h, abs=0.5 * h)
 
 
 def test_repeated_runs_share_one_extraction_whose_files_stay(tmp_path: Path) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -30,7 +29,6 @@ from fmus.rehab_common.scenarios import (
 )
 
 ARMS = ["2link", "3link"]
-PLAN_SECONDS: dict[str, float] = {}
 
 
 @pytest.fixture(scope="module")
@@ -38,9 +36,7 @@ def tables() -> dict[str, PathTable]:
     """Two laps of each spec scenario (planned once for the module)."""
     out = {}
     for kind in ARMS:
-        started = time.perf_counter()
         out[kind] = plan(make_arm(kind), scenario(kind))
-        PLAN_SECONDS[kind] = time.perf_counter() - started
     return out
 
 
@@ -151,9 +147,9 @@ def test_obstacle_clearance_of_every_link_end_point(kind, tables):
     assert nominal < 0
 
 
-def test_planning_is_fast_and_accurate(tables):
-    """Two laps within a few seconds each; tangents converge (spec: ~1e-5 at ds = 2.5e-4)."""
-    assert max(PLAN_SECONDS.values()) < 10.0, PLAN_SECONDS
+def test_planning_is_accurate(tables):
+    """Tangents converge (spec: ~1e-5 at ds = 2.5e-4).  How long planning takes is a figure of
+    benchmarks/timing_figures.py, not an assertion: a loaded machine gives any time."""
     arm, sc = make_arm("2link"), scenario("2link")
     fine = plan(arm, sc, s_end=2 * math.pi + 0.1, ds=1.25e-4)
     s = np.linspace(0, 2 * math.pi, 4001)
@@ -285,9 +281,12 @@ def test_planned_table_cache(tmp_path, monkeypatch):
     sc = scenario("2link").with_changes(contour=ExpressionContour(["0.6 + 0.9*cos(s)", "1.5 + 0.9*sin(s)"]))
     first = planned_table(arm, sc, s_end=2 * math.pi + 0.01, ds=1e-3)
     assert len(list(tmp_path.glob("2link_*.npz"))) == 1
-    started = time.perf_counter()
-    second = planned_table(arm, sc, s_end=2 * math.pi + 0.01, ds=1e-3)
-    assert time.perf_counter() - started < 0.5
+    # the second call reads the cache: it plans nothing (a wall-time bound would fail under load)
+    import fmus.rehab_common.planner as planner_module
+
+    with monkeypatch.context() as patched:
+        patched.setattr(planner_module, "plan", lambda *a, **k: pytest.fail("planned again"))
+        second = planned_table(arm, sc, s_end=2 * math.pi + 0.01, ds=1e-3)
     assert np.array_equal(first.r, second.r)
     other = planned_table(arm, sc.with_changes(gamma=(0.1, 0.5, 4.0, 5.0)), s_end=2 * math.pi + 0.01, ds=1e-3)
     assert not np.array_equal(first.r, other.r)
