@@ -450,3 +450,36 @@ def test_one_interpreter_by_any_of_its_names_builds_the_same_fmus() -> None:
     signatures = {subprocess.run([str(bindir / n), "-c", code], capture_output=True, text=True,
                                  check=True).stdout for n in names}
     assert len(names) >= 2 and len(signatures) == 1, (names, signatures)
+
+
+_BUILD_AND_SAY = """
+import sys
+from pathlib import Path
+
+import cosim.export.fmu_build as fmu_build
+
+from pythonfmu.builder import FmuBuilder
+
+built = []
+
+original = FmuBuilder.build_FMU
+FmuBuilder.build_FMU = staticmethod(lambda *a, **k: (built.append(1), original(*a, **k))[1])
+fmu_build.build_unit(Path(sys.argv[1]), Path(sys.argv[2]))
+print(len(built))
+"""
+
+
+def test_two_processes_building_one_unit_at_once(tmp_path: Path) -> None:
+    """Test workers (pytest-xdist) and parallel runs build into one folder: the builds take turns, so
+    the unit is built once and the second process finds it up to date."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "fmus"
+    argv = [sys.executable, "-c", _BUILD_AND_SAY, str(GAIN), str(out)]
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    results = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err for _, err in results]
+    assert sorted(int(stdout) for stdout, _ in results) == [0, 1]  # one built it, the other waited
+    assert read_model_description(str(out / "build_gain.fmu")).modelName

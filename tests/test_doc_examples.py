@@ -15,6 +15,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -122,7 +123,13 @@ def _clone_view(folder: Path) -> None:
         (folder / entry.name).symlink_to(entry, target_is_directory=entry.is_dir())
 
 
-@pytest.mark.parametrize("example", all_examples(), ids=lambda e: e.name)
+def example_params() -> list[Any]:
+    """Each example a test; one that drives the rig (``--rig``: a real-time loop) runs in the serial part."""
+    return [pytest.param(e, id=e.name, marks=[pytest.mark.serial] if "--rig" in e.script else [])
+            for e in all_examples()]
+
+
+@pytest.mark.parametrize("example", example_params())
 def test_doc_example(example: Example, tmp_path: Path) -> None:
     before = {p.name for p in REPO.iterdir()}
     _clone_view(tmp_path)

@@ -24,10 +24,8 @@ compared, and the first step's inputs are asserted to be the only difference.
 from __future__ import annotations
 
 import csv
-import importlib.util
 import os
 import re
-import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -35,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from system_packages import ecos_executable
 
 from cosim.export.systems import build_system, list_systems
 from cosim.simulation import simulate
@@ -47,16 +46,7 @@ TOL = 1e-6  # Ecos writes 6 decimals: rounding 5e-7
 
 @pytest.fixture(scope="module")
 def ecos(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    spec = importlib.util.find_spec("ecospy")  # not imported: its library needs libtbb12 in this process
-    assert spec is not None and spec.origin, "ecospy is missing (pip install -e '.[test]')"
-    shipped = Path(spec.origin).parent / "binaries" / "ecos"
-    exe = tmp_path_factory.mktemp("ecos") / "ecos"
-    shutil.copy2(shipped, exe)
-    exe.chmod(0o755)  # the wheel does not always keep the executable bit
-    probe = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=60)
-    assert probe.returncode == 0, f"ecos does not start (libtbb12 missing? .ci/run installs it): " \
-        f"{probe.stderr}"
-    return exe
+    return ecos_executable(tmp_path_factory.mktemp("ecos"))
 
 
 def _stop(system: str) -> float:

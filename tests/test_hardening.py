@@ -219,6 +219,7 @@ def test_contour_expressions_have_bounded_cost(text: str) -> None:
         parse_contour(text)
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 def test_per_step_wall_clock_limit_ends_a_hung_python_unit(tmp_path: Path) -> None:
     from cosim.simulation import simulate
 
@@ -230,6 +231,7 @@ def test_per_step_wall_clock_limit_ends_a_hung_python_unit(tmp_path: Path) -> No
     assert len(out.read_text().splitlines()) == 7  # header, t = 0 .. 0.05 (the state the hung step had)
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 def test_run_wall_clock_limit(tmp_path: Path, capsys) -> None:
     ssp = msd_ssp(tmp_path / "long.ssp", stop=1e4, step=0.001)
     code, err = cli(capsys, "run", str(ssp), "-o", str(tmp_path / "long.csv"), "-q", "--max-wall-time", "0.5")
@@ -237,6 +239,7 @@ def test_run_wall_clock_limit(tmp_path: Path, capsys) -> None:
     assert (tmp_path / "long.csv").read_text().endswith("\n")
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 @pytest.mark.parametrize("writer", ["inline", "process"])
 def test_first_sigterm_ends_a_hung_run_in_bounded_time(tmp_path: Path, writer: str) -> None:
     """The unit blocks in a call that never returns (like a C FMU stuck in a driver): SIGTERM ends
@@ -395,6 +398,7 @@ print(time.perf_counter() - start, flush=True)
 """
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
     """A process killed inside a large write(2) to a file keeps a part of it, cut at a page
     boundary: the writer pipes each flush to an appender that writes whole frames only, so a

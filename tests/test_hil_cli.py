@@ -107,6 +107,7 @@ def test_socketcan_path_runs_or_skips_with_the_reason() -> None:
         other.shutdown()
 
 
+@pytest.mark.serial  # a real-time rig run
 def test_cli_rig_run_writes_results_and_can_log(tmp_path: Path) -> None:
     out = tmp_path / "slalom.csv"
     proc = cosim("run", "sbw_slalom.ssp", "--rig", "emulated", "-o", str(out), "--stop-time", "0.3")
@@ -120,6 +121,7 @@ def test_cli_rig_run_writes_results_and_can_log(tmp_path: Path) -> None:
     assert sum(1 for m in frames if m.arbitration_id == 0x101 and not m.is_rx) >= 300
 
 
+@pytest.mark.serial  # a real-time rig run
 def test_cli_rig_run_with_an_injected_fault_stops_with_exit_1(tmp_path: Path) -> None:
     config = tmp_path / "faulty.toml"
     text = (Path(__file__).parent.parent / "hil" / "configs" / "emulated.toml").read_text()
@@ -142,6 +144,7 @@ def test_cli_rig_run_with_an_injected_fault_stops_with_exit_1(tmp_path: Path) ->
     assert any(f.signals["ENABLE"] == 1 for f in tx)
 
 
+@pytest.mark.serial  # a real-time rig run
 def test_ctrl_c_leaves_zero_torque_and_disarmed_rig_on_the_bus(tmp_path: Path) -> None:
     import signal
     import time

@@ -21,6 +21,9 @@ from hil.matrix import CanMatrix
 from hil.rig import load_config, units_for
 from hil.safety import Fault
 
+# real-time rig loops (1 kHz over CAN): they cannot share the machine's cores
+pytestmark = pytest.mark.serial
+
 H = 1e-3
 MATRIX = CanMatrix()
 

@@ -52,6 +52,9 @@ from cosim.simulation import open_system, simulate
 from hil.matrix import RAD_PER_COUNT
 from hil.rig import load_config, units_for
 
+# real-time rig loops (1 kHz over CAN): they cannot share the machine's cores
+pytestmark = pytest.mark.serial
+
 STOP = 2.0
 BOUND = 8 * RAD_PER_COUNT
 

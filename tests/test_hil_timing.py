@@ -83,6 +83,7 @@ def test_overrun_skips_missed_deadlines_without_catch_up() -> None:
     assert np.allclose(np.diff([4.5e-3, *wake]), [0.5e-3, 1e-3, 1e-3], atol=2e-6)
 
 
+@pytest.mark.serial  # the 1 kHz clock on the wall clock
 def test_real_clock_at_1khz() -> None:
     clock = RealTimeClock(1e-3)
     clock.start()

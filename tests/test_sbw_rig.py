@@ -213,6 +213,7 @@ def emulated_rig_run(system_name: str, stop: float, set_values: dict | None = No
             system.close()
 
 
+@pytest.mark.serial  # a real-time rig run
 @pytest.mark.parametrize("case", ["circle", "slalom"])
 def test_rig_system_agrees_with_the_emulated_rig_within_one_count(case: str) -> None:
     stop = 3.0
@@ -230,6 +231,7 @@ def _after(res, name: str, t0: float = 1.0) -> float:
     return float(np.max(np.abs(res[name][res.time >= t0 - 1e-9])))
 
 
+@pytest.mark.serial  # a real-time rig run
 @pytest.mark.parametrize("case", ["circle", "slalom"])
 def test_default_gains_on_the_emulated_rig(case: str) -> None:
     """10 s through ``--rig emulated`` with the MRAC's defaults (no [controller.set]): no safety fault,

@@ -15,7 +15,6 @@ fmu-manipulation-toolbox container FMU of the four runs in the C host like in fm
 from __future__ import annotations
 
 import glob
-import importlib.util
 import shlex
 import shutil
 import subprocess
@@ -25,6 +24,7 @@ from pathlib import Path
 
 import pytest
 from c_host_runner import HostRun, compile_host, extracted, held_inputs, host_argv, parse_rows, run_fmpy
+from system_packages import ecos_executable
 
 from cosim.export.fmu_build import build_unit, discover_units, read_stamp
 from cosim.export.libpython_link import patchelf_tool
@@ -171,15 +171,7 @@ def test_four_sbw_units_share_one_interpreter_in_one_c_host(
 
 
 def _ecos_binary(tmp: Path) -> Path:
-    spec = importlib.util.find_spec("ecospy")
-    assert spec is not None and spec.origin, "ecospy is not installed (it is in the test extra)"
-    shipped = Path(spec.origin).parent / "binaries" / "ecos"
-    binary = tmp / "ecos"
-    shutil.copyfile(shipped, binary)  # outside the hidden folders, and executable
-    binary.chmod(0o755)
-    probe = subprocess.run([str(binary), "--help"], capture_output=True, text=True)
-    assert probe.returncode == 0, f"ecos does not start (libtbb12 missing?): {probe.stderr}"
-    return binary
+    return ecos_executable(tmp)
 
 
 @pytest.fixture(scope="module")

@@ -32,6 +32,7 @@ from it.  The mode is part of the content hash.
 from __future__ import annotations
 
 import ast
+import contextlib
 import hashlib
 import importlib
 import json
@@ -45,7 +46,7 @@ import uuid
 import warnings
 import zipfile
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -454,9 +455,29 @@ def build_unit(
     replaced atomically).  ``bundle``: ``collect_bundle(unit_dir, fmus_dir, standalone=...)`` if the
     caller has it already (the up-to-date check of a system hashes each unit's files once).
     """
-    with _BUILD_LOCK:
+    with _BUILD_LOCK, _folder_lock(Path(out_dir), Path(unit_dir).name):
         return _build_unit(Path(unit_dir), Path(out_dir), Path(fmus_dir), force=force, validate=validate,
                            standalone=standalone, bundle=bundle)
+
+
+@contextlib.contextmanager
+def _folder_lock(out_dir: Path, unit: str) -> Iterator[None]:
+    """One build of ``unit`` into ``out_dir`` at a time across processes (test workers, parallel
+    ``cosim run``s): the second waits for the first, then finds the FMU up to date instead of building
+    it again.  Without a writable folder there is no lock (the build itself then says why it fails)."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out_dir / f".{unit}.build.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        import fcntl
+
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, validate: bool,
