@@ -12,7 +12,7 @@ import os
 import signal
 import sys
 
-from .errors import CosimError
+from .errors import CosimError, Interrupted
 
 #: subcommand modules, in the order ``cosim --help`` lists them
 COMMANDS = ("build", "run", "inspect", "plot", "report", "plan", "validate", "identify", "sweep")
@@ -54,6 +54,16 @@ def install_line(module: str) -> str | None:
     return f"{sys.executable} -m pip install " + " ".join(f"'{spec}'" for spec in specs.values())
 
 
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml's)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("haptic-cosim")
+    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def make_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The ``cosim`` parser with every subcommand, or (``only``, one of :data:`COMMANDS`) with just
     that one: what ``cosim run ...`` parses with, so that a run imports and builds no other
@@ -62,6 +72,7 @@ def make_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="cosim",
         description="FMI 2.0 co-simulation of SSP systems (steer-by-wire, rehabilitation robot)",
     )
+    parser.add_argument("--version", action="version", version=f"cosim {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS if only is None else (only,):
         try:
@@ -99,13 +110,45 @@ def _install_process_handlers() -> dict[int, object]:
 def main(argv: list[str] | None = None) -> int:
     previous = _install_process_handlers()
     try:
-        return _main(argv)
+        code = _main(argv)
+        sys.stdout.flush()  # here, not at the interpreter's exit: a closed pipe is seen below
+        return code
+    except BrokenPipeError:
+        return _reader_went_away()
     finally:
         for sig, handler in previous.items():
             try:
                 signal.signal(sig, handler)  # type: ignore[arg-type]
             except (ValueError, OSError, TypeError):
                 pass
+
+
+#: the Python API's argument names that open its error messages -> the command line's options
+_API_TO_CLI = {
+    "set_values/parameter ": "--set/parameter ", "output_interval ": "--output-interval ",
+    "record ": "--record ", "parameter_set ": "--parameter-set ", "max_wall_time ": "--max-wall-time ",
+    "max_step_wall_time ": "--max-step-wall-time ",
+}
+
+
+def _cli_wording(message: str) -> str:
+    """An API error (``output_interval 0.0 must be ...``) as the command line's (``--output-interval``)."""
+    for api, cli in _API_TO_CLI.items():
+        if message.startswith(api):
+            return cli + message[len(api):]
+    return message
+
+
+def _reader_went_away() -> int:
+    """``cosim inspect X | head -3``: the reader closed the pipe.  Quiet, as ``cat`` or ``grep``:
+    no message, exit 141 (128 + SIGPIPE, what a shell reports for a tool the closed pipe ended)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's own flush at exit finds no pipe
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # no real stdout (a test's capture)
+        pass
+    return 141
 
 
 def _check_numbers(args: argparse.Namespace) -> None:
@@ -157,7 +200,7 @@ def _main(argv: list[str] | None) -> int:
         _check_numbers(args)
         return int(args.func(args) or 0)
     except CosimError as exc:
-        print(f"cosim {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"cosim {args.command}: error: {_cli_wording(_one_line(exc))}", file=sys.stderr)
         return exc.exit_code
     except ModuleNotFoundError as exc:
         line = install_line(exc.name or "")
@@ -166,9 +209,12 @@ def _main(argv: list[str] | None) -> int:
         print(f"cosim {args.command}: error: this needs the Python package providing '{exc.name}', which is "
               f"not installed in {sys.prefix}; install it with: {line}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"cosim {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        how_far = f" {exc}" if isinstance(exc, Interrupted) else ""
+        print(f"cosim {args.command}: interrupted{how_far}", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        raise  # the reader of our output went away: main() ends quietly
     except MemoryError:
         print(f"cosim {args.command}: error: out of memory", file=sys.stderr)
         return 1

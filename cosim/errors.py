@@ -24,3 +24,16 @@ class SimulationError(CosimError):
     """The simulation failed at run time: exit code 1."""
 
     exit_code = 1
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during the steps: how far the run got, and where its results so far are
+    (the CLI prints them and exits 130)."""
+
+    def __init__(self, signal_name: str, time: float, stop_time: float, results: object = None) -> None:
+        super().__init__(signal_name)
+        self.signal_name, self.time, self.stop_time, self.results = signal_name, time, stop_time, results
+
+    def __str__(self) -> str:
+        where = f"; the results so far are in {self.results}" if self.results else ""
+        return f"({self.signal_name}) at t={self.time:.9g} s of {self.stop_time:.9g} s{where}"

@@ -36,7 +36,7 @@ from .engine.pacing import Pacer
 from .engine.results_csv import read_header, read_numbers
 from .engine.system import System
 from .engine.watchdog import WallClockExceeded, Watchdog
-from .errors import CosimError, InputError, SimulationError
+from .errors import CosimError, InputError, Interrupted, SimulationError
 from .units.unit_pool import UnitPool
 
 #: bounds on a run's time axis (docs/reliability.md)
@@ -272,7 +272,7 @@ def simulate(
     from it, reset from an earlier run, and go back to it (discarded when the run fails); its loader is
     the run's.
     """
-    for label, limit in (("--max-wall-time", max_wall_time), ("--max-step-wall-time", max_step_wall_time)):
+    for label, limit in (("max_wall_time", max_wall_time), ("max_step_wall_time", max_step_wall_time)):
         if limit is not None and not (limit > 0 and math.isfinite(limit)):
             raise InputError(f"{label} {limit!r}: must be a positive number of seconds")
     sys_obj, owned = open_system(system)
@@ -327,8 +327,8 @@ def time_axis(system: System, start_time: float | None, stop_time: float | None,
                          f"{MAX_TIME:g} s")
     if not (step > 0 and math.isfinite(step)) or step > MAX_TIME:
         raise InputError(f"step size {step!r} must be a positive number of at most {MAX_TIME:g} s")
-    if not (stop >= start and math.isfinite(stop)) or abs(stop) > MAX_TIME:
-        raise InputError(f"stop time {stop!r} must be finite, at most {MAX_TIME:g} s, and not before the "
+    if not (stop > start and math.isfinite(stop)) or abs(stop) > MAX_TIME:
+        raise InputError(f"stop time {stop!r} must be finite, at most {MAX_TIME:g} s, and after the "
                          f"start time {start!r}")
     if (stop - start) / step > MAX_STEPS:
         raise InputError(f"{(stop - start) / step:.3g} steps of {step!r} s from {start!r} to {stop!r} s: "
@@ -336,7 +336,21 @@ def time_axis(system: System, start_time: float | None, stop_time: float | None,
                          "shorten the run)")
     if start + step == start:
         raise InputError(f"step size {step!r} is below the resolution of the time {start!r}")
+    steps = (stop - start) / step
+    if (start_time, stop_time, step_size) != (None, None, None) and not _whole(steps):
+        # a fixed-step master has no shorter last step (libcosim's has none either; FMPy shortens it
+        # only for FMUs that can change their step): a run that silently ends before the asked stop
+        # time would be worse than this error.  The SSD's own experiment keeps its whole steps.
+        below, above = math.floor(steps), math.ceil(steps)
+        raise InputError(f"stop time {stop!r} s is not a whole number of steps of {step!r} s from the start "
+                         f"time {start!r} s ({steps:.4g} steps): stop at {start + below * step:.9g} or "
+                         f"{start + above * step:.9g} s, or choose a step size that divides "
+                         f"{stop - start:.9g} s")
     return start, stop, step
+
+
+def _whole(ratio: float) -> bool:
+    return abs(ratio - round(ratio)) < 1e-9 * max(1.0, abs(ratio))
 
 
 def _run(system: System, stop_time: float | None, step_size: float | None, start_time: float | None,
@@ -348,7 +362,7 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
     start, stop, step = time_axis(system, start_time, stop_time, step_size)
     where = system.path or system.name
     if parameter_set is not None and not str(parameter_set).strip():
-        raise InputError("--parameter-set '': name a parameter set (or leave the option out)")
+        raise InputError("parameter_set '': name a parameter set (or leave the option out)")
     values = system.parameter_values(parameter_set)
     for qualified, value in (set_values or {}).items():
         values[system.split_name(qualified)] = value
@@ -371,7 +385,7 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
                 from .spelling import did_you_mean
 
                 hint = did_you_mean(vname, units[inst].variables)
-                raise InputError(f"--set/parameter {inst}.{vname}: component {inst!r} has no "
+                raise InputError(f"set_values/parameter {inst}.{vname}: component {inst!r} has no "
                                  f"variable {vname!r}{hint}")
         results = _loop(system, master, units, start, stop, step, values, output, quiet, real_time,
                         output_interval, options or _Options(None, None, None, None, None))
@@ -392,15 +406,15 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     every = 1
     if output_interval is not None:
         if not (output_interval > 0 and math.isfinite(output_interval)):
-            raise InputError(f"--output-interval {output_interval!r} must be a positive number of seconds")
+            raise InputError(f"output_interval {output_interval!r} must be a positive number of seconds")
         if output_interval > max(stop - start, step):
-            raise InputError(f"--output-interval {output_interval!r} s is longer than the run "
+            raise InputError(f"output_interval {output_interval!r} s is longer than the run "
                              f"({stop - start!r} s from {start!r} s)")
         every = max(1, int(round(output_interval / step)))
         if abs(output_interval - every * step) > 1e-9 * output_interval:
             # rounding silently would record at another interval than the one asked for
             below = max(1, int(output_interval / step))
-            raise InputError(f"--output-interval {output_interval!r} s is not a whole multiple of the step "
+            raise InputError(f"output_interval {output_interval!r} s is not a whole multiple of the step "
                              f"size {step!r} s (e.g. {below * step:.9g} or {(below + 1) * step:.9g})")
     csv_path = Path(output) if output is not None else None
     column_types = [units[i].variables[v].type for i, v in master.recorded]
@@ -437,6 +451,7 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
     dog = Watchdog(options.max_wall_time, options.max_step_wall_time, hard=options.hard_stop is not None,
                    on_hard_stop=hard_stop if options.hard_stop else None)
     failure: BaseException | None = None
+    stepping = False
     try:
         with _interrupt_flag() as interrupted, dog:
             try:
@@ -447,6 +462,7 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 dog.step_done()
                 for obs in observers:
                     obs.start(master.columns, master.column_units, column_types)
+                stepping = True  # from here an interruption says how far the run got
                 row = master.row
                 t = master.time
                 sample = [obs.sample for obs in observers]
@@ -490,8 +506,10 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 for obs in observers:
                     obs.sample(t, row(master.values), force=True)
                 master.terminate()
-            except KeyboardInterrupt:
-                raise
+            except KeyboardInterrupt as exc:
+                if not stepping:
+                    raise
+                raise Interrupted(str(exc) or "SIGINT", master.time, stop, csv_path) from None
             except (CosimError, WallClockExceeded) as exc:
                 if dog.expired:
                     raise SimulationError(f"{dog.expired} (stopped at t={master.time:.9g})") from None

@@ -18,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="estimate unit parameters from measured data (CAN log, MDF4, CSV)",
         description="Identify the [identify] parameters of a time-series validation case (a case file or "
         "a bundled case such as rig_sbw_plant): least squares over the replay within the case's bounds, "
-        "95 %% intervals and correlations from the Jacobian, fit before/after; writes identified.ssv and "
+        "95 % intervals and correlations from the Jacobian, fit before/after; writes identified.ssv and "
         "estimates.csv, then validates the unit with the identified values.",
     )
     parser.add_argument("case", help="case file (TOML) or bundled case name")

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, SimulationError
+from .output_paths import writable_file
 
 
 def register(subparsers: Any) -> None:
@@ -136,6 +137,10 @@ def run(args: argparse.Namespace) -> int:
     if not nodes <= MAX_NODES:
         raise InputError(f"--laps {args.laps} --ds {args.ds:g}: {nodes:.3g} planner nodes, more than the "
                          f"bound of {MAX_NODES:g} (fewer laps or a larger ds)")
+    out = writable_file(Path(args.output) if args.output else Path("results") / f"plan_{args.arm}.csv",
+                        "the path table")
+    png = None if args.no_png else writable_file(Path(args.png) if args.png else out.with_suffix(".png"),
+                                                 "the figure")
     started = time.perf_counter()
     raw = None
     try:
@@ -152,8 +157,6 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError(str(exc)) from None
     seconds = time.perf_counter() - started
-    out = Path(args.output) if args.output else Path("results") / f"plan_{args.arm}.csv"
-    out.parent.mkdir(parents=True, exist_ok=True)
     table.to_csv(out, every=args.every)
 
     frames = table.frames()
@@ -187,9 +190,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  curvature-bounded: turning radius >= {args.min_turn_radius:g} m, obstacle margin "
               f"{args.obstacle_margin:g} m, joint margin {args.joint_margin:g} rad; s is arc length "
               f"(lap length {table.period:.4f} m)")
-    if not args.no_png:
-        png = Path(args.png) if args.png else out.with_suffix(".png")
-        png.parent.mkdir(parents=True, exist_ok=True)
+    if png is not None:
         draw_plan(arm, sc, table, png, raw=raw)
         print(f"  figure: {png}")
     return 0

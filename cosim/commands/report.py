@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from .output_paths import writable_folder
 from .parameter_options import add_parameter_options
 
 
@@ -24,8 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_parameter_options(p)
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
                    help="override a start value (repeatable)")
-    p.add_argument("--stop-time", type=float, default=None)
-    p.add_argument("--step-size", type=float, default=None)
+    p.add_argument("--stop-time", type=float, default=None, metavar="T",
+                   help="stop time of the run [s] (default the SSD's; not with --results)")
+    p.add_argument("--step-size", type=float, default=None, metavar="H",
+                   help="macro step of the run [s] (default the SSD's; not with --results)")
     p.set_defaults(func=run)
 
 
@@ -35,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from .run import parse_assignments
 
     default_dir = Path("results") / f"{Path(args.system).stem}_report"
-    out_dir = Path(args.output_dir) if args.output_dir else default_dir
+    out_dir = writable_folder(Path(args.output_dir) if args.output_dir else default_dir, "the report figures")
     system, owned = open_system(args.system, args.parameter_bindings)
     try:
         if args.results:

@@ -35,7 +35,9 @@ def register(subparsers: Any) -> None:
                    help="set parameters or start values (several after one --set, or repeat --set)")
     p.add_argument("-o", "--output", metavar="FILE.csv", help="results CSV (default: results/<system>.csv)")
     p.add_argument("--record", action="extend", nargs="+", metavar="PATTERN",
-                   help="record only variables matching a PATTERN (fnmatch on instance.variable)")
+                   help="record only the variables matching a PATTERN (fnmatch on instance.variable), of "
+                   "every causality: outputs, inputs and parameters, so 'mrac.*' is all of mrac's variables "
+                   "and 'mrac.e_*' its errors (without --record a run records every output)")
     p.add_argument("--output-interval", type=float, metavar="DT", help="record every DT seconds")
     p.add_argument("--real-time", nargs="?", const=1.0, type=float, metavar="FACTOR",
                    help="pace against the wall clock (FACTOR x real time, default 1)")

@@ -21,11 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "sweep",
         help="parameter sweep / Monte Carlo of a system on dask.distributed (and 'sweep plot')",
-        description="Run a system once per design point (full-factorial grids of lists and ranges, "
-        "Monte Carlo draws of bands and distributions) on a local cluster of worker processes or an "
-        "existing Dask cluster; write one row per run (parameters, status, metrics) as runs finish; "
-        "resume from the output file. 'cosim sweep plot RESULTS.csv --x P --metric M' draws a metric.",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run a system once per design point (grids of lists and ranges, Monte Carlo draws) "
+        "on local worker processes or a Dask cluster, one results row per run, resumable. "
+        "'cosim sweep plot RESULTS.csv --x P --metric M' draws a metric.",
         epilog="SPEC: 1,2,3 | START:STOP:COUNT | ±30% (uniform band; needs --samples) | ±30%:COUNT "
         "(grid over the band) | uniform(A,B) | normal(MU,SIGMA) (MU may be 'nominal', SIGMA 'P%')",
     )
@@ -42,10 +40,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     engine.add_argument("--serial", action="store_true", help="run in this process, one run after another")
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="results CSV (sweep; default results/<system>_sweep.csv) or figure PNG (plot)")
-    parser.add_argument("--stop-time", type=float, default=None)
-    parser.add_argument("--start-time", type=float, default=None)
-    parser.add_argument("--step-size", type=float, default=None)
-    parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default=None)
+    parser.add_argument("--stop-time", type=float, default=None, metavar="T",
+                        help="stop time of every run [s] (default the SSD's)")
+    parser.add_argument("--start-time", type=float, default=None, metavar="T",
+                        help="start time of every run [s] (default the SSD's)")
+    parser.add_argument("--step-size", type=float, default=None, metavar="H",
+                        help="macro step of every run [s] (default the SSD's)")
+    parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default=None,
+                        help="master algorithm of every run (default gauss-seidel)")
     parser.add_argument("--parameter-set", default=None, metavar="NAME",
                         help="named parameter set (an SSP variant NAME.ssd, see docs/parameter_sets.md)")
     parser.add_argument("--parameter-bindings", choices=("ssp", "libcosim"), default=None,
@@ -83,12 +85,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _plot(args: argparse.Namespace) -> int:
     from ..errors import InputError
     from ..sweep.plot import plot_sweep
+    from .output_paths import writable_file, writable_folder
 
     if not args.results or not args.x or not args.metric:
         raise InputError("usage: cosim sweep plot RESULTS.csv --x PARAM [--y PARAM2] --metric NAME "
                          "[-o FILE.png]")
     if len(args.metric) != 1 or "=" in args.metric[0]:
         raise InputError("sweep plot: --metric takes one metric column name")
+    if args.output is not None:
+        writable_file(args.output, "the figure")
+    else:  # the figure goes beside the results
+        writable_folder(Path(args.results).parent, "the figure")
     path = plot_sweep(args.results, args.x, args.metric[0], args.y, args.output, args.title)
     print(f"figure: {path}")
     return 0

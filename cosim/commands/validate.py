@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .output_paths import writable_folder
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -44,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
 
         overrides.update(values_for_instance(args.parameters, case.unit.instance))
     overrides.update(parse_set(args.set_values, case.unit.instance))
-    out_dir = args.output_dir or Path("build") / "validate" / case.name
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = writable_folder(args.output_dir or Path("build") / "validate" / case.name,
+                              "the validation results")
     data_path = args.data
     if data_path is None and case.rig_run is not None:
         # a bundled example whose data a bench run on the rig emulator makes (hil.bench)

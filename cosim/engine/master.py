@@ -345,7 +345,7 @@ class Master:
 
                     names = [f"{i}.{v.name}" for i, u in self.units.items() for v in u.variables.values()
                              if v.causality != "independent"]
-                    raise InputError(f"--record {p!r} matches no variable{did_you_mean(p, names)}")
+                    raise InputError(f"record {p!r} matches no variable{did_you_mean(p, names)}")
         return result
 
     def _build_tables(self) -> None:

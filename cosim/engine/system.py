@@ -127,7 +127,7 @@ class System:
     # -- parameter sets ---------------------------------------------------------
     def parameter_values(self, set_name: str | None = None) -> dict[tuple[str, str], Any]:
         if set_name == "":
-            raise InputError("--parameter-set '': a parameter set needs a name (leave the option out for "
+            raise InputError("parameter_set '': a parameter set needs a name (leave the option out for "
                              "the default set)")
         key = set_name or ""
         if key not in self.parameter_sets:

@@ -269,6 +269,10 @@ def resolve_system(
             stem = stem[: -len(suffix)]
     systems = list_systems(Path(systems_dir))
     if str(path.parent) not in ("", ".") or stem not in systems:
+        from ..spelling import did_you_mean
+
         known = ", ".join(f"{s}.ssp" for s in systems) or "none"
-        raise InputError(f"{name_or_path}: no such file, and not a bundled system (bundled: {known})")
+        bare = str(path.parent) in ("", ".")
+        hint = did_you_mean(f"{stem}.ssp", [f"{s}.ssp" for s in systems]) if bare else ""
+        raise InputError(f"{name_or_path}: no such file, and not a bundled system{hint} (bundled: {known})")
     return build_system(systems[stem], build_dir)[0]

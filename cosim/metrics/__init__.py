@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -72,6 +73,28 @@ def _compact(columns: list[str]) -> list[str]:
     return out
 
 
+_CLAIM = re.compile(r"^\s*\[(PASS|FAIL)\b")
+
+
+def verdict_line(lines: list[str]) -> str | None:
+    """The one line that ends a claim block: PASS, FAIL with the count, or the thesis's own result
+    when every failed claim is marked as one (``known: the thesis's own result``); None without a
+    judged claim."""
+    judged = [line for line in lines if _CLAIM.match(line)]
+    if not judged:
+        return None
+    failed = [line for line in judged if _CLAIM.match(line).group(1) == "FAIL"]  # type: ignore[union-attr]
+    if not failed:
+        return f"  verdict: PASS ({len(judged)} claims)"
+    known = [line for line in failed if "known: the thesis's own result" in line]
+    if len(known) == len(failed):
+        return (f"  verdict: as in the thesis ({len(failed)} of {len(judged)} claims failed, each the "
+                "thesis's own known result, marked on its line)")
+    new = len(failed) - len(known)
+    also = f"; {len(known)} more the thesis's known result" if known else ""
+    return f"  verdict: FAIL ({new} of {len(judged)} claims failed{also})"
+
+
 def kinds() -> list[str]:
     """Names of the metric modules installed next to this file."""
     return sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
@@ -98,6 +121,9 @@ def evaluate(system: Any, results: Any) -> Metrics:
             continue
         merged.values.update({f"{kind}.{k}" if f"{kind}." not in k else k: v for k, v in m.values.items()})
         merged.lines.extend(m.lines)
+        verdict = verdict_line(m.lines)
+        if verdict:
+            merged.lines.append(verdict)
         merged.violations.extend(m.violations)
         merged.skipped.extend(getattr(m, "skipped", []))
     if merged.skipped:

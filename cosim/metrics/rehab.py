@@ -58,6 +58,23 @@ SAFE_GOALS = {2: {"tau": 100.0, "e1": 0.02}, 3: {"tau": 30.0, "e1": 0.01}}
 SAFE_CLEARANCE = 0.02
 SAFE_W_MIN = -0.01
 
+#: violations the thesis's own systems show with the thesis's controller (docs/systems/rehab.md, "What
+#: the runs show"): (system, measure) -> what happens.  The claim line and its violations say so, and
+#: the verdict counts them apart from new failures.
+THESIS_KNOWN = {
+    ("rehab_2link", "psi2"): "q_1 dips below its joint limit at the planned path's sharp turns",
+    ("rehab_2link", "psi3"): "the thesis's q(0) (set thesis_q0) puts the elbow through the obstacle",
+    ("rehab_2link", "clearance"): "the thesis's q(0) (set thesis_q0) puts the elbow through the obstacle",
+}
+KNOWN = "known: the thesis's own result"
+
+
+def _known(system: Any, measure: str) -> str:
+    """`` (known: the thesis's own result: ...)`` for a violation the thesis shows, else ``""``."""
+    why = THESIS_KNOWN.get((str(getattr(system, "name", "") or ""), measure))
+    return f" ({KNOWN}: {why})" if why else ""
+
+
 MEASURES = (
     ("psi1", "psi1 < 0 (kinematic singularity crossed)"),
     ("psi2", "psi2 < 0 (joint limit passed)"),
@@ -121,18 +138,18 @@ def compute(results: Any, system: Any = None) -> Metrics:
     missing = missing_columns(results, core)
     s = np.asarray(results[f"{C}s"], float) if _has(results, f"{C}s") else None
     if s is None:
-        lines.append(f"rehab: {dim}-D arm, {time[-1] - time[0]:.3g} s")
+        lines.append(f"rehab claims (thesis ch. 3), {dim}-D arm, {time[-1] - time[0]:.3g} s")
     else:
         laps = _laps(results, time)
-        lines.append(f"rehab: {dim}-D arm, {time[-1] - time[0]:.3g} s, s from {s[0]:.4g} to {s[-1]:.4g} "
-                     f"({laps.max() - laps.min() + 1} lap(s) begun)")
+        lines.append(f"rehab claims (thesis ch. 3), {dim}-D arm, {time[-1] - time[0]:.3g} s, "
+                     f"s from {s[0]:.4g} to {s[-1]:.4g} ({laps.max() - laps.min() + 1} lap(s) begun)")
     if missing:
         m.skip("tracking error and torques per lap", missing)
     else:
         _tracking(results, time, dim, n_joints, m)
-    _measures(results, time, s, m)
+    _measures(results, time, s, m, system)
     if missing or not _has(results, f"{C}W"):
-        m.skip("safety measures (issue 14)", missing or [f"{C}W"])
+        m.skip("safety measures", missing or [f"{C}W"])
     else:
         e1 = np.linalg.norm(_vector(results, f"{C}e_1", dim), axis=1)
         tau = _vector(results, f"{C}tau_q", n_joints)
@@ -193,7 +210,8 @@ def _tracking(results: Any, time: np.ndarray, dim: int, n_joints: int, m: Metric
                      f"t = {time[int(np.argmax(kappa))]:.4f} s")
 
 
-def _measures(results: Any, time: np.ndarray, s: np.ndarray | None, m: Metrics) -> None:
+def _measures(results: Any, time: np.ndarray, s: np.ndarray | None, m: Metrics,
+              system: Any = None) -> None:
     """The actual arm's psi1..3 and obstacle clearance; the planned point's psi*_d."""
     v, lines = m.values, m.lines
     absent: list[str] = []  # one skip entry for all the measures
@@ -207,11 +225,13 @@ def _measures(results: Any, time: np.ndarray, s: np.ndarray | None, m: Metrics) 
             v[f"{name}_min"] = float(values[k])
             intervals = negative_intervals(time, values)
             status = "PASS" if not intervals else f"FAIL ({len(intervals)} interval(s))"
-            lines.append(f"  [{status}] actual arm {name} min = {values[k]:.4g} at t = {time[k]:.4f} s")
+            known = _known(system, name) if intervals else ""
+            lines.append(f"  [{status}] actual arm {name} min = {values[k]:.4g} at t = {time[k]:.4f} s"
+                         f"{known}")
             for t_a, t_b, low, t_low in intervals[:MAX_LISTED]:
                 where = f", s = {s[np.searchsorted(time, t_low)]:.4f}" if s is not None else ""
                 text = f"{meaning}: t = {t_a:.4f}..{t_b:.4f} s (min {low:.4g} at t = {t_low:.4f} s{where})"
-                m.violations.append(text)
+                m.violations.append(text + (f" ({KNOWN})" if known else ""))
                 lines.append(f"      {text}")
             if len(intervals) > MAX_LISTED:
                 lines.append(f"      ... {len(intervals) - MAX_LISTED} more")
@@ -237,12 +257,13 @@ def _measures(results: Any, time: np.ndarray, s: np.ndarray | None, m: Metrics) 
     v["clearance_min"] = float(clear[k])
     intervals = negative_intervals(time, clear)
     status = "PASS" if not intervals else f"FAIL ({len(intervals)} interval(s))"
+    known = _known(system, "clearance") if intervals else ""
     lines.append(f"  [{status}] obstacle clearance of the link end points: min {clear[k]:.4g} m at "
-                 f"t = {time[k]:.4f} s")
+                 f"t = {time[k]:.4f} s{known}")
     for t_a, t_b, low, t_low in intervals[:MAX_LISTED]:
         text = (f"link end point inside the obstacle: t = {t_a:.4f}..{t_b:.4f} s "
                 f"(deepest {-low:.4g} m at t = {t_low:.4f} s)")
-        m.violations.append(text)
+        m.violations.append(text + (f" ({KNOWN})" if known else ""))
         lines.append(f"      {text}")
 
 
@@ -300,7 +321,7 @@ def _passivity(results: Any, time: np.ndarray, dim: int, m: Metrics) -> None:
 
 def _safety(m: Metrics, results: Any, system: Any, time: np.ndarray, laps: np.ndarray, e1: np.ndarray,
             tau: np.ndarray, dim: int) -> None:
-    """Issue 14's acceptance measures; goals enforced for ``*_safe`` systems."""
+    """The safety measures; their goals (:data:`SAFE_GOALS`) enforced for ``*_safe`` systems."""
     v = m.values
     starts = [float(time[k + 1]) for k in np.flatnonzero(np.diff(laps) > 0)]
     for k, (a, b) in enumerate(zip([float(time[0]), *starts], starts, strict=False), start=1):
@@ -314,6 +335,8 @@ def _safety(m: Metrics, results: Any, system: Any, time: np.ndarray, laps: np.nd
     v["time_below_joint_limit"] = below
     after = laps > laps.min()
     v["e1_max_after_first_lap"] = float(e1[after].max()) if after.any() else math.nan
+    after_text = (f"{v['e1_max_after_first_lap']:.4g} m" if after.any()
+                  else "n/a (the run ends in its first lap)")
     v["tau_peak_applied"] = v["tau_peak"]
     if _has(results, "arm_plant.tau_applied[1]"):
         applied = _vector(results, "arm_plant.tau_applied", tau.shape[1])
@@ -322,9 +345,9 @@ def _safety(m: Metrics, results: Any, system: Any, time: np.ndarray, laps: np.nd
     clear = v.get("clearance_min", math.inf)
     lap_text = f"{v['lap_time']:.3f} s" if "lap_time" in v else "n/a (fewer than 2 laps completed)"
     m.lines.append(
-        f"  safety (issue 14): below a joint limit {below:.3f} s; clearance {clear:.4g} m; "
+        f"  safety measures: below a joint limit {below:.3f} s; clearance {clear:.4g} m; "
         f"peak |tau| commanded {v['tau_peak']:.4g} N.m, applied {v['tau_peak_applied']:.4g} N.m; "
-        f"max |e_1| after lap 1 {v['e1_max_after_first_lap']:.4g} m; min W {work_min:.4g} J; "
+        f"max |e_1| after lap 1 {after_text}; min W {work_min:.4g} J; "
         f"lap time {lap_text}")
     name = str(getattr(system, "name", "") or "")
     if not name.endswith("_safe"):
@@ -339,7 +362,7 @@ def _safety(m: Metrics, results: Any, system: Any, time: np.ndarray, laps: np.nd
         (work_min >= SAFE_W_MIN, f"min W {work_min:.4g} J < {SAFE_W_MIN} J"),
     ]
     failed = [text for ok, text in checks if not ok]
-    m.lines.append(f"  [{'PASS' if not failed else 'FAIL'}] safe-system goals (issue 14): never below a "
+    m.lines.append(f"  [{'PASS' if not failed else 'FAIL'}] safe-system goals: never below a "
                    f"joint limit, clearance >= {SAFE_CLEARANCE} m, |tau| <= {goals['tau']} N.m, "
                    f"|e_1| <= {goals['e1']} m after lap 1, W >= {SAFE_W_MIN} J")
     m.violations.extend(f"safe-system goal missed: {text}" for text in failed)

@@ -141,7 +141,7 @@ def compute(results: Any, system: Any = None) -> Metrics:
         assert data is not None
         if not after.any():
             values[f"{key}_max_after_1s"] = math.nan
-            lines.append(f"  {label}: not judged (run shorter than {SETTLE_AFTER:g} s)")
+            lines.append(f"  [not judged] {label} (run shorter than {SETTLE_AFTER:g} s)")
             continue
         worst = float(np.max(np.abs(data[after])))
         values[f"{key}_max_after_1s"] = worst
@@ -150,9 +150,9 @@ def compute(results: Any, system: Any = None) -> Metrics:
         where = float(time[after][int(np.argmax(np.abs(data[after])))])
         in_counts = f" ({worst / q:.1f} counts)" if q else ""
         limit_counts = f" ({e_limit / q:.1f} counts)" if q else ""
-        lines.append(f"  max |{column}| after {SETTLE_AFTER:g} s = {worst:.3e} rad{in_counts} "
-                     f"(at t = {where:.3f} s) vs {limit_text} = {e_limit:.3e} rad{limit_counts}: "
-                     f"{_verdict(ok)}")
+        lines.append(f"  [{_verdict(ok)}] max |{column}| after {SETTLE_AFTER:g} s = {worst:.3e} "
+                     f"rad{in_counts} (at t = {where:.3f} s) vs {limit_text} = {e_limit:.3e} "
+                     f"rad{limit_counts}")
         if not ok:
             out.violations.append(f"{column}: max |e| after {SETTLE_AFTER:g} s = {worst:.3e} rad "
                                   f"> {e_limit:.3e} rad at t = {where:.3f} s")
@@ -177,15 +177,15 @@ def compute(results: Any, system: Any = None) -> Metrics:
         values["estimates_constant"] = float(constant)
         ok = worst < DRIFT_FRACTION
         note = f"; {constant} of {len(drifts)} never moved" if constant else ""
-        lines.append(f"  estimates settle: largest movement over the last {DRIFT_WINDOW:g} s = "
-                     f"{100 * worst:.2f} % of its swing ({worst_name}{note}) vs {100 * DRIFT_FRACTION:g} %: "
-                     f"{_verdict(ok)}")
+        lines.append(f"  [{_verdict(ok)}] estimates settle: largest movement over the last "
+                     f"{DRIFT_WINDOW:g} s = {100 * worst:.2f} % of its swing ({worst_name}{note}) vs "
+                     f"{100 * DRIFT_FRACTION:g} %")
         if not ok:
             out.violations.append(f"{worst_name} moved {100 * worst:.2f} % of its swing over the last "
                                   f"{DRIFT_WINDOW:g} s (limit {100 * DRIFT_FRACTION:g} %)")
     elif len(missing) < len(ESTIMATES):
         values["estimate_drift_max"] = math.nan
-        lines.append(f"  estimates settle: not judged (needs a run of at least {2 * DRIFT_WINDOW:g} s)")
+        lines.append(f"  [not judged] estimates settle (needs a run of at least {2 * DRIFT_WINDOW:g} s)")
     for key, column, limit, motor in (("T1_peak", "mrac.T_1", T1_LIMIT, "feedback motor"),
                                       ("T2_peak", "mrac.T_2", T2_LIMIT, "drive motor")):
         data = _column(results, column)
@@ -197,8 +197,8 @@ def compute(results: Any, system: Any = None) -> Metrics:
         values[key] = peak_t
         ok = peak_t <= limit
         where = float(time[int(np.argmax(np.abs(data)))])
-        lines.append(f"  peak |{column}| = {peak_t:.3f} N.m (at t = {where:.3f} s) vs {motor} limit "
-                     f"{limit:g} N.m: {_verdict(ok)}")
+        lines.append(f"  [{_verdict(ok)}] peak |{column}| = {peak_t:.3f} N.m (at t = {where:.3f} s) vs "
+                     f"{motor} limit {limit:g} N.m")
         if not ok:
             out.violations.append(f"{column}: peak {peak_t:.3f} N.m exceeds the {motor}'s {limit:g} N.m "
                                   f"at t = {where:.3f} s")
