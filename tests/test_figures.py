@@ -11,7 +11,11 @@ on short runs; each figure is checked on its matplotlib objects at the moment it
 * no axis label runs into another axes (its frame, tick labels or labels);
 * no point of any data line (sampled along its segments, in display coordinates) lies inside a
   legend drawn in the axes;
-* text written on a heat map's cells contrasts with the cell (WCAG contrast ratio >= 3).
+* text written on a heat map's cells contrasts with the cell (WCAG contrast ratio >= 3);
+* no text in an axes overlaps another or a data line, and no legend covers an axis label or a title;
+* every line a legend lists can be seen: no later line of at least its width runs within a pixel of
+  all its points (three coinciding curves show as one);
+* a panel whose curves are all flat says so ("never moved", "constant"): not a blank-looking plot.
 """
 
 from __future__ import annotations
@@ -71,6 +75,8 @@ def figure_problems(fig: Figure, name: str) -> list[str]:
         problems.append(f"{name}: no title")
     renderer = fig.canvas.get_renderer()
     problems += _label_collisions(fig, renderer, name)
+    problems += _text_overlaps(fig, renderer, name)
+    problems += _flat_panels(fig, name)
     for ax in fig.axes:
         if not ax.get_visible():
             continue
@@ -93,6 +99,7 @@ def figure_problems(fig: Figure, name: str) -> list[str]:
                 problems.append(f"{where}: {axis} label {label!r} has no unit")
         legend = ax.get_legend()
         if legend is not None and not hasattr(ax, "get_zlabel"):
+            problems += _hidden_lines(ax, fig.dpi, where)
             box = legend.get_window_extent(renderer)
             for line in ax.lines:
                 points = _line_points(line)
@@ -114,6 +121,89 @@ def figure_problems(fig: Figure, name: str) -> list[str]:
                     if ratio < 3.0:
                         problems.append(f"{where}: text {text.get_text()!r} contrast {ratio:.1f} on its cell")
     return problems
+
+
+def _solid(line: Line2D) -> bool:
+    return line.get_linestyle() in ("-", "solid")
+
+
+def _hidden_lines(ax: Axes, dpi: float, where: str) -> list[str]:
+    """Lines the legend lists that a later line (drawn over them, at least as wide, solid, opaque)
+    covers entirely: every point of the line within half the width difference (and a pixel) of it."""
+    from scipy.spatial import cKDTree
+
+    listed = {t.get_text() for t in ax.get_legend().get_texts()}
+    lines = [line for line in ax.lines if line.get_visible() and line.get_label() in listed
+             and len(line.get_xdata()) > 2]
+    drawn = sorted(lines, key=lambda line: (line.get_zorder(), ax.lines.index(line)))
+    found = []
+    for i, under in enumerate(drawn):
+        points = _line_points(under)
+        if not len(points):
+            continue
+        for over in drawn[i + 1:]:
+            if not _solid(over) or (over.get_alpha() or 1.0) < 0.7:
+                continue
+            spare = (over.get_linewidth() - under.get_linewidth()) * dpi / 72 / 2
+            if spare < 0 and _solid(under):
+                continue  # the line under is wider: it shows on both sides
+            distance, _ = cKDTree(_line_points(over)).query(points)
+            if distance.max() <= max(spare, 0.0) + 1.0:
+                found.append(f"{where}: the line {under.get_label()!r} is hidden under {over.get_label()!r} "
+                             "(the legend lists a line nobody can see)")
+                break
+    return found
+
+
+def _text_overlaps(fig: Figure, renderer, name: str) -> list[str]:
+    """Texts in an axes overlapping each other or the axes' data lines; legends over labels or titles."""
+    found = []
+    labels = [t for ax in fig.axes if ax.get_visible()
+              for t in (ax.xaxis.label, ax.yaxis.label, ax.title, ax._left_title, ax._right_title)
+              if t.get_text() and t.get_visible()]
+    if fig._suptitle is not None and fig._suptitle.get_text():
+        labels.append(fig._suptitle)
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        texts = [t for t in ax.texts if t.get_visible() and t.get_text().strip()]
+        boxes = [t.get_window_extent(renderer) for t in texts]
+        for i, (text, box) in enumerate(zip(texts, boxes, strict=True)):
+            for other, other_box in zip(texts[i + 1:], boxes[i + 1:], strict=True):
+                if box.overlaps(other_box):
+                    found.append(f"{name}: text {text.get_text()!r} overlaps text {other.get_text()!r}")
+            if hasattr(ax, "get_zlabel"):
+                continue
+            for line in ax.lines:
+                points = _line_points(line)
+                if len(points) and ((points[:, 0] > box.x0) & (points[:, 0] < box.x1)
+                                    & (points[:, 1] > box.y0) & (points[:, 1] < box.y1)).any():
+                    found.append(f"{name}: text {text.get_text()!r} lies over the line {line.get_label()!r}")
+        legend = ax.get_legend()
+        if legend is not None:
+            box = legend.get_window_extent(renderer)
+            for label in labels:
+                if box.overlaps(label.get_window_extent(renderer)):
+                    found.append(f"{name}: a legend covers the label {label.get_text()!r}")
+    return found
+
+
+def _flat_panels(fig: Figure, name: str) -> list[str]:
+    """A panel whose every data line is constant must say so, in its title, a text or the figure's
+    title ("never moved" / "constant")."""
+    said = " ".join([fig._suptitle.get_text() if fig._suptitle is not None else ""])
+    found = []
+    for ax in fig.axes:
+        curves = [np.asarray(line.get_ydata(), float) for line in ax.lines if len(line.get_ydata()) > 2]
+        if not ax.get_visible() or not curves or hasattr(ax, "get_zlabel"):
+            continue
+        if all(np.ptp(c[np.isfinite(c)]) == 0.0 for c in curves if np.isfinite(c).any()):
+            text = " ".join([said, *(ax.get_title(loc) for loc in ("center", "left", "right")),
+                             *(t.get_text() for t in ax.texts)])
+            if "never moved" not in text and "constant" not in text:
+                found.append(f"{name}: axes {ax.get_title() or ax.get_ylabel()!r}: every curve is flat "
+                             "and nothing says so")
+    return found
 
 
 def _label_collisions(fig: Figure, renderer, name: str) -> list[str]:
@@ -183,6 +273,28 @@ def test_the_checks_catch_what_they_should(checked, tmp_path: Path) -> None:
     plt.close(fig)
     assert any("contrast" in p for p in checked["heat.png"])
     assert any("colour bar label 'metric'" in p for p in checked["heat.png"])
+    # three curves on one another, two labels on one another and on a line, a legend over the
+    # x label, a flat panel that does not say so
+    fig, (ax, flat) = plt.subplots(2, 1, figsize=(6, 5))
+    t = np.linspace(0.0, 1.0, 200)
+    for label in ("target", "plant 1", "plant 2"):
+        ax.plot(t, np.sin(3 * t) + 1e-6 * len(label), label=label)
+    ax.text(0.5, np.sin(1.5), "t=0.50s")
+    ax.text(0.5, np.sin(1.5), "t=0.51s")
+    ax.set(title="angles", xlabel="time [s]", ylabel="angle [rad]")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.02))
+    flat.plot(t, 0 * t)
+    flat.set(title="estimate", xlabel="time [s]", ylabel="phi [1]")
+    fig.tight_layout()
+    fig.savefig(tmp_path / "coinciding.png")
+    plt.close(fig)
+    problems = checked["coinciding.png"]
+    assert any("'target' is hidden under 'plant 1'" in p for p in problems), problems
+    assert any("'plant 1' is hidden under 'plant 2'" in p for p in problems), problems
+    assert any("'t=0.50s' overlaps text 't=0.51s'" in p for p in problems), problems
+    assert any("lies over the line" in p for p in problems), problems
+    assert any("a legend covers the label 'time [s]'" in p for p in problems), problems
+    assert any("every curve is flat" in p for p in problems), problems
 
 
 def test_report_figures_of_both_systems(checked, tmp_path: Path) -> None:

@@ -166,6 +166,8 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
             ax.set_ylabel(labels.get(name, "clearance [m]"))
             if count:
                 ax.set_title(f"{count} interval(s) below zero (shaded)", fontsize=9, loc="right")
+            elif np.ptp(values) == 0.0:  # e.g. the clearance of a scenario without an obstacle
+                ax.set_title(f"constant {values[0]:.3g} along the run", fontsize=9, loc="right")
             _lap_lines(ax, time, laps)
         axes[0].set_title("measures of the actual arm along the run", loc="left")
         axes[-1].set_xlabel("time [s]")
@@ -182,9 +184,9 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
         grid = np.linspace(0.0, sc.contour.period, 400)
         nominal = np.array([sc.contour.point(float(v)) for v in grid])
         ax.plot(*nominal.T, "k--", lw=1.0, label="nominal contour")
+        if x is not None:  # under x_d: where the tip tracks tightly (the safe systems) x_d shows on it
+            ax.plot(*x.T, color="tab:orange", lw=2.5, alpha=0.8, label="x(t) (actual tip)")
         ax.plot(*x_d.T, color="tab:blue", lw=0.8, label="x_d(t) (planned, time-parameterized)")
-        if x is not None:
-            ax.plot(*x.T, color="tab:orange", lw=2.0, alpha=0.8, label="x(t) (actual tip)")
         for obstacle in sc.obstacles:
             if dim == 2:
                 ax.add_patch(plt.Circle(obstacle.center, obstacle.radius, color="0.3", alpha=0.6))
@@ -204,10 +206,13 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
                 picks.append(int(np.argmin(clearance)))
             picks.append(len(time) - 1)
             base = (0.0,) * dim
-            for k in dict.fromkeys(picks):
+            # each pose a shade of green, its time in the legend (labels beside the tips overlapped
+            # each other and the arm)
+            poses = list(dict.fromkeys(picks))
+            for shade, k in zip(np.linspace(0.35, 0.9, len(poses)), poses, strict=True):
                 points = np.array([base, *arm.link_points_t(tuple(q[k]))])
-                ax.plot(*points.T, "-o", color="tab:green", lw=2.0, ms=4, alpha=0.8)
-                ax.text(*points[-1], f" t={time[k]:.2f}s", fontsize=7)
+                ax.plot(*points.T, "-o", color=plt.cm.Greens(shade), lw=2.0, ms=4, alpha=0.9,
+                        label=f"arm at t = {time[k]:.2f} s")
         if dim == 2:
             ax.set_aspect("equal")
         else:
@@ -261,7 +266,7 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
     work = _get(results, C + "W")
     if work is not None:
         metrics = claims.compute(results, system)
-        fig, ax = plt.subplots(figsize=(8, 4))
+        fig, ax = plt.subplots(figsize=(10, 4))
         ax.plot(time, work, lw=1.4, label="W = int F^T dx dt (user on robot)")
         for name, label in (("W_d", "W_d = int F^T dx_d dt"), ("V_d", "V_d = m_d/2 |v_d|^2"),
                             ("D_d", "D_d = int v_d^T B v_d dt")):
@@ -274,7 +279,7 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
         ax.set_xlabel("time [s]")
         ax.set_ylabel("energy [J]")
         ax.set_title("passivity observer and the generator's energy balance (2.21)")
-        _legend_outside(ax, below=True)
+        _legend_outside(ax)  # beside: below the axes it covered the time axis's label
         save(fig, "passivity.png")
 
     thesis_name = str(system_name or "")

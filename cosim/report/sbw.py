@@ -69,13 +69,29 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
     angle_names = ("sbw_reference.theta_sw", "sbw_plant.theta_1", "sbw_plant.theta_2")
     angles = [(n, _get(results, n)) for n in angle_names]
     if any(a is not None for _, a in angles):
-        fig, ax = plt.subplots(figsize=(7, 3.2))
+        # the three angles coincide to a fraction of a line width: each its own style (a wide pale
+        # band, a dashed and a dotted line on it), and their differences in a panel of their own
+        fig, (ax, diff_ax) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True,
+                                          gridspec_kw={"height_ratios": [3, 2]})
+        styles = {"sbw_reference.theta_sw": {"color": "0.6", "lw": 4.0, "alpha": 0.6},
+                  "sbw_plant.theta_1": {"color": "C0", "lw": 1.5, "ls": "--"},
+                  "sbw_plant.theta_2": {"color": "C3", "lw": 1.2, "ls": ":"}}
         for label, data in angles:
             if data is not None:
-                ax.plot(t, data, label=label)
-        ax.set(xlabel="time [s]", ylabel="angle [rad]", title=f"{name}: target and plant angles")
+                ax.plot(t, data, label=label, **styles[label])
+        ax.set(ylabel="angle [rad]", title=f"{name}: target and plant angles")
         _legend_outside(ax)
         ax.grid(alpha=0.3)
+        values = dict(angles)
+        for (a, b), color in ((angle_names[:2], "C0"), (angle_names[1:], "C3")):
+            if values[a] is not None and values[b] is not None:
+                diff_ax.plot(t, 1e3 * (values[a] - values[b]), color=color, lw=1.0,
+                             label=f"{a.split('.')[1]} - {b.split('.')[1]}")
+        diff_ax.axhline(0.0, color="k", lw=0.5)
+        diff_ax.set(xlabel="time [s]", ylabel="difference [mrad]")
+        if diff_ax.lines[:-1]:
+            _legend_outside(diff_ax)
+        diff_ax.grid(alpha=0.3)
         save(fig, "tracking.png")
 
     theta_sw = _get(results, "sbw_reference.theta_sw")
@@ -124,7 +140,9 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
             continue
         cols = 5
         rows = (len(labels) + cols - 1) // cols
-        fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.4 * rows), squeeze=False, sharex=True)
+        fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.6 * rows + 0.9), squeeze=False,
+                                 sharex=True)
+        never = 0
         for ax in axes.flat:
             ax.set_visible(False)
         for i, data in series:
@@ -133,8 +151,12 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
             ax.plot(t, data, lw=1)
             ax.axvspan(t[-1] - claims.DRIFT_WINDOW, t[-1], color="0.85")
             drift = claims.estimate_drift(t, data)
-            ax.set_title(f"{prefix.split('.')[1]}[{i}] ~ {labels[i - 1]}\n"
-                         f"last 2 s: {100 * drift:.1f} % of swing", fontsize=8)
+            if np.ptp(data) == 0.0:  # a flat panel says so: not a plotting fault
+                never += 1
+                note = f"never moved (constant {data[0]:.3g})"
+            else:
+                note = f"last 2 s: {100 * drift:.1f} % of swing"
+            ax.set_title(f"{prefix.split('.')[1]}[{i}] ~ {labels[i - 1]}\n{note}", fontsize=8)
             unit = _unit(results, f"{prefix}[{i}]", "")
             if unit:  # each estimate has the unit of its plant parameter
                 ax.set_ylabel(f"[{unit}]", fontsize=8)
@@ -142,6 +164,7 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
                 ax.set_xlabel("time [s]", fontsize=8)
             ax.tick_params(labelsize=7)
             ax.grid(alpha=0.3)
-        fig.suptitle(f"{name}: estimates {prefix.split('.')[1]} (start 0)")
+        moved = f"; {never} of {len(series)} never moved in this run" if never else ""
+        fig.suptitle(f"{name}: estimates {prefix.split('.')[1]} (start 0{moved})")
         save(fig, file)
     return written
