@@ -227,9 +227,11 @@ def make_figures(results: Any, system: Any, out_dir: Path) -> list[Path]:
     e1 = _vector(results, C + "e_1", dim)
     if e1 is not None:
         fig, ax = plt.subplots(figsize=(8, 4))
+        # |e_1| a wide pale band under the components: where one component is all of the error the
+        # two coincide, and a thin black line drawn over it hid the component
+        ax.plot(time, np.linalg.norm(e1, axis=1), color="0.55", lw=3.5, alpha=0.6, label="|e_1|")
         for i in range(dim):
             ax.plot(time, e1[:, i], lw=0.9, label=f"e_1[{i + 1}]")
-        ax.plot(time, np.linalg.norm(e1, axis=1), "k", lw=1.2, label="|e_1|")
         _lap_lines(ax, time, laps)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("e_1 = x_d - x [m]")
