@@ -336,17 +336,23 @@ def time_axis(system: System, start_time: float | None, stop_time: float | None,
                          "shorten the run)")
     if start + step == start:
         raise InputError(f"step size {step!r} is below the resolution of the time {start!r}")
+    return start, stop, step
+
+
+def require_whole_steps(start: float, stop: float, step: float) -> None:
+    """Refuse (:class:`~cosim.errors.InputError`, naming the values and the nearest stop times) a run
+    from ``start`` to ``stop`` that is no whole number of ``step``: the command line's check, when its
+    user chose the times.  A fixed-step master has no shorter last step (libcosim's fixed-step
+    algorithm has none either; FMPy shortens it only for FMUs that can change their step), so such a
+    run would end before the asked stop time without a word.  :func:`simulate` itself runs the whole
+    steps that end at or before the stop time (an SSD's experiment, an API caller's stop time)."""
     steps = (stop - start) / step
-    if (start_time, stop_time, step_size) != (None, None, None) and not _whole(steps):
-        # a fixed-step master has no shorter last step (libcosim's has none either; FMPy shortens it
-        # only for FMUs that can change their step): a run that silently ends before the asked stop
-        # time would be worse than this error.  The SSD's own experiment keeps its whole steps.
+    if not _whole(steps):
         below, above = math.floor(steps), math.ceil(steps)
         raise InputError(f"stop time {stop!r} s is not a whole number of steps of {step!r} s from the start "
                          f"time {start!r} s ({steps:.4g} steps): stop at {start + below * step:.9g} or "
                          f"{start + above * step:.9g} s, or choose a step size that divides "
                          f"{stop - start:.9g} s")
-    return start, stop, step
 
 
 def _whole(ratio: float) -> bool:

@@ -84,18 +84,21 @@ def test_a_closed_pipe_ends_quietly(tmp_path: Path, reader: str) -> None:
 
 
 def test_stop_time_that_is_no_whole_number_of_steps_is_refused(tmp_path: Path, capsys) -> None:
-    """Chosen: an error naming both values (a fixed-step master has no shorter last step; the run used
-    to end at 0.9 s without a word)."""
+    """Chosen, on the command line: an error naming both values (a fixed-step master has no shorter last
+    step; the run used to end at 0.9 s without a word)."""
     ssp = msd_ssp(tmp_path / "m.ssp", stop=1.0, step=0.01)
     out = tmp_path / "o.csv"
     code, _, err = cli(capsys, "run", str(ssp), "--step-size", "0.3", "--stop-time", "1", "-o", str(out),
                        "-q")
     assert code == 2 and "0.3" in err and "1.0" in err and "0.9" in err and "1.2" in err, err
     assert not out.exists()
+    code, _, err = cli(capsys, "report", str(ssp), "--step-size", "0.3", "--stop-time", "1", "-o",
+                       str(tmp_path / "figures"))
+    assert code == 2 and "not a whole number of steps" in err, err
     from cosim.simulation import simulate
 
-    with pytest.raises(InputError, match="not a whole number of steps"):
-        simulate(ssp, stop_time=1.0, step_size=0.3)
+    # the Python API runs the whole steps up to the stop time (a computed stop time stays usable)
+    assert simulate(ssp, stop_time=1.0, step_size=0.3).time[-1] == pytest.approx(0.9)
     assert simulate(ssp, stop_time=1.2, step_size=0.3).time[-1] == pytest.approx(1.2)
 
 

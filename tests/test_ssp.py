@@ -142,7 +142,7 @@ def test_ssp_reading_applies_every_binding_in_order(tmp_path: Path) -> None:
     assert simulate(ssp)["spring.F"][0] == pytest.approx(-60.0)
     with pytest.raises(InputError, match=r"no parameter set 'stiff' \(available: none\)"):
         simulate(ssp, parameter_set="stiff")
-    with pytest.raises(InputError, match=r"--parameter-set '': name a parameter set"):
+    with pytest.raises(InputError, match=r"parameter_set '': name a parameter set"):
         simulate(ssp, parameter_set="")
 
 

@@ -51,6 +51,10 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"{args.results}: no column of {system.name}'s components "
                                  f"({', '.join(instances)}): the results of another system?")
         else:
+            if (args.stop_time, args.step_size) != (None, None):
+                from ..simulation import require_whole_steps, time_axis
+
+                require_whole_steps(*time_axis(system, None, args.stop_time, args.step_size))
             results = simulate(system, stop_time=args.stop_time, step_size=args.step_size,
                                parameter_set=args.parameter_set, set_values=parse_assignments(args.set),
                                quiet=True)

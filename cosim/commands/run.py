@@ -166,6 +166,10 @@ def run(args: argparse.Namespace) -> int:
     check_output(output, [args.system, args.rig, *args.parameters])
     system, owned = open_system(args.system, args.parameter_bindings)
     try:
+        if (args.start_time, args.stop_time, args.step_size) != (None, None, None):
+            from ..simulation import require_whole_steps, time_axis
+
+            require_whole_steps(*time_axis(system, args.start_time, args.stop_time, args.step_size))
         replace = rig_units(args.rig, system, output) if args.rig else None
         try:
             results = simulate(
