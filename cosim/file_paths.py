@@ -123,10 +123,11 @@ def output_folder(path: str | os.PathLike[str], what: str) -> Path:
     info = _stat(checked, what)
     if info is not None:
         if not stat.S_ISDIR(info.st_mode):
-            raise InputError(f"{what} {_shown(str(checked))}: {_kind(info.st_mode)}, expected a folder "
-                             "(or a new one) to write into")
+            raise InputError(f"{what} {_shown(str(checked))}: cannot write there: {_kind(info.st_mode)}, "
+                             "expected a folder (or a new one) to write into")
         if not os.access(checked, os.W_OK | os.X_OK):
-            raise InputError(f"{what} {_shown(str(checked))}: this folder is not writable")
+            raise InputError(f"{what} {_shown(str(checked))}: cannot write there: this folder is not "
+                             "writable")
         return checked
     _output_parent(checked, what)
     return checked

@@ -17,10 +17,8 @@ readings once were only sampled in the step, and Ecos showed it.)
 from __future__ import annotations
 
 import csv
-import importlib.util
 import os
 import re
-import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -28,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from system_packages import ecos_executable
 
 from cosim.export.systems import build_system, list_systems
 from cosim.simulation import simulate
@@ -40,16 +39,7 @@ TOL = 1e-6  # Ecos writes 6 decimals: rounding 5e-7
 
 @pytest.fixture(scope="module")
 def ecos(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    spec = importlib.util.find_spec("ecospy")  # not imported: its library needs libtbb12 in this process
-    assert spec is not None and spec.origin, "ecospy is missing (pip install -e '.[test]')"
-    shipped = Path(spec.origin).parent / "binaries" / "ecos"
-    exe = tmp_path_factory.mktemp("ecos") / "ecos"
-    shutil.copy2(shipped, exe)
-    exe.chmod(0o755)  # the wheel does not always keep the executable bit
-    probe = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=60)
-    assert probe.returncode == 0, f"ecos does not start (libtbb12 missing? .ci/run installs it): " \
-        f"{probe.stderr}"
-    return exe
+    return ecos_executable(tmp_path_factory.mktemp("ecos"))
 
 
 def run_ecos(exe: Path, ssp: Path, stop: float, step: float, workdir: Path,

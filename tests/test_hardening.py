@@ -219,6 +219,7 @@ def test_contour_expressions_have_bounded_cost(text: str) -> None:
         parse_contour(text)
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 def test_per_step_wall_clock_limit_ends_a_hung_python_unit(tmp_path: Path) -> None:
     from cosim.simulation import simulate
 
@@ -230,6 +231,7 @@ def test_per_step_wall_clock_limit_ends_a_hung_python_unit(tmp_path: Path) -> No
     assert len(out.read_text().splitlines()) == 7  # header, t = 0 .. 0.05 (the state the hung step had)
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 def test_run_wall_clock_limit(tmp_path: Path, capsys) -> None:
     ssp = msd_ssp(tmp_path / "long.ssp", stop=1e4, step=0.001)
     code, err = cli(capsys, "run", str(ssp), "-o", str(tmp_path / "long.csv"), "-q", "--max-wall-time", "0.5")
@@ -237,6 +239,7 @@ def test_run_wall_clock_limit(tmp_path: Path, capsys) -> None:
     assert (tmp_path / "long.csv").read_text().endswith("\n")
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 @pytest.mark.parametrize("writer", ["inline", "process"])
 def test_first_sigterm_ends_a_hung_run_in_bounded_time(tmp_path: Path, writer: str) -> None:
     """The unit blocks in a call that never returns (like a C FMU stuck in a driver): SIGTERM ends
@@ -395,6 +398,7 @@ print(time.perf_counter() - start, flush=True)
 """
 
 
+@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
 def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
     """A process killed inside a large write(2) to a file keeps a part of it, cut at a page
     boundary: the writer pipes each flush to an appender that writes whole frames only, so a
@@ -556,6 +560,9 @@ def test_file_size_limit_leaves_whole_rows_and_exit_1(tmp_path: Path, writer: st
     assert text.endswith("\n") and 0 < out.stat().st_size <= 1024 * 1024
     table = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
     assert table.shape[1] == 4 and len(table) > 100
+    # every whole row that fits is kept, not only whole flushes: the file ends within one row
+    # (4 numbers of at most 24 characters) of the limit
+    assert 1024 * 1024 - out.stat().st_size < 100
 
 
 def test_full_disk_leaves_whole_rows_and_exit_1(tmp_path: Path) -> None:
@@ -578,8 +585,46 @@ def test_full_disk_leaves_whole_rows_and_exit_1(tmp_path: Path) -> None:
         assert out.read_text().endswith("\n")
         table = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
         assert table.shape[1] == 4 and len(table) > 100
+        # every whole row that fits is kept, not only whole flushes: the disk is full up to a page
+        # (tmpfs allocates 4 KiB pages) and a row
+        assert 1200 * 1024 - out.stat().st_size < 4096 + 100
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+_ONE_FLUSH = """
+import resource, sys
+from cosim.engine.observers import CsvWriter, CsvWriterProcess
+from cosim.errors import SimulationError
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[3]), resource.RLIM_INFINITY))
+writer = (CsvWriterProcess if sys.argv[2] == "process" else CsvWriter)(sys.argv[1], flush_interval=1e9)
+writer.start(["i", "x"], {}, ["Integer", "Real"])
+for i in range(20_000):  # 20 000 rows, about 500 KB: one frame (no flush before finish)
+    writer.sample(i * 1e-3, [i, i / 7])
+try:
+    writer.finish()
+except SimulationError as exc:
+    print(exc)
+"""
+
+
+@pytest.mark.parametrize("writer", ["inline", "process"])
+def test_a_limit_smaller_than_one_flush_keeps_every_row_that_fits(tmp_path: Path, writer: str) -> None:
+    """The rows reach the file as frames (a flush's worth each); a write that fails in the middle of
+    a frame keeps the frame's rows that fit, so a file-size limit below one flush still keeps rows."""
+    out = tmp_path / "limited.csv"
+    limit = 64 * 1024
+    proc = subprocess.run([sys.executable, "-c", _ONE_FLUSH, str(out), writer, str(limit)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert str(out) in proc.stdout and "writing the results failed" in proc.stdout
+    text = out.read_text()
+    assert text.endswith("\n") and limit - 100 < len(text) <= limit
+    rows = text.splitlines()
+    assert rows[0] == "time,i,x" and len(rows) > 1000
+    for i, row in enumerate(rows[1:]):
+        t, n, x = row.split(",")
+        assert (float(t), int(n), float(x)) == (i * 1e-3, i, i / 7)
 
 
 # -- the exit-code promise --------------------------------------------------------------------------

@@ -83,14 +83,19 @@ def test_overrun_skips_missed_deadlines_without_catch_up() -> None:
     assert np.allclose(np.diff([4.5e-3, *wake]), [0.5e-3, 1e-3, 1e-3], atol=2e-6)
 
 
+@pytest.mark.serial  # the 1 kHz clock on the wall clock
 def test_real_clock_at_1khz() -> None:
     clock = RealTimeClock(1e-3)
     clock.start()
     for _ in range(300):
         clock.wait()
     stats = clock.stats()
-    assert stats.cycles == 300
-    assert abs(stats.median - 1e-3) < 0.1e-3
+    # properties that hold under any load (the median period is a figure of
+    # benchmarks/timing_figures.py: on a loaded machine a cycle may be late, by any amount):
+    # every deadline is met or skipped, never run twice, and no cycle starts before its deadline
+    assert stats.cycles == 300 and clock.index == 1 + 300 + clock.skipped
+    assert min(clock._lateness) >= 0.0
+    assert clock._wakes[-1] - clock._wakes[0] >= 0.3 - 1e-9
     assert any("p99" in line for line in stats.lines())
 
 

@@ -19,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="estimate unit parameters from measured data (CAN log, MDF4, CSV)",
         description="Identify the [identify] parameters of a time-series validation case (a case file or "
         "a bundled case such as rig_sbw_plant): least squares over the replay within the case's bounds, "
-        "95 %% intervals (white-noise and robust) and correlations from the Jacobian, a residual analysis "
+        "95 % intervals (white-noise and robust) and correlations from the Jacobian, a residual analysis "
         "(model adequate: yes/no), an optional structure choice, fit before/after; writes identified.ssv, "
         "estimates.csv and residuals.png, then validates the unit with the identified values.",
     )

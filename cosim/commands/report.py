@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from .output_paths import writable_folder
 from .parameter_options import add_parameter_options
 
 
@@ -24,8 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_parameter_options(p)
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
                    help="override a start value (repeatable)")
-    p.add_argument("--stop-time", type=float, default=None)
-    p.add_argument("--step-size", type=float, default=None)
+    p.add_argument("--stop-time", type=float, default=None, metavar="T",
+                   help="stop time of the run [s] (default the SSD's; not with --results)")
+    p.add_argument("--step-size", type=float, default=None, metavar="H",
+                   help="macro step of the run [s] (default the SSD's; not with --results)")
     p.set_defaults(func=run)
 
 
@@ -35,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from .run import parse_assignments
 
     default_dir = Path("results") / f"{Path(args.system).stem}_report"
-    out_dir = Path(args.output_dir) if args.output_dir else default_dir
+    out_dir = writable_folder(Path(args.output_dir) if args.output_dir else default_dir, "the report figures")
     system, owned = open_system(args.system, args.parameter_bindings)
     try:
         if args.results:
@@ -48,6 +51,10 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"{args.results}: no column of {system.name}'s components "
                                  f"({', '.join(instances)}): the results of another system?")
         else:
+            if (args.stop_time, args.step_size) != (None, None):
+                from ..simulation import require_whole_steps, time_axis
+
+                require_whole_steps(*time_axis(system, None, args.stop_time, args.step_size))
             results = simulate(system, stop_time=args.stop_time, step_size=args.step_size,
                                parameter_set=args.parameter_set, set_values=parse_assignments(args.set),
                                quiet=True)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .output_paths import writable_folder
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -46,8 +48,9 @@ def run(args: argparse.Namespace) -> int:
         # ssv:Parameter records: converted from their unit to the variable's once the unit is open
         overrides.update(parameters_for_instance(args.parameters, case.unit.instance))
     overrides.update(parse_set(args.set_values, case.unit.instance))
-    out_dir = make_output_folder(args.output_dir if args.output_dir is not None
-                                 else Path("build") / "validate" / case.name, "-o")
+    out_dir = writable_folder(make_output_folder(args.output_dir if args.output_dir is not None
+                                                 else Path("build") / "validate" / case.name, "-o"),
+                              "the validation results")
     data_path = args.data
     if data_path is None and case.rig_run is not None:
         # a bundled example whose data a bench run on the rig emulator makes (hil.bench)

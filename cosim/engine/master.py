@@ -352,7 +352,7 @@ class Master:
 
                     names = [f"{i}.{v.name}" for i, u in self.units.items() for v in u.variables.values()
                              if v.causality != "independent"]
-                    raise InputError(f"--record {p!r} matches no variable{did_you_mean(p, names)}")
+                    raise InputError(f"record {p!r} matches no variable{did_you_mean(p, names)}")
         for inst, vname in self.also_record:
             self.variable(inst, vname, where="recorded change")
             if (inst, vname) not in result:
