@@ -124,7 +124,8 @@ def test_console_token_bounds_pause_resume_and_stop(tmp_path: Path) -> None:
 def browser(tmp_path: Path) -> Any:
     chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
     if not (chromium and driver):
-        pytest.skip("Debian's chromium and chromium-driver are not installed (.ci/run installs them)")
+        pytest.fail("the console's browser test needs Debian's chromium and chromium-driver: "
+                    "sudo apt-get install -y chromium chromium-driver (.ci/run installs them)", pytrace=False)
     webdriver = pytest.importorskip("selenium.webdriver")
     from selenium.webdriver.chrome.service import Service
 
