@@ -150,7 +150,8 @@ def make_output_folder(path: str | os.PathLike[str], what: str) -> Path:
     try:
         checked.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"{what} {_shown(str(checked))}: cannot make the folder ({exc.strerror})") from None
+        raise InputError(f"{what} {_shown(str(checked))}: cannot write there: cannot make the folder "
+                         f"({exc.strerror})") from None
     return checked
 
 

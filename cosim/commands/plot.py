@@ -78,8 +78,11 @@ def plot_command(args: argparse.Namespace) -> int:
               "their axes say 'unit unknown'", file=sys.stderr)
     fig, axes = plt.subplots(len(groups), 1, sharex=True, figsize=(8, 2.4 * len(groups) + 0.6), squeeze=False)
     for ax, (unit, names) in zip(axes[:, 0], groups, strict=True):
-        for n in names:
-            ax.plot(results.time, results[n], label=n)
+        for k, n in enumerate(names):
+            # the first curve solid, each later one dashed over it (its own dash), so curves that
+            # coincide (mrac.T_1 and its demand where the clamp is idle) all stay visible
+            style = "-" if k == 0 else (0, (5.0, 1.5 + 1.5 * k))
+            ax.plot(results.time, results[n], label=n, linestyle=style, lw=1.6 if k == 0 else 1.2)
         ax.set_ylabel(f"[{unit}]" if unit else "[unit unknown]")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", borderaxespad=0.0)  # beside
