@@ -398,7 +398,7 @@ def _run(system: System, stop_time: float | None, step_size: float | None, start
         if pool is not None:
             units = pool.acquire()
         else:
-            from .units.provenance import isolated_instances
+            from .units.isolation_choice import isolated_instances
 
             isolated = isolated_instances(system, options.isolate if options else None, replace)
             memory = options.unit_memory_limit if options else None

@@ -226,7 +226,7 @@ def test_which_instances_are_isolated(tmp_path: Path) -> None:
     the third-party copy of a unit in a hand-made SSP; a replaced instance never."""
     from cosim.export.systems import resolve_system
     from cosim.ssp import load_ssp
-    from cosim.units.provenance import isolated_instances
+    from cosim.units.isolation_choice import isolated_instances
 
     with load_ssp(resolve_system("sbw_circle.ssp")) as system:
         assert isolated_instances(system, None) == set() == isolated_instances(system, "none")

@@ -29,6 +29,7 @@ from typing import Any
 from ..engine.component import Reader, Unit, Variable, Writer, enumeration_items
 from ..errors import InputError, SimulationError
 from .elf_check import check_shared_library
+from .start_values import typed_start
 
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
@@ -157,7 +158,7 @@ def _summary(md: Any) -> dict[str, Any]:
             causality=sv.causality or "local",
             variability=sv.variability or ("continuous" if sv.type == "Real" else "discrete"),
             unit=unit,
-            start=_typed_start(sv.type, sv.start),
+            start=typed_start(sv.type, sv.start),
             description=sv.description or "",
             initial=sv.initial,
             items=enumeration_items(sv.declaredType) if sv.type == "Enumeration" else (),
@@ -297,7 +298,7 @@ class FmuFile:
         self.elements: dict[str, Any] = {}
         summary = None if b'fmiVersion="3.0"' in head else model_summary_cache.read(head)
         if summary is None and b'fmiVersion="3.0"' in head:  # not cached: the summary holds the arrays
-            from .fmu3_unit import summary3
+            from .fmu3_summary import summary3
 
             md = self._model_description = self._parse()
             self._check_kind(md.fmiVersion, md.coSimulation is not None)
@@ -378,21 +379,6 @@ def check_model_identifier(identifier: str, fmu: Path) -> str:
         raise InputError(f"{fmu}: modelIdentifier {shown} is not a valid C identifier (FMI 2.0: the "
                          "shared library's plain file name, no path); refused")
     return identifier
-
-
-def _typed_start(vtype: str, start: Any) -> Any:
-    if start is None:
-        return None
-    try:
-        if vtype == "Real":
-            return float(start)
-        if vtype in ("Integer", "Enumeration"):
-            return int(start)
-        if vtype == "Boolean":
-            return start in (True, "true", "1", 1)
-    except (TypeError, ValueError):
-        return start
-    return start
 
 
 def _platform_folder() -> str:

@@ -17,7 +17,7 @@ files live in a folder of its own inside this process's extraction root, removed
 closed (also after a crash, and by a hard stop with the rest).
 
 Which instances run out of process is the run's *isolation* (``cosim run --isolate``,
-:func:`cosim.units.provenance.isolated_instances`): ``auto`` (the default) isolates every FMU this
+:func:`cosim.units.isolation_choice.isolated_instances`): ``auto`` (the default) isolates every FMU this
 checkout did not build (:func:`cosim.units.provenance.built_by_this_project`), ``all``, ``none``, or
 instance names.
 """

@@ -22,14 +22,10 @@ import json
 import os
 import re
 import zipfile
-from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ..errors import InputError
-
-if TYPE_CHECKING:
-    from .fmu_unit import FmuFile
 
 #: zip comment prefix that marks an FMU/SSP written by this builder
 STAMP_PREFIX = b"haptic-cosim-build "
@@ -39,7 +35,7 @@ LOADERS = ("auto", "binary", "python")
 _SLAVE_MODULE = "slavemodule.txt"
 
 
-def slave_module_name(fmu: FmuFile) -> str | None:
+def slave_module_name(fmu: Any) -> str | None:
     """The module a pythonfmu FMU's binary imports, or None when ``fmu`` is no pythonfmu FMU."""
     marker = Path(fmu.unzip_dir) / "resources" / _SLAVE_MODULE
     try:
@@ -82,7 +78,7 @@ def is_recorded(digest: str | None) -> bool:
     return (registry_folder() / digest).is_file()
 
 
-def built_by_this_project(fmu: FmuFile) -> bool:
+def built_by_this_project(fmu: Any) -> bool:
     """True when ``fmu`` is a pythonfmu FMU whose archive is byte for byte one this checkout's
     ``cosim build`` wrote (its SHA-256 is in the build registry); the build stamp alone is not enough."""
     if fmu.path.is_dir() or slave_module_name(fmu) is None:
@@ -90,7 +86,7 @@ def built_by_this_project(fmu: FmuFile) -> bool:
     return is_recorded(getattr(fmu, "digest", None))
 
 
-def choose_direct(fmu: FmuFile, loader: str) -> bool:
+def choose_direct(fmu: Any, loader: str) -> bool:
     """Whether ``loader`` runs ``fmu`` on the direct path (InputError for an unknown loader)."""
     if loader == "binary":
         return False
@@ -102,49 +98,6 @@ def choose_direct(fmu: FmuFile, loader: str) -> bool:
                              f"(no resources/{_SLAVE_MODULE}); use auto or binary")
         return True
     raise InputError(f"unknown unit loader {loader!r} (choose from {', '.join(LOADERS)})")
-
-
-def isolated_instances(system: Any, isolate: str | Iterable[str] | None,
-                       replaced: Iterable[str] = ()) -> set[str]:
-    """The instances of ``system`` whose FMUs run out of process under ``isolate`` (never one of
-    ``replaced``: a rig or stand-in takes its place).
-
-    ``isolate``: None or ``"auto"`` (every FMU this checkout did not build: a third-party FMU),
-    ``"all"``, ``"none"``, ``"A,B"`` or a collection of instance names (an unknown name is an
-    :class:`~cosim.errors.InputError` naming the components).  Components without an FMU (a Python
-    stand-in) always run in-process.
-    """
-    from .fmu_unit import FmuFile
-
-    skip = set(replaced)
-    fmu_components = {name: comp for name, comp in system.components.items()
-                      if comp.factory is None and comp.source is not None and name not in skip}
-    if isolate is None or isolate == "auto":
-        chosen = set()
-        for name, comp in fmu_components.items():
-            if comp.fmu is None:
-                comp.fmu = FmuFile(comp.source)
-            if not built_by_this_project(comp.fmu):
-                chosen.add(name)
-        return chosen
-    if isolate == "all":
-        return set(fmu_components)
-    if isolate == "none":
-        return set()
-    names = [n.strip() for n in isolate.split(",")] if isinstance(isolate, str) else list(isolate)
-    if not names or any(not n for n in names):
-        raise InputError(f"--isolate {isolate!r}: name instances (A,B) or choose auto, all or none")
-    for name in names:
-        if name not in system.components:
-            from ..spelling import did_you_mean
-
-            known = ", ".join(sorted(system.components))
-            raise InputError(f"--isolate: no component {name!r} in {system.path or system.name}"
-                             f"{did_you_mean(name, system.components)} (components: {known})")
-        if name not in fmu_components:
-            raise InputError(f"--isolate: component {name!r} is no FMU here (a stand-in or the rig takes its "
-                             "place): it cannot run in a worker process")
-    return set(names)
 
 
 def read_stamp(archive: Path) -> dict[str, Any] | None:
