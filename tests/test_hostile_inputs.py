@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from ssp_factory import msd_ssp
 
 from cosim.cli import main
+from cosim.sweep.execute import close_systems
 
 COMMANDS = ("run", "inspect", "plot", "report", "plan", "validate", "sweep")
 FAST = settings(max_examples=int(os.environ.get("HOSTILE_EXAMPLES", "4")), deadline=None,
@@ -82,13 +83,13 @@ def check_promise(argv_for: Callable[[Path], list[str]], assets: dict[str, Path]
         for p in work.rglob("*"):
             top = p.relative_to(work).parts[0]
             assert top in ("out", "results", "build", "tmp"), (argv, p)
-        from cosim.sweep.execute import close_systems
-
         close_systems()  # the serial sweep's per-process system cache (closed at exit otherwise)
         leftovers = [p.name for p in tmp.iterdir() if not p.name.startswith("cosim_fmus_")]
         assert not leftovers, (argv, leftovers)
         assert _snapshot(assets["ssp"].parent) == before_assets, argv  # inputs untouched
     finally:
+        # also after a failed example: a cached system would hold files of this work folder, which goes
+        close_systems()
         monkeypatch.undo()
         shutil.rmtree(work, ignore_errors=True)
 
@@ -252,6 +253,26 @@ def test_costly_expressions(command: str, assets, capsys, monkeypatch, text) -> 
         return [*args, f"--title={text}"] if command == "plot" else args
 
     check_promise(argv, assets, capsys, monkeypatch)
+
+
+@pytest.mark.parametrize("text", ["mass.x % 0", "mass.x[10**20]", "mass.x"])
+def test_a_metric_that_fails_every_run_is_one_error_line(assets, capsys, monkeypatch, text) -> None:
+    """A metric that parses but cannot give one number in any run: exit 1, every row kept with its
+    reason, and one ``cosim sweep: error:`` line that says so (it printed only the summary on stdout;
+    found by the random examples of test_costly_expressions)."""
+    kept: list[str] = []
+
+    def argv(work: Path) -> list[str]:
+        kept.append(str(work / "out" / "s.csv"))
+        return [*base_argv("sweep", assets, work), "--metric", f"m={text}"]
+
+    check_promise(argv, assets, capsys, monkeypatch)
+    code = main([*base_argv("sweep", assets, Path(tempfile.mkdtemp(dir=assets["ssp"].parent.parent))),
+                 "--metric", f"m={text}"])
+    err = capsys.readouterr().err
+    assert code == 1
+    [line] = [x for x in err.splitlines() if ": error: " in x]
+    assert line.startswith("cosim sweep: error: every run failed (2): InputError: metric m: "), line
 
 
 def test_every_command_leaves_no_temporary_folder(tmp_path: Path, assets) -> None:

@@ -188,4 +188,11 @@ def run(args: argparse.Namespace) -> int:
                         fresh=args.fresh, retry_failed=args.retry_failed, progress=not args.quiet)
     for line in summary.lines():
         print(line)
-    return 1 if summary.ok == 0 and summary.failed else 0
+    if summary.ok == 0 and summary.failed:
+        # every run failed: one error line, as every other failing command gives (the rows keep each reason)
+        reason, count = max(summary.errors.items(), key=lambda kv: kv[1], default=("no reason recorded", 0))
+        more = "" if count == summary.failed else f" ({count} with this reason; the others in {output})"
+        print(f"cosim sweep: error: every run failed ({summary.failed}): {reason[:300]}{more}",
+              file=sys.stderr)
+        return 1
+    return 0
