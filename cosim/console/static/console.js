@@ -7,7 +7,8 @@ let info = null;
 const series = [];   // per signal: {name, t: [], v: [], canvas}
 let latestTime = null;
 let dirty = false;
-let received = 0;    // stream messages taken in (the browser test reads it)
+let received = 0;
+let drawn = 0;    // stream messages taken in (the browser test reads it)
 
 function fmt(x, digits = 6) {
   if (x === null || x === undefined) return "-";
@@ -157,6 +158,7 @@ window.addEventListener("resize", () => { sizes = null; dirty = true; });
 function draw() {
   if (dirty && latestTime !== null) {
     dirty = false;
+    drawn += 1;
     const t1 = latestTime, t0 = t1 - info.window;
     if (sizes === null) sizes = series.map((s) => [s.canvas.clientWidth, s.canvas.clientHeight]);
     for (let k = 0; k < series.length; k++) {
@@ -207,4 +209,5 @@ async function main() {
   requestAnimationFrame(draw);
 }
 window.consoleReceived = () => received;
+window.consoleDrawn = () => drawn;
 main();
