@@ -6,10 +6,11 @@ Routes (each needs ``?token=...`` or the ``X-Console-Token`` header; 403 without
     the page and its script and style (``static/``: nothing from the internet);
 ``GET /api/info``
     signals, their units, the tunable parameters (unit, bounds, start value), the run's time axis;
+    answered once the run's units are initialized (503 after ``READY_WAIT`` s: the page asks again);
 ``GET /api/stream``
-    server-sent events, 25 a second: new samples of the plotted signals, the run state (time,
-    real-time factor, overruns, pause), the rig's safety state and latched faults, the tunable
-    parameters' current values, the changes so far;
+    server-sent events, 25 a second: new samples of the plotted signals and the run state (time,
+    real-time factor, overruns, pause) in each; the rig's safety state and latched faults, the fault
+    columns, the tunable parameters' current values and the changes so far when they change;
 ``POST /api/set`` ``{"name": "mrac.k_1", "value": 6}``
     a parameter change: checked (tunable, finite, within its bounds) and applied before the next
     macro step; the answer is the change as the events sidecar records it, or 400 with the reason;
@@ -35,6 +36,8 @@ REFRESH_HZ = 25.0
 _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
           ".css": "text/css; charset=utf-8", ".png": "image/png"}
 MAX_BODY = 4096
+#: how long ``/api/info`` waits for the run to finish initializing before answering 503 [s]
+READY_WAIT = 10.0
 
 
 def _finite(value: Any) -> Any:
@@ -121,7 +124,11 @@ class _Handler(BaseHTTPRequestHandler):
         elif url.path.startswith("/static/"):
             self._file(url.path[len("/static/"):])
         elif url.path == "/api/info":
-            self._send(HTTPStatus.OK, _json(self.console.info()))
+            if self.console.ready.wait(READY_WAIT):
+                self._send(HTTPStatus.OK, _json(self.console.info()))
+            else:  # the page asks again
+                self._send(HTTPStatus.SERVICE_UNAVAILABLE, _json({"ok": False, "error": "the run is still "
+                                                                  "initializing its units"}))
         elif url.path == "/api/state":
             self._send(HTTPStatus.OK, _json(self.console.snapshot(0)[1]))
         elif url.path == "/api/stream":
@@ -183,16 +190,18 @@ class _Handler(BaseHTTPRequestHandler):
         self.close_connection = True
         after = 0
         period = 1.0 / REFRESH_HZ
-        sent_params: Any = None
+        sent: dict[str, Any] = {}
         sent_events = -1
+        due = time.monotonic()
         try:
             while True:
                 ends = self.server_closing.is_set()
                 after, data = self.console.snapshot(after)
-                if data["params"] == sent_params:
-                    del data["params"]  # unchanged since the last message
-                else:
-                    sent_params = data["params"]
+                for key in ("params", "safety", "faults"):
+                    if key in sent and data[key] == sent[key]:
+                        del data[key]  # unchanged since the last message
+                    else:
+                        sent[key] = data[key]
                 if data["events_total"] == sent_events:
                     del data["events"]  # no new change
                 else:
@@ -201,6 +210,8 @@ class _Handler(BaseHTTPRequestHandler):
                 self.wfile.flush()
                 if ends:
                     return
-                self.server_closing.wait(period)
+                # REFRESH_HZ messages a second whatever each one took; behind by more than one: no burst
+                due = max(due + period, time.monotonic())
+                self.server_closing.wait(due - time.monotonic())
         except (BrokenPipeError, ConnectionResetError, OSError):
             return

@@ -58,7 +58,12 @@ class Console:
         self._paused = False
         self._stop = False
         self._resume = threading.Event()
+        #: set once the run's columns and signals are known (the observer's start) or the run has ended:
+        #: the page's first request may come while the units still initialize
+        self.ready = threading.Event()
         self.rows: deque[tuple[int, float, tuple[float, ...]]] = deque(maxlen=4 * WINDOW_POINTS)
+        #: every stride-th sample goes into rows (set by attach from the window and the step)
+        self.stride = 1
         self.latest: tuple[float, Any] | None = None
         self.seq = 0
         self.columns: list[str] = []
@@ -144,6 +149,7 @@ class Console:
         self._fault_index = {c: columns.index(c) for c in self.faults}
         self._count = 0
         self.state = "running"
+        self.ready.set()
 
     def sample(self, time_: float, values: Any, force: bool = False) -> None:
         self.latest = (time_, values)
@@ -159,6 +165,7 @@ class Console:
     def finish(self) -> None:
         if self.state not in ("failed",):
             self.state = "finished"
+        self.ready.set()
         self._drain("the run has ended")
 
     def ended(self, failure: BaseException | None) -> None:
@@ -168,6 +175,7 @@ class Console:
             self.error = str(failure) or type(failure).__name__
         elif self.state != "failed":
             self.state = "finished"
+        self.ready.set()
         self._drain("the run has ended")
 
     # -- manipulator -----------------------------------------------------------------------------------
@@ -254,22 +262,25 @@ class Console:
         return request.result
 
     def info(self) -> dict[str, Any]:
+        units_of = getattr(self, "units_of", {})  # none yet: the run ended before its first step
         return {"title": self.title, "signals": self.signals,
-                "units": {s: self.units_of.get(s) for s in self.signals}, "params": self.params,
+                "units": {s: units_of.get(s) for s in self.signals}, "params": self.params,
                 "faults": self.faults, "window": self.window, "start": self.sim_start, "stop": self.stop_time,
-                "step": self.step, "token_required": True}
+                "step": self.step, "points": self.rows.maxlen, "token_required": True}
 
     def snapshot(self, after: int) -> tuple[int, dict[str, Any]]:
         """New rows after sequence number ``after``, and the run's state."""
-        # the new rows as one little-endian float64 array (time, then the signals): no float formatting
+        # the new rows as one little-endian float64 array (time, then the signals): no float formatting.
+        # list() copies the deque in one C call (the loop cannot append meanwhile); sequence numbers are
+        # consecutive, so the new rows are its last ``seq - after``: Python work only for those
+        rows = list(self.rows)
+        last = rows[-1][0] if rows else after
         flat = array("d")
-        for seq, t, v in list(self.rows):
-            if seq > after:
-                flat.append(t)
-                flat.extend(v)
+        for _, t, v in rows[len(rows) - min(max(last - after, 0), len(rows)):]:
+            flat.append(t)
+            flat.extend(v)
         if sys.byteorder != "little":
             flat.byteswap()
-        last = self.seq
         latest = self.latest
         state: dict[str, Any] = {"state": self.state, "error": self.error, "time": None, "rtf": None,
                                  "overruns": getattr(self.pacer, "overruns", 0) if self.pacer else 0,
@@ -291,11 +302,10 @@ class Console:
                        for r in list(getattr(monitor, "history", []) or [])]
             safety.append({"unit": inst, "armed": bool(getattr(monitor, "armed", False)),
                            "fault": getattr(fault, "name", str(fault)), "latched": history})
-        state["safety"] = safety
-        state["faults"] = faults
         events = self.changes.entries() if self.changes is not None else []
         return last, {"rows": base64.b64encode(flat.tobytes()).decode(), "width": 1 + len(self.signals),
-                      "state": state, "params": params, "events": events[-50:], "events_total": len(events)}
+                      "state": state, "safety": safety, "faults": faults, "params": params,
+                      "events": events[-50:], "events_total": len(events)}
 
     def close(self) -> None:
         if self.server is not None and self.linger > 0:
