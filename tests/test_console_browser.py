@@ -170,6 +170,20 @@ def test_console_in_headless_chromium(tmp_path: Path, browser: Any) -> None:
         wait_for(lambda: last_time() > first + 0.2, what="the plot to advance")
         assert int(label.get_attribute("data-points") or 0) > 10
 
+        # frames only for new samples (no idle animation loop), and none while the tab is hidden (headless
+        # Chromium keeps its tabs visible: the page is told it is hidden as a browser tells it)
+        counters = "return [window.consoleReceived(), window.consoleDrawn()]"
+        received, drawn = browser.execute_script(counters)
+        assert 0 < drawn <= received + 2  # + a resize's or a visibility change's frame
+        visibility = ("Object.defineProperty(document, 'visibilityState', {configurable: true, "
+                      "get: () => '%s'}); document.dispatchEvent(new Event('visibilitychange'));")
+        browser.execute_script(visibility % "hidden")
+        hidden_at = browser.execute_script(counters)
+        wait_for(lambda: browser.execute_script(counters)[0] > hidden_at[0] + 5, what="messages while hidden")
+        assert browser.execute_script(counters)[1] == hidden_at[1]
+        browser.execute_script(visibility % "visible")
+        wait_for(lambda: browser.execute_script(counters)[1] > hidden_at[1], what="frames once shown again")
+
         row = browser.find_element(By.CSS_SELECTOR, 'tr[data-name="mrac.k_1"]')
         field, button = row.find_element(By.TAG_NAME, "input"), row.find_element(By.TAG_NAME, "button")
         message = browser.find_element(By.ID, "message")

@@ -183,15 +183,17 @@ window.addEventListener("resize", () => { sized = false; wantFrame(); });
 
 function frame(now) {
   frameWanted = false;
-  if (latestTime === null) return;
-  drawn += 1;
-  if (!sized) {
-    for (const s of series) { s.w = s.canvas.clientWidth; s.h = s.canvas.clientHeight; }
-    sized = true;
+  if (document.visibilityState !== "visible") return;  // hidden since the frame was asked for
+  if (latestTime !== null) {
+    drawn += 1;
+    if (!sized) {
+      for (const s of series) { s.w = s.canvas.clientWidth; s.h = s.canvas.clientHeight; }
+      sized = true;
+    }
+    const t1 = latestTime, t0 = t1 - info.window;
+    for (const s of series) drawSeries(s, t0, t1);
   }
-  const t1 = latestTime, t0 = t1 - info.window;
-  for (const s of series) drawSeries(s, t0, t1);
-  if (now - clockShown >= CLOCK_PERIOD) {
+  if (now - clockShown >= CLOCK_PERIOD && lastState !== null) {
     clockShown = now;
     const st = lastState;
     setText($("time"), fmt(st.time, 5));
@@ -206,9 +208,8 @@ function frame(now) {
 
 // a y range that holds [lo, hi] with a margin, and stays while the data fills most of it
 function fitRange(s, lo, hi) {
-  const span = s.hi - s.lo;
-  if (lo >= s.lo && hi <= s.hi && (hi - lo) > 0.5 * span) return;
   if (hi - lo < 1e-12) { hi += 0.5 * (Math.abs(hi) || 1); lo -= 0.5 * (Math.abs(lo) || 1); }
+  if (lo >= s.lo && hi <= s.hi && hi - lo > 0.4 * (s.hi - s.lo)) return;
   const pad = 0.1 * (hi - lo);
   s.lo = lo - pad; s.hi = hi + pad;
   s.loText = fmt(s.lo, 4); s.hiText = fmt(s.hi, 4);
