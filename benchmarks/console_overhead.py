@@ -6,19 +6,21 @@ client attached (headless Chromium through Selenium when Debian's chromium-drive
 server-sent-events reader in another process, which asks the server for the same work):
 without / with / without / with ... (``--repeats`` pairs), all in this one process at its one priority.
 A timing manipulator notes the wall clock at the start of every macro step; the period error is the
-wall interval between two step starts minus the step, over the run after its first ``--warmup``
-seconds (the page's loading).  Printed for each run: median, p99 and max |period error|, the pacer's
-overruns, the loop thread's CPU, and with the console the CPU time per second of the console's server
-threads (this process's CPU minus the loop thread's) and of the client's processes (Chromium's
-browser, renderer, GPU and other processes, from /proc/<pid>/stat utime+stime), the stream messages
-the page took in and the frames it drew.  Then the median of each kind's p99s and the verdict::
+wall interval between two step starts minus the step, counted after the first ``--warmup`` seconds of
+each run (the page loads and fills its rolling window: its steady state).
+
+Printed for each run: median, p99 and max |period error|, the pacer's overruns, the loop thread's
+CPU; with the console also the CPU time per second of the console's server threads (this process's
+CPU minus the loop thread's) and of the client's processes (Chromium's browser, renderer, GPU and
+other processes: /proc/<pid>/stat utime+stime), the stream messages the page took in and the frames
+it drew per second.  Then the median of each kind's p99s and the verdict::
 
     p99 with / without = X.XX (limit 2.00); overruns added: N; met | not met
 
-``overruns added`` is the sum of the with-runs' overruns minus that of the without-runs'.
+``overruns added``: the with-runs' overruns minus the without-runs' (summed).
 
-    python benchmarks/console_overhead.py [--system sbw_circle_rig.ssp] [--seconds 6] [--repeats 3]
-        [--client auto|chromium|sse|blank] [--pin]
+    python benchmarks/console_overhead.py [--system sbw_circle_rig.ssp] [--seconds 4] [--warmup 5]
+        [--repeats 3] [--client auto|chromium|sse|blank] [--pin]
 
 ``--pin`` puts the loop's process on core 0 and the browser on core 1 (``os.sched_setaffinity``, as a
 rig PC would be set up); the default measurement is without pinning.  The machine may be shared: the
@@ -57,6 +59,7 @@ print(n)
 """
 _TICK = os.sysconf("SC_CLK_TCK")
 LIMIT = 2.0  # the acceptance item: p99 with the console within 2x of without
+WINDOW = 5.0  # the console's rolling window [s] (cosim run's default)
 
 
 # -- CPU time from /proc -------------------------------------------------------------------------------
@@ -250,7 +253,7 @@ class Browser:
 
 def measure(system: str, seconds: float, warmup: float, with_console: bool, client: str,
             core: int | None) -> Run:
-    console = Console(window=5.0) if with_console else None
+    console = Console(window=WINDOW) if with_console else None
     browser: Browser | None = None
     reader: subprocess.Popen[str] | None = None
     cpu = ClientCpu(None)
@@ -328,9 +331,10 @@ def load() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--system", default="sbw_circle_rig.ssp")
-    parser.add_argument("--seconds", type=float, default=6.0, help="timed seconds of each run (default 6)")
-    parser.add_argument("--warmup", type=float, default=1.0,
-                        help="seconds at each run's start left out (the page loads; default 1)")
+    parser.add_argument("--seconds", type=float, default=4.0, help="timed seconds of each run (default 4)")
+    parser.add_argument("--warmup", type=float, default=WINDOW,
+                        help="seconds at each run's start left out: the page loads and fills its rolling "
+                             f"window (default {WINDOW:g}, the window)")
     parser.add_argument("--repeats", type=int, default=3, help="pairs of runs, without then with (default 3)")
     parser.add_argument("--client", choices=("auto", "chromium", "sse", "blank"), default="auto",
                         help="what reads the console: headless Chromium (auto: when installed), an SSE "
