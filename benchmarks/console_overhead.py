@@ -187,6 +187,7 @@ class Run:
     client_cpu: dict[str, float] = field(default_factory=dict)
     received: int | None = None
     drawn: int | None = None
+    plots: int | None = None  # plots on the page at the end (0: it drew nothing, the figure says nothing)
     seconds: float = 0.0
     page_seconds: float = 0.0  # since the client attached (the page's counters count from there)
 
@@ -204,6 +205,8 @@ class Run:
                 text += f"; {self.received / self.page_seconds:.1f} stream messages/s"
             if self.drawn is not None:
                 text += f", {self.drawn / self.page_seconds:.1f} frames drawn/s"
+            if self.plots is not None:
+                text += f" of {self.plots} plots" if self.plots else " (NO PLOTS ON THE PAGE: no measurement)"
         return text
 
 
@@ -300,6 +303,8 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
                         run.received = int(browser.driver.execute_script("return window.consoleReceived()"))
                         run.drawn = int(browser.driver.execute_script(
                             "return window.consoleDrawn ? window.consoleDrawn() : null") or 0) or None
+                        run.plots = int(browser.driver.execute_script(
+                            "return document.querySelectorAll('.plot').length"))
                     except Exception:  # noqa: BLE001 - the page's counters are extras
                         pass
                 if console is not None:
