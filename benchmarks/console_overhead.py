@@ -6,8 +6,8 @@ client attached (headless Chromium through Selenium when Debian's chromium-drive
 server-sent-events reader in another process, which asks the server for the same work):
 without / with / without / with ... (``--repeats`` pairs), all in this one process at its one priority.
 A timing manipulator notes the wall clock at the start of every macro step; the period error is the
-wall interval between two step starts minus the step, counted after the first ``--warmup`` seconds of
-each run (the page loads and fills its rolling window: its steady state).
+wall interval between two step starts minus the step, counted (as the pacer's overruns) after the
+first ``--warmup`` seconds of each run (the page loads and fills its rolling window: its steady state).
 
 Printed for each run: median, p99 and max |period error|, the pacer's overruns, the loop thread's
 CPU; with the console also the CPU time per second of the console's server threads (this process's
@@ -20,10 +20,11 @@ it drew per second.  Then the median of each kind's p99s and the verdict::
 ``overruns added``: the with-runs' overruns minus the without-runs' (summed).
 
     python benchmarks/console_overhead.py [--system sbw_circle_rig.ssp] [--seconds 4] [--warmup 5]
-        [--repeats 3] [--client auto|chromium|sse|blank] [--pin]
+        [--repeats 3] [--client auto|chromium|sse|blank] [--pin] [--browser-nice N]
 
 ``--pin`` puts the loop's process on core 0 and the browser on core 1 (``os.sched_setaffinity``, as a
-rig PC would be set up); the default measurement is without pinning.  The machine may be shared: the
+rig PC would be set up), ``--browser-nice N`` runs the browser below the loop's priority; the
+default measurement does neither.  The machine may be shared: the
 load average is printed before and after, and a figure taken at a load above the core count says
 what the machine gave at that moment, not what the console costs on a quiet one.
 """
@@ -93,6 +94,20 @@ def descendants(root: int) -> list[int]:
     return found
 
 
+def renice(pids: list[int], niceness: int) -> None:
+    """Every thread of ``pids`` to ``niceness`` (Linux's nice is a thread's; new ones inherit it)."""
+    for pid in pids:
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                os.setpriority(os.PRIO_PROCESS, int(tid), niceness)
+            except OSError:
+                pass
+
+
 def process_kind(pid: int) -> str:
     """browser, renderer, gpu, utility (network, storage), chromedriver, other (zygote, ...) or python (the
     SSE reader)."""
@@ -155,11 +170,17 @@ class _StepClock:
         self.walls: list[float] = []
         self.first_timed: int | None = None
         self.begun: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.pacer: Any = None
+        self.overruns_before = 0  # the pacer's overruns during the warm-up
+
+    def watch(self, pacer: Any, stats: Any) -> None:
+        self.pacer = pacer
 
     def step_commencing(self, t: float) -> None:
         if self.first_timed is None and t >= self.warmup - 1e-9:
             self.client.begin()  # a few small /proc reads; this step's interval is left out
             self.begun = (time.perf_counter(), *own_cpu())
+            self.overruns_before = getattr(self.pacer, "overruns", 0)
             self.first_timed = len(self.walls) + 1
         self.walls.append(time.perf_counter())
 
@@ -255,7 +276,7 @@ class Browser:
 
 
 def measure(system: str, seconds: float, warmup: float, with_console: bool, client: str,
-            core: int | None) -> Run:
+            core: int | None, browser_nice: int = 0) -> Run:
     console = Console(window=WINDOW) if with_console else None
     browser: Browser | None = None
     reader: subprocess.Popen[str] | None = None
@@ -265,6 +286,8 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
         browser = Browser.launch(core)
         if browser is not None:
             cpu = browser.cpu
+            if browser_nice:
+                renice(descendants(browser.driver.service.process.pid), browser_nice)
             time.sleep(1.0)  # its start-up's tail, before the run
     if console is not None:
         shown = "on about:blank beside it" if client == "blank" else "showing it"
@@ -277,6 +300,8 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
             original(*args)
             if browser is not None:
                 browser.driver.get("about:blank" if client == "blank" else console.url)
+                if browser_nice:  # the page's renderer, started since
+                    renice(descendants(browser.driver.service.process.pid), browser_nice)
             else:
                 stream = console.url.replace("/?token=", "/api/stream?token=")
                 reader = subprocess.Popen([sys.executable, "-c", _READER, stream], stdout=subprocess.PIPE,
@@ -323,7 +348,7 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
     run.client_cpu = {k: v / wall for k, v in used.items()}
     walls = np.asarray(clock.walls[clock.first_timed or 1:])  # the interval of the CPU readings left out
     error = np.abs(np.diff(walls) - 1e-3) * 1e6
-    run.periods, run.overruns = len(error), res.stats.overruns
+    run.periods, run.overruns = len(error), res.stats.overruns - clock.overruns_before
     run.median, run.p99, run.worst = np.median(error), np.percentile(error, 99), error.max()
     return run
 
@@ -347,6 +372,9 @@ def main() -> None:
                              "Chromium open on about:blank beside the console (the browser's own share)")
     parser.add_argument("--pin", action="store_true",
                         help="the loop's process on core 0, the browser on core 1 (as on a rig PC)")
+    parser.add_argument("--browser-nice", type=int, default=0, metavar="N",
+                        help="run the browser's processes at nice N (default 0: the loop's priority, as a "
+                             "browser the user starts; a rig PC would rather raise the loop's)")
     args = parser.parse_args()
     core = None
     if args.pin:
@@ -356,11 +384,13 @@ def main() -> None:
         core = 1
     print(f"{load()}; {args.system}, {args.repeats} x (without, with), {args.seconds:g} s timed after "
           f"{args.warmup:g} s at 1 ms, real time; loop process nice {os.nice(0)}, "
-          f"{'pinned to core 0, the browser to core 1' if args.pin else 'not pinned'}", flush=True)
+          f"{'pinned to core 0, the browser to core 1' if args.pin else 'not pinned'}"
+          + (f", the browser at nice {args.browser_nice}" if args.browser_nice else ""), flush=True)
     runs: list[Run] = []
     for _ in range(args.repeats):
         for with_console in (False, True):
-            run = measure(args.system, args.seconds, args.warmup, with_console, args.client, core)
+            run = measure(args.system, args.seconds, args.warmup, with_console, args.client, core,
+                          args.browser_nice)
             runs.append(run)
             print(run.line(), flush=True)
     without = [r for r in runs if not r.with_console]
