@@ -3,7 +3,9 @@
 A paced ``cosim run sbw_circle_rig.ssp --console`` run: a request without the token is refused, the
 page's plots advance, an out-of-bounds ``mrac.k_1`` is refused with a message on the page, a good one
 is applied, and the results CSV shows it from the macro step the events sidecar names; Stop ends the
-run with its results kept.  Also without a browser: the token, the bounds, pause and resume.
+run with its results kept; frames come only with new samples and stop while the page is hidden.
+A hand-fed console: a fault column's change turns the page's safety bar red.  Also without a
+browser: the token, the bounds, pause and resume.
 """
 
 from __future__ import annotations
@@ -213,3 +215,29 @@ def test_console_in_headless_chromium(tmp_path: Path, browser: Any) -> None:
     assert before.any() and after.any()
     np.testing.assert_array_equal(k_1[before], 3.0)
     np.testing.assert_array_equal(k_1[after], 5.0)
+
+
+def test_a_fault_turns_the_pages_safety_bar_red(browser: Any) -> None:
+    """A hand-fed console (no run): the fault column's change reaches the page's safety bar."""
+    from selenium.webdriver.common.by import By
+
+    from cosim.console import Console
+    from cosim.console.server import ConsoleServer
+
+    console = Console(signals=["mrac.e_1"])
+    columns = ["mrac.e_1", "sbw_sensors.fault", "mrac.k_1"]
+    console.server = ConsoleServer(console)
+    console.port = console.server.port
+    console.server.start()
+    try:
+        console.start(columns, dict.fromkeys(columns))
+        console.sample(0.0, (0.0, 0.0, 3.0))
+        browser.get(console.url)
+        bar = wait_for(lambda: browser.find_elements(By.ID, "safety"), what="the safety bar")[0]
+        wait_for(lambda: "sbw_sensors.fault = 0" in bar.text, what="the fault column on the page")
+        assert bar.get_attribute("class") == "ok"
+        console.sample(1e-3, (0.0, 1.0, 3.0))  # the fault column alone changes
+        wait_for(lambda: bar.get_attribute("class") == "fault", what="the bar to turn red")
+        assert "sbw_sensors.fault = 1" in bar.text
+    finally:
+        console.server.stop()

@@ -128,7 +128,11 @@ function take(data) {
   lastState = data.state;
   const st = data.state;
   setText($("state"), st.state + (st.error ? ": " + st.error : ""));
-  if (data.safety !== undefined) showSafety(data.safety, data.faults || {});  // sent when they change
+  if (data.safety !== undefined || data.faults !== undefined) {  // each sent when it changes
+    if (data.safety !== undefined) shownSafety = data.safety;
+    if (data.faults !== undefined) shownFaults = data.faults;
+    showSafety(shownSafety, shownFaults);
+  }
   if (data.params) {  // sent when they change
     for (const tr of $("params").querySelectorAll("tbody tr")) {
       const v = data.params[tr.dataset.name];
@@ -147,6 +151,8 @@ function take(data) {
   if (st.state !== "running" && st.state !== "starting") clockShown = -Infinity;  // the final figures now
   wantFrame();
 }
+
+let shownSafety = [], shownFaults = {};  // the rig's monitors and the fault columns, as last sent
 
 function showSafety(safety, faults) {
   const box = $("safety"), text = $("safety-text"), list = $("latched");
