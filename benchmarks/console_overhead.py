@@ -344,7 +344,7 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
     run.seconds = wall
     run.page_seconds = ended[0] - attached[0] if attached else wall
     run.loop_cpu = (ended[2] - clock.begun[2]) / wall
-    run.server_cpu = ((ended[1] - ended[2]) - (clock.begun[1] - clock.begun[2])) / wall
+    run.server_cpu = max(0.0, (ended[1] - ended[2]) - (clock.begun[1] - clock.begun[2])) / wall
     run.client_cpu = {k: v / wall for k, v in used.items()}
     walls = np.asarray(clock.walls[clock.first_timed or 1:])  # the interval of the CPU readings left out
     error = np.abs(np.diff(walls) - 1e-3) * 1e6
