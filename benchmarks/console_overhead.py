@@ -376,6 +376,7 @@ def main() -> None:
                         help="run the browser's processes at nice N (default 0: the loop's priority, as a "
                              "browser the user starts; a rig PC would rather raise the loop's)")
     args = parser.parse_args()
+    began = time.monotonic()
     core = None
     if args.pin:
         if len(os.sched_getaffinity(0)) < 2 or not {0, 1} <= os.sched_getaffinity(0):
@@ -407,8 +408,9 @@ def main() -> None:
     print(f"the console's cost (median): server threads {1e3 * server:.1f} ms CPU/s; client "
           f"{1e3 * sum(client.values()):.0f} ms CPU/s"
           + (f" ({', '.join(f'{k} {1e3 * v:.0f}' for k, v in client.items())})" if client else ""))
-    print(f"{load()} at the end" + ("; the machine is loaded: these figures are not a quiet machine's"
-                                    if os.getloadavg()[0] > (os.cpu_count() or 1) else ""))
+    loaded = os.getloadavg()[0] > (os.cpu_count() or 1)
+    print(f"{load()} at the end, {time.monotonic() - began:.0f} s in all"
+          + ("; the machine is loaded: these figures are not a quiet machine's" if loaded else ""))
     ratio = p99_with / p99_without if p99_without > 0 else float("inf")
     verdict = "met" if ratio <= LIMIT and added <= 0 else "not met"
     print(f"p99 with / without = {ratio:.2f} (limit {LIMIT:.2f}); overruns added: {added}; {verdict}")
