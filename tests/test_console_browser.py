@@ -3,7 +3,9 @@
 A paced ``cosim run sbw_circle_rig.ssp --console`` run: a request without the token is refused, the
 page's plots advance, an out-of-bounds ``mrac.k_1`` is refused with a message on the page, a good one
 is applied, and the results CSV shows it from the macro step the events sidecar names; Stop ends the
-run with its results kept.  Also without a browser: the token, the bounds, pause and resume.
+run with its results kept; frames come only with new samples and stop while the page is hidden.
+A hand-fed console: a fault column's change turns the page's safety bar red.  Also without a
+browser: the token, the bounds, pause and resume.
 """
 
 from __future__ import annotations
@@ -170,6 +172,20 @@ def test_console_in_headless_chromium(tmp_path: Path, browser: Any) -> None:
         wait_for(lambda: last_time() > first + 0.2, what="the plot to advance")
         assert int(label.get_attribute("data-points") or 0) > 10
 
+        # frames only for new samples (no idle animation loop), and none while the tab is hidden (headless
+        # Chromium keeps its tabs visible: the page is told it is hidden as a browser tells it)
+        counters = "return [window.consoleReceived(), window.consoleDrawn()]"
+        received, drawn = browser.execute_script(counters)
+        assert 0 < drawn <= received + 2  # + a resize's or a visibility change's frame
+        visibility = ("Object.defineProperty(document, 'visibilityState', {configurable: true, "
+                      "get: () => '%s'}); document.dispatchEvent(new Event('visibilitychange'));")
+        browser.execute_script(visibility % "hidden")
+        hidden_at = browser.execute_script(counters)
+        wait_for(lambda: browser.execute_script(counters)[0] > hidden_at[0] + 5, what="messages while hidden")
+        assert browser.execute_script(counters)[1] == hidden_at[1]
+        browser.execute_script(visibility % "visible")
+        wait_for(lambda: browser.execute_script(counters)[1] > hidden_at[1], what="frames once shown again")
+
         row = browser.find_element(By.CSS_SELECTOR, 'tr[data-name="mrac.k_1"]')
         field, button = row.find_element(By.TAG_NAME, "input"), row.find_element(By.TAG_NAME, "button")
         message = browser.find_element(By.ID, "message")
@@ -199,3 +215,29 @@ def test_console_in_headless_chromium(tmp_path: Path, browser: Any) -> None:
     assert before.any() and after.any()
     np.testing.assert_array_equal(k_1[before], 3.0)
     np.testing.assert_array_equal(k_1[after], 5.0)
+
+
+def test_a_fault_turns_the_pages_safety_bar_red(browser: Any) -> None:
+    """A hand-fed console (no run): the fault column's change reaches the page's safety bar."""
+    from selenium.webdriver.common.by import By
+
+    from cosim.console import Console
+    from cosim.console.server import ConsoleServer
+
+    console = Console(signals=["mrac.e_1"])
+    columns = ["mrac.e_1", "sbw_sensors.fault", "mrac.k_1"]
+    console.server = ConsoleServer(console)
+    console.port = console.server.port
+    console.server.start()
+    try:
+        console.start(columns, dict.fromkeys(columns))
+        console.sample(0.0, (0.0, 0.0, 3.0))
+        browser.get(console.url)
+        bar = wait_for(lambda: browser.find_elements(By.ID, "safety"), what="the safety bar")[0]
+        wait_for(lambda: "sbw_sensors.fault = 0" in bar.text, what="the fault column on the page")
+        assert bar.get_attribute("class") == "ok"
+        console.sample(1e-3, (0.0, 1.0, 3.0))  # the fault column alone changes
+        wait_for(lambda: bar.get_attribute("class") == "fault", what="the bar to turn red")
+        assert "sbw_sensors.fault = 1" in bar.text
+    finally:
+        console.server.stop()
