@@ -144,8 +144,10 @@ def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: fl
                                                        "sbw_plant.theta_2"))
     row["e1"] = float(np.max(np.abs(th_sw - th_1)[after])) / Q
     row["e2"] = float(np.max(np.abs(th_1 - th_2)[after])) / Q
-    judged = [line for line in m.lines if line.endswith(("PASS", "FAIL"))]
-    row["claims"] = f"{sum(line.endswith('PASS') for line in judged)}/{len(judged)}"
+    # a claim line is "  [PASS] ..." or "  [FAIL] ..." ("[not judged]" lines are not counted)
+    judged = [line.strip() for line in m.lines if line.strip().startswith(("[PASS]", "[FAIL]"))]
+    row["claims"] = f"{sum(line.startswith('[PASS]') for line in judged)}/{len(judged)}"
+    row["failed"] = [line[len("[FAIL] "):].split(" = ")[0] for line in judged if line.startswith("[FAIL]")]
     for i in (1, 2):
         row[f"demand_{i}"] = float(np.max(np.abs(res[f"mrac.T_{i}_demand"])))
         row[f"command_{i}"] = float(np.max(np.abs(res[f"mrac.T_{i}"])))

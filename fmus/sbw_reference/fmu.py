@@ -88,6 +88,13 @@ class sbw_reference(ShellSlave):
         _param("wheel_torque_limit", "N.m", "reference governor: the driver torque the model steers on is "
                "limited to the torque whose road wheel holds this at rest, so the road load stays within a "
                "drive motor's authority (1e12: off)"),
+        _param("max_acceleration", "rad/s2", "authority-aware trajectory (a command filter): theta_sw, "
+               "dtheta_sw, ddtheta_sw(_mean) are the model's steering wheel kept within this acceleration, "
+               "max_speed and max_jerk, returning to the model's at trajectory_return_hz (1e12: off)"),
+        _param("max_speed", "rad/s", "authority-aware trajectory: steering wheel speed limit (1e12: off)"),
+        _param("max_jerk", "rad/s3", "authority-aware trajectory: steering wheel jerk limit (1e12: off)"),
+        _param("trajectory_return_hz", "Hz", "authority-aware trajectory: bandwidth of the critically damped "
+               "return of the limited wheel to the model's"),
         _param("sc_friction_speed", "rad/s", "column friction breakpoints: dtheta_sp (first 0)"),
         _param("sc_friction_torque", "N.m", "column friction torque at sc_friction_speed; odd, held beyond"),
         _param("rack_friction_speed", "m/s", "rack friction breakpoints: dy_rack (first 0)"),

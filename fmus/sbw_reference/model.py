@@ -163,9 +163,18 @@ DEFAULTS: dict[str, Any] = {
     #: torque whose road wheel holds this at rest (quasi_static_wheel_torque), so the road load asked of
     #: a drive motor stays within its authority; 1e12: off (the FMI model description carries no inf)
     "wheel_torque_limit": 1e12,
+    #: the authority-aware trajectory (issue 22, a command filter after Farrell et al., IEEE TAC 2009):
+    #: the steering wheel the outputs theta_sw, dtheta_sw, ddtheta_sw(_mean) ask for is kept within this
+    #: acceleration [rad/s2], speed [rad/s] and jerk [rad/s3] (what the motors and their rate-aware bounds
+    #: can render), and returns to the model's own wheel at trajectory_return_hz; 1e12: off (the model's)
+    "max_acceleration": 1e12,
+    "max_speed": 1e12,
+    "max_jerk": 1e12,
+    "trajectory_return_hz": 5.0,
 }
 
-_POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep", "min_substep")
+_POSITIVE = ("Isw", "Bsc", "Rp", "Mrack", "NL", "Iw", "max_substep", "min_substep", "max_acceleration",
+             "max_speed", "max_jerk", "trajectory_return_hz")
 _NON_NEGATIVE = ("wheel_torque_limit", "Ksc", "KT", "Brack", "KL", "Bw", "Iwy", "boost_scale", "tolerance",
                  "rtol")
 
@@ -265,13 +274,23 @@ class SbwReference:
         #: the governor's bound on the driver torque (inf: off), and the last sample it limited
         self.tau_sw_max = self._governed_torque(float(p["wheel_torque_limit"]))
         self.governed = 0.0
+        #: the trajectory limits (inf: off) and the rendered wheel's offset from the model's: angle, speed,
+        #: the acceleration of the last step and the offset's acceleration over it
+        self.trajectory_limits = tuple(
+            math.inf if float(p[name]) >= 1e12 else float(p[name])
+            for name in ("max_acceleration", "max_speed", "max_jerk"))
+        self.limits_trajectory = any(limit < math.inf for limit in self.trajectory_limits)
+        self.trajectory_offset = [0.0, 0.0]
+        self.command_acceleration = 0.0
+        self.offset_acceleration = 0.0
 
     #: the feel parameters :meth:`retune` changes during a run (declared ``tunable`` in the FMU)
     TUNABLE = ("boost_scale", "Bsc", "Ksc", "Brack", "Bw", "Tv")
     #: what a retuned model takes over: the states, the input history, the sub-step control, counters
     _CARRIED = ("x", "_last_t", "_last_tau", "_last_slope", "substeps_taken", "mean_acceleration",
                 "_tau_sample", "_tau_end", "_input_slope", "kink_splits", "kink_trials", "stage2", "_error",
-                "_h_next", "rejected_steps", "exact_steps")
+                "_h_next", "rejected_steps", "exact_steps", "trajectory_offset", "command_acceleration",
+                "offset_acceleration")
 
     def retune(self, params: dict[str, Any]) -> SbwReference:
         """A model with new :attr:`TUNABLE` values and this one's states (its tables and caches rebuilt,
@@ -934,6 +953,8 @@ class SbwReference:
                 self._h_next = min(self._h_next, FALLBACK_SUBSTEP * dt)
             self._adaptive_steps(x, dt, tau0, slope)
         self.mean_acceleration = (x[1] - speed_before) / dt
+        if self.limits_trajectory:
+            self._limit_trajectory(dt, speed_before)
         self._tau_sample = float(inputs["tau_sw"])
         self._tau_end = tau0 + slope * dt
         self._input_slope = slope
@@ -941,6 +962,32 @@ class SbwReference:
             if not -1e6 < v < 1e6:  # also catches NaN
                 raise FloatingPointError(self._blow_up_message(t + dt, tau0 + slope * dt))
         self._bounds_at = x[:]
+
+    def _limit_trajectory(self, dt: float, speed_before: float) -> None:
+        """One step of the authority-aware trajectory (a command filter, Farrell et al. 2009).
+
+        The rendered wheel is the model's plus an offset (d, v): its acceleration over the step is the
+        model's mean acceleration plus the offset's return ``-w^2*d - 2*w*v`` (critically damped at
+        ``trajectory_return_hz``), limited to +-max_acceleration, to within max_jerk*dt of the last
+        step's and to a speed within +-max_speed.  The offset takes what is left out.  While the offset
+        is 0 and the model's wheel is within the limits, the offset's acceleration is exactly 0: the
+        outputs are the model's, to the bit.
+        """
+        a_max, v_max, j_max = self.trajectory_limits
+        d, v = self.trajectory_offset
+        a_model = self.mean_acceleration
+        w = 2.0 * math.pi * float(self.params["trajectory_return_hz"])
+        wanted = a_model - w * w * d - 2.0 * w * v
+        last = self.command_acceleration
+        a = min(a_max, last + j_max * dt, max(-a_max, last - j_max * dt, wanted))
+        speed = speed_before + v + dt * a
+        if speed > v_max or speed < -v_max:
+            a = (math.copysign(v_max, speed) - speed_before - v) / dt
+        offset_acceleration = a - a_model
+        v_new = v + dt * offset_acceleration
+        self.trajectory_offset = [d + 0.5 * dt * (v + v_new), v_new]
+        self.command_acceleration = a
+        self.offset_acceleration = offset_acceleration
 
     # -- diagnosis of a blow-up ------------------------------------------------------
     def wheel_restoring_range(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
@@ -1081,11 +1128,18 @@ class SbwReference:
         s, du, dwrw, tb = rates[2], rates[4], rates[6], rates[13]
         dw = self.acceleration(tau, self._input_slope, rates)
         tfb = self.aligning_torque(rw)[0]
+        mean = self.mean_acceleration
+        if self.limits_trajectory:  # the wheel the motors can render (the model's states unchanged)
+            d, v = self.trajectory_offset
+            th, w, mean = th + d, w + v, self.command_acceleration
+            if d or v or self.offset_acceleration:
+                a_max = self.trajectory_limits[0]
+                dw = min(a_max, max(-a_max, dw + self.offset_acceleration))
         return {
             "theta_sw": th,
             "dtheta_sw": w,
             "ddtheta_sw": dw,
-            "ddtheta_sw_mean": self.mean_acceleration,
+            "ddtheta_sw_mean": mean,
             "theta_sp": sp,
             "dtheta_sp": s,
             "y_rack": y,
