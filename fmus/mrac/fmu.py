@@ -78,6 +78,12 @@ class mrac(ShellSlave):
             start=DEFAULT_GAINS["noise_window"]),
         Var("zone_filter_hz", "parameter", "Hz", "the dead zones decide on r_i through this low-pass "
             "(0: on r_i); the update uses r_i", start=DEFAULT_GAINS["zone_filter_hz"]),
+        Var("max_zone_1", "parameter", "rad/s", "phi1_hat holds while zone_1 is above this: r_1 rings beyond "
+            "measurement noise (a delay, a plant far from nominal), which no estimate explains (1e12: off)",
+            start=DEFAULT_GAINS["max_zone_1"]),
+        Var("max_zone_2", "parameter", "rad/s", "phi2_hat holds while zone_2 is above this: r_2 rings beyond "
+            "measurement noise (a delay, a plant far from nominal), which no estimate explains (1e12: off)",
+            start=DEFAULT_GAINS["max_zone_2"]),
         Var("zone_1", "output", "rad/s", "dead zone of phi1_hat in force (noise-aware)"),
         Var("zone_2", "output", "rad/s", "dead zone of phi2_hat in force (noise-aware)"),
         Var("normalisation_1", "parameter", "N.m.s/rad", "normalised update of phi1_hat: each step "

@@ -87,6 +87,11 @@ DEFAULT_GAINS: dict[str, Any] = {
     "noise_window": 0.5,  # s, the averaging time of the noise estimate
     #: Hz, the zone decides on r_i through this low-pass (0: on r_i itself); the update uses r_i
     "zone_filter_hz": 50.0,
+    #: rad/s, a loop's adaptation holds while its noise-aware zone is above this: r_i then rings (the
+    #: loop's unmodelled dynamics, a delay or a plant far from nominal), which no estimate can explain
+    #: and which the update would follow (1e12: off)
+    "max_zone_1": 1e12,
+    "max_zone_2": 1e12,
     "normalisation_1": 1.2,  # N.m.s/rad
     "normalisation_2": 24.0,  # N.m.s/rad
     "T_1_limit": 5.0,  # N.m, the rig's feedback motor
@@ -156,6 +161,9 @@ class MracGains:
     noise_window: float = DEFAULT_GAINS["noise_window"]  # s
     #: Hz, the zone's decision on r_i low-passed (its noise then noise_i*sqrt(a/(2-a))); 0: on r_i
     zone_filter_hz: float = DEFAULT_GAINS["zone_filter_hz"]
+    #: rad/s, loop i's adaptation holds while its zone is above this (the loop rings; 1e12: off)
+    max_zone_1: float = DEFAULT_GAINS["max_zone_1"]
+    max_zone_2: float = DEFAULT_GAINS["max_zone_2"]
     #: N.m.s/rad, c_i of the normalised update (divide by m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / c_i; 0: off)
     normalisation_1: float = DEFAULT_GAINS["normalisation_1"]
     normalisation_2: float = DEFAULT_GAINS["normalisation_2"]
@@ -217,7 +225,7 @@ class MracGains:
         if not self.noise_window > 0.0:
             raise ValueError(f"mrac: noise_window must be > 0, got {self.noise_window!r}")
         for name in ("dead_zone_1", "dead_zone_2", "normalisation_1", "normalisation_2", "noise_factor",
-                     "zone_filter_hz"):
+                     "zone_filter_hz", "max_zone_1", "max_zone_2"):
             value = float(getattr(self, name))
             if not value >= 0.0:  # also rejects NaN
                 raise ValueError(f"mrac: {name} must be >= 0, got {getattr(self, name)!r}")
@@ -534,12 +542,14 @@ class Mrac:
         # rig's velocity noise makes single ones), or while the rate-aware bound of k_i*r_i acts
         zone_1, zone_2 = self.zones(dt)
         loops = ((r_1, zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"], values["clamp_1"],
-                  values["bounded_1"]),
+                  values["bounded_1"], g.max_zone_1),
                  (r_2, zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"], values["clamp_2"],
-                  values["bounded_2"]))
-        for r, zone, c, gamma, y, clamped, bounded in loops:
+                  values["bounded_2"], g.max_zone_2))
+        for r, zone, c, gamma, y, clamped, bounded, max_zone in loops:
             if freeze and (clamped != 0.0 or bounded):
                 scales.append(0.0)  # the command is clamped: this loop's estimates hold
+            elif zone > max_zone:
+                scales.append(0.0)  # r_i rings beyond what measurement noise makes: hold
             elif not abs(r) > zone:
                 scales.append(0.0)
             elif c > 0.0:
