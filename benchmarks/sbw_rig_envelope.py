@@ -107,6 +107,15 @@ def fault_columns(names: list[str]) -> list[str]:
     return [n for n in names if n.startswith("safety.") or "fault" in n]
 
 
+def _claim_name(line: str) -> str:
+    """A short name of a claim line: e_1, e_2, settle, safety, T_1, T_2."""
+    for key, name in (("mrac.e_1", "e_1"), ("mrac.e_2", "e_2"), ("settle", "settle"), ("safety", "safety"),
+                      ("mrac.T_1", "T_1"), ("mrac.T_2", "T_2")):
+        if key in line:
+            return name
+    return line[:20]
+
+
 def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: float) -> dict[str, Any]:
     """One run's row."""
     from cosim.metrics import sbw as metrics
@@ -147,7 +156,7 @@ def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: fl
     # a claim line is "  [PASS] ..." or "  [FAIL] ..." ("[not judged]" lines are not counted)
     judged = [line.strip() for line in m.lines if line.strip().startswith(("[PASS]", "[FAIL]"))]
     row["claims"] = f"{sum(line.startswith('[PASS]') for line in judged)}/{len(judged)}"
-    row["failed"] = [line[len("[FAIL] "):].split(" = ")[0] for line in judged if line.startswith("[FAIL]")]
+    row["failed"] = [_claim_name(line) for line in judged if line.startswith("[FAIL]")]
     for i in (1, 2):
         row[f"demand_{i}"] = float(np.max(np.abs(res[f"mrac.T_{i}_demand"])))
         row[f"command_{i}"] = float(np.max(np.abs(res[f"mrac.T_{i}"])))
@@ -184,7 +193,8 @@ def format_row(row: dict[str, Any]) -> str:
     if "error" in row:
         return head + f" error: {row['error']} | | | | | | | | |"
     bias = f"{row['bias']:+.3f}" if "bias" in row else ""
-    return (head + f" {row['claims']} | {row['e1']:.1f} | {row['e2']:.1f} | "
+    claims = row["claims"] + (f" ({', '.join(row['failed'])})" if row.get("failed") else "")
+    return (head + f" {claims} | {row['e1']:.1f} | {row['e2']:.1f} | "
             f"{row['demand_1']:.2f} / {row['demand_2']:.1f} | "
             f"{row['command_1']:.2f} / {row['command_2']:.1f} | "
             f"{row['applied_1']:.2f} / {row['applied_2']:.1f} | "
