@@ -4,7 +4,10 @@ What the cases assert: no runaway for driver torques up to 4.5 N.m (the true roa
 |theta_1 - theta_2| within 100 counts after 1 s) and the claim recovered after a let-go, the
 reference governor against its closed form, the demand outputs against the law before the clamp,
 an unbiased driver torque at the reference for a held torque, the rig under Jacobi stepping with
-its ``jacobi`` parameter set, a told CAN delay, and a chirp bounded with estimates not growing.
+its ``jacobi`` parameter set, a told CAN delay, chirps to 10 Hz of up to 1.5 N.m bounded with estimates
+not growing under both steppings (the authority-aware trajectory of the reference), the let-go under
+Jacobi, and the MRAC no worse than the same loop with every Gamma = 0 (and better where the plant is off
+nominal).
 """
 
 from __future__ import annotations
@@ -16,12 +19,17 @@ import pytest
 
 from cosim.metrics import sbw as metrics
 from cosim.simulation import open_system, simulate
+from fmus.driver.model import Driver
 from fmus.mrac.model import Mrac
 from fmus.sbw_reference.model import SbwReference
 from fmus.sbw_sensors.model import LevelCrossingEstimator, quantise_sensor
 
 Q = 2.0 * math.pi / 72_000  # one encoder count, rad
 LAG_BOUND = 100  # counts, issue 22 section 1
+#: the rig systems' authority-aware trajectory (systems/sbw_*_rig.toml)
+LIMITS = {"max_acceleration": 50.0, "max_jerk": 30000.0, "max_speed": 17.5}
+GAMMA_ZERO = {**{f"mrac.Gamma_1[{i}]": 0.0 for i in range(1, 6)},
+              **{f"mrac.Gamma_2[{i}]": 0.0 for i in range(1, 11)}}
 
 
 def _rig(case: str, stop: float, set_values: dict | None = None, algorithm: str = "gauss-seidel",
@@ -154,14 +162,111 @@ def test_a_told_can_delay_keeps_the_claims() -> None:
     assert not m.violations, m.violations
 
 
-def test_a_chirp_stays_bounded_and_the_estimates_do_not_grow() -> None:
-    """A 0.8 N.m chirp 0.1 -> 10 Hz over 10 s, its first 4 s (to 4 Hz; e_2 reached 1,191 counts on the full
-    sweep before issue 22).  The faster sweeps of the envelope are not met yet (docs/sbw_rig.md)."""
-    res, _ = _rig("circle", 4.0, {"driver.profile": "chirp", "driver.chirp_amplitude": 0.8,
-                                  "driver.chirp_duration": 10.0})
-    assert max(_true_errors(res, 1.0)) <= LAG_BOUND
+def _growth(res) -> float:
+    """The estimates' largest second-half excursion over the largest first-half one (> 3: growing)."""
     t = np.asarray(res.time)
     est = np.array([np.asarray(res[n]) for n in metrics.ESTIMATES])
     half = t >= t[-1] / 2
     first, second = np.ptp(est[:, ~half], axis=1).max(), np.ptp(est[:, half], axis=1).max()
-    assert second <= 3.0 * max(first, 1e-12), (first, second)
+    return float(second / max(first, 1e-12)) if second > 0 else 0.0
+
+
+def _reference_run(torque: dict, params: dict, stop: float) -> np.ndarray:
+    """theta_sw, dtheta_sw, ddtheta_sw_mean, ddtheta_sw of the reference alone on a driver profile (1 ms)."""
+    driver, ref = Driver(torque), SbwReference({"input_hold": "interpolate", **params})
+    rows = []
+    for k in range(int(round(stop / 1e-3))):
+        tau = driver.value((k + 1) * 1e-3)[0]
+        ref.step(k * 1e-3, 1e-3, {"tau_sw": tau})
+        out = ref.outputs((k + 1) * 1e-3, {"tau_sw": tau})
+        rows.append([out["theta_sw"], out["dtheta_sw"], out["ddtheta_sw_mean"], out["ddtheta_sw"]])
+    return np.array(rows)
+
+
+def test_the_trajectory_limits_pass_a_feasible_wheel_to_the_bit_and_bound_an_infeasible_one() -> None:
+    """The authority-aware trajectory: the slalom's wheel (within the limits) is the model's to the bit; a
+    1.5 N.m chirp to 10 Hz, whose light wheel accelerates at over 1,000 rad/s2, is rendered within
+    50 rad/s2, 30,000 rad/s3 and 17.5 rad/s, and returns to the model's once the chirp is over."""
+    slalom = {"profile": "slalom"}
+    assert np.array_equal(_reference_run(slalom, {}, 3.0), _reference_run(slalom, LIMITS, 3.0))
+    chirp = {"profile": "chirp", "chirp_amplitude": 1.5, "chirp_duration": 3.0}
+    free, rendered = _reference_run(chirp, {}, 4.5), _reference_run(chirp, LIMITS, 4.5)
+    assert np.max(np.abs(free[:, 2])) > 10 * LIMITS["max_acceleration"]  # the model's wheel: infeasible
+    acceleration = np.diff(rendered[:, 1]) / 1e-3  # the rendered speed's change per cycle
+    assert np.max(np.abs(acceleration)) <= LIMITS["max_acceleration"] * (1 + 1e-9)
+    assert np.allclose(acceleration, rendered[1:, 2], rtol=0, atol=1e-6)  # ddtheta_sw_mean is that change
+    assert np.max(np.abs(np.diff(rendered[:, 2]))) / 1e-3 <= LIMITS["max_jerk"] * (1 + 1e-9)
+    assert np.max(np.abs(rendered[:, 3])) <= LIMITS["max_acceleration"]  # the feedforward's too
+    assert np.max(np.abs(rendered[:, 1])) <= LIMITS["max_speed"]
+    assert np.max(np.abs(rendered[-200:, 0] - free[-200:, 0])) < 1e-9  # back on the model's wheel
+
+
+@pytest.mark.parametrize(("amplitude", "algorithm"), [(0.8, "gauss-seidel"), (1.5, "gauss-seidel"),
+                                                      (1.5, "jacobi")])
+def test_a_chirp_stays_bounded_and_the_estimates_do_not_grow(amplitude: float, algorithm: str) -> None:
+    """Chirps 0.1 -> 10 Hz over 10 s (issue 22: e_2 reached 1,191 counts at 0.8 N.m, and 1,800 at 1.5 N.m
+    for Gamma = 0 too, where the reference's light wheel asked more than the motors can render): the true
+    e_2 within 100 counts after 1 s, the estimates' second-half excursion within 3x the first half's."""
+    res, _ = _rig("circle", 10.0, {"driver.profile": "chirp", "driver.chirp_amplitude": amplitude,
+                                   "driver.chirp_duration": 10.0}, algorithm=algorithm,
+                  parameter_set="jacobi" if algorithm == "jacobi" else None)
+    assert _true_errors(res, 1.0)[1] <= LAG_BOUND
+    assert _growth(res) <= 3.0
+
+
+def test_after_letting_go_from_2_nm_under_jacobi_the_loop_recovers() -> None:
+    """Jacobi stepping, let go from 2 N.m at 3 s: within 100 counts throughout (124 counts without the
+    authority-aware trajectory: the light wheel's release asks more than the drive can follow) and within
+    the nominal claim half a second after."""
+    times, torques = [0.0, 0.3, 3.0, 3.001], [0.0, 2.0, 2.0, 0.0]
+    sets = {"driver.profile": "table", "driver.table_points": 4}
+    for i, (t, v) in enumerate(zip(times, torques, strict=True), start=1):
+        sets[f"driver.table_time[{i}]"], sets[f"driver.table_torque[{i}]"] = t, v
+    res, m = _rig("circle", 4.5, sets, algorithm="jacobi", parameter_set="jacobi")
+    assert max(_true_errors(res, 1.0)) <= LAG_BOUND
+    assert max(_true_errors(res, 3.5)) <= m.values["e_limit"] / Q
+
+
+#: plant samples of benchmarks/sbw_rig_envelope.py (random.Random(22), within +-50 %): the first, and the
+#: fifth, whose light drive (I2 0.55x) rings under Jacobi stepping for Gamma = 0 too
+PLANT_1 = {"I1": 0.0169, "B1": 0.1217, "Tsc1": 0.0524, "alpha1": 0.1499, "I2": 0.1608, "B2": 0.3724,
+           "K2": 1.1514, "Tsc2": 0.4228, "alpha2": 1.3896}
+PLANT_5 = {"I1": 0.0074, "B1": 0.2518, "Tsc1": 0.1168, "alpha1": 0.0685, "I2": 0.129, "B2": 0.6191,
+           "K2": 0.5323, "Tsc2": 0.7125, "alpha2": 1.0063}
+
+
+@pytest.mark.parametrize(("plant", "algorithm", "ratio"), [(PLANT_1, "gauss-seidel", 0.75),
+                                                           (PLANT_5, "jacobi", 1.0)])
+def test_the_mrac_is_no_worse_than_gamma_zero(plant: dict, algorithm: str, ratio: float) -> None:
+    """The same loop with every Gamma = 0 as the yardstick (issue 22 section 3): off nominal the adaptation
+    earns its keep (e_2 at most 3/4 of Gamma = 0's), and where the loop rings (a light drive under Jacobi)
+    its estimates hold instead of following the ringing (no worse; before max_zone_2 the MRAC was 1.09x
+    Gamma = 0's error over these 6 s and 2.3x over 10 s)."""
+    sets = {f"sbw_plant.{k}": v for k, v in plant.items()}
+    kwargs = {"algorithm": algorithm, "parameter_set": "jacobi" if algorithm == "jacobi" else None}
+    mrac, _ = _rig("circle", 6.0, sets, **kwargs)
+    fixed, _ = _rig("circle", 6.0, {**sets, **GAMMA_ZERO}, **kwargs)
+    assert _true_errors(mrac, 1.0)[1] <= ratio * _true_errors(fixed, 1.0)[1]
+
+
+def test_the_adaptation_holds_while_the_loop_rings() -> None:
+    """r_2 ringing at 50 Hz (1 rad/s, e_2 of about 75 counts: a delayed loop's ringing, far above the
+    encoders' noise): the zone grows past max_zone_2 and the drive's estimates hold from then on; without
+    max_zone_2 they move."""
+    rest = dict(theta_sw=0.05, dtheta_sw=0.0, ddtheta_sw=0.0, theta_1=0.05, dtheta_1=0.0, theta_2=0.05,
+                tau_sw_meas=0.9, tau_road_meas=-20.0)
+    moved = {}
+    for max_zone in (0.075, 1e12):
+        ctl = Mrac({"zone_filter_hz": 10.0, "dead_zone_2": 0.06, "max_zone_2": max_zone,
+                    "phi2_hat_0": [0.0] * 8 + [1.0, 0.0]})
+        held, before = None, None
+        for k in range(1500):
+            ringing = 1.0 * math.sin(2 * math.pi * 50 * k * 1e-3) + 0.05  # and a bias an estimate would learn
+            ctl.step(k * 1e-3, 1e-3, dict(rest, dtheta_2=-ringing))
+            if held is None and ctl.zones()[1] > max_zone:
+                held, before = k, list(ctl.phi2_hat)
+        if max_zone < 1e12:
+            assert held is not None and held < 500  # the zone passes the bound within the noise window
+            assert ctl.phi2_hat == before
+        moved[max_zone] = max(abs(a - b) for a, b in zip(ctl.phi2_hat, [0.0] * 8 + [1.0, 0.0], strict=True))
+    assert moved[1e12] > 0.0
