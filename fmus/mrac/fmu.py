@@ -84,6 +84,14 @@ class mrac(ShellSlave):
         Var("max_zone_2", "parameter", "rad/s", "phi2_hat holds while zone_2 is above this: r_2 rings beyond "
             "measurement noise (a delay, a plant far from nominal), which no estimate explains (1e12: off)",
             start=DEFAULT_GAINS["max_zone_2"]),
+        Var("speed_zone_1", "parameter", "1", "zone_1 at least this times the envelope of |dtheta_sw| "
+            "(peak, decaying over noise_window): the part of r_1 a fast reference makes through the loop's "
+            "lags (0: off)",
+            start=DEFAULT_GAINS["speed_zone_1"]),
+        Var("speed_zone_2", "parameter", "1", "zone_2 at least this times the envelope of |dtheta_sw| "
+            "(peak, decaying over noise_window): the part of r_2 a fast reference makes through the loop's "
+            "lags (0: off)",
+            start=DEFAULT_GAINS["speed_zone_2"]),
         Var("zone_1", "output", "rad/s", "dead zone of phi1_hat in force (noise-aware)"),
         Var("zone_2", "output", "rad/s", "dead zone of phi2_hat in force (noise-aware)"),
         Var("normalisation_1", "parameter", "N.m.s/rad", "normalised update of phi1_hat: each step "

@@ -92,6 +92,11 @@ DEFAULT_GAINS: dict[str, Any] = {
     #: and which the update would follow (1e12: off)
     "max_zone_1": 1e12,
     "max_zone_2": 1e12,
+    #: the zones grow to speed_zone_i times the envelope of |dtheta_sw| (peak, decaying over
+    #: noise_window): the part of r_i that a fast reference makes through the loop's delays and lags,
+    #: which no estimate explains (a dead zone scaled to the excitation; 0: off)
+    "speed_zone_1": 0.0,
+    "speed_zone_2": 0.0,
     "normalisation_1": 1.2,  # N.m.s/rad
     "normalisation_2": 24.0,  # N.m.s/rad
     "T_1_limit": 5.0,  # N.m, the rig's feedback motor
@@ -164,6 +169,9 @@ class MracGains:
     #: rad/s, loop i's adaptation holds while its zone is above this (the loop rings; 1e12: off)
     max_zone_1: float = DEFAULT_GAINS["max_zone_1"]
     max_zone_2: float = DEFAULT_GAINS["max_zone_2"]
+    #: loop i's zone at least speed_zone_i * the envelope of |dtheta_sw| (0: off)
+    speed_zone_1: float = DEFAULT_GAINS["speed_zone_1"]
+    speed_zone_2: float = DEFAULT_GAINS["speed_zone_2"]
     #: N.m.s/rad, c_i of the normalised update (divide by m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / c_i; 0: off)
     normalisation_1: float = DEFAULT_GAINS["normalisation_1"]
     normalisation_2: float = DEFAULT_GAINS["normalisation_2"]
@@ -225,7 +233,7 @@ class MracGains:
         if not self.noise_window > 0.0:
             raise ValueError(f"mrac: noise_window must be > 0, got {self.noise_window!r}")
         for name in ("dead_zone_1", "dead_zone_2", "normalisation_1", "normalisation_2", "noise_factor",
-                     "zone_filter_hz", "max_zone_1", "max_zone_2"):
+                     "zone_filter_hz", "max_zone_1", "max_zone_2", "speed_zone_1", "speed_zone_2"):
             value = float(getattr(self, name))
             if not value >= 0.0:  # also rejects NaN
                 raise ValueError(f"mrac: {name} must be >= 0, got {getattr(self, name)!r}")
@@ -314,6 +322,8 @@ class Mrac:
         self._last_evaluation: tuple[tuple[str, ...], tuple[Any, ...], dict[str, Any]] | None = None
         self._filter_gains: tuple[float | None, tuple[float, float]] = (None, (1.0, 1.0))
         self._noise_gain: tuple[float | None, float] = (None, 0.0)  # (dt, 1 - exp(-dt/noise_window))
+        #: the envelope of |dtheta_sw| (speed_zone_i): its peak, decaying with noise_window
+        self.speed_envelope = 0.0
 
     #: the gains :meth:`retune` changes during a run (declared ``tunable`` in the FMU)
     TUNABLE = ("k_1", "k_2", "mu_1", "mu_2", "Gamma_1", "Gamma_2", "dead_zone_1", "dead_zone_2",
@@ -483,6 +493,14 @@ class Mrac:
         """The dead zones in force: ``max(dead_zone_i, noise_factor * noise_i * filter gain)``, the
         noise as it remains on the decision signal (r_i through the zone filter)."""
         g = self.gains
+        if g.speed_zone_1 or g.speed_zone_2:
+            zone_1, zone_2 = self._noise_zones(dt)
+            v = self.speed_envelope
+            return max(zone_1, g.speed_zone_1 * v), max(zone_2, g.speed_zone_2 * v)
+        return self._noise_zones(dt)
+
+    def _noise_zones(self, dt: float | None) -> tuple[float, float]:
+        g = self.gains
         if not g.noise_factor:
             return g.dead_zone_1, g.dead_zone_2
         n_1, n_2 = self.noise()
@@ -508,7 +526,7 @@ class Mrac:
             else:
                 a = 1.0 - math.exp(-dt / self.gains.noise_window)
                 self._noise_gain = (dt, a)
-            zone_1, zone_2 = self.zones(dt)
+            zone_1, zone_2 = self._noise_zones(dt)  # the noise's own zones (not the speed's)
             filtered = self.r_filtered or [r_1, r_2]
             dr2, weight = self.dr2, self.dr2_weight
             if abs(filtered[0]) <= NOISE_GATE * zone_1:
@@ -541,14 +559,16 @@ class Mrac:
         # freeze: while the command is clamped to its limit (not for a rate-limited sample alone: the
         # rig's velocity noise makes single ones), or while the rate-aware bound of k_i*r_i acts
         zone_1, zone_2 = self.zones(dt)
+        # the noise-aware zones alone (without the speed's) tell a ringing loop
+        noise_1, noise_2 = self._noise_zones(dt) if g.speed_zone_1 or g.speed_zone_2 else (zone_1, zone_2)
         loops = ((r_1, zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"], values["clamp_1"],
-                  values["bounded_1"], g.max_zone_1),
+                  values["bounded_1"], noise_1 > g.max_zone_1),
                  (r_2, zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"], values["clamp_2"],
-                  values["bounded_2"], g.max_zone_2))
-        for r, zone, c, gamma, y, clamped, bounded, max_zone in loops:
+                  values["bounded_2"], noise_2 > g.max_zone_2))
+        for r, zone, c, gamma, y, clamped, bounded, ringing in loops:
             if freeze and (clamped != 0.0 or bounded):
                 scales.append(0.0)  # the command is clamped: this loop's estimates hold
-            elif zone > max_zone:
+            elif ringing:
                 scales.append(0.0)  # r_i rings beyond what measurement noise makes: hold
             elif not abs(r) > zone:
                 scales.append(0.0)
@@ -572,6 +592,9 @@ class Mrac:
             self.T_mean = [m + a * (c - m) for m, c in zip(self.T_mean, self.T_sent, strict=True)]
         values = self.evaluate(inputs)
         g = self.gains
+        if g.speed_zone_1 or g.speed_zone_2:
+            decay = math.exp(-dt / g.noise_window)
+            self.speed_envelope = max(abs(float(inputs.get("dtheta_sw", 0.0))), self.speed_envelope * decay)
         r_1, r_2 = self.adaptation_errors(values)
         self.update_noise(dt, r_1, r_2)
         # dead zone: adapt only while |r| > the zone; normalised: the step divided by m^2
