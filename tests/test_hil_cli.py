@@ -66,8 +66,14 @@ def test_controller_settings_go_below_the_command_line(tmp_path: Path) -> None:
     rig = tomllib.loads((Path(__file__).resolve().parents[1] / "systems" / "sbw_circle_rig.toml").read_text())
     box = {f"mrac.{name}[{i}]": float(x) for name, values in rig["components"]["mrac"]["parameters"].items()
            if name.endswith(("_min", "_max")) for i, x in enumerate(values, 1)}
-    assert len(box) == 30 and len(cfg.controller_set) == 32
+    # the authority-aware trajectory and the adaptation's zones too (issue 22 section 3), scalar by scalar
+    scalars = {f"{unit}.{name}": float(value) for unit in ("mrac", "sbw_reference")
+               for name, value in rig["components"][unit]["parameters"].items()
+               if name in ("zone_filter_hz", "dead_zone_2", "max_zone_2", "speed_zone_2", "max_acceleration",
+                           "max_jerk", "max_speed")}
+    assert len(box) == 30 and len(scalars) == 7 and len(cfg.controller_set) == 39
     assert {k: cfg.controller_set[k] for k in box} == box
+    assert {k: cfg.controller_set[k] for k in scalars} == scalars
     cfg.controller_set = {f"mrac.Gamma_2[{i}]": 0.0 for i in (1, 5, 6, 10)}  # a user's own rig settings
     system, owned = open_system("sbw_circle.ssp")
     try:
