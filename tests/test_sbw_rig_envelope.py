@@ -270,3 +270,20 @@ def test_the_adaptation_holds_while_the_loop_rings() -> None:
             assert ctl.phi2_hat == before
         moved[max_zone] = max(abs(a - b) for a, b in zip(ctl.phi2_hat, [0.0] * 8 + [1.0, 0.0], strict=True))
     assert moved[1e12] > 0.0
+
+
+def test_the_speed_zone_follows_the_envelope_of_the_reference_speed() -> None:
+    """speed_zone_2 = 0.5: the drive's zone is at least half the peak |dtheta_sw|, decaying over noise_window
+    once the wheel slows; the feedback loop's zone (speed_zone_1 = 0) is untouched; off, the zones are the
+    noise-aware ones alone."""
+    rest = dict(theta_sw=0.0, ddtheta_sw=0.0, theta_1=0.0, dtheta_1=0.0, theta_2=0.0, dtheta_2=0.0,
+                tau_sw_meas=0.0, tau_road_meas=0.0)
+    ctl, off = Mrac({"speed_zone_2": 0.5}), Mrac()
+    for k in range(200):  # a 10 Hz wheel of 2 rad/s peak speed, then at rest
+        speed = 2.0 * math.sin(2 * math.pi * 10 * k * 1e-3) if k < 100 else 0.0
+        for c in (ctl, off):
+            c.step(k * 1e-3, 1e-3, dict(rest, dtheta_sw=speed))
+    peak = max(abs(2.0 * math.sin(2 * math.pi * 10 * k * 1e-3)) for k in range(100))
+    expected = 0.5 * peak * math.exp(-1e-3 * (199 - 75) / ctl.gains.noise_window)  # the last peak, near k = 75
+    assert ctl.zones()[1] == pytest.approx(expected, rel=1e-3)
+    assert ctl.zones()[0] == off.zones()[0] and off.zones()[1] < 0.1 * ctl.zones()[1]
