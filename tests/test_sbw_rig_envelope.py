@@ -284,6 +284,6 @@ def test_the_speed_zone_follows_the_envelope_of_the_reference_speed() -> None:
         for c in (ctl, off):
             c.step(k * 1e-3, 1e-3, dict(rest, dtheta_sw=speed))
     peak = max(abs(2.0 * math.sin(2 * math.pi * 10 * k * 1e-3)) for k in range(100))
-    expected = 0.5 * peak * math.exp(-1e-3 * (199 - 75) / ctl.gains.noise_window)  # the last peak, near k = 75
+    expected = 0.5 * peak * math.exp(-1e-3 * (199 - 75) / ctl.gains.noise_window)  # last peak: k ~ 75
     assert ctl.zones()[1] == pytest.approx(expected, rel=1e-3)
     assert ctl.zones()[0] == off.zones()[0] and off.zones()[1] < 0.1 * ctl.zones()[1]
