@@ -315,8 +315,11 @@ def test_a_frame_longer_than_the_bound_is_refused_unread() -> None:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT])
 def test_a_signal_during_the_imports_ends_the_command_like_a_later_one(tmp_path: Path, sig: int) -> None:
     """The signal arrives right after the package's first line ran, before ``cosim.cli`` is imported
-    (on the base commit its default action ended the process: -15, -1, -3)."""
-    script = (f"import os, sys\nsys.argv = ['cosim', 'run', 'sbw_circle.ssp', '-q']\nimport cosim\n"
+    (on the base commit its default action ended the process: -15, -1, -3).  The child starts with the
+    signal's default action, as from a terminal: a suite started under ``nohup`` passes SIGHUP on
+    ignored, and an ignored signal is rightly ignored (the run then ends 0)."""
+    script = (f"import os, signal, sys\nsignal.signal({int(sig)}, signal.SIG_DFL)\n"
+              f"sys.argv = ['cosim', 'run', 'sbw_circle.ssp', '-q']\nimport cosim\n"
               f"os.kill(os.getpid(), {int(sig)})\nfrom cosim.cli import main\nsys.exit(main())\n")
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                           cwd=tmp_path)
