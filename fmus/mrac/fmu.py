@@ -104,6 +104,17 @@ class mrac(ShellSlave):
             start=DEFAULT_GAINS["measurement_delay"], type="Integer"),
         Var("predictor_cutoff_hz", "parameter", "Hz", "low-pass of the commands the predictor subtracts",
             start=DEFAULT_GAINS["predictor_cutoff_hz"]),
+        enumeration_parameter("predictor", (
+            ("lowpass", "the commands in flight less their low-pass accelerate the inertias"),
+            ("model", "an observer on the nominal plant from the encoder angles, rolled forward"),
+        ), "how the assemblies are predicted over the delay", DEFAULT_GAINS["predictor"]),
+        Var("observer_hz", "parameter", "Hz", "error poles of the model predictor's observers "
+            "[feedback, drive]",
+            start=tuple(DEFAULT_GAINS["observer_hz"]), size=2),
+        Var("nominal_1", "parameter", ("N.m.s/rad", "N.m/rad", "N.m"), "the model predictor's feedback "
+            "assembly [B1, K1, Tsc1] (inertia: inertia_1)", start=tuple(DEFAULT_GAINS["nominal_1"]), size=3),
+        Var("nominal_2", "parameter", ("N.m.s/rad", "N.m/rad", "N.m"), "the model predictor's drive "
+            "assembly [B2, K2, Tsc2] (inertia: inertia_2)", start=tuple(DEFAULT_GAINS["nominal_2"]), size=3),
         enumeration_parameter("anti_windup", (
             ("freeze", "estimates held while a command is clamped"),
             ("augmented", "augmented error (Karason & Annaswamy)"),

@@ -46,7 +46,9 @@ bounded to ``pd_rate_margin*inertia_i*T_i_rate/(k_i*h)`` (the torque the rate li
 the loop's time constant ``inertia_i/k_i``; beyond it a rate-limited loop overshoots into a growing
 limit cycle), each loop's estimates hold while its command is clamped or its feedback part bounded,
 and with ``command_delay``/``measurement_delay`` > 0 the law acts on the states predicted over that
-delay with the commands still in flight (a Smith-style predictor).  ``T_1_demand``/``T_2_demand`` are
+delay with the commands still in flight (a Smith-style predictor; ``predictor = "model"``: observers on
+the nominal plant rolled forward, :mod:`.delay_predictor`, which then also reports and adapts on the
+measured errors at the readings' time).  ``T_1_demand``/``T_2_demand`` are
 the law's requests before the clamp and the rate limit (what a safety layer watches, issue 22).
 
 Run-time deps: stdlib only.
@@ -61,6 +63,7 @@ from operator import is_
 from typing import Any
 
 from ..shell import UnitStepError
+from .delay_predictor import NominalAxis, StatePredictor
 
 #: names of the estimates in spec order (the thesis's parameter vectors)
 PHI1_NAMES = ("B1", "K1", "Tsc1", "alpha1", "I1")
@@ -104,6 +107,15 @@ DEFAULT_GAINS: dict[str, Any] = {
     "command_delay": 0,
     "measurement_delay": 0,
     "predictor_cutoff_hz": 5.0,  # Hz, low-pass of the commands: the load the predictor leaves out
+    #: how the assemblies are predicted over the delay: "lowpass" (the commands less their low-pass
+    #: accelerate the inertias) or "model" (an observer on the nominal plant from the encoder angles,
+    #: rolled forward through the commands in flight: fmus/mrac/delay_predictor.py)
+    "predictor": "lowpass",
+    #: Hz, the model predictor's observer poles [feedback, drive] (chosen by measurement: docs/sbw_rig.md)
+    "observer_hz": (11.0, 30.0),
+    #: the model predictor's nominal assemblies [B, K, Tsc] (spec sbw.md table 5.1; I: inertia_1/2)
+    "nominal_1": (0.19, 0.0, 0.1),
+    "nominal_2": (0.6, 1.0, 0.5),
     "anti_windup": "freeze",
     "regressor": "mixed",
     #: projection bounds of the estimates (Ioannou & Sun ch. 8), off by default (+-1e12: no bound;
@@ -114,6 +126,7 @@ DEFAULT_GAINS: dict[str, Any] = {
     "phi2_hat_max": (1e12,) * 10,
 }
 ANTI_WINDUP = ("freeze", "augmented", "none")
+PREDICTORS = ("lowpass", "model")
 #: the noise estimate takes a sample while |LP(r_i)| <= NOISE_GATE * zone_i (noise alone stays near
 #: zone_i / noise_factor; a larger decision signal is a real error, e.g. a driver-torque step)
 NOISE_GATE = 3.0
@@ -171,6 +184,12 @@ class MracGains:
     command_delay: int = DEFAULT_GAINS["command_delay"]
     measurement_delay: int = DEFAULT_GAINS["measurement_delay"]
     predictor_cutoff_hz: float = DEFAULT_GAINS["predictor_cutoff_hz"]
+    #: "lowpass" or "model" (the observer and the nominal plant, :mod:`.delay_predictor`)
+    predictor: str = DEFAULT_GAINS["predictor"]
+    observer_hz: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["observer_hz"]))  # Hz
+    #: [B, K, Tsc] of the nominal assemblies the model predictor rolls forward
+    nominal_1: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["nominal_1"]))
+    nominal_2: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["nominal_2"]))
     #: adaptation while a command is clamped: "freeze" (no update of that loop), "augmented" (the
     #: update driven by r_i minus the error the clamp caused, Karason & Annaswamy 1994), "none"
     anti_windup: str = DEFAULT_GAINS["anti_windup"]
@@ -210,6 +229,18 @@ class MracGains:
             if not (float(value) >= 0.0 and float(value) == int(value)):
                 raise ValueError(f"mrac: {name} must be a whole number of cycles >= 0, got {value!r}")
             setattr(self, name, int(value))
+        if self.predictor not in PREDICTORS:
+            raise ValueError(f"mrac: predictor must be one of {PREDICTORS}, got {self.predictor!r}")
+        observer_hz = [float(x) for x in self.observer_hz]
+        if len(observer_hz) != 2 or not all(0.0 < x < math.inf for x in observer_hz):
+            raise ValueError(f"mrac: observer_hz needs 2 finite values > 0 ([feedback, drive]), "
+                             f"got {observer_hz}")
+        self.observer_hz = observer_hz
+        for name in ("nominal_1", "nominal_2"):
+            value = [float(x) for x in getattr(self, name)]
+            if len(value) != 3 or not all(x >= 0.0 and math.isfinite(x) for x in value):
+                raise ValueError(f"mrac: {name} needs 3 finite values >= 0 ([B, K, Tsc]), got {value}")
+            setattr(self, name, value)
         if self.anti_windup not in ANTI_WINDUP:
             raise ValueError(f"mrac: anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
         if self.regressor not in REGRESSORS:
@@ -302,6 +333,12 @@ class Mrac:
         self.in_flight: deque[tuple[float, float]] = deque([(0.0, 0.0)] * (gains.command_delay
                                                                            + gains.measurement_delay))
         self.T_mean = [0.0, 0.0]
+        #: the model predictor (predictor = "model" with a delay to predict over; None otherwise)
+        self.state_predictor = (StatePredictor((NominalAxis(gains.inertia_1, *gains.nominal_1),
+                                                NominalAxis(gains.inertia_2, *gains.nominal_2)),
+                                               gains.observer_hz, gains.measurement_delay,
+                                               gains.command_delay + gains.measurement_delay)
+                                if gains.predictor == "model" and self.in_flight else None)
         #: (the inputs' names and objects, step's last evaluation on them), (dt, the decision filter's gains)
         self._last_evaluation: tuple[tuple[str, ...], tuple[Any, ...], dict[str, Any]] | None = None
         self._filter_gains: tuple[float | None, tuple[float, float]] = (None, (1.0, 1.0))
@@ -339,8 +376,9 @@ class Mrac:
         """The measurements propagated over the loop's transport delay (a Smith predictor).
 
         The assemblies over ``measurement_delay + command_delay`` cycles with the commands in flight
-        (their deviation from the commands' low-pass: the rest of the torque, which the low-pass
-        balances, is left out), the reference over ``command_delay`` cycles with its derivatives.
+        (``predictor = "lowpass"``: their deviation from the commands' low-pass, the rest of the torque,
+        which the low-pass balances, left out; ``"model"``: the observers on the nominal plant,
+        :mod:`.delay_predictor`), the reference over ``command_delay`` cycles with its derivatives.
         """
         g = self.gains
         h = self.h
@@ -348,15 +386,20 @@ class Mrac:
             return inputs
         out = dict(inputs)
         get = inputs.get
-        for i, inertia in ((1, g.inertia_1), (2, g.inertia_2)):
-            theta = float(get(f"theta_{i}", 0.0))
-            omega = float(get(f"dtheta_{i}", 0.0))
-            mean = self.T_mean[i - 1]
-            for command in self.in_flight:
-                a = (command[i - 1] - mean) / inertia
-                theta += h * omega + 0.5 * h * h * a
-                omega += h * a
-            out[f"theta_{i}"], out[f"dtheta_{i}"] = theta, omega
+        if self.state_predictor is not None:  # predictor = "model": the observers, rolled forward
+            readings = [(float(get(f"theta_{i}", 0.0)), float(get(f"dtheta_{i}", 0.0))) for i in (1, 2)]
+            for i, (theta, omega) in enumerate(self.state_predictor.predict(readings, self.in_flight, h), 1):
+                out[f"theta_{i}"], out[f"dtheta_{i}"] = theta, omega
+        else:
+            for i, inertia in ((1, g.inertia_1), (2, g.inertia_2)):
+                theta = float(get(f"theta_{i}", 0.0))
+                omega = float(get(f"dtheta_{i}", 0.0))
+                mean = self.T_mean[i - 1]
+                for command in self.in_flight:
+                    a = (command[i - 1] - mean) / inertia
+                    theta += h * omega + 0.5 * h * h * a
+                    omega += h * a
+                out[f"theta_{i}"], out[f"dtheta_{i}"] = theta, omega
         ahead = g.command_delay * h
         acc = float(get("ddtheta_sw", 0.0))
         dtheta_sw = float(get("dtheta_sw", 0.0))
@@ -367,6 +410,7 @@ class Mrac:
     def evaluate(self, inputs: dict[str, Any]) -> dict[str, Any]:
         """Errors, regressors and torques for one sample of the measurements."""
         g = self.gains
+        readings = inputs
         if self.in_flight:
             inputs = self.predicted(inputs)
         get = inputs.get
@@ -417,11 +461,14 @@ class Mrac:
         pd_2 = _clip(g.k_2 * r_2, self.pd_bound[1])
         T_2u = pd_2 + ff_2
         T_2 = _limit(base_2, T_2u, g.T_2_limit, g.T_2_rate)
-        return {"T_1": T_1, "T_2": T_2, "T_1_demand": T_1u, "T_2_demand": T_2u,
-                "e_1": e_1, "e_2": e_2, "r_1": r_1, "r_2": r_2,
-                "Y_1": Y_1, "Y_2": Y_2, "dT_1": T_1 - T_1u, "dT_2": T_2 - T_2u, "pd_1": pd_1, "pd_2": pd_2,
-                "clamp_1": _clip(T_1u, g.T_1_limit) - T_1u, "clamp_2": _clip(T_2u, g.T_2_limit) - T_2u,
-                "bounded_1": pd_1 != g.k_1 * r_1, "bounded_2": pd_2 != g.k_2 * r_2}
+        values = {"T_1": T_1, "T_2": T_2, "T_1_demand": T_1u, "T_2_demand": T_2u,
+                  "e_1": e_1, "e_2": e_2, "r_1": r_1, "r_2": r_2,
+                  "Y_1": Y_1, "Y_2": Y_2, "dT_1": T_1 - T_1u, "dT_2": T_2 - T_2u, "pd_1": pd_1, "pd_2": pd_2,
+                  "clamp_1": _clip(T_1u, g.T_1_limit) - T_1u, "clamp_2": _clip(T_2u, g.T_2_limit) - T_2u,
+                  "bounded_1": pd_1 != g.k_1 * r_1, "bounded_2": pd_2 != g.k_2 * r_2}
+        if self.state_predictor is not None:  # e_i and the adaptation's r_i: measured, like with like
+            values.update(self.state_predictor.measured_errors(readings, g.mu_1, g.mu_2))
+        return values
 
     def outputs(self, t: float, inputs: dict[str, Any]) -> dict[str, Any]:
         last = self._last_evaluation
@@ -443,9 +490,12 @@ class Mrac:
 
     def adaptation_errors(self, values: dict[str, Any]) -> tuple[float, float]:
         """The errors that drive the update: r_i, or r_i - e_a_i with the augmented error."""
+        # with the model predictor the measured r_i at the readings' time (the predicted r_i is the
+        # feedback's, delay_predictor.py says why)
+        r_1, r_2 = values.get("r_1_measured", values["r_1"]), values.get("r_2_measured", values["r_2"])
         if self.gains.anti_windup == "augmented":
-            return values["r_1"] - self.e_aug[0], values["r_2"] - self.e_aug[1]
-        return values["r_1"], values["r_2"]
+            return r_1 - self.e_aug[0], r_2 - self.e_aug[1]
+        return r_1, r_2
 
     def noise(self) -> tuple[float, float]:
         """The estimated measurement noise (standard deviation) of r_1 and r_2 [rad/s].
@@ -556,12 +606,17 @@ class Mrac:
             self._set_sample_time(dt)
         self.T_base = self.T_sent  # this sample's command starts from the last one sent
         if self.in_flight:  # the command of the last sample is now on its way
-            self.in_flight.popleft()
+            applied = self.in_flight.popleft()  # it acted over the cycle since the last reading
             self.in_flight.append(self.T_sent)
+            if self.state_predictor is not None:
+                self.state_predictor.advance(applied, dt)
             a = 1.0 - math.exp(-2.0 * math.pi * self.gains.predictor_cutoff_hz * dt)
             self.T_mean = [m + a * (c - m) for m, c in zip(self.T_mean, self.T_sent, strict=True)]
         values = self.evaluate(inputs)
         g = self.gains
+        if self.state_predictor is not None:
+            # the measured r_i of this reading with the regressors of its time (delay_predictor.py)
+            values = {**values, **self.state_predictor.aligned_regressors(values["Y_1"], values["Y_2"])}
         r_1, r_2 = self.adaptation_errors(values)
         self.update_noise(dt, r_1, r_2)
         # dead zone: adapt only while |r| > the zone; normalised: the step divided by m^2
@@ -593,6 +648,11 @@ class Mrac:
             listed = ", ".join(f"{name} = {p:.6g}" for name, p in worst)
             raise UnitStepError(f"estimates diverged at t={t + dt:.9g}: {listed} (|estimate| >= 1e12)")
         after = self.evaluate(inputs)  # the command sent for this sample (new estimates)
+        if self.state_predictor is not None:  # this reading corrects the predictor's observers
+            get = inputs.get
+            self.state_predictor.commit([(float(get(f"theta_{i}", 0.0)), float(get(f"dtheta_{i}", 0.0)))
+                                         for i in (1, 2)], dt,
+                                        (float(get("theta_sw", 0.0)), float(get("dtheta_sw", 0.0))))
         self.T_sent = (after["T_1"], after["T_2"])
         # outputs() right after this step, on the same input objects, evaluates exactly this again;
         # floats only: a float cannot change in place, a list could
