@@ -278,7 +278,9 @@ INJECTED = {
                                   _step(1.5), {"drive_limit": 20.0}),
     "drive stops responding": ("circle", 0.65, {"sbw_bus.drive_stop_time": 0.3},
                                {}, {"drive_stop_time": 0.3}),
-    "10 cycles of command delay": ("slalom", 0.4, {"sbw_bus.command_delay": 10},
+    # the MRAC's observers (mrac.predictor = "model") hold the untold delay longer: the road wheel passes
+    # the bound at 0.391 s (0.281 s with the low-pass predictor), so the run goes on to 0.5 s
+    "10 cycles of command delay": ("slalom", 0.5, {"sbw_bus.command_delay": 10},
                                    {}, {"command_delay": 10}),
 }
 CHECKS_OFF = {"sbw_bus.max_tracking_error": math.inf, "sbw_bus.speed_range_1": math.inf,

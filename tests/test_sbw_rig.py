@@ -309,10 +309,11 @@ def test_step_0p9_on_the_rig_meets_the_claims_with_the_rate_limit() -> None:
     assert m.values["estimate_drift_max"] < metrics.DRIFT_FRACTION
     # the rig system's road-load estimate starts at its nominal 1 and its estimates are kept in a box
     # (issue 22); from the thesis's 0 and without the box the plain rate clamp falls into the limit cycle
+    # (on the measured states: the rig system's observers, mrac.predictor = "model", hold even that loop)
     unboxed = {f"mrac.phi{k}_hat_{side}[{i}]": sign * 1e12 for k, n in ((1, 5), (2, 10))
                for side, sign in (("min", -1.0), ("max", 1.0)) for i in range(1, n + 1)}
     clamp = step_run("sbw_circle_rig.ssp", 0.9, {"mrac.pd_rate_margin": 1e12, "mrac.phi2_hat_0[9]": 0.0,
-                                                 **unboxed}, stop=1.0)
+                                                 "mrac.predictor": "lowpass", **unboxed}, stop=1.0)
     assert _after(clamp, "mrac.e_2", 0.5) > 100 * Q and np.max(np.abs(clamp["mrac.T_2"])) == 70.0
 
 

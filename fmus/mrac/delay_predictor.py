@@ -164,7 +164,7 @@ class StatePredictor:
         self.measurement_delay = measurement_delay
         self.reference: deque[tuple[float, float]] = deque(maxlen=max(measurement_delay, 1))
         #: the regressors of the last horizon cycles (the update pairs the oldest with the reading)
-        self.regressors: deque[tuple[tuple[float, ...], tuple[float, ...]]] = deque(maxlen=max(horizon, 1))
+        self.regressors: deque[tuple[tuple[float, ...], tuple[float, ...]]] = deque(maxlen=horizon)
 
     def gains(self, h: float) -> tuple[tuple[float, ...], ...]:
         if self._gains[0] != h:
@@ -226,6 +226,8 @@ class StatePredictor:
         """The regressors of the readings' time: those of ``len(in flight)`` cycles ago (zero until
         there are that many), and this cycle's joins the line."""
         line = self.regressors
+        if not line.maxlen:  # no delay: the regressors of this reading
+            return {"Y_1": y_1, "Y_2": y_2}
         oldest = line[0] if len(line) == line.maxlen else ((0.0,) * len(y_1), (0.0,) * len(y_2))
         line.append((y_1, y_2))
         return {"Y_1": oldest[0], "Y_2": oldest[1]}

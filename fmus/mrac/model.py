@@ -112,7 +112,7 @@ DEFAULT_GAINS: dict[str, Any] = {
     #: rolled forward through the commands in flight: fmus/mrac/delay_predictor.py)
     "predictor": "lowpass",
     #: Hz, the model predictor's observer poles [feedback, drive] (chosen by measurement: docs/sbw_rig.md)
-    "observer_hz": (11.0, 30.0),
+    "observer_hz": (11.0, 12.0),
     #: the model predictor's nominal assemblies [B, K, Tsc] (spec sbw.md table 5.1; I: inertia_1/2)
     "nominal_1": (0.19, 0.0, 0.1),
     "nominal_2": (0.6, 1.0, 0.5),
@@ -338,7 +338,7 @@ class Mrac:
                                                 NominalAxis(gains.inertia_2, *gains.nominal_2)),
                                                gains.observer_hz, gains.measurement_delay,
                                                gains.command_delay + gains.measurement_delay)
-                                if gains.predictor == "model" and self.in_flight else None)
+                                if gains.predictor == "model" else None)
         #: (the inputs' names and objects, step's last evaluation on them), (dt, the decision filter's gains)
         self._last_evaluation: tuple[tuple[str, ...], tuple[Any, ...], dict[str, Any]] | None = None
         self._filter_gains: tuple[float | None, tuple[float, float]] = (None, (1.0, 1.0))
@@ -382,7 +382,7 @@ class Mrac:
         """
         g = self.gains
         h = self.h
-        if h is None or not self.in_flight:
+        if h is None or not (self.in_flight or self.state_predictor is not None):
             return inputs
         out = dict(inputs)
         get = inputs.get
@@ -411,7 +411,7 @@ class Mrac:
         """Errors, regressors and torques for one sample of the measurements."""
         g = self.gains
         readings = inputs
-        if self.in_flight:
+        if self.in_flight or self.state_predictor is not None:
             inputs = self.predicted(inputs)
         get = inputs.get
         theta_sw = float(get("theta_sw", 0.0))
@@ -608,10 +608,12 @@ class Mrac:
         if self.in_flight:  # the command of the last sample is now on its way
             applied = self.in_flight.popleft()  # it acted over the cycle since the last reading
             self.in_flight.append(self.T_sent)
-            if self.state_predictor is not None:
-                self.state_predictor.advance(applied, dt)
             a = 1.0 - math.exp(-2.0 * math.pi * self.gains.predictor_cutoff_hz * dt)
             self.T_mean = [m + a * (c - m) for m, c in zip(self.T_mean, self.T_sent, strict=True)]
+            if self.state_predictor is not None:
+                self.state_predictor.advance(applied, dt)
+        elif self.state_predictor is not None:  # no delay: the last command acted over the last cycle
+            self.state_predictor.advance(self.T_sent, dt)
         values = self.evaluate(inputs)
         g = self.gains
         if self.state_predictor is not None:
