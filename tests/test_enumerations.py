@@ -44,7 +44,7 @@ DATA = Path(__file__).parent / "data"
 ENUMERATIONS = {
     "arm_plant": {"arm", "integrator"},
     "driver": {"profile", "chirp_sweep"},
-    "mrac": {"anti_windup", "regressor"},
+    "mrac": {"anti_windup", "regressor", "predictor"},
     "patient": {"profile", "frame"},
     "rehab_controller": {"arm", "mode"},
     "sbw_plant": {"friction", "tau_road_source", "mz_angle_unit"},
@@ -89,7 +89,7 @@ def test_fixed_choices_are_enumerations_and_free_strings_stay_strings(fmus: dict
 
     from fmus.arm_plant.model import INTEGRATORS
     from fmus.driver.model import PROFILES as DRIVER_PROFILES
-    from fmus.mrac.model import ANTI_WINDUP, REGRESSORS
+    from fmus.mrac.model import ANTI_WINDUP, PREDICTORS, REGRESSORS
     from fmus.patient.model import FRAMES
     from fmus.patient.model import PROFILES as PATIENT_PROFILES
     from fmus.sbw_plant.model import FRICTION_MODELS, TAU_ROAD_SOURCES
@@ -106,6 +106,7 @@ def test_fixed_choices_are_enumerations_and_free_strings_stay_strings(fmus: dict
         ("rehab_controller", "mode"): ("constrained", "full"),
         ("driver", "chirp_sweep"): ("linear", "exponential"),
         ("mrac", "anti_windup"): ANTI_WINDUP, ("mrac", "regressor"): REGRESSORS,
+        ("mrac", "predictor"): PREDICTORS,
         ("sbw_sensors", "torque_estimator"): TORQUE_ESTIMATORS,
     }
     for unit, path in fmus.items():
