@@ -172,9 +172,9 @@ def test_the_reported_error_is_the_reading_against_the_reference_of_its_time(sla
 @pytest.mark.parametrize("system, told", [("slalom", 1), ("circle", 2), ("slalom", 0)])
 def test_one_cycle_more_than_told_stays_within_three_claims_and_does_not_ring(system: str, told: int) -> None:
     """One cycle more on the commands and on the readings than the MRAC is told: two cycles of loop delay
-    it does not know of.  Measured over 10 s: slalom e_2 6-11 counts (3x the claim: 14.1), no ringing;
-    the low-pass predictor rang at 23-34 Hz with 35-150 counts, and the loop without a predictor (told 0)
-    at 25 Hz with 37."""
+    it does not know of.  Measured over 10 s (benchmarks/sbw_rig_delay.py): slalom e_2 5.5-7.6 counts (3x
+    the claim: 14.1), ringing at most 3; with the low-pass predictor (and, told 0, without observers) e_2
+    35-902 counts, ringing 25-87 at 23-43 Hz."""
     res, m = rig_run(system, delay(told, told + 1))
     assert max(true_errors(res)) <= 3.0 * m.values["e_limit"] / Q
     assert ringing(res) < 5.0
