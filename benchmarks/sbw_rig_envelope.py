@@ -41,7 +41,7 @@ GAMMA_ZERO: dict[str, Any] = {**{f"mrac.Gamma_1[{i}]": 0.0 for i in range(1, 6)}
 PLANT_NOMINAL = {"I1": 1.16e-2, "B1": 0.19, "Tsc1": 0.1, "alpha1": 0.1,
                  "I2": 0.235, "B2": 0.6, "K2": 1.0, "Tsc2": 0.5, "alpha2": 1.0}
 #: what the systems' "jacobi" parameter set tells the MRAC: (command, measurement) cycles
-JACOBI_DELAY = (1, 2)
+JACOBI_DELAY = (2, 1)
 STEPS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5)
 STEPS_REDUCED = (0.5, 1.75, 4.5)
 

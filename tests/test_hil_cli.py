@@ -71,9 +71,12 @@ def test_controller_settings_go_below_the_command_line(tmp_path: Path) -> None:
                for name, value in rig["components"][unit]["parameters"].items()
                if name in ("zone_filter_hz", "dead_zone_2", "max_zone_2", "speed_zone_2", "max_acceleration",
                            "max_jerk", "max_speed")}
-    assert len(box) == 30 and len(scalars) == 7 and len(cfg.controller_set) == 39
+    assert len(box) == 30 and len(scalars) == 7 and len(cfg.controller_set) == 40
     assert {k: cfg.controller_set[k] for k in box} == box
     assert {k: cfg.controller_set[k] for k in scalars} == scalars
+    # and the delay-aware state predictor (issue 22 section 2), as the rig system names it
+    mrac = rig["components"]["mrac"]["parameters"]
+    assert cfg.controller_set["mrac.predictor"] == mrac["predictor"] == "model"
     cfg.controller_set = {f"mrac.Gamma_2[{i}]": 0.0 for i in (1, 5, 6, 10)}  # a user's own rig settings
     system, owned = open_system("sbw_circle.ssp")
     try:
