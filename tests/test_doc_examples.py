@@ -129,6 +129,18 @@ def example_params() -> list[Any]:
             for e in all_examples()]
 
 
+def _real_time_priority() -> None:
+    """In the child of a rig example: SCHED_FIFO where permitted (root, as CI runs), as a rig PC runs its
+    loop (docs/hil.md).  The rig examples run 1 kHz against the emulated rig, whose watchdog (50 ms)
+    rightly trips when the host stalls the loop; on a machine that other jobs load (a second copy of the
+    suite beside this one) a normal-priority loop stalled for 100 ms and the example ended with
+    RIG_FAULT, exit 1.  Where it is not permitted the example runs as it is."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+    except (PermissionError, OSError, AttributeError):
+        pass
+
+
 @pytest.mark.parametrize("example", example_params())
 def test_doc_example(example: Example, tmp_path: Path) -> None:
     before = {p.name for p in REPO.iterdir()}
@@ -139,7 +151,8 @@ def test_doc_example(example: Example, tmp_path: Path) -> None:
     env.pop("PYTHONPATH", None)
     try:
         proc = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", example.script], cwd=tmp_path, env=env,
-                              capture_output=True, text=True, timeout=TIMEOUT, stdin=subprocess.DEVNULL)
+                              capture_output=True, text=True, timeout=TIMEOUT, stdin=subprocess.DEVNULL,
+                              preexec_fn=_real_time_priority if "--rig" in example.script else None)
     except subprocess.TimeoutExpired:
         pytest.fail(f"{example.name}: still running after {TIMEOUT} s:\n{example.script}")
     output = (f"--- script\n{example.script}--- stdout\n{proc.stdout[-3000:]}\n"
