@@ -126,8 +126,8 @@ def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: fl
         sets.update(GAMMA_ZERO)
     parameter_set = None
     if algorithm == "jacobi":
-        # the rig systems' "jacobi" set tells the MRAC the cycles Jacobi stepping adds (one on the
-        # commands, two on the readings); a told CAN delay comes on top of them
+        # the rig systems' "jacobi" set tells the MRAC the cycles Jacobi stepping adds (two on the
+        # commands, one on the readings: JACOBI_DELAY); a told CAN delay comes on top of them
         parameter_set = "jacobi"
         for key, extra in zip(("mrac.command_delay", "mrac.measurement_delay"), JACOBI_DELAY, strict=True):
             if key in sets:
