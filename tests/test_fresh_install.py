@@ -24,7 +24,10 @@ REPO = Path(__file__).resolve().parent.parent
 IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "results", "site", "*.egg-info", "__pycache__",
                                 ".pytest_cache", ".ruff_cache", ".hypothesis", "*.fmu", "*.ssp")
 
-pytestmark = pytest.mark.slow
+# serial: the first test drives the emulated rig's 1 kHz loop, whose 50 ms watchdog rightly trips when
+# the other xdist worker takes the core (it did once in CI: RIG_FAULT at t = 0.001 s); the second
+# uninstalls packages from the same fresh environment, so the two stay together, in file order
+pytestmark = [pytest.mark.slow, pytest.mark.serial]
 
 
 def _run(args: list[str], cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
