@@ -27,11 +27,9 @@ import time
 from typing import Any
 
 import numpy as np
+from sbw_rig_envelope import GAMMA_ZERO, Q, judged_claims, simulate_rig
 
-Q = 2.0 * math.pi / 72_000
 SYSTEMS = ("slalom", "circle")
-GAMMA_ZERO: dict[str, Any] = {**{f"mrac.Gamma_1[{i}]": 0.0 for i in range(1, 6)},
-                              **{f"mrac.Gamma_2[{i}]": 0.0 for i in range(1, 11)}}
 PREDICTORS = ("model", "lowpass")
 
 
@@ -57,25 +55,16 @@ def ringing(t: np.ndarray, e: np.ndarray) -> tuple[float, float]:
 
 def run(system: str, sets: dict[str, Any], stop: float, algorithm: str = "gauss-seidel",
         parameter_set: str | None = None) -> dict[str, Any]:
-    from cosim.metrics import sbw as metrics
-    from cosim.simulation import open_system, simulate
-
     started = time.perf_counter()
-    sys_, owned = open_system(f"sbw_{system}_rig.ssp")
     try:
-        res = simulate(sys_, stop_time=stop, quiet=True, set_values=sets, algorithm=algorithm,
-                       parameter_set=parameter_set)
-        m = metrics.compute(res, sys_)
+        res, m = simulate_rig(system, sets, stop, algorithm, parameter_set)
     except Exception as exc:  # noqa: BLE001 - a failed run is a row of the table
         return {"error": str(exc).splitlines()[0][:100]}
-    finally:
-        if owned:
-            sys_.close()
     t = np.asarray(res.time)
     after = t >= 1.0 - 1e-9
     th_sw, th_1, th_2 = (np.asarray(res[n]) for n in ("sbw_reference.theta_sw", "sbw_plant.theta_1",
                                                        "sbw_plant.theta_2"))
-    judged = [line for line in m.lines if "[PASS]" in line or "[FAIL]" in line]
+    judged = judged_claims(m)
     e2 = (th_1 - th_2) / Q
     ring, freq = ringing(t, e2)
     return {"e1": float(np.max(np.abs(th_sw - th_1)[after])) / Q, "e2": float(np.max(np.abs(e2[after]))),

@@ -116,10 +116,30 @@ def _claim_name(line: str) -> str:
     return line[:20]
 
 
+def simulate_rig(system_name: str, sets: dict[str, Any], stop: float, algorithm: str = "gauss-seidel",
+                 parameter_set: str | None = None) -> tuple[Any, Any]:
+    """One run of ``sbw_<system_name>_rig.ssp`` and its SBW metrics (a failed run raises)."""
+    from cosim.metrics import sbw as metrics
+    from cosim.simulation import open_system, simulate
+
+    system, owned = open_system(f"sbw_{system_name}_rig.ssp")
+    try:
+        res = simulate(system, stop_time=stop, quiet=True, set_values=sets, algorithm=algorithm,
+                       parameter_set=parameter_set)
+        return res, metrics.compute(res, system)
+    finally:
+        if owned:
+            system.close()
+
+
+def judged_claims(m: Any) -> list[str]:
+    """The claim lines that judged: "[PASS] ..." or "[FAIL] ..." ("[not judged]" lines are not counted)."""
+    return [line.strip() for line in m.lines if line.strip().startswith(("[PASS]", "[FAIL]"))]
+
+
 def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: float) -> dict[str, Any]:
     """One run's row."""
     from cosim.metrics import sbw as metrics
-    from cosim.simulation import open_system, simulate
 
     sets = dict(case.sets)
     if gamma_zero:
@@ -135,17 +155,11 @@ def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: fl
     row: dict[str, Any] = {"system": system_name, "case": case.name, "algorithm": algorithm,
                            "law": "Gamma=0" if gamma_zero else "MRAC"}
     started = time.perf_counter()
-    system, owned = open_system(f"sbw_{system_name}_rig.ssp")
     try:
-        res = simulate(system, stop_time=stop, quiet=True, set_values=sets, algorithm=algorithm,
-                       parameter_set=parameter_set)
-        m = metrics.compute(res, system)
+        res, m = simulate_rig(system_name, sets, stop, algorithm, parameter_set)
     except Exception as exc:  # noqa: BLE001 - a failed run is a row of the table, not the end of it
         row["error"] = str(exc).splitlines()[0][:120]
         return row
-    finally:
-        if owned:
-            system.close()
     row["wall"] = time.perf_counter() - started
     t = np.asarray(res.time)
     after = t >= 1.0 - 1e-9
@@ -153,8 +167,7 @@ def run(system_name: str, case: Case, algorithm: str, gamma_zero: bool, stop: fl
                                                        "sbw_plant.theta_2"))
     row["e1"] = float(np.max(np.abs(th_sw - th_1)[after])) / Q
     row["e2"] = float(np.max(np.abs(th_1 - th_2)[after])) / Q
-    # a claim line is "  [PASS] ..." or "  [FAIL] ..." ("[not judged]" lines are not counted)
-    judged = [line.strip() for line in m.lines if line.strip().startswith(("[PASS]", "[FAIL]"))]
+    judged = judged_claims(m)
     row["claims"] = f"{sum(line.startswith('[PASS]') for line in judged)}/{len(judged)}"
     row["failed"] = [_claim_name(line) for line in judged if line.startswith("[FAIL]")]
     for i in (1, 2):
