@@ -542,12 +542,15 @@ class Mrac:
     def zones(self, dt: float | None = None) -> tuple[float, float]:
         """The dead zones in force: ``max(dead_zone_i, noise_factor * noise_i * filter gain)``, the
         noise as it remains on the decision signal (r_i through the zone filter)."""
+        return self._with_speed_zones(*self._noise_zones(dt))
+
+    def _with_speed_zones(self, zone_1: float, zone_2: float) -> tuple[float, float]:
+        """The zones ``zone_i`` raised to ``speed_zone_i`` times the envelope of |dtheta_sw| (when on)."""
         g = self.gains
         if g.speed_zone_1 or g.speed_zone_2:
-            zone_1, zone_2 = self._noise_zones(dt)
             v = self.speed_envelope
             return max(zone_1, g.speed_zone_1 * v), max(zone_2, g.speed_zone_2 * v)
-        return self._noise_zones(dt)
+        return zone_1, zone_2
 
     def _noise_zones(self, dt: float | None) -> tuple[float, float]:
         g = self.gains
@@ -608,9 +611,9 @@ class Mrac:
         freeze = g.anti_windup == "freeze"
         # freeze: while the command is clamped to its limit (not for a rate-limited sample alone: the
         # rig's velocity noise makes single ones), or while the rate-aware bound of k_i*r_i acts
-        zone_1, zone_2 = self.zones(dt)
         # the noise-aware zones alone (without the speed's) tell a ringing loop
-        noise_1, noise_2 = self._noise_zones(dt) if g.speed_zone_1 or g.speed_zone_2 else (zone_1, zone_2)
+        noise_1, noise_2 = self._noise_zones(dt)
+        zone_1, zone_2 = self._with_speed_zones(noise_1, noise_2)
         loops = ((r_1, zone_1, g.normalisation_1, g.Gamma_1, values["Y_1"], values["clamp_1"],
                   values["bounded_1"], noise_1 > g.max_zone_1),
                  (r_2, zone_2, g.normalisation_2, g.Gamma_2, values["Y_2"], values["clamp_2"],
