@@ -8,6 +8,7 @@ folders of SSP extractions are removed.  Examples are few (CI: derandomized) and
 
 from __future__ import annotations
 
+import csv
 import os
 import shutil
 import tempfile
@@ -256,23 +257,22 @@ def test_costly_expressions(command: str, assets, capsys, monkeypatch, text) -> 
 
 
 @pytest.mark.parametrize("text", ["mass.x % 0", "mass.x[10**20]", "mass.x"])
-def test_a_metric_that_fails_every_run_is_one_error_line(assets, capsys, monkeypatch, text) -> None:
+def test_a_metric_that_fails_every_run_is_one_error_line(assets, capsys, monkeypatch, tmp_path,
+                                                          text) -> None:
     """A metric that parses but cannot give one number in any run: exit 1, every row kept with its
     reason, and one ``cosim sweep: error:`` line that says so (it printed only the summary on stdout;
     found by the random examples of test_costly_expressions)."""
-    kept: list[str] = []
-
-    def argv(work: Path) -> list[str]:
-        kept.append(str(work / "out" / "s.csv"))
-        return [*base_argv("sweep", assets, work), "--metric", f"m={text}"]
-
-    check_promise(argv, assets, capsys, monkeypatch)
-    code = main([*base_argv("sweep", assets, Path(tempfile.mkdtemp(dir=assets["ssp"].parent.parent))),
-                 "--metric", f"m={text}"])
+    check_promise(lambda work: [*base_argv("sweep", assets, work), "--metric", f"m={text}"], assets, capsys,
+                  monkeypatch)
+    (tmp_path / "out").mkdir()
+    code = main([*base_argv("sweep", assets, tmp_path), "--metric", f"m={text}"])
     err = capsys.readouterr().err
     assert code == 1
     [line] = [x for x in err.splitlines() if ": error: " in x]
     assert line.startswith("cosim sweep: error: every run failed (2): InputError: metric m: "), line
+    with (tmp_path / "out" / "s.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 and all(r["status"].startswith("InputError: metric m: ") for r in rows), rows
 
 
 def test_every_command_leaves_no_temporary_folder(tmp_path: Path, assets) -> None:
