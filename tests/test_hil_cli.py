@@ -69,9 +69,10 @@ def test_controller_settings_go_below_the_command_line(tmp_path: Path) -> None:
     # the authority-aware trajectory and the adaptation's zones too (issue 22 section 3), scalar by scalar
     scalars = {f"{unit}.{name}": float(value) for unit in ("mrac", "sbw_reference")
                for name, value in rig["components"][unit]["parameters"].items()
-               if name in ("zone_filter_hz", "dead_zone_2", "max_zone_2", "speed_zone_2", "max_acceleration",
-                           "max_jerk", "max_speed")}
-    assert len(box) == 30 and len(scalars) == 7 and len(cfg.controller_set) == 40
+               if name in ("zone_filter_hz", "dead_zone_2", "max_zone_2", "speed_zone_2",
+                           "acceleration_zone_1", "acceleration_zone_2", "max_acceleration", "max_jerk",
+                           "max_speed")}
+    assert len(box) == 30 and len(scalars) == 9 and len(cfg.controller_set) == 42
     assert {k: cfg.controller_set[k] for k in box} == box
     assert {k: cfg.controller_set[k] for k in scalars} == scalars
     # and the delay-aware state predictor (issue 22 section 2), as the rig system names it

@@ -203,11 +203,10 @@ def test_the_trajectory_limits_pass_a_feasible_wheel_to_the_bit_and_bound_an_inf
 
 @pytest.mark.parametrize(("amplitude", "algorithm"), [
     (0.8, "gauss-seidel"), (1.5, "gauss-seidel"),
-    # bounded (e_2 44 counts), but with the delay predictor's observers beside the rig zones the drive's
-    # estimates idle through the first half and move from 5.36 s on, in the chirp's fast half (phi2_hat[4]
-    # by 2.4): a second-half excursion with none in the first. Issue 22 stays open on it (docs/sbw_rig.md)
-    pytest.param(1.5, "jacobi", marks=pytest.mark.xfail(strict=True, reason="estimates move only in the "
-                                                         "chirp's second half under Jacobi (issue 22)")),
+    # without the acceleration zones the drive's estimates idled through the first half and moved from
+    # 5.36 s on, in the chirp's fast half (phi2_hat[4] by 2.4, growth 300; the feedback loop's alpha1 by
+    # 0.076 once the drive's was held, growth 9.4): the lag error a fast reference makes, learned
+    (1.5, "jacobi"),
 ])
 def test_a_chirp_stays_bounded_and_the_estimates_do_not_grow(amplitude: float, algorithm: str) -> None:
     """Chirps 0.1 -> 10 Hz over 10 s (issue 22: e_2 reached 1,191 counts at 0.8 N.m, and 1,800 at 1.5 N.m
@@ -293,3 +292,40 @@ def test_the_speed_zone_follows_the_envelope_of_the_reference_speed() -> None:
     expected = 0.5 * peak * math.exp(-1e-3 * (199 - 75) / ctl.gains.noise_window)  # last peak: k ~ 75
     assert ctl.zones()[1] == pytest.approx(expected, rel=1e-3)
     assert ctl.zones()[0] == off.zones()[0] and off.zones()[1] < 0.1 * ctl.zones()[1]
+
+
+@pytest.mark.parametrize(("amplitude", "algorithm"), [(4.5, "gauss-seidel"), (-1.75, "jacobi")])
+def test_a_step_leaves_the_mrac_no_worse_than_gamma_zero(amplitude: float, algorithm: str) -> None:
+    """A driver-torque step's first 40 ms (the light reference wheel at its 50 rad/s2 limit, the feedback
+    assembly pushed ahead of the drive) made r_2 through the loop's lags, and the drive learned it as the
+    driver-torque entry (phi2_hat[4] 0.7-1.2, K2 to its bound): held, the step then kept e_2 at 3.3-4.8
+    counts against Gamma = 0's 1.8-2.1 (docs/sbw_rig.md). With the acceleration zones the estimates hold
+    through the transient: within 10 % of Gamma = 0 over the held part."""
+    sets = {"driver.profile": "step", "driver.step_amplitude": amplitude}
+    kwargs = {"algorithm": algorithm, "parameter_set": "jacobi" if algorithm == "jacobi" else None}
+    mrac, _ = _rig("circle", 2.5, sets, **kwargs)
+    fixed, _ = _rig("circle", 2.5, {**sets, **GAMMA_ZERO}, **kwargs)
+    assert _true_errors(mrac, 1.0)[1] <= 1.1 * _true_errors(fixed, 1.0)[1]
+
+
+def test_the_acceleration_zone_follows_the_envelope_of_the_reference_acceleration() -> None:
+    """acceleration_zone_1 = acceleration_zone_2 = 0.01 s: each zone at least 0.01 s times the peak
+    |ddtheta_sw|, decaying over noise_window once the wheel stops accelerating; the speed zone beside it
+    (0.5 x |dtheta_sw|) still applies where it is larger; off, the zones are the noise-aware ones."""
+    rest = dict(theta_sw=0.0, dtheta_sw=0.0, theta_1=0.0, dtheta_1=0.0, theta_2=0.0, dtheta_2=0.0,
+                tau_sw_meas=0.0, tau_road_meas=0.0)
+    ctl = Mrac({"acceleration_zone_1": 0.01, "acceleration_zone_2": 0.01, "speed_zone_2": 0.5})
+    off = Mrac()
+    for k in range(300):  # a 10 Hz wheel of 40 rad/s2 peak acceleration (0.64 rad/s peak speed), then at rest
+        w = 2 * math.pi * 10
+        acc = 40.0 * math.sin(w * k * 1e-3) if k < 100 else 0.0
+        speed = -40.0 / w * math.cos(w * k * 1e-3) if k < 100 else 0.0
+        for c in (ctl, off):
+            c.step(k * 1e-3, 1e-3, dict(rest, dtheta_sw=speed, ddtheta_sw=acc))
+    peak = max(abs(40.0 * math.sin(2 * math.pi * 10 * k * 1e-3)) for k in range(100))
+    last = max(k for k in range(100) if abs(40.0 * math.sin(2 * math.pi * 10 * k * 1e-3)) >= peak - 1e-9)
+    expected = 0.01 * peak * math.exp(-1e-3 * (299 - last) / ctl.gains.noise_window)
+    assert ctl.zones()[0] == pytest.approx(expected, rel=1e-3)  # the feedback loop: acceleration alone
+    speed_part = 0.5 * ctl.speed_envelope
+    assert speed_part < ctl.zones()[0] and ctl.zones()[1] == ctl.zones()[0]
+    assert off.zones() == (off.gains.dead_zone_1, off.gains.dead_zone_2)  # noise-free: the fixed zones

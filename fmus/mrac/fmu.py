@@ -92,6 +92,16 @@ class mrac(ShellSlave):
             "(peak, decaying over noise_window): the part of r_2 a fast reference makes through the loop's "
             "lags (0: off)",
             start=DEFAULT_GAINS["speed_zone_2"]),
+        Var("acceleration_zone_1", "parameter", "s", "zone_1 at least this times the envelope of "
+            "|ddtheta_sw| (peak, decaying over noise_window): the lag error grows with the reference's "
+            "frequency (0: off)", start=DEFAULT_GAINS["acceleration_zone_1"]),
+        Var("acceleration_zone_2", "parameter", "s", "zone_2 at least this times the envelope of "
+            "|ddtheta_sw| (peak, decaying over noise_window): the lag error grows with the reference's "
+            "frequency (0: off)", start=DEFAULT_GAINS["acceleration_zone_2"]),
+        Var("leakage_1", "parameter", "1/s", "leakage (sigma-modification): phi1_hat relaxes towards "
+            "phi1_hat_0 at this rate (0: off)", start=DEFAULT_GAINS["leakage_1"]),
+        Var("leakage_2", "parameter", "1/s", "leakage (sigma-modification): phi2_hat relaxes towards "
+            "phi2_hat_0 at this rate (0: off)", start=DEFAULT_GAINS["leakage_2"]),
         Var("zone_1", "output", "rad/s", "dead zone of phi1_hat in force (noise-aware)"),
         Var("zone_2", "output", "rad/s", "dead zone of phi2_hat in force (noise-aware)"),
         Var("normalisation_1", "parameter", "N.m.s/rad", "normalised update of phi1_hat: each step "

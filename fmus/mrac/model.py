@@ -100,6 +100,16 @@ DEFAULT_GAINS: dict[str, Any] = {
     #: which no estimate explains (a dead zone scaled to the excitation; 0: off)
     "speed_zone_1": 0.0,
     "speed_zone_2": 0.0,
+    #: s, the zones grow to acceleration_zone_i times the envelope of |ddtheta_sw| (peak, decaying over
+    #: noise_window): the lag error grows with the reference's frequency, not only its speed (r_i through a
+    #: loop of lag tau is about tau*(ddtheta + mu_i*dtheta)); a frequency-aware dead zone (0: off)
+    "acceleration_zone_1": 0.0,
+    "acceleration_zone_2": 0.0,
+    #: 1/s, leakage (sigma-modification, Ioannou & Sun ch. 8): every sample each estimate of loop i relaxes
+    #: towards its start value phi_i_hat_0 at this rate, d phi_hat/dt = ... - leakage_i*(phi_hat - phi_hat_0)
+    #: (0: off)
+    "leakage_1": 0.0,
+    "leakage_2": 0.0,
     "normalisation_1": 1.2,  # N.m.s/rad
     "normalisation_2": 24.0,  # N.m.s/rad
     "T_1_limit": 5.0,  # N.m, the rig's feedback motor
@@ -185,6 +195,12 @@ class MracGains:
     #: loop i's zone at least speed_zone_i * the envelope of |dtheta_sw| (0: off)
     speed_zone_1: float = DEFAULT_GAINS["speed_zone_1"]
     speed_zone_2: float = DEFAULT_GAINS["speed_zone_2"]
+    #: s, loop i's zone at least acceleration_zone_i * the envelope of |ddtheta_sw| (0: off)
+    acceleration_zone_1: float = DEFAULT_GAINS["acceleration_zone_1"]
+    acceleration_zone_2: float = DEFAULT_GAINS["acceleration_zone_2"]
+    #: 1/s, loop i's estimates relax towards phi_i_hat_0 at this rate (sigma-modification; 0: off)
+    leakage_1: float = DEFAULT_GAINS["leakage_1"]
+    leakage_2: float = DEFAULT_GAINS["leakage_2"]
     #: N.m.s/rad, c_i of the normalised update (divide by m_i^2 = 1 + h*Y_i^T Gamma_i Y_i / c_i; 0: off)
     normalisation_1: float = DEFAULT_GAINS["normalisation_1"]
     normalisation_2: float = DEFAULT_GAINS["normalisation_2"]
@@ -264,7 +280,8 @@ class MracGains:
         if not self.noise_window > 0.0:
             raise ValueError(f"mrac: noise_window must be > 0, got {self.noise_window!r}")
         for name in ("dead_zone_1", "dead_zone_2", "normalisation_1", "normalisation_2", "noise_factor",
-                     "zone_filter_hz", "max_zone_1", "max_zone_2", "speed_zone_1", "speed_zone_2"):
+                     "zone_filter_hz", "max_zone_1", "max_zone_2", "speed_zone_1", "speed_zone_2",
+                     "acceleration_zone_1", "acceleration_zone_2", "leakage_1", "leakage_2"):
             value = float(getattr(self, name))
             if not value >= 0.0:  # also rejects NaN
                 raise ValueError(f"mrac: {name} must be >= 0, got {getattr(self, name)!r}")
@@ -361,6 +378,8 @@ class Mrac:
         self._noise_gain: tuple[float | None, float] = (None, 0.0)  # (dt, 1 - exp(-dt/noise_window))
         #: the envelope of |dtheta_sw| (speed_zone_i): its peak, decaying with noise_window
         self.speed_envelope = 0.0
+        #: the envelope of |ddtheta_sw| (acceleration_zone_i), the same way
+        self.acceleration_envelope = 0.0
 
     #: the gains :meth:`retune` changes during a run (declared ``tunable`` in the FMU)
     TUNABLE = ("k_1", "k_2", "mu_1", "mu_2", "Gamma_1", "Gamma_2", "dead_zone_1", "dead_zone_2",
@@ -545,11 +564,15 @@ class Mrac:
         return self._with_speed_zones(*self._noise_zones(dt))
 
     def _with_speed_zones(self, zone_1: float, zone_2: float) -> tuple[float, float]:
-        """The zones ``zone_i`` raised to ``speed_zone_i`` times the envelope of |dtheta_sw| (when on)."""
+        """The zones ``zone_i`` raised to ``speed_zone_i`` times the envelope of |dtheta_sw| and to
+        ``acceleration_zone_i`` times the envelope of |ddtheta_sw| (when on)."""
         g = self.gains
         if g.speed_zone_1 or g.speed_zone_2:
             v = self.speed_envelope
-            return max(zone_1, g.speed_zone_1 * v), max(zone_2, g.speed_zone_2 * v)
+            zone_1, zone_2 = max(zone_1, g.speed_zone_1 * v), max(zone_2, g.speed_zone_2 * v)
+        if g.acceleration_zone_1 or g.acceleration_zone_2:
+            a = self.acceleration_envelope
+            zone_1, zone_2 = max(zone_1, g.acceleration_zone_1 * a), max(zone_2, g.acceleration_zone_2 * a)
         return zone_1, zone_2
 
     def _noise_zones(self, dt: float | None) -> tuple[float, float]:
@@ -632,6 +655,18 @@ class Mrac:
                 scales.append(1.0)
         return scales[0], scales[1]
 
+    def _leak(self, dt: float) -> None:
+        """Leakage (sigma-modification): each estimate of loop i relaxes towards its start value over the
+        sample, ``phi_hat - phi_hat_0`` times ``exp(-leakage_i*dt)`` (exact for d phi/dt = -leakage_i*
+        (phi - phi_0)); a convex combination of two points of the box stays in the box."""
+        g = self.gains
+        if g.leakage_1:
+            c = math.exp(-g.leakage_1 * dt)
+            self.phi1_hat = [p0 + c * (p - p0) for p, p0 in zip(self.phi1_hat, g.phi1_hat_0, strict=True)]
+        if g.leakage_2:
+            c = math.exp(-g.leakage_2 * dt)
+            self.phi2_hat = [p0 + c * (p - p0) for p, p0 in zip(self.phi2_hat, g.phi2_hat_0, strict=True)]
+
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
         if not dt > 0.0:
             raise UnitStepError(f"step size must be > 0, got {dt!r}")
@@ -652,6 +687,10 @@ class Mrac:
         if g.speed_zone_1 or g.speed_zone_2:
             decay = math.exp(-dt / g.noise_window)
             self.speed_envelope = max(abs(float(inputs.get("dtheta_sw", 0.0))), self.speed_envelope * decay)
+        if g.acceleration_zone_1 or g.acceleration_zone_2:
+            decay = math.exp(-dt / g.noise_window)
+            self.acceleration_envelope = max(abs(float(inputs.get("ddtheta_sw", 0.0))),
+                                             self.acceleration_envelope * decay)
         if self.state_predictor is not None:
             # the measured r_i of this reading with the regressors of its time (delay_predictor.py)
             values = {**values, **self.state_predictor.aligned_regressors(values["Y_1"], values["Y_2"])}
@@ -676,6 +715,8 @@ class Mrac:
             self.phi2_hat = project([p + a2 * gamma * y for p, gamma, y in
                                      zip(self.phi2_hat, g.Gamma_2, values["Y_2"], strict=True)],
                                     g.phi2_hat_min, g.phi2_hat_max)
+        if g.leakage_1 or g.leakage_2:
+            self._leak(dt)
         estimates = self.phi1_hat + self.phi2_hat
         # the sum bounds every |estimate| (and is NaN with one); only when it does not, look closer
         if not sum(map(abs, estimates)) < 1e12 and not all(abs(p) < 1e12 for p in estimates):
