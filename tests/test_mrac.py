@@ -512,3 +512,27 @@ def test_outputs_after_a_step_reuse_its_evaluation_bit_for_bit() -> None:
                 if not gains:  # (the predictor moves theta_1 off 0)
                     assert math.copysign(1.0, model.outputs(0.0, signed)["e_1"]) == -1.0
         assert hits == 300
+
+
+def test_leakage_relaxes_the_estimates_towards_their_start_values() -> None:
+    """leakage_2 = 2/s (sigma-modification): on the reference (r = 0, no update) each drive estimate's
+    offset from its start value decays as exp(-2 t), the feedback loop's (leakage_1 = 0) stay, and the
+    estimates stay in the projection box; off (the default), nothing moves."""
+    start = [0.0] * 8 + [1.0, 0.0]
+    leaky = Mrac({"leakage_2": 2.0, "phi2_hat_0": start, "phi2_hat_min": [0.0] * 10,
+                  "phi2_hat_max": [3.0] * 10})
+    plain = Mrac({"phi2_hat_0": start})
+    moved_1, moved_2 = [0.1, 0.0, 0.02, 0.01, 0.0], [0.5, 1.0, 0.2, 0.3, 2.0, 0.4, 1.5, 0.1, 2.5, 0.2]
+    for ctl in (leaky, plain):
+        ctl.phi1_hat, ctl.phi2_hat = list(moved_1), list(moved_2)
+    rest = dict(theta_sw=0.0, dtheta_sw=0.0, ddtheta_sw=0.0, theta_1=0.0, dtheta_1=0.0, theta_2=0.0,
+                dtheta_2=0.0, tau_sw_meas=0.0, tau_road_meas=0.0)
+    for k in range(500):
+        for ctl in (leaky, plain):
+            ctl.step(k * 1e-3, 1e-3, rest)
+        assert all(0.0 <= p <= 3.0 for p in leaky.phi2_hat)
+    decay = math.exp(-2.0 * 0.5)
+    expected = [p0 + decay * (p - p0) for p, p0 in zip(moved_2, start, strict=True)]
+    assert leaky.phi2_hat == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    assert leaky.phi1_hat == moved_1
+    assert plain.phi1_hat == moved_1 and plain.phi2_hat == moved_2

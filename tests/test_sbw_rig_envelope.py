@@ -305,7 +305,8 @@ def test_a_step_leaves_the_mrac_no_worse_than_gamma_zero(amplitude: float, algor
     kwargs = {"algorithm": algorithm, "parameter_set": "jacobi" if algorithm == "jacobi" else None}
     mrac, _ = _rig("circle", 2.5, sets, **kwargs)
     fixed, _ = _rig("circle", 2.5, {**sets, **GAMMA_ZERO}, **kwargs)
-    assert _true_errors(mrac, 1.0)[1] <= 1.1 * _true_errors(fixed, 1.0)[1]
+    e_mrac, e_fixed = _true_errors(mrac, 1.0)[1], _true_errors(fixed, 1.0)[1]
+    assert e_mrac <= 1.1 * e_fixed, (e_mrac, e_fixed)
 
 
 def test_the_acceleration_zone_follows_the_envelope_of_the_reference_acceleration() -> None:
