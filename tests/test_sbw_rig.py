@@ -315,7 +315,8 @@ def test_step_0p9_on_the_rig_meets_the_claims_with_the_rate_limit() -> None:
     # (and without the authority-aware trajectory and the adaptation's rig zones, issue 22 section 3)
     before = {"sbw_reference.max_acceleration": 1e12, "sbw_reference.max_jerk": 1e12,
               "sbw_reference.max_speed": 1e12, "mrac.zone_filter_hz": 50.0, "mrac.dead_zone_2": 0.035,
-              "mrac.max_zone_2": 1e12, "mrac.speed_zone_2": 0.0}
+              "mrac.max_zone_2": 1e12, "mrac.speed_zone_2": 0.0, "mrac.acceleration_zone_1": 0.0,
+              "mrac.acceleration_zone_2": 0.0}
     clamp = step_run("sbw_circle_rig.ssp", 0.9, {"mrac.pd_rate_margin": 1e12, "mrac.phi2_hat_0[9]": 0.0,
                                                  "mrac.predictor": "lowpass", **unboxed, **before}, stop=1.0)
     assert _after(clamp, "mrac.e_2", 0.5) > 100 * Q and np.max(np.abs(clamp["mrac.T_2"])) == 70.0
