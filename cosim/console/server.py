@@ -1,4 +1,14 @@
-"""The console's HTTP server: 127.0.0.1 only, a per-run token on every request, files from the package.
+"""The console's HTTP server, in a process of its own: 127.0.0.1 only, a per-run token on every request,
+files from the package.
+
+The run's process keeps only :class:`ConsoleServer`, its handle on the server's process: the listening
+socket (bound there, so the URL is known at once and an early browser waits in its backlog), two pipes
+and the process (the ``spawn`` context: a fresh interpreter, never a fork of a process with FMUs loaded).
+The server's process (:func:`serve`) answers HTTP in threads from a :class:`~.view.ConsoleView` built
+from the loop's messages and the shared sample ring (:mod:`.ring`): it never takes the loop's
+interpreter lock.  It dies with the run: asked to at the end (:meth:`ConsoleServer.stop`), killed with
+its parent (``PR_SET_PDEATHSIG``: a crash, a ``kill -9``), or at the end of the loop's pipe; Ctrl-C
+is the run's (the server ignores SIGINT and is stopped by the run's end).
 
 Routes (each needs ``?token=...`` or the ``X-Console-Token`` header; 403 without it):
 
@@ -19,9 +29,16 @@ Routes (each needs ``?token=...`` or the ``X-Console-Token`` header; 403 without
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import hmac
 import json
 import math
+import multiprocessing
+import os
+import signal
+import socket
+import sys
 import threading
 import time
 from http import HTTPStatus
@@ -29,6 +46,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
+
+from ..errors import SimulationError
 
 STATIC = Path(__file__).with_name("static")
 #: server-sent events per second
@@ -67,26 +86,237 @@ def _stream_json(data: Any) -> bytes:
     return text.encode()
 
 
-class ConsoleServer:
-    def __init__(self, console: Any, host: str = "127.0.0.1", port: int = 0) -> None:
-        self.console = console
-        handler = type("Handler", (_Handler,), {"console": console, "server_closing": threading.Event()})
-        self._closing = handler.server_closing
-        self.httpd = ThreadingHTTPServer((host, port), handler)
-        self.httpd.daemon_threads = True
-        self.port = self.httpd.server_address[1]
-        self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.1},
-                                        name="cosim-console", daemon=True)
+#: how long the run waits, before its first step, for the server's process to be up [s]
+UP_WAIT = 60.0
+#: how long the server's process has to end once asked to [s]
+STOP_WAIT = 5.0
+_PR_SET_PDEATHSIG = 1
 
+
+class ConsoleServer:
+    """The run's handle on the console's server process (see the module docstring).
+
+    Made by :meth:`Console.attach` (or by hand: a test feeding a console), it binds the port and
+    connects ``console`` to the process (:meth:`Console.connect`); :meth:`start` starts the process,
+    :meth:`wait_up` waits for it (before the run's first step), :meth:`stop` ends it.  The loop talks to
+    it through :meth:`send` (never blocking: a server that does not keep up is dropped, the run goes on),
+    :meth:`next_request` and :meth:`answer`.
+    """
+
+    def __init__(self, console: Any, host: str = "127.0.0.1", port: int = 0) -> None:
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            listener.bind((host, port))
+            listener.listen(32)
+        except OSError:
+            listener.close()
+            raise
+        self.port = listener.getsockname()[1]
+        context = multiprocessing.get_context("spawn")
+        self._requests, requests_end = context.Pipe(duplex=False)  # server -> loop: "up", requests
+        messages_end, self._messages = context.Pipe(duplex=False)  # loop -> server: the run's messages
+        os.set_blocking(self._messages.fileno(), False)  # the loop never waits for the server
+        self.process = context.Process(target=serve, args=(listener, messages_end, requests_end, os.getpid(),
+                                                           host), name="cosim-console", daemon=True)
+        self._child_ends: list[Any] = [listener, messages_end, requests_end]
+        self.alive = True
+        self.up = False
+        console.connect(self)
+
+    # -- the process ---------------------------------------------------------------------------------------
     def start(self) -> None:
-        self._thread.start()
+        """Start the server's process (at the run's priority, never SCHED_FIFO; SIGINT is the run's)."""
+        with _normal_scheduling(), _sigint_blocked():
+            self.process.start()
+        for end in self._child_ends:  # the process has its copies: the port lives as long as it does
+            end.close()
+        self._child_ends = []
+
+    def wait_up(self, timeout: float = UP_WAIT) -> None:
+        """Wait until the server's process serves; a :class:`SimulationError` if it ends or never does."""
+        if self.up or not self.alive:
+            return
+        try:
+            if self._requests.poll(timeout):
+                if json.loads(self._requests.recv_bytes())[0] == "up":
+                    self.up = True
+                    return
+        except (EOFError, OSError, ValueError):
+            pass
+        self.process.join(0.5)
+        code = self.process.exitcode
+        self.stop()
+        raise SimulationError("console: the server's process " + (
+            f"ended before it served (exit code {code})" if code is not None else
+            f"did not start in {timeout:g} s"))
 
     def stop(self) -> None:
-        self._closing.set()
-        time.sleep(2.0 / REFRESH_HZ)  # the streams send their last state
-        self.httpd.shutdown()
-        self.httpd.server_close()
+        """Ask the server's process to end (its streams send the run's last state), then make sure."""
+        if self.alive:
+            self.send(("close",))
+        if self.process.pid is not None:
+            self.process.join(STOP_WAIT)
+            if self.process.exitcode is None:
+                self.process.kill()
+                self.process.join(STOP_WAIT)
+        self._close()
 
+    def _close(self) -> None:
+        self.alive = False
+        for end in (self._requests, self._messages, *self._child_ends):
+            end.close()
+        self._child_ends = []
+
+    def _lose(self, why: str) -> None:
+        """The server's process is gone or does not keep up: the run goes on without it."""
+        if self.alive:
+            print(f"console: the server's process {why}; the run goes on without its console",
+                  file=sys.stderr, flush=True)
+            self._close()  # the end of its pipe ends it, if it still runs
+
+    # -- for the loop ----------------------------------------------------------------------------------------
+    def send(self, message: tuple[Any, ...]) -> None:
+        """One message to the server; never waits (the pipe full: the server is dropped)."""
+        if not self.alive:
+            return
+        try:
+            self._messages.send(message)
+        except (BlockingIOError, InterruptedError):
+            self._lose("does not keep up")
+        except OSError as exc:
+            self._lose(f"has gone ({exc.strerror or type(exc).__name__})")
+
+    def answer(self, request: int, result: dict[str, Any]) -> None:
+        self.send(("answer", request, result))
+
+    def poll(self, timeout: float) -> bool:
+        """Whether a request (or the end of the pipe) is there to read, waiting up to ``timeout`` s."""
+        if not self.alive:
+            return False
+        try:
+            return self._requests.poll(timeout)
+        except OSError:
+            return True  # next_request says what happened
+
+    def next_request(self, timeout: float = 0.0) -> list[Any] | None:
+        """The next request of the page: ``["request", id, kind, name, value, deadline]`` (None: none
+        waits, after ``timeout`` seconds)."""
+        while self.alive:
+            try:
+                if not self._requests.poll(timeout):
+                    return None
+                message = json.loads(self._requests.recv_bytes())
+            except (EOFError, OSError, ValueError):
+                self._lose(f"has gone (exit code {self.process.exitcode})")
+                return None
+            if message[0] == "request":
+                return message
+            self.up = True  # "up", read late
+        return None
+
+
+@contextlib.contextmanager
+def _normal_scheduling() -> Any:
+    """The calling thread at SCHED_OTHER meanwhile (a process started from it inherits its policy)."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    except (AttributeError, OSError):
+        policy = None
+    if policy is None or policy == os.SCHED_OTHER:
+        yield
+        return
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, param)
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Any:
+    """SIGINT blocked in the calling thread meanwhile: a process started from it starts so, until it
+    ignores SIGINT (a Ctrl-C meanwhile is the run's, delivered once unblocked)."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+# -- the server's process ---------------------------------------------------------------------------------
+class _Link:
+    """The server's end of the pipe to the loop (requests, from the handler threads)."""
+
+    def __init__(self, connection: Any) -> None:
+        self.connection = connection
+        self.lock = threading.Lock()
+
+    def send(self, message: list[Any]) -> None:
+        with self.lock:
+            self.connection.send_bytes(json.dumps(message).encode())
+
+    def send_request(self, rid: int, kind: str, name: str, value: Any, deadline: float) -> None:
+        self.send(["request", rid, kind, name, value, deadline])
+
+
+def _die_with(parent: int) -> None:
+    """SIGKILL when the run's process dies (Linux); gone already: end now."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # elsewhere the end of the loop's pipe still ends the server
+    if os.getppid() != parent:
+        os._exit(0)
+
+
+def serve(listener: socket.socket, messages: Any, requests: Any, parent: int, host: str) -> None:
+    """The server's process: the HTTP server on ``listener`` until the run says "close" or is gone."""
+    _die_with(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it stops this server itself
+    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
+        signal.signal(sig, signal.SIG_DFL)  # (importing cosim under the run's argv recorded them)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    from .view import ConsoleView
+
+    view = ConsoleView()
+    try:
+        view.apply(messages.recv())  # the run's configuration, with the token
+    except (EOFError, OSError):
+        return
+    link = _Link(requests)
+    view.link = link
+    handler = type("Handler", (_Handler,), {"console": view, "server_closing": threading.Event()})
+    httpd = ThreadingHTTPServer(listener.getsockname(), handler, bind_and_activate=False)
+    httpd.socket.close()
+    httpd.socket = listener
+    httpd.server_name, httpd.server_port = host, listener.getsockname()[1]
+    httpd.daemon_threads = True
+    threading.Thread(target=_follow, args=(messages, view, handler.server_closing, httpd),
+                     name="cosim-console-messages", daemon=True).start()
+    try:
+        link.send(["up"])
+    except OSError:
+        return
+    httpd.serve_forever(poll_interval=0.1)
+    httpd.server_close()
+
+
+def _follow(messages: Any, view: Any, closing: threading.Event, httpd: ThreadingHTTPServer) -> None:
+    """The loop's messages into the view, until "close" or the end of the pipe (the run is gone)."""
+    try:
+        while True:
+            message = messages.recv()
+            if message[0] == "close":
+                break
+            view.apply(message)
+    except Exception:  # noqa: BLE001 - the end of the pipe, or a broken one: the run is gone either way
+        if view.state not in ("finished", "failed"):
+            view.apply(("state", "failed", "the run's process has gone"))
+    closing.set()
+    time.sleep(2.0 / REFRESH_HZ)  # the streams send their last state
+    httpd.shutdown()
 
 class _Handler(BaseHTTPRequestHandler):
     console: Any
@@ -188,6 +418,7 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Connection", "close")
         self.end_headers()
         self.close_connection = True
+        self.console.ready.wait(READY_WAIT)  # the run's signals known (the page asks /api/info first)
         after = 0
         period = 1.0 / REFRESH_HZ
         sent: dict[str, Any] = {}
