@@ -10,23 +10,27 @@ wall interval between two step starts minus the step, counted (as the pacer's ov
 first ``--warmup`` seconds of each run (the page loads and fills its rolling window: its steady state).
 
 Printed for each run: median, p99 and max |period error|, the pacer's overruns, the loop thread's
-CPU; with the console also the CPU time per second of the console's server threads (this process's
-CPU minus the loop thread's) and of the client's processes (Chromium's browser, renderer, GPU and
-other processes: /proc/<pid>/stat utime+stime), the stream messages the page took in and the frames
-it drew per second.  Then the median of each kind's p99s and the verdict::
+CPU; with the console also the CPU time per second of the console's server process and of the
+client's processes (Chromium's browser, renderer, GPU and other processes), all from /proc/<pid>/stat
+utime+stime, the stream messages the page took in and the frames it drew per second.  Then the
+median of each kind's p99s and the verdict::
 
     p99 with / without = X.XX (limit 2.00); overruns added: N; met | not met
 
 ``overruns added``: the with-runs' overruns minus the without-runs' (summed).
 
     python benchmarks/console_overhead.py [--system sbw_circle_rig.ssp] [--seconds 4] [--warmup 5]
-        [--repeats 3] [--client auto|chromium|sse|blank] [--pin] [--browser-nice N]
+        [--repeats 3] [--client auto|chromium|sse|blank] [--pin] [--browser-nice N] [--fifo [PRIORITY]]
 
-``--pin`` puts the loop's process on core 0 and the browser on core 1 (``os.sched_setaffinity``, as a
-rig PC would be set up), ``--browser-nice N`` runs the browser below the loop's priority; the
-default measurement does neither.  The machine may be shared: the
-load average is printed before and after, and a figure taken at a load above the core count says
-what the machine gave at that moment, not what the console costs on a quiet one.
+``--pin`` puts the loop's process on core 0 and the browser and the console's server process on core 1
+(``os.sched_setaffinity``, as a rig PC would be set up), ``--browser-nice N`` runs the browser below
+the loop's priority, ``--fifo`` runs the loop's thread at SCHED_FIFO (priority 80, as a rig config's
+``sched_fifo = true`` does through ``hil.realtime.try_realtime_scheduling``; from the first macro
+step, both in the runs without and with the console; where permitted: root or CAP_SYS_NICE) while the
+browser and the server stay at normal priority; the default measurement does none of these.  The
+machine may be shared: the load average is printed before and after, and a figure taken at a load
+above the core count says what the machine gave at that moment, not what the console costs on a
+quiet one.
 """
 
 from __future__ import annotations
@@ -164,9 +168,13 @@ def own_cpu() -> tuple[float, float]:
 class _StepClock:
     """A manipulator noting the wall clock at every macro step; CPU readings at the timed part's start."""
 
-    def __init__(self, warmup: float, client: ClientCpu) -> None:
+    def __init__(self, warmup: float, client: ClientCpu, fifo: int | None = None) -> None:
         self.warmup = warmup
         self.client = client
+        self.server = ClientCpu(None)
+        #: SCHED_FIFO priority of the loop's thread from the first step (None: as it is)
+        self.fifo = fifo
+        self.scheduling: list[str] = []
         self.walls: list[float] = []
         self.first_timed: int | None = None
         self.begun: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -177,8 +185,13 @@ class _StepClock:
         self.pacer = pacer
 
     def step_commencing(self, t: float) -> None:
+        if self.fifo is not None and not self.scheduling:  # as the rig does, once its units initialized
+            from hil.realtime import try_realtime_scheduling
+
+            self.scheduling = try_realtime_scheduling(True, self.fifo)
         if self.first_timed is None and t >= self.warmup - 1e-9:
             self.client.begin()  # a few small /proc reads; this step's interval is left out
+            self.server.begin()
             self.begun = (time.perf_counter(), *own_cpu())
             self.overruns_before = getattr(self.pacer, "overruns", 0)
             self.first_timed = len(self.walls) + 1
@@ -204,20 +217,23 @@ class Run:
     worst: float = 0.0
     overruns: int = 0
     loop_cpu: float = 0.0  # CPU s per s
-    server_cpu: float = 0.0
+    server_cpu: float = 0.0  # the console's server process
+    others_cpu: float = 0.0  # this process's other threads
     client_cpu: dict[str, float] = field(default_factory=dict)
     received: int | None = None
     drawn: int | None = None
     plots: int | None = None  # plots on the page at the end (0: it drew nothing, the figure says nothing)
     seconds: float = 0.0
     page_seconds: float = 0.0  # since the client attached (the page's counters count from there)
+    scheduling: list[str] = field(default_factory=list)  # what --fifo got
 
     def line(self) -> str:
         text = (f"{self.label}: {self.periods} periods, |period error| median {self.median:.1f} us, "
                 f"p99 {self.p99:.1f} us, max {self.worst:.0f} us; overruns {self.overruns}; "
                 f"loop thread {1e3 * self.loop_cpu:.0f} ms CPU/s")
         if self.with_console:
-            text += f"; server threads {1e3 * self.server_cpu:.1f} ms CPU/s"
+            text += (f"; server process {1e3 * self.server_cpu:.1f} ms CPU/s (the loop process's other "
+                     f"threads {1e3 * self.others_cpu:.1f})")
             if self.client_cpu:
                 total = sum(self.client_cpu.values())
                 parts = ", ".join(f"{k} {1e3 * v:.0f}" for k, v in sorted(self.client_cpu.items()))
@@ -276,7 +292,7 @@ class Browser:
 
 
 def measure(system: str, seconds: float, warmup: float, with_console: bool, client: str,
-            core: int | None, browser_nice: int = 0) -> Run:
+            core: int | None, browser_nice: int = 0, fifo: int | None = None) -> Run:
     console = Console(window=WINDOW) if with_console else None
     browser: Browser | None = None
     reader: subprocess.Popen[str] | None = None
@@ -298,6 +314,11 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
         def attach(*args: Any) -> None:
             nonlocal reader, cpu
             original(*args)
+            server = console.server.process.pid
+            if core is not None:  # the server's process beside the browser, off the loop's core
+                os.sched_setaffinity(server, {core})
+            clock.server = ClientCpu(server)
+            clock.server.survey()
             if browser is not None:
                 browser.driver.get("about:blank" if client == "blank" else console.url)
                 if browser_nice:  # the page's renderer, started since
@@ -312,7 +333,7 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
             attached.append(time.perf_counter())
         console.attach = attach  # type: ignore[method-assign]
     attached: list[float] = []
-    clock = _StepClock(warmup, cpu)
+    clock = _StepClock(warmup, cpu, fifo)
     plan = _TimedPlan(console, clock)
     run = Run(label, console is not None)
     try:
@@ -322,7 +343,12 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
                                changes=plan, in_memory=False)
             finally:
                 ended = (time.perf_counter(), *own_cpu())
+                if fifo is not None:
+                    from hil.realtime import restore_scheduling
+
+                    restore_scheduling()
                 used = clock.client.end()
+                server_used = sum(clock.server.end().values())
                 if browser is not None and client != "blank":
                     try:
                         run.received = int(browser.driver.execute_script("return window.consoleReceived()"))
@@ -344,7 +370,9 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
     run.seconds = wall
     run.page_seconds = ended[0] - attached[0] if attached else wall
     run.loop_cpu = (ended[2] - clock.begun[2]) / wall
-    run.server_cpu = max(0.0, (ended[1] - ended[2]) - (clock.begun[1] - clock.begun[2])) / wall
+    run.others_cpu = max(0.0, (ended[1] - ended[2]) - (clock.begun[1] - clock.begun[2])) / wall
+    run.server_cpu = server_used / wall
+    run.scheduling = clock.scheduling
     run.client_cpu = {k: v / wall for k, v in used.items()}
     walls = np.asarray(clock.walls[clock.first_timed or 1:])  # the interval of the CPU readings left out
     error = np.abs(np.diff(walls) - 1e-3) * 1e6
@@ -372,6 +400,10 @@ def main() -> None:
                              "Chromium open on about:blank beside the console (the browser's own share)")
     parser.add_argument("--pin", action="store_true",
                         help="the loop's process on core 0, the browser on core 1 (as on a rig PC)")
+    parser.add_argument("--fifo", type=int, nargs="?", const=80, default=None, metavar="PRIORITY",
+                        help="the loop's thread at SCHED_FIFO (default priority 80, a rig config's "
+                             "sched_fifo), from the first step of every run; the browser and the "
+                             "console's server at normal priority")
     parser.add_argument("--browser-nice", type=int, default=0, metavar="N",
                         help="run the browser's processes at nice N (default 0: the loop's priority, as a "
                              "browser the user starts; a rig PC would rather raise the loop's)")
@@ -386,13 +418,17 @@ def main() -> None:
     print(f"{load()}; {args.system}, {args.repeats} x (without, with), {args.seconds:g} s timed after "
           f"{args.warmup:g} s at 1 ms, real time; loop process nice {os.nice(0)}, "
           f"{'pinned to core 0, the browser to core 1' if args.pin else 'not pinned'}"
-          + (f", the browser at nice {args.browser_nice}" if args.browser_nice else ""), flush=True)
+          + (f", the browser at nice {args.browser_nice}" if args.browser_nice else "")
+          + (f", the loop's thread at SCHED_FIFO {args.fifo} from its first step" if args.fifo else ""),
+          flush=True)
     runs: list[Run] = []
     for _ in range(args.repeats):
         for with_console in (False, True):
             run = measure(args.system, args.seconds, args.warmup, with_console, args.client, core,
-                          args.browser_nice)
+                          args.browser_nice, args.fifo)
             runs.append(run)
+            if args.fifo is not None and len(runs) == 1:
+                print("; ".join(run.scheduling) or "SCHED_FIFO: not asked (the run took no step)", flush=True)
             print(run.line(), flush=True)
     without = [r for r in runs if not r.with_console]
     with_ = [r for r in runs if r.with_console]
@@ -405,7 +441,7 @@ def main() -> None:
     print(f"median p99: without {p99_without:.1f} us ({', '.join(f'{r.p99:.0f}' for r in without)}), "
           f"with {p99_with:.1f} us ({', '.join(f'{r.p99:.0f}' for r in with_)}); overruns without "
           f"{[r.overruns for r in without]}, with {[r.overruns for r in with_]}")
-    print(f"the console's cost (median): server threads {1e3 * server:.1f} ms CPU/s; client "
+    print(f"the console's cost (median): server process {1e3 * server:.1f} ms CPU/s; client "
           f"{1e3 * sum(client.values()):.0f} ms CPU/s"
           + (f" ({', '.join(f'{k} {1e3 * v:.0f}' for k, v in client.items())})" if client else ""))
     loaded = os.getloadavg()[0] > (os.cpu_count() or 1)
