@@ -158,6 +158,16 @@ class ClientCpu:
         return used
 
 
+def steal() -> float:
+    """CPU time [s] the hypervisor took from this (virtual) machine, all cores (/proc/stat's steal)."""
+    try:
+        with open("/proc/stat", "rb") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / _TICK
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def own_cpu() -> tuple[float, float]:
     """(this process's CPU [s], its main thread's): the difference is the other threads' (the server)."""
     main = threading.main_thread().native_id
@@ -175,6 +185,7 @@ class _StepClock:
         #: SCHED_FIFO priority of the loop's thread from the first step (None: as it is)
         self.fifo = fifo
         self.scheduling: list[str] = []
+        self.steal = 0.0
         self.walls: list[float] = []
         self.first_timed: int | None = None
         self.begun: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -193,6 +204,7 @@ class _StepClock:
             self.client.begin()  # a few small /proc reads; this step's interval is left out
             self.server.begin()
             self.begun = (time.perf_counter(), *own_cpu())
+            self.steal = steal()
             self.overruns_before = getattr(self.pacer, "overruns", 0)
             self.first_timed = len(self.walls) + 1
         self.walls.append(time.perf_counter())
@@ -226,11 +238,14 @@ class Run:
     seconds: float = 0.0
     page_seconds: float = 0.0  # since the client attached (the page's counters count from there)
     scheduling: list[str] = field(default_factory=list)  # what --fifo got
+    steal: float = 0.0  # CPU s per s the hypervisor took from the machine (both cores)
+    gaps: int = 0  # periods of 50 ms or more: a stopped machine (also counted as overruns)
 
     def line(self) -> str:
         text = (f"{self.label}: {self.periods} periods, |period error| median {self.median:.1f} us, "
                 f"p99 {self.p99:.1f} us, max {self.worst:.0f} us; overruns {self.overruns}; "
-                f"loop thread {1e3 * self.loop_cpu:.0f} ms CPU/s")
+                f"loop thread {1e3 * self.loop_cpu:.0f} ms CPU/s; {self.gaps} gaps of 50 ms or more, "
+                f"the hypervisor's steal {1e3 * self.steal:.0f} ms/s")
         if self.with_console:
             text += (f"; server process {1e3 * self.server_cpu:.1f} ms CPU/s (the loop process's other "
                      f"threads {1e3 * self.others_cpu:.1f})")
@@ -314,11 +329,12 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
         def attach(*args: Any) -> None:
             nonlocal reader, cpu
             original(*args)
-            server = console.server.process.pid
-            if core is not None:  # the server's process beside the browser, off the loop's core
-                os.sched_setaffinity(server, {core})
-            clock.server = ClientCpu(server)
-            clock.server.survey()
+            server = getattr(getattr(console.server, "process", None), "pid", None)  # None: in-process
+            if server is not None:
+                if core is not None:  # the server's process beside the browser, off the loop's core
+                    os.sched_setaffinity(server, {core})
+                clock.server = ClientCpu(server)
+                clock.server.survey()
             if browser is not None:
                 browser.driver.get("about:blank" if client == "blank" else console.url)
                 if browser_nice:  # the page's renderer, started since
@@ -343,6 +359,7 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
                                changes=plan, in_memory=False)
             finally:
                 ended = (time.perf_counter(), *own_cpu())
+                stolen = steal() - clock.steal
                 if fifo is not None:
                     from hil.realtime import restore_scheduling
 
@@ -373,9 +390,11 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
     run.others_cpu = max(0.0, (ended[1] - ended[2]) - (clock.begun[1] - clock.begun[2])) / wall
     run.server_cpu = server_used / wall
     run.scheduling = clock.scheduling
+    run.steal = stolen / wall
     run.client_cpu = {k: v / wall for k, v in used.items()}
     walls = np.asarray(clock.walls[clock.first_timed or 1:])  # the interval of the CPU readings left out
     error = np.abs(np.diff(walls) - 1e-3) * 1e6
+    run.gaps = int(np.count_nonzero(error >= 50e3))
     run.periods, run.overruns = len(error), res.stats.overruns - clock.overruns_before
     run.median, run.p99, run.worst = np.median(error), np.percentile(error, 99), error.max()
     return run
@@ -441,6 +460,11 @@ def main() -> None:
     print(f"median p99: without {p99_without:.1f} us ({', '.join(f'{r.p99:.0f}' for r in without)}), "
           f"with {p99_with:.1f} us ({', '.join(f'{r.p99:.0f}' for r in with_)}); overruns without "
           f"{[r.overruns for r in without]}, with {[r.overruns for r in with_]}")
+    gaps = sum(r.gaps for r in with_) - sum(r.gaps for r in without)
+    print(f"gaps of 50 ms or more (the machine stopped: the hypervisor's steal "
+          f"{1e3 * float(np.median([r.steal for r in runs])):.0f} ms/s, median) without "
+          f"{[r.gaps for r in without]}, with {[r.gaps for r in with_]}; overruns added besides them: "
+          f"{sum(r.overruns for r in with_) - sum(r.overruns for r in without) - gaps}")
     print(f"the console's cost (median): server process {1e3 * server:.1f} ms CPU/s; client "
           f"{1e3 * sum(client.values()):.0f} ms CPU/s"
           + (f" ({', '.join(f'{k} {1e3 * v:.0f}' for k, v in client.items())})" if client else ""))

@@ -77,6 +77,7 @@ class Console:
         self.view = ConsoleView()
         self._count = 0
         self._requests_seen = -1.0  # the first step looks for requests whatever the counter says
+        self._header: Any = None  # the ring's header (its REQUESTS counter)
         self._events_sent = 0
         self._safety_seen: Any = None
 
@@ -175,6 +176,7 @@ class Console:
         self.rows = SampleRing.create(2 + len(index), self.points + 1)
         weakref.finalize(self, self.rows.close)  # a console never closed (a test's): its memory freed
         self.view.ring = self.rows
+        self._header = self.rows.fields
         if not self.view.config:  # no server: this process's view still needs the set-up
             self.view.apply(self._config())
         self._count = 0
@@ -251,8 +253,8 @@ class Console:
 
     # -- manipulator -----------------------------------------------------------------------------------
     def step_commencing(self, t: float) -> str | None:
-        rows = self.rows
-        if rows is None or rows.header(REQUESTS) == self._requests_seen:
+        header = self._header
+        if header is None or header[REQUESTS] == self._requests_seen:  # one load: no request waits
             return None
         return self._serve(t)
 
@@ -330,4 +332,5 @@ class Console:
             self.server.stop()
             self.server = None
         if self.rows is not None:
+            self._header = None
             self.rows.close()
