@@ -300,7 +300,12 @@ def serve(listener: socket.socket, messages: Any, requests: Any, parent: int, ho
     except OSError:
         return
     httpd.serve_forever(poll_interval=0.1)
-    httpd.server_close()
+    httpd.server_close()  # the port stops listening here
+    # out now: a stream thread may still hold a view of the shared memory, which the interpreter's
+    # shutdown would then fail to unmap, noisily (the kernel unmaps it; the run's process removes it)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _follow(messages: Any, view: Any, closing: threading.Event, httpd: ThreadingHTTPServer) -> None:
