@@ -148,12 +148,13 @@ class ConsoleServer:
         code = self.process.exitcode
         self.stop()
         raise SimulationError("console: the server's process " + (
-            f"ended before it served (exit code {code})" if code is not None else
-            f"did not start in {timeout:g} s"))
+            f"ended before it served (exit code {code}; a script that runs a console must start it "
+            "under `if __name__ == \"__main__\":`, as multiprocessing's spawn needs)" if code is not None
+            else f"did not start in {timeout:g} s"))
 
     def stop(self) -> None:
         """Ask the server's process to end (its streams send the run's last state), then make sure."""
-        if self.alive:
+        if self.alive and self.process.exitcode is None:
             self.send(("close",))
         if self.process.pid is not None:
             self.process.join(STOP_WAIT)
