@@ -4,7 +4,8 @@ The ring (:mod:`cosim.console.ring`): a writer in another process, as fast as it
 many times while this process reads it: every record read is whole and in order.  The same with the
 writer overtaking the reader in the middle of a copy, on purpose.  The process: a ``cosim run
 --console`` whose run ends (Stop from the page), fails (``--max-wall-time``) or is killed (SIGKILL):
-each time the console's port stops listening and its server process is gone within seconds.
+each time the console's port stops listening and its server process is gone within seconds; and a
+run whose server process is killed goes on to its end.
 """
 
 from __future__ import annotations
@@ -104,9 +105,9 @@ def test_ring_drops_what_the_writer_overwrote_during_the_copy(monkeypatch: pytes
 
 
 # -- the server's process ends with the run ------------------------------------------------------------------
-def start_run(tmp: Path, *extra: str) -> tuple[subprocess.Popen[str], str]:
+def start_run(tmp: Path, *extra: str, stop: float = 60.0) -> tuple[subprocess.Popen[str], str]:
     command = [sys.executable, "-m", "cosim", "run", "sbw_circle.ssp", "--console", "--real-time",
-               "--stop-time", "60", "-o", str(tmp / "run.csv"), "-q", "--no-metrics", *extra]
+               "--stop-time", str(stop), "-o", str(tmp / "run.csv"), "-q", "--no-metrics", *extra]
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stderr is not None
     deadline = time.monotonic() + 300  # the first run of a fresh clone builds the FMUs
@@ -207,3 +208,18 @@ def test_server_process_dies_with_a_killed_run(tmp_path: Path) -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_a_killed_server_leaves_the_run_going(tmp_path: Path) -> None:
+    """The loop never waits for the server: its process killed, the run ends as it would have."""
+    proc, url = start_run(tmp_path, stop=4.0)
+    try:
+        os.kill(server_process(proc.pid, url), signal.SIGKILL)
+        assert proc.wait(120) == 0
+        assert "the run goes on without its console" in (proc.stderr.read() if proc.stderr else "")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    from cosim.simulation import Results
+
+    assert Results.from_csv(tmp_path / "run.csv").time[-1] == pytest.approx(4.0)
