@@ -63,6 +63,10 @@ class ConsoleView:
         self.units: dict[str, Any] = {}
         self.faults: list[str] = []
         self.ring: SampleRing | None = None
+        self._params_named: list[str] = []
+        self._rows = slice(16, 24)  # a slot's time and signals (set by the "start" message)
+        self._param_at: list[tuple[int, str]] = []
+        self._fault_at: list[tuple[int, str]] = []
         #: set once the run's signals are known (its units initialized) or the run has ended
         self.ready = threading.Event()
         #: where requests go (the pipe to the loop; None: this view takes none)
