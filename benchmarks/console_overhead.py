@@ -4,7 +4,8 @@ Runs the same system (default sbw_circle_rig, 1 ms steps) paced at real time thr
 ``cosim.simulation.simulate``, alternately without the console and with ``--console`` open and a
 client attached (headless Chromium through Selenium when Debian's chromium-driver is installed, else a
 server-sent-events reader in another process, which asks the server for the same work):
-without / with / without / with ... (``--repeats`` pairs), all in this one process at its one priority.
+without / with / without / with ... (``--repeats`` pairs), the loop in this process (the console's
+server in its own, since it left the loop's; against ``main``'s package, in threads of this one).
 A timing manipulator notes the wall clock at the start of every macro step; the period error is the
 wall interval between two step starts minus the step, counted (as the pacer's overruns) after the
 first ``--warmup`` seconds of each run (the page loads and fills its rolling window: its steady state).
