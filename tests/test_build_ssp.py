@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import shutil
 import zipfile
 from pathlib import Path
@@ -354,3 +355,45 @@ def test_bundled_system_builds_to_a_valid_ssp(system: str) -> None:
     assert sources <= {Path(n).name for n in members if n.startswith("resources/") and n.endswith(".fmu")}
     assert {n.split("/")[1].split(".")[0] for n in members if n.endswith(".fmu")} == set(source.units)
     assert is_ssp_fresh(list_systems()[system], ssp)
+
+
+def _rewritten(fmu: Path, model_description: bytes) -> bytes:
+    """The archive rewritten by zipfile itself, every member inflated and deflated again (system_fmu's
+    way before it copied the compressed bytes)."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(buffer, "w") as dest:
+        for info in source.infolist():
+            body = model_description if info.filename == "modelDescription.xml" else source.read(info)
+            dest.writestr(info, body, compress_type=info.compress_type)
+        dest.comment = source.comment
+    return buffer.getvalue()
+
+
+def test_a_systems_fmu_is_the_archive_zipfile_writes_with_the_compressed_bytes_copied(tmp_path: Path) -> None:
+    """system_fmu copies every member but the model description as its compressed bytes (a standalone
+    FMU's runtime is 60 MB to deflate): the result is, byte for byte, the archive zipfile writes when it
+    compresses each member again, for a built FMU and for stored and deflated members of any name."""
+    from ssp_factory import fmu
+
+    from cosim.export.deterministic_zip import write_deterministic_zip
+    from cosim.export.system_fmu import declared_starts, system_fmu, with_start_values
+
+    md = (b'<?xml version="1.0"?>\n<fmiModelDescription fmiVersion="2.0" modelName="m" guid="{1}">'
+          b'<ModelVariables><ScalarVariable name="k" valueReference="0" causality="parameter" '
+          b'variability="fixed" initial="exact"><Real start="1.0"/></ScalarVariable></ModelVariables>'
+          b"</fmiModelDescription>")
+    made = tmp_path / "made.fmu"  # write_deterministic_zip stores an ".fmu" member, deflates the rest
+    write_deterministic_zip(made, {"modelDescription.xml": md, "resources/inner.fmu": bytes(range(256)) * 40,
+                                   "resources/empty.txt": b"", "binaries/linux64/m.so": b"\x7fELF" * 5000},
+                            {"hash": "x"})
+    for source, starts in ((fmu("engine_gain"), {"k": "2.5"}), (made, {"k": "0.25"})):
+        got = system_fmu(source, starts)
+        with zipfile.ZipFile(source) as zf:
+            new_md = with_start_values(zf.read("modelDescription.xml"), starts)
+            kinds = {info.compress_type for info in zf.infolist()}
+        assert got == _rewritten(source, new_md), source.name
+        with zipfile.ZipFile(io.BytesIO(got)) as back, zipfile.ZipFile(source) as zf:
+            assert back.testzip() is None  # every CRC checks
+            assert declared_starts(back.read("modelDescription.xml"))["k"] == starts["k"]
+            assert all(back.read(n) == zf.read(n) for n in zf.namelist() if n != "modelDescription.xml")
+    assert kinds == {zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED}

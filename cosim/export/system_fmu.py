@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import io
 import re
+import struct
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
@@ -87,10 +88,51 @@ def system_fmu(fmu: Path | str, starts: Mapping[str, str], where: str = "") -> b
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w") as dest:
             for info in source.infolist():
-                body = new if info.filename == MODEL_DESCRIPTION else source.read(info)
-                dest.writestr(info, body, compress_type=info.compress_type)
+                if info.filename == MODEL_DESCRIPTION or not _copy_compressed(source, dest, info):
+                    body = new if info.filename == MODEL_DESCRIPTION else source.read(info)
+                    dest.writestr(info, body, compress_type=info.compress_type)
             dest.comment = source.comment
     return buffer.getvalue()
+
+
+def _copy_compressed(source: zipfile.ZipFile, dest: zipfile.ZipFile, info: zipfile.ZipInfo) -> bool:
+    """Append ``info``'s member of ``source`` to ``dest`` as its compressed bytes, with the local header
+    ``dest.writestr(info, source.read(info), compress_type=info.compress_type)`` writes; False (nothing
+    written) for a member this cannot copy (encrypted, ZIP64-sized, another compression).
+
+    The same bytes as that call, without inflating and deflating the member again: zlib deflates the same
+    data at the same level to the same stream, and a standalone FMU's 60 MB runtime took 3 s a copy.
+    zipfile has no public call for it; this is what ``ZipFile._open_to_write`` and ``_ZipWriteFile.close``
+    do for a seekable archive (tests/test_build_ssp.py compares the two ways, byte for byte)."""
+    if (info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED) or info.flag_bits & 0x1
+            or info.file_size * 1.05 > zipfile.ZIP64_LIMIT or info.compress_size > zipfile.ZIP64_LIMIT):
+        return False
+    fp = source.fp
+    assert fp is not None
+    fp.seek(info.header_offset)
+    local = fp.read(zipfile.sizeFileHeader)
+    if len(local) != zipfile.sizeFileHeader or local[:4] != zipfile.stringFileHeader:
+        return False
+    name_length, extra_length = struct.unpack("<HH", local[26:30])
+    fp.seek(info.header_offset + zipfile.sizeFileHeader + name_length + extra_length)
+    data = fp.read(info.compress_size)
+    if len(data) != info.compress_size:
+        return False
+    crc, compress_size, file_size = info.CRC, info.compress_size, info.file_size
+    info.flag_bits = 0x00
+    if not info.external_attr:
+        info.external_attr = 0o600 << 16
+    info.CRC, info.compress_size, info.file_size = crc, compress_size, file_size
+    dest.fp.seek(dest.start_dir)  # type: ignore[attr-defined,union-attr]
+    info.header_offset = dest.fp.tell()  # type: ignore[union-attr]
+    dest._writecheck(info)  # type: ignore[attr-defined]
+    dest._didModify = True  # type: ignore[attr-defined]
+    dest.fp.write(info.FileHeader(False))  # type: ignore[union-attr]
+    dest.fp.write(data)  # type: ignore[union-attr]
+    dest.start_dir = dest.fp.tell()  # type: ignore[attr-defined,union-attr]
+    dest.filelist.append(info)
+    dest.NameToInfo[info.filename] = info
+    return True
 
 
 def start_differences(unit_fmu: bytes, system_fmu_bytes: bytes) -> dict[str, tuple[str, str]]:
