@@ -1,6 +1,7 @@
 """Standalone FMUs (``cosim build --standalone``) run where no Python is installed.
 
-Every unit is built standalone once (module fixture).  The C host (tests/c_host/fmi2_host.c)
+Every unit is built standalone once per test run (one folder the xdist workers share,
+tests/shared_builds.py).  The C host (tests/c_host/fmi2_host.c)
 then runs each FMU inside a private mount namespace (``unshare -m``, root as in CI) in which
 the build's Python, its virtual environment, the repository and every system Python are
 hidden (tmpfs over their folders, /dev/null over their executables and libpython files),
@@ -25,6 +26,7 @@ from pathlib import Path
 
 import pytest
 from c_host_runner import HostRun, compile_host, extracted, held_inputs, host_argv, parse_rows, run_fmpy
+from shared_builds import run_folder
 from system_packages import ecos_executable
 
 from cosim.export.fmu_build import build_unit, discover_units, read_stamp
@@ -41,9 +43,11 @@ STEPS = 20
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="standalone FMUs are linux64")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def standalone_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    out = tmp_path_factory.mktemp("standalone")
+    """Every unit's standalone FMU, built once per test run (the first worker builds, the other waits
+    for its lock and finds them up to date); read only: a test writes into its own tmp_path."""
+    out = run_folder(tmp_path_factory, "standalone_fmus")
     return {unit: build_unit(path, out, standalone=True) for unit, path in sorted(discover_units().items())}
 
 
@@ -95,7 +99,8 @@ def _run_without_python(argv: list[str]) -> subprocess.CompletedProcess[str]:
                           timeout=300)
 
 
-def test_standalone_fmus_are_small_and_carry_no_build_path(standalone_fmus: dict[str, Path]) -> None:
+def test_standalone_fmus_are_small_and_carry_no_build_path(standalone_fmus: dict[str, Path],
+                                                           tmp_path: Path) -> None:
     forbidden = [p.encode() for p in build_paths()]
     assert forbidden, "no build paths to look for"
     seen: set[tuple[int, int]] = set()  # (CRC-32, size): the runtime is the same in every FMU
@@ -119,7 +124,7 @@ def test_standalone_fmus_are_small_and_carry_no_build_path(standalone_fmus: dict
                 hits = [p.decode() for p in forbidden if p in data]
                 assert not hits, f"{unit}: {name} contains the build path(s) {hits}"
                 if data[:4] == b"\x7fELF":
-                    _check_runpath(data, Path(fmu).parent, f"{unit}: {name}")
+                    _check_runpath(data, tmp_path, f"{unit}: {name}")
 
 
 def _check_runpath(elf: bytes, tmp: Path, what: str) -> None:
@@ -177,12 +182,11 @@ def _ecos_binary(tmp: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def sbw_ssps(standalone_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+def sbw_ssps(standalone_fmus: dict[str, Path]) -> tuple[Path, Path]:
     """sbw_circle.ssp (tool-coupling FMUs) and ``cosim build --standalone sbw_circle``'s SSP."""
     from cosim.commands.build import _build_standalone_system
 
-    tmp = tmp_path_factory.mktemp("sbw_ssp")
-    ssp, _ = build_system(list_systems()["sbw_circle"], tmp / "build")
+    ssp, _ = build_system(list_systems()["sbw_circle"])  # build/ssp/sbw_circle.ssp, shared with other tests
     out_dir = next(iter(standalone_fmus.values())).parent  # the units are up to date there
     standalone_ssp, _ = _build_standalone_system(list_systems()["sbw_circle"], out_dir, force=False)
     with zipfile.ZipFile(ssp) as plain, zipfile.ZipFile(standalone_ssp) as alone:
@@ -256,7 +260,24 @@ def test_cli_build_standalone_writes_build_standalone(
     assert not (tmp_path / "ssp").exists()
 
 
-@pytest.mark.slow  # fmucontainer repacks 4 x 21 MB: ~15 s of CPU
+#: fmucontainer's command (fmu_manipulation_toolbox.cli.fmucontainer), its archives deflated at zlib level 1
+#: instead of 6: it unpacks the four 21 MB FMUs and deflates their 240 MB again into the container, 15 s
+#: of CPU at level 6 and 7 s at level 1; the container's members are the same, and so is what it runs
+FMUCONTAINER_FAST_ZIP = """
+import sys, zipfile
+from fmu_manipulation_toolbox.cli.fmucontainer import fmucontainer
+_open = zipfile.ZipFile.__init__
+def _level_1(self, *args, **kwargs):
+    _open(self, *args, **kwargs)
+    if self.mode != "r" and self.compression == zipfile.ZIP_DEFLATED and self.compresslevel is None:
+        self.compresslevel = 1
+zipfile.ZipFile.__init__ = _level_1
+sys.argv[0] = "fmucontainer"
+sys.exit(fmucontainer())
+"""
+
+
+@pytest.mark.slow  # fmucontainer repacks 4 x 21 MB: ~7 s of CPU
 def test_fmucontainer_of_the_standalone_sbw_units_runs_in_c_host_without_python(
     sbw_ssps: tuple[Path, Path], host: Path, unzip_root: Path, tmp_path: Path
 ) -> None:
@@ -267,10 +288,13 @@ def test_fmucontainer_of_the_standalone_sbw_units_runs_in_c_host_without_python(
     shutil.copyfile(standalone_ssp, tmp_path / "sbw.ssp")
     tool = Path(sys.executable).parent / "fmucontainer"
     assert tool.exists(), "fmucontainer (fmu-manipulation-toolbox, in the test extra) is not installed"
-    made = subprocess.run([str(tool), "-container", "sbw.ssp:0.001", "-fmu-directory", str(tmp_path),
-                           "-auto-local"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    made = subprocess.run([sys.executable, "-c", FMUCONTAINER_FAST_ZIP, "-container", "sbw.ssp:0.001",
+                           "-fmu-directory", str(tmp_path), "-auto-local"], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=300)
     container = tmp_path / "sbw.fmu"
     assert made.returncode == 0 and container.exists(), made.stdout + made.stderr
+    with zipfile.ZipFile(container) as zf:  # the tool's own archive, deflated
+        assert {info.compress_type for info in zf.infolist() if info.file_size} == {zipfile.ZIP_DEFLATED}
     watched = ["driver.tau_sw", "sbw_reference.theta_sw", "mrac.T_1", "sbw_plant.theta_1",
                "sbw_plant.theta_2"]
     proc = _run_without_python(host_argv(host, [HostRun(container, {}, watched)], unzip_root, 1e-3, 300))

@@ -1,0 +1,26 @@
+"""Build folders that every pytest-xdist worker of one test run shares.
+
+A module- or session-scoped fixture runs once per worker process; a build it makes in
+``tmp_path_factory.mktemp`` is then made once per worker.  :func:`run_folder` is one folder per test
+run instead (under the run's base temporary folder, beside the workers' own, so a second copy of the
+suite running at the same time has its own): :func:`cosim.export.fmu_build.build_unit` takes a lock per
+unit in the folder it builds into, so the second worker waits for the first and finds the FMU up to date.
+Tests only read what is built there (what they write goes into their own ``tmp_path``).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+
+def run_folder(tmp_path_factory: pytest.TempPathFactory, name: str) -> Path:
+    """``name`` under this test run's base temporary folder, shared by its xdist workers."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # a worker's base is <run>/popen-gwN
+        base = base.parent
+    folder = base / name
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
