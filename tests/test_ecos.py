@@ -6,7 +6,9 @@ the system's values as their start values (cosim/export/system_fmu.py: the defau
 included, and the driven inputs as initialization leaves them), so Ecos without ``--parameterSet``
 runs the system the SSP names, whatever its initialization does.
 
-Ecos's CSV (6 decimals) against our Jacobi master over 2 s, to 1e-6 absolute: states and outputs
+Ecos's CSV (6 decimals) against our Jacobi master over 1 to 2 s (the span in which every variable
+of the system moves: tests/crosstool_runs.py, whose run of ours the other cross-tool tests share), to
+1e-6 absolute: states and outputs
 without direct feedthrough row by row; inputs one row early (Ecos logs after the step's exchange).
 A direct-feedthrough output is logged after the exchange too, from the step's new state and the next
 step's inputs, a point our master never samples: it is compared through what it is computed from
@@ -26,14 +28,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from crosstool_runs import cross_stop, jacobi_run
 from system_packages import ecos_executable
 
 from cosim.export.systems import build_system, list_systems
-from cosim.simulation import simulate
 from cosim.ssp import load_ssp
 from cosim.ssp.integer_enumerations import integer_enumeration_view
 
-STOP = 2.0  # simulated seconds
 TOL = 1e-6  # Ecos writes 6 decimals: rounding 5e-7
 
 
@@ -122,9 +123,9 @@ def test_ecos_runs_the_bundled_ssp_without_parameter_set(name: str, ecos: Path, 
     ssp, _ = build_system(list_systems()[name])
     with load_ssp(ssp) as system:
         step = system.experiment.step_size
-        ecos_res, log = run_ecos(ecos, ssp, STOP, step, tmp_path / "plain")
+        ecos_res, log = run_ecos(ecos, ssp, cross_stop(name), step, tmp_path / "plain")
         assert not unapplied(log), log[-2000:]  # no set applied, so none refused
-        ours = simulate(system, algorithm="jacobi", stop_time=STOP, record=["*"])
+        ours = jacobi_run(name)
         compared, failures = compare(ecos_res, ours, system)
         assert compared > 20 and not failures, failures
 

@@ -3,7 +3,9 @@
 * every SSP (the engine's test SSPs and every bundled ``systems/*.toml``, built
   on demand) loaded with ``CosimExecution.from_ssp_file`` gives the same
   trajectories of every Real output as ``simulate(..., algorithm="jacobi")``,
-  to 1e-9 relative;
+  to 1e-9 relative (a bundled system over its first second, compared with the
+  start of the run of ours the other cross-tool tests share:
+  tests/crosstool_runs.py);
 * every FMU simulated alone with ``fmpy.simulate_fmu`` gives the same outputs
   as the same FMU run as a one-component system by our master.
 """
@@ -14,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from crosstool_runs import jacobi_run
 from ssp_factory import (
     MASS_CONNECTORS,
     MSD_CONNECTIONS,
@@ -31,7 +34,7 @@ from ssp_factory import (
 
 from cosim.engine.system import Component, Experiment, System
 from cosim.libcosim_run import run_libcosim
-from cosim.simulation import simulate
+from cosim.simulation import Results, simulate
 
 libcosim = pytest.importorskip("libcosimpy")
 
@@ -42,8 +45,10 @@ CROSS_STOP = 1.0
 ROUNDOFF = 1e-12
 
 
-def assert_same_trajectories(ssp: Path, stop: float, **simulate_kw) -> int:
-    ours = simulate(ssp, algorithm="jacobi", stop_time=stop, **simulate_kw)
+def assert_same_trajectories(ssp: Path, stop: float, ours: Results | None = None, **simulate_kw) -> int:
+    """``ours``: our Jacobi run of ``ssp`` to ``stop`` or beyond, if made already (else made here)."""
+    if ours is None:
+        ours = simulate(ssp, algorithm="jacobi", stop_time=stop, **simulate_kw)
     times, values, _ = run_libcosim(ssp, stop)
     assert values, "libcosim observed no Real outputs"
     compared = 0
@@ -97,7 +102,7 @@ def test_libcosim_agrees_with_jacobi_on_engine_ssps(tmp_path: Path, name: str) -
 def test_libcosim_agrees_with_jacobi_on_bundled_systems(source: Path) -> None:
     systems = pytest.importorskip("cosim.export.systems")
     ssp = Path(systems.resolve_system(source.stem + ".ssp"))
-    assert assert_same_trajectories(ssp, CROSS_STOP) > 0
+    assert assert_same_trajectories(ssp, CROSS_STOP, ours=jacobi_run(source.stem)) > 0
 
 
 def fmu_dirs() -> list[Path]:

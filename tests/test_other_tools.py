@@ -6,7 +6,10 @@
 * That initialization is a fixed point: initializing the built SSP again gives the inputs' start
   values back, so a host with any number of feedthrough passes starts where ours does.
 * libcosim runs the bundled SSP as it is (no Integer view: it cannot set an Enumeration, and need
-  not) and agrees with ``cosim run --algorithm jacobi`` to 1e-9 relative over 2 s.
+  not) and agrees with ``cosim run --algorithm jacobi`` to 1e-9 relative, and so does FMPy's
+  ``simulate_ssp``, over 1 to 2 s (the span in which every variable of the system moves,
+  tests/crosstool_runs.py; our run of each system is made once for both, and for test_ecos.py and
+  test_master_crosstool.py).
 """
 
 from __future__ import annotations
@@ -18,15 +21,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from crosstool_runs import cross_stop, jacobi_run
 
 from cosim.export.initial_inputs import initial_inputs
 from cosim.export.system_fmu import declared_starts, start_differences, with_start_values
 from cosim.export.systems import BUILD_DIR, build_system, list_systems
-from cosim.simulation import simulate
 from cosim.ssp import load_ssp
 
 SYSTEMS = sorted(list_systems())
-STOP = 2.0
 ROUNDOFF = 1e-12
 #: full-precision hosts agree to this, relative to a column's largest magnitude
 RELATIVE = 1e-9
@@ -128,12 +130,12 @@ def test_libcosim_runs_the_bundled_ssp_as_it_is(name: str) -> None:
     from cosim.libcosim_run import run_libcosim
 
     ssp, _ = build_system(list_systems()[name])
-    ours = simulate(ssp, algorithm="jacobi", stop_time=STOP, record=["*"])
-    times, values, _ = run_libcosim(ssp, STOP, view=False)
+    ours, stop = jacobi_run(name), cross_stop(name)
+    times, values, _ = run_libcosim(ssp, stop, view=False)
     compared, failures = 0, []
     for key, x in values.items():
         index = np.searchsorted(ours.time, times[key] - 1e-12)
-        assert len(index) >= round(STOP / ours.time[1]) - 1, key
+        assert len(index) >= round(stop / ours.time[1]) - 1, key
         mine = np.asarray(ours[key], dtype=float)[index]
         scale = max(float(np.max(np.abs(x))), ROUNDOFF)
         error = float(np.max(np.abs(mine - x))) / scale
@@ -175,8 +177,8 @@ def test_fmpy_simulate_ssp_runs_the_bundled_ssp(name: str, monkeypatch: pytest.M
     with load_ssp(ssp) as system:
         step = float(system.experiment.step_size)
         kinds = {f"{i}.{v}": var for i, c in system.components.items() for v, var in c.fmu.variables.items()}
-    theirs = _fmpy_simulate_ssp(ssp, STOP, step, monkeypatch)
-    ours = simulate(ssp, algorithm="jacobi", stop_time=STOP, record=["*"])
+    ours, stop = jacobi_run(name), cross_stop(name)
+    theirs = _fmpy_simulate_ssp(ssp, stop, step, monkeypatch)
     compared, failures = 0, []
     for key in theirs.dtype.names[1:]:
         var = kinds.get(key)
@@ -186,7 +188,7 @@ def test_fmpy_simulate_ssp_runs_the_bundled_ssp(name: str, monkeypatch: pytest.M
         x = np.asarray(theirs[key], dtype=float)
         c = np.asarray(ours[key], dtype=float)
         n = min(len(x), len(c) - lead)
-        assert n >= round(STOP / step) - 2, key
+        assert n >= round(stop / step) - 2, key
         scale = max(float(np.max(np.abs(c))), ROUNDOFF)
         error = float(np.max(np.abs(x[:n] - c[lead:n + lead]))) / scale
         compared += 1
