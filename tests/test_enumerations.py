@@ -35,6 +35,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.export.fmu_build import build_unit, discover_units
+from cosim.export.systems import BUILD_DIR
 from cosim.simulation import Results, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,9 +61,9 @@ FREE_STRINGS = {
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    out = tmp_path_factory.mktemp("enum_fmus")
-    return {name: build_unit(folder, out) for name, folder in sorted(discover_units().items())}
+def fmus() -> dict[str, Path]:
+    """Every unit's FMU in build/fmus (where the bundled systems' builds put them; only read here)."""
+    return {name: build_unit(folder, BUILD_DIR / "fmus") for name, folder in sorted(discover_units().items())}
 
 
 def _xml(fmu: Path) -> ET.Element:
@@ -76,11 +77,6 @@ def _rewrite_xml(fmu: Path, dest: Path, edit) -> Path:
             body = src.read(info)
             out.writestr(info, edit(body) if info.filename == "modelDescription.xml" else body)
     return dest
-
-
-def _cosim(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=600)
 
 
 # -- declarations ----------------------------------------------------------------------------------
@@ -145,19 +141,14 @@ def test_model_descriptions_follow_the_fmi2_enumeration_rules(fmus: dict[str, Pa
 
 
 def test_fmpy_validate_and_fmutool_check_are_clean(fmus: dict[str, Path], tmp_path: Path) -> None:
-    from fmpy.validation import validate_fmu
-
+    """Every unit's FMU, Enumerations and all, is clean for ``fmpy validate``
+    (test_fmpy_validate.py::test_fmpy_validate_reports_no_problem) and ``fmutool -check``
+    (test_fmutool.py::test_fmutool_check_passes, which also wants no WARNING): the same FMUs, checked
+    there.  Here: the checker does look at the Enumerations."""
     fmutool = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
     if not Path(fmutool).exists():
         pytest.skip("fmutool (fmu-manipulation-toolbox) not installed")
-    for unit in (u for u, names in ENUMERATIONS.items() if names):
-        assert validate_fmu(str(fmus[unit])) == [], unit
-        proc = subprocess.run([fmutool, "-input", str(fmus[unit]), "-check"], capture_output=True, text=True,
-                              timeout=120)
-        report = proc.stdout + proc.stderr
-        assert proc.returncode == 0 and "ERROR" not in report, f"{unit}:\n{report}"
-        assert "compliant with FMI-2.0" in report
-    # the checker does look at the Enumerations: a variable without its declaredType is an error
+    # a variable without its declaredType is an error
     broken = _rewrite_xml(fmus["driver"], tmp_path / "broken.fmu",
                           lambda b: b.replace(b'declaredType="Profile" ', b""))
     proc = subprocess.run([fmutool, "-input", str(broken), "-check"], capture_output=True, text=True,
@@ -202,16 +193,20 @@ def test_set_by_name_equals_set_by_value_and_the_plain_model(fmus: dict[str, Pat
 
 
 @pytest.mark.parametrize("value", ["stepp", "7", "0"])
-def test_a_wrong_item_is_exit_2_before_any_step(value: str, tmp_path: Path) -> None:
+def test_a_wrong_item_is_exit_2_before_any_step(value: str, tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """``cosim run`` (its ``main``, in this process) with a value that is no item."""
+    monkeypatch.chdir(tmp_path)
     out = tmp_path / "r.csv"
-    proc = _cosim("run", "sbw_circle.ssp", "--set", f"driver.profile={value}", "-o", str(out), cwd=tmp_path)
-    assert proc.returncode == 2, proc.stderr
-    message = proc.stderr.strip()
+    code = main(["run", "sbw_circle.ssp", "--set", f"driver.profile={value}", "-o", str(out)])
+    captured = capsys.readouterr()
+    assert code == 2, captured.err
+    message = captured.err.strip()
     assert len(message.splitlines()) == 1 and "Traceback" not in message
     for item in ("'slalom' (1)", "'circle' (2)", "'step' (3)", "'ramp' (4)", "'chirp' (5)", "'table' (6)"):
         assert item in message
     assert "driver.profile" in message
-    assert not out.exists() and "steps:" not in proc.stdout  # nothing ran
+    assert not out.exists() and "steps:" not in captured.out  # nothing ran
 
 
 @pytest.mark.parametrize(("args", "suggestion"), [
@@ -219,10 +214,13 @@ def test_a_wrong_item_is_exit_2_before_any_step(value: str, tmp_path: Path) -> N
     (["--set", "mrca.k_1=2"], "did you mean `mrac`?"),
     (["--record", "mrac.k1"], "did you mean `mrac.k_1`"),
 ])
-def test_a_misspelled_name_gets_a_suggestion(args: list[str], suggestion: str, tmp_path: Path) -> None:
-    proc = _cosim("run", "sbw_circle.ssp", *args, "-o", str(tmp_path / "r.csv"), "--stop-time", "0.01",
-                  cwd=tmp_path)
-    assert proc.returncode == 2 and suggestion in proc.stderr, proc.stderr
+def test_a_misspelled_name_gets_a_suggestion(args: list[str], suggestion: str, tmp_path: Path,
+                                             capsys: pytest.CaptureFixture,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    code = main(["run", "sbw_circle.ssp", *args, "-o", str(tmp_path / "r.csv"), "--stop-time", "0.01"])
+    err = capsys.readouterr().err
+    assert code == 2 and suggestion in err, err
 
 
 def test_plot_suggests_a_column(tmp_path: Path) -> None:
@@ -286,7 +284,7 @@ def test_toml_item_names_are_written_as_ssv_integers(tmp_path: Path) -> None:
     assert '<ssv:Parameter name="input_hold">' in ssv and '<ssv:Integer value="2"/>' in ssv
     toml.write_text(source.replace('input_hold = "interpolate"', 'input_hold = "cubic"'))
     with pytest.raises(InputError, match="'cubic'.*'extrapolate' \\(1\\), 'interpolate' \\(2\\)"):
-        build_system(toml, tmp_path / "build2")
+        build_system(toml, tmp_path / "build")  # its FMUs up to date there: the SSP is refused
 
 
 # -- against main's String parameters ---------------------------------------------------------------
