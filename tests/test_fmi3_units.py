@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cosim.export.fmu_build import build_all, discover_units
+from cosim.export.fmu_build import build_unit, discover_units
+from cosim.export.systems import BUILD_DIR
 
 FMUSIM = Path(__file__).resolve().parents[1].parent.parent / "shared" / "tools" / "fmusim"
 FMUSIM = Path(os.environ.get("HC_FMUSIM", FMUSIM if FMUSIM.is_file() else "/work/shared/tools/fmusim"))
@@ -28,23 +29,23 @@ TOL = 1e-12
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, Path]]:
-    """(FMI 2.0 FMU, FMI 3.0 FMU) of every unit, built once per session into a tmp folder."""
+    """(FMI 2.0 FMU, FMI 3.0 FMU) of every unit: the FMI 2.0 FMU of build/fmus (where the bundled
+    systems' builds put it; only read here), the FMI 3.0 FMU built once per session into a tmp folder."""
     try:
         import pythonfmu3  # noqa: F401
     except ImportError:
         pytest.fail("PythonFMU3 is missing: pip install pythonfmu3==0.3.4 (or pip install -e '.[test]')")
     from cosim.export.fmu3_build import build_all3
 
-    root = tmp_path_factory.mktemp("fmi3_units")
-    two = build_all(root / "fmus")
-    three = build_all3(root / "fmus3")
-    return {unit: (two[unit][0], three[unit]) for unit in UNITS}
+    three = build_all3(tmp_path_factory.mktemp("fmi3_units") / "fmus3")
+    return {unit: (build_unit(folder, BUILD_DIR / "fmus"), three[unit])
+            for unit, folder in sorted(discover_units().items())}
 
 
 @pytest.fixture(scope="session")
-def build_root(fmus: dict[str, tuple[Path, Path]]) -> Path:
-    """The session's build folder (``fmus/``, ``fmus3/``; ``ssp/`` as the systems ask for it)."""
-    return next(iter(fmus.values()))[0].parents[1]
+def fmus3_dir(fmus: dict[str, tuple[Path, Path]]) -> Path:
+    """The session's folder of FMI 3.0 FMUs."""
+    return next(iter(fmus.values()))[1].parent
 
 
 def _variables(fmu: Path) -> list[ET.Element]:
@@ -202,13 +203,13 @@ def _fmi3_system(ssp2: Path, fmus3: Path, dest: Path) -> Path:
 
 
 @pytest.mark.parametrize("system", THESIS_SYSTEMS)
-def test_a_system_of_fmi3_units_runs_as_the_fmi2_system(build_root: Path, system: str,
+def test_a_system_of_fmi3_units_runs_as_the_fmi2_system(fmus3_dir: Path, system: str,
                                                         tmp_path: Path) -> None:
     from cosim.export.systems import build_system, list_systems
     from cosim.simulation import simulate
 
-    ssp2, _ = build_system(list_systems()[system], build_root)
-    ssp3 = _fmi3_system(ssp2, build_root / "fmus3", tmp_path / f"{system}_fmi3.ssp")
+    ssp2, _ = build_system(list_systems()[system])  # build/ssp/<system>.ssp, shared with other tests
+    ssp3 = _fmi3_system(ssp2, fmus3_dir, tmp_path / f"{system}_fmi3.ssp")
     isolate = "all" if system == "sbw_circle" else "none"  # one through worker processes too
     ref = simulate(ssp2, stop_time=0.2, output=tmp_path / "fmi2.csv", isolate=isolate)
     got = simulate(ssp3, stop_time=0.2, output=tmp_path / "fmi3.csv", isolate=isolate)
