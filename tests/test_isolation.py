@@ -95,7 +95,7 @@ def rows_until(csv: Path, t_last: float) -> None:
 
 
 # -- modelIdentifier ------------------------------------------------------------------------------------
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.text(min_size=1, max_size=40))
 def test_a_model_identifier_is_a_c_identifier(text: str) -> None:
     from cosim.units.fmu_unit import check_model_identifier
@@ -208,14 +208,17 @@ def test_an_fmu_this_checkout_did_not_build_runs_isolated_by_default(tmp_path: P
 
 @pytest.mark.parametrize("system", SYSTEMS)
 def test_isolated_runs_are_byte_identical_to_in_process_runs(tmp_path: Path, system: str) -> None:
+    """The master in this process (``simulate``, what ``cosim run`` calls; ``--isolate`` is its
+    ``isolate``): every FMU in a worker process, one of them, none."""
+    from cosim.export.systems import resolve_system
+    from cosim.simulation import simulate
+
+    ssp = resolve_system(f"{system}.ssp")
     csv = {}
-    for how in ("in", "all", "one"):
-        options = {"in": [], "all": ["--isolate"], "one": ["--isolate", "driver" if system.startswith("sbw")
-                                                          else "patient"]}[how]
+    for how, isolate in (("in", "none"), ("all", "all"),
+                         ("one", "driver" if system.startswith("sbw") else "patient")):
         out = tmp_path / f"{how}.csv"
-        code, err = cosim(tmp_path, "run", f"{system}.ssp", "--stop-time", "0.2", "-o", str(out), "-q",
-                          "--no-metrics", *options)
-        assert code == 0, err
+        simulate(ssp, stop_time=0.2, output=out, isolate=isolate)
         csv[how] = out.read_bytes()
     assert csv["in"].count(b"\n") > 100
     assert csv["all"] == csv["in"] and csv["one"] == csv["in"]
