@@ -52,15 +52,28 @@ def _unit_of(member: str) -> str:
     return member.removeprefix("resources/").removesuffix(".fmu").split(".")[0]
 
 
-@pytest.mark.parametrize("name", SYSTEMS)
-def test_a_systems_fmus_differ_from_the_units_only_in_start_values(name: str, tmp_path: Path) -> None:
-    from fmpy.validation import validate_fmu
+def _fmpy_problems(fmu: bytes) -> list[str]:
+    """What FMPy's validator (``fmpy.validation.validate_fmu``) finds in the FMU but for its variable
+    names: the schema, the model structure, the start values, causality and variability, the units.
+    (The names check is 0.2 s an FMU; a system's FMU has the names of the unit's FMU, which
+    test_fmpy_validate.py validates in full.)"""
+    from fmpy import read_model_description
+    from fmpy.model_description import ValidationError
 
+    try:
+        read_model_description(io.BytesIO(fmu), validate=True, validate_variable_names=False,
+                               validate_model_structure=True)
+    except ValidationError as exc:
+        return list(exc.problems)
+    return []
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_a_systems_fmus_differ_from_the_units_only_in_start_values(name: str) -> None:
     ssp, _ = build_system(list_systems()[name])
-    for member, data in _fmus(ssp).items():  # each a valid FMU for FMPy's validator
-        copy = tmp_path / Path(member).name
-        copy.write_bytes(data)
-        assert not validate_fmu(str(copy)), member
+    # each valid for FMPy's validator; its variable names are the unit FMU's (the attributes compared below)
+    for member, data in _fmus(ssp).items():
+        assert not _fmpy_problems(data), member
     with load_ssp(ssp) as system:
         bound = system.parameter_values()
         components = {inst: comp.source for inst, comp in system.components.items()}
