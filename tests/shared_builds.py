@@ -1,4 +1,10 @@
-"""Build folders that every pytest-xdist worker of one test run shares.
+"""Build folders that the tests share: build/ (as ``cosim run`` uses it) and one per test run.
+
+:func:`built_unit`: a unit's tool-coupling FMU in build/ (``build/fmus`` for a unit of ``fmus/``,
+``build/test_units`` for a test unit), where ``cosim run``, the bundled systems' builds and the other
+tests build it (once: the build is skipped while the FMU carries its sources' hash); tests only read it.
+
+:func:`run_folder`, for what build/ does not hold (standalone FMUs):
 
 A module- or session-scoped fixture runs once per worker process; a build it makes in
 ``tmp_path_factory.mktemp`` is then made once per worker.  :func:`run_folder` is one folder per test
@@ -14,6 +20,16 @@ import os
 from pathlib import Path
 
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def built_unit(unit_dir: Path, *, validate: bool = True) -> Path:
+    """The FMU of ``unit_dir`` (``fmus/<unit>`` or ``tests/units/<unit>``) in build/, built if stale."""
+    from cosim.export.fmu_build import FMUS_DIR, build_unit
+
+    folder = "fmus" if Path(unit_dir).resolve().parent == FMUS_DIR else "test_units"
+    return build_unit(unit_dir, ROOT / "build" / folder, validate=validate)
 
 
 def run_folder(tmp_path_factory: pytest.TempPathFactory, name: str) -> Path:

@@ -13,21 +13,17 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from shared_builds import built_unit
 
-from cosim.export.fmu_build import build_unit, discover_units
+from cosim.export.fmu_build import discover_units
 
 TEST_UNITS = {p.name: p for p in sorted((Path(__file__).parent / "units").glob("build_*"))}
 ALL_UNITS = {**discover_units(), **TEST_UNITS}
 
 
-@pytest.fixture(scope="module")
-def out_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("state_fmus")
-
-
 @pytest.mark.parametrize("unit", sorted(ALL_UNITS))
-def test_get_set_and_serialized_state_restore_the_unit(unit: str, out_dir: Path) -> None:
-    fmu = build_unit(ALL_UNITS[unit], out_dir)
+def test_get_set_and_serialized_state_restore_the_unit(unit: str) -> None:
+    fmu = built_unit(ALL_UNITS[unit])
     md = read_model_description(str(fmu))
     if not md.coSimulation.canGetAndSetFMUstate:
         pytest.skip(f"{unit} does not declare canGetAndSetFMUstate")

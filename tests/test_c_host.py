@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 from c_host_runner import COMPILER, compile_host, held_inputs, run_fmpy, run_host
+from shared_builds import built_unit
 
-from cosim.export.fmu_build import build_unit, discover_units
+from cosim.export.fmu_build import discover_units
 
 UNITS = Path(__file__).parent / "units"
 
@@ -25,13 +26,8 @@ def host(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return compile_host(tmp_path_factory.mktemp("c_host") / "fmi2_host")
 
 
-@pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("c_host_fmus")
-
-
-def test_integrator_in_c_host_matches_closed_form(host: Path, fmu_dir: Path, tmp_path: Path) -> None:
-    fmu = build_unit(UNITS / "build_integrator", fmu_dir)
+def test_integrator_in_c_host_matches_closed_form(host: Path, tmp_path: Path) -> None:
+    fmu = built_unit(UNITS / "build_integrator")
     rows = run_host(host, fmu, tmp_path, 0.1, 5, {"k": 2.0, "y0": 0.5, "u": 1.0}, ["y", "n_steps"])
     assert len(rows) == 6
     for i, (t, y, n) in enumerate(rows):
@@ -40,8 +36,8 @@ def test_integrator_in_c_host_matches_closed_form(host: Path, fmu_dir: Path, tmp
         assert n == i
 
 
-def test_numpy_unit_in_c_host_equals_fmpy(host: Path, fmu_dir: Path, tmp_path: Path) -> None:
-    fmu = build_unit(UNITS / "build_gain", fmu_dir)
+def test_numpy_unit_in_c_host_equals_fmpy(host: Path, tmp_path: Path) -> None:
+    fmu = built_unit(UNITS / "build_gain")
     sets = {"k": -0.75, "u[1]": 2.0, "u[2]": 4.0}
     rows = run_host(host, fmu, tmp_path, 0.01, 3, sets, ["y[1]", "y[2]"])
     assert rows == run_fmpy(fmu, 0.01, 3, sets, ["y[1]", "y[2]"])
@@ -49,8 +45,8 @@ def test_numpy_unit_in_c_host_equals_fmpy(host: Path, fmu_dir: Path, tmp_path: P
 
 
 @pytest.mark.parametrize("unit", sorted(discover_units()))
-def test_every_unit_runs_in_c_host_like_in_fmpy(unit: str, host: Path, fmu_dir: Path, tmp_path: Path) -> None:
-    fmu = build_unit(discover_units()[unit], fmu_dir)
+def test_every_unit_runs_in_c_host_like_in_fmpy(unit: str, host: Path, tmp_path: Path) -> None:
+    fmu = built_unit(discover_units()[unit])
     sets, gets, step = held_inputs(fmu)
     rows = run_host(host, fmu, tmp_path, step, 20, sets, gets)
     expected = run_fmpy(fmu, step, 20, sets, gets)

@@ -7,22 +7,18 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
+from shared_builds import built_unit
 
-from cosim.export.fmu_build import build_unit, discover_units
+from cosim.export.fmu_build import discover_units
 
 _TEST_UNIT_DIRS = sorted((Path(__file__).parent / "units").glob("build_*"))
 TEST_UNITS = {p.name: p for p in _TEST_UNIT_DIRS if (p / "fmu.py").exists()}
 ALL_UNITS = {**discover_units(), **TEST_UNITS}
 
 
-@pytest.fixture(scope="module")
-def out_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("validate_fmus")
-
-
 @pytest.mark.parametrize("unit", sorted(ALL_UNITS))
-def test_fmpy_validate_reports_no_problem(unit: str, out_dir: Path) -> None:
-    fmu = build_unit(ALL_UNITS[unit], out_dir, validate=False)
+def test_fmpy_validate_reports_no_problem(unit: str) -> None:
+    fmu = built_unit(ALL_UNITS[unit], validate=False)  # the validation is this test's, not the builder's
     assert validate_fmu(str(fmu)) == []
     md = read_model_description(str(fmu))
     assert md.coSimulation.modelIdentifier == unit
