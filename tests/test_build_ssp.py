@@ -212,8 +212,14 @@ def test_engine_reader_applies_the_named_set(chain_ssp: Path) -> None:
 
 
 def _copy_tree(tmp_path: Path) -> Path:
-    shutil.copytree(HERE / "units" / "build_gain", tmp_path / "units" / "build_gain")
-    shutil.copytree(HERE / "units" / "build_integrator", tmp_path / "units" / "build_integrator")
+    """The chain's source and its units in ``tmp_path``; ``tmp_path/build/fmus`` holds the units' FMUs
+    as built/ has them (the copies hash alike: up to date there, the build of a system skips them)."""
+    from shared_builds import built_unit
+
+    for unit in ("build_gain", "build_integrator"):
+        shutil.copytree(HERE / "units" / unit, tmp_path / "units" / unit)
+        (tmp_path / "build" / "fmus").mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(built_unit(HERE / "units" / unit), tmp_path / "build" / "fmus" / f"{unit}.fmu")
     (tmp_path / "systems").mkdir()
     toml = tmp_path / "systems" / "build_chain.toml"
     toml.write_text(CHAIN.read_text())
