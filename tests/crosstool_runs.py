@@ -10,8 +10,8 @@ step: the span in which every variable of the system has left its start value (b
 over 2 s, the span these tests had before), so the comparison sees all the system's behaviour there is
 in 2 s.  Measured (``simulate(..., stop_time=2, record=["*"])``): sbw_circle, sbw_circle_rig,
 sbw_slalom_rig and rehab_2link_safe within 1 s (the driver's torque rises as ``1 - exp(-3 t)``, the
-slalom reverses at 0.63 s, the rig's adaptation starts at once; the safe 2-link contour bends from
-0.07 s); sbw_slalom's adaptation (``mrac.phi2_hat[4, 6..9]``) from 1.17 s and rehab_2link's contour
+slalom reverses at 0.63 s, the MRAC of the rig systems adapts within it; the safe 2-link contour
+bends from 0.07 s); sbw_slalom's adaptation (``mrac.phi2_hat[4, 6..9]``) from 1.17 s and rehab_2link's contour
 curvature from 1.34 s: 1.5 s; rehab_3link's and rehab_3link_safe's contour binormal and clearance from
 1.53 to 1.74 s: 2 s.
 """
