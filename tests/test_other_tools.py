@@ -6,7 +6,10 @@
 * That initialization is a fixed point: initializing the built SSP again gives the inputs' start
   values back, so a host with any number of feedthrough passes starts where ours does.
 * libcosim runs the bundled SSP as it is (no Integer view: it cannot set an Enumeration, and need
-  not) and agrees with ``cosim run --algorithm jacobi`` to 1e-9 relative over 2 s.
+  not) and agrees with ``cosim run --algorithm jacobi`` to 1e-9 relative, and so does FMPy's
+  ``simulate_ssp``, over 1 to 2 s (the span in which every variable of the system moves,
+  tests/crosstool_runs.py; our run of each system is made once for both, and for test_ecos.py and
+  test_master_crosstool.py).
 """
 
 from __future__ import annotations
@@ -18,15 +21,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from crosstool_runs import cross_stop, jacobi_run
 
 from cosim.export.initial_inputs import initial_inputs
 from cosim.export.system_fmu import declared_starts, start_differences, with_start_values
 from cosim.export.systems import BUILD_DIR, build_system, list_systems
-from cosim.simulation import simulate
 from cosim.ssp import load_ssp
 
 SYSTEMS = sorted(list_systems())
-STOP = 2.0
 ROUNDOFF = 1e-12
 #: full-precision hosts agree to this, relative to a column's largest magnitude
 RELATIVE = 1e-9
@@ -50,15 +52,28 @@ def _unit_of(member: str) -> str:
     return member.removeprefix("resources/").removesuffix(".fmu").split(".")[0]
 
 
-@pytest.mark.parametrize("name", SYSTEMS)
-def test_a_systems_fmus_differ_from_the_units_only_in_start_values(name: str, tmp_path: Path) -> None:
-    from fmpy.validation import validate_fmu
+def _fmpy_problems(fmu: bytes) -> list[str]:
+    """What FMPy's validator (``fmpy.validation.validate_fmu``) finds in the FMU but for its variable
+    names: the schema, the model structure, the start values, causality and variability, the units.
+    (The names check is 0.2 s an FMU; a system's FMU has the names of the unit's FMU, which
+    test_fmpy_validate.py validates in full.)"""
+    from fmpy import read_model_description
+    from fmpy.model_description import ValidationError
 
+    try:
+        read_model_description(io.BytesIO(fmu), validate=True, validate_variable_names=False,
+                               validate_model_structure=True)
+    except ValidationError as exc:
+        return list(exc.problems)
+    return []
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_a_systems_fmus_differ_from_the_units_only_in_start_values(name: str) -> None:
     ssp, _ = build_system(list_systems()[name])
-    for member, data in _fmus(ssp).items():  # each a valid FMU for FMPy's validator
-        copy = tmp_path / Path(member).name
-        copy.write_bytes(data)
-        assert not validate_fmu(str(copy)), member
+    # each valid for FMPy's validator; its variable names are the unit FMU's (the attributes compared below)
+    for member, data in _fmus(ssp).items():
+        assert not _fmpy_problems(data), member
     with load_ssp(ssp) as system:
         bound = system.parameter_values()
         components = {inst: comp.source for inst, comp in system.components.items()}
@@ -128,12 +143,12 @@ def test_libcosim_runs_the_bundled_ssp_as_it_is(name: str) -> None:
     from cosim.libcosim_run import run_libcosim
 
     ssp, _ = build_system(list_systems()[name])
-    ours = simulate(ssp, algorithm="jacobi", stop_time=STOP, record=["*"])
-    times, values, _ = run_libcosim(ssp, STOP, view=False)
+    ours, stop = jacobi_run(name), cross_stop(name)
+    times, values, _ = run_libcosim(ssp, stop, view=False)
     compared, failures = 0, []
     for key, x in values.items():
         index = np.searchsorted(ours.time, times[key] - 1e-12)
-        assert len(index) >= round(STOP / ours.time[1]) - 1, key
+        assert len(index) >= round(stop / ours.time[1]) - 1, key
         mine = np.asarray(ours[key], dtype=float)[index]
         scale = max(float(np.max(np.abs(x))), ROUNDOFF)
         error = float(np.max(np.abs(mine - x))) / scale
@@ -175,8 +190,8 @@ def test_fmpy_simulate_ssp_runs_the_bundled_ssp(name: str, monkeypatch: pytest.M
     with load_ssp(ssp) as system:
         step = float(system.experiment.step_size)
         kinds = {f"{i}.{v}": var for i, c in system.components.items() for v, var in c.fmu.variables.items()}
-    theirs = _fmpy_simulate_ssp(ssp, STOP, step, monkeypatch)
-    ours = simulate(ssp, algorithm="jacobi", stop_time=STOP, record=["*"])
+    ours, stop = jacobi_run(name), cross_stop(name)
+    theirs = _fmpy_simulate_ssp(ssp, stop, step, monkeypatch)
     compared, failures = 0, []
     for key in theirs.dtype.names[1:]:
         var = kinds.get(key)
@@ -186,7 +201,7 @@ def test_fmpy_simulate_ssp_runs_the_bundled_ssp(name: str, monkeypatch: pytest.M
         x = np.asarray(theirs[key], dtype=float)
         c = np.asarray(ours[key], dtype=float)
         n = min(len(x), len(c) - lead)
-        assert n >= round(STOP / step) - 2, key
+        assert n >= round(stop / step) - 2, key
         scale = max(float(np.max(np.abs(c))), ROUNDOFF)
         error = float(np.max(np.abs(x[:n] - c[lead:n + lead]))) / scale
         compared += 1
