@@ -91,7 +91,12 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
     ``friction_sign = -1`` flips the feedback assembly's friction in the plant only (the regressor is
     then wrong), to show the check can fail.  ``dead_zones`` = (dead_zone_1, dead_zone_2) of the MRAC;
     ``inside_i`` marks the samples where loop i does not adapt, ``W`` the term ``sum over the loops
-    inside the zone of r_i*Y_i.phi_tilde_i`` of the dead-zone identity (see the test)."""
+    inside the zone of r_i*Y_i.phi_tilde_i`` of the dead-zone identity (see the test).
+
+    The loop records what the MRAC evaluated at each sample (errors, regressors, estimates, torques,
+    its update factors); V and the terms of the identity are then computed from those records, column
+    by column with numpy, in the order of operations of the formulas above (elementwise, so every
+    sample's value is what the same formula gives for that sample alone)."""
     p = PLANT
     ctl = Mrac(dict(GAINS, dead_zone_1=dead_zones[0], dead_zone_2=dead_zones[1],
                     normalisation_1=normalisations[0], normalisation_2=normalisations[1],
@@ -101,10 +106,9 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
     g1, g2 = GAINS["Gamma_1"], GAINS["Gamma_2"]
     th_sw = om_sw = th1 = om1 = th2 = om2 = 0.0
     n = int(round(stop_time / h))
-    rows = {k: np.empty(n + 1) for k in ("V", "V_estimates", "Vdot_h", "Q", "W", "W_bound", "inside_1",
-                                          "inside_2", "e_1", "e_2", "r_1", "r_2", "m2_1", "m2_2", "S",
-                                          "clamped_1", "clamped_2", "bounded_1", "bounded_2", "rS")}
-    est = np.empty((n + 1, 15))
+    scalars = ("r_1", "r_2", "e_1", "e_2", "pd_1", "pd_2", "dT_1", "dT_2", "clamp_1", "clamp_2",
+               "bounded_1", "bounded_2")
+    record: dict[str, list] = {k: [] for k in (*scalars, "Y_1", "Y_2", "estimates", "scale")}
     for k in range(n + 1):
         t = k * h
         a_sw = reference_acceleration(t)
@@ -116,52 +120,12 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
         # command sent, as here), so the torque applied below is the one the identity sees
         ctl.T_base = ctl.T_sent
         v = ctl.evaluate(inputs)
-        r1, r2 = v["r_1"], v["r_2"]
-        f1 = [a - b for a, b in zip(phi1, ctl.phi1_hat, strict=True)]
-        f2 = [a - b for a, b in zip(phi2, ctl.phi2_hat, strict=True)]
-        v_estimates = (0.5 * sum(x * x / g for x, g in zip(f1, g1, strict=True))
-                       + 0.5 * sum(x * x / g for x, g in zip(f2, g2, strict=True)))
-        rows["V_estimates"][k] = v_estimates
-        rows["V"][k] = 0.5 * p["I1"] * r1 * r1 + 0.5 * p["I2"] * r2 * r2 + v_estimates
-        mismatch_1 = sum(y * x for y, x in zip(v["Y_1"], f1, strict=True))  # Y_1 . phi1_tilde
-        mismatch_2 = sum(y * x for y, x in zip(v["Y_2"], f2, strict=True))
-        # the clamp's torque deficit dT_i = T_i - T_i_unclamped enters the error dynamics:
-        # I_i*dr_i/dt = Y_i.phi_tilde_i - k_i*r_i - dT_i
-        # (the feedback part pd_i = k_i*r_i, or its rate-aware bound)
-        dr1 = (mismatch_1 - v["pd_1"] - v["dT_1"]) / p["I1"]
-        dr2 = (mismatch_2 - v["pd_2"] - v["dT_2"]) / p["I2"]
-        rows["S"][k] = -(r1 * v["dT_1"] + r2 * v["dT_2"])  # the saturation term of dV/dt
-        rows["clamped_1"][k], rows["clamped_2"][k] = v["dT_1"] != 0.0, v["dT_2"] != 0.0
-        inside_1 = abs(r1) <= dead_zones[0]
-        inside_2 = abs(r2) <= dead_zones[1]
-        rows["inside_1"][k], rows["inside_2"][k] = inside_1, inside_2
-        # the update's factor s_i: 0 inside the zone, else 1/m_i^2, m_i^2 = 1 + h*Y_i^T Gamma_i Y_i/c_i
-        q1 = h * sum(g * y * y for g, y in zip(g1, v["Y_1"], strict=True))
-        q2 = h * sum(g * y * y for g, y in zip(g2, v["Y_2"], strict=True))
-        m2_1 = 1.0 + q1 / normalisations[0] if normalisations[0] > 0 else 1.0
-        m2_2 = 1.0 + q2 / normalisations[1] if normalisations[1] > 0 else 1.0
-        rows["m2_1"][k], rows["m2_2"][k] = m2_1, m2_2
-        # freeze: while a command is clamped to its limit or its feedback part is bounded
-        held_1 = anti_windup == "freeze" and (v["clamp_1"] != 0.0 or v["bounded_1"])
-        held_2 = anti_windup == "freeze" and (v["clamp_2"] != 0.0 or v["bounded_2"])
-        rows["bounded_1"][k], rows["bounded_2"][k] = v["bounded_1"], v["bounded_2"]
-        s1 = 0.0 if inside_1 or held_1 else 1.0 / m2_1
-        s2 = 0.0 if inside_2 or held_2 else 1.0 / m2_2
-        assert (s1, s2) == pytest.approx(ctl.adaptation_scale(h, v), rel=1e-12)
-        rows["Q"][k] = 0.5 * (p["I1"] * dr1 * dr1 + p["I2"] * dr2 * dr2
-                              + s1 * s1 * sum(g * (y * r1) ** 2 for g, y in zip(g1, v["Y_1"], strict=True))
-                              + s2 * s2 * sum(g * (y * r2) ** 2 for g, y in zip(g2, v["Y_2"], strict=True)))
-        rows["W"][k] = (1.0 - s1) * r1 * mismatch_1 + (1.0 - s2) * r2 * mismatch_2
-        rows["W_bound"][k] = ((dead_zones[0] * abs(mismatch_1) if inside_1 else
-                               (1.0 - s1) * abs(r1 * mismatch_1))
-                              + (dead_zones[1] * abs(mismatch_2) if inside_2 else
-                                 (1.0 - s2) * abs(r2 * mismatch_2)))
-        rows["V_phi1"] = rows.get("V_phi1", np.empty(n + 1))
-        rows["V_phi1"][k] = 0.5 * sum(x * x / g for x, g in zip(f1, g1, strict=True))
-        rows["Vdot_h"][k] = -h * (r1 * v["pd_1"] + r2 * v["pd_2"])  # -h*(k_1*r_1^2 + k_2*r_2^2) unbounded
-        rows["e_1"][k], rows["e_2"][k] = v["e_1"], v["e_2"]
-        rows["r_1"][k], rows["r_2"][k] = r1, r2
-        est[k] = list(ctl.phi1_hat) + list(ctl.phi2_hat)
+        for name in scalars:
+            record[name].append(v[name])
+        record["Y_1"].append(v["Y_1"])
+        record["Y_2"].append(v["Y_2"])
+        record["estimates"].append(ctl.phi1_hat + ctl.phi2_hat)
+        record["scale"].append(ctl.adaptation_scale(h, v))  # the update factors s_i the MRAC applies
         if k == n:
             break
         # plant (4.1), (4.2) with plain sign friction, forward Euler at h with T held
@@ -173,6 +137,65 @@ def exact_regressor_run(h: float, stop_time: float, friction_sign: float = 1.0,
         th_sw, om_sw = th_sw + h * om_sw, om_sw + h * a_sw
         th1, om1 = th1 + h * om1, om1 + h * acc1
         th2, om2 = th2 + h * om2, om2 + h * acc2
+    v = {name: np.array(record[name], dtype=float) for name in scalars}
+    Y1, Y2 = np.array(record["Y_1"], dtype=float), np.array(record["Y_2"], dtype=float)
+    est = np.array(record["estimates"], dtype=float)
+    r1, r2 = v["r_1"], v["r_2"]
+    f1 = [a - est[:, i] for i, a in enumerate(phi1)]  # phi_tilde = phi - phi_hat, per entry
+    f2 = [a - est[:, 5 + i] for i, a in enumerate(phi2)]
+
+    def total(terms: list[np.ndarray]) -> np.ndarray:  # sum() of the terms, left to right
+        out = terms[0]
+        for term in terms[1:]:
+            out = out + term
+        return out
+
+    rows: dict[str, np.ndarray] = {}
+    rows["V_phi1"] = 0.5 * total([x * x / g for x, g in zip(f1, g1, strict=True)])
+    v_estimates = rows["V_phi1"] + 0.5 * total([x * x / g for x, g in zip(f2, g2, strict=True)])
+    rows["V_estimates"] = v_estimates
+    rows["V"] = 0.5 * p["I1"] * r1 * r1 + 0.5 * p["I2"] * r2 * r2 + v_estimates
+    mismatch_1 = total([Y1[:, i] * x for i, x in enumerate(f1)])  # Y_1 . phi1_tilde
+    mismatch_2 = total([Y2[:, i] * x for i, x in enumerate(f2)])
+    # the clamp's torque deficit dT_i = T_i - T_i_unclamped enters the error dynamics:
+    # I_i*dr_i/dt = Y_i.phi_tilde_i - k_i*r_i - dT_i
+    # (the feedback part pd_i = k_i*r_i, or its rate-aware bound)
+    dr1 = (mismatch_1 - v["pd_1"] - v["dT_1"]) / p["I1"]
+    dr2 = (mismatch_2 - v["pd_2"] - v["dT_2"]) / p["I2"]
+    rows["S"] = -(r1 * v["dT_1"] + r2 * v["dT_2"])  # the saturation term of dV/dt
+    rows["clamped_1"], rows["clamped_2"] = (v["dT_1"] != 0.0) * 1.0, (v["dT_2"] != 0.0) * 1.0
+    inside_1, inside_2 = np.abs(r1) <= dead_zones[0], np.abs(r2) <= dead_zones[1]
+    rows["inside_1"], rows["inside_2"] = inside_1 * 1.0, inside_2 * 1.0
+    # the update's factor s_i: 0 inside the zone, else 1/m_i^2, m_i^2 = 1 + h*Y_i^T Gamma_i Y_i/c_i
+    q1 = h * total([g * Y1[:, i] * Y1[:, i] for i, g in enumerate(g1)])
+    q2 = h * total([g * Y2[:, i] * Y2[:, i] for i, g in enumerate(g2)])
+    m2_1 = 1.0 + q1 / normalisations[0] if normalisations[0] > 0 else np.ones(n + 1)
+    m2_2 = 1.0 + q2 / normalisations[1] if normalisations[1] > 0 else np.ones(n + 1)
+    rows["m2_1"], rows["m2_2"] = m2_1, m2_2
+    # freeze: while a command is clamped to its limit or its feedback part is bounded
+    freeze = anti_windup == "freeze"
+    held_1 = freeze & ((v["clamp_1"] != 0.0) | (v["bounded_1"] != 0.0))
+    held_2 = freeze & ((v["clamp_2"] != 0.0) | (v["bounded_2"] != 0.0))
+    rows["bounded_1"], rows["bounded_2"] = v["bounded_1"], v["bounded_2"]
+    s1 = np.where(inside_1 | held_1, 0.0, 1.0 / m2_1)
+    s2 = np.where(inside_2 | held_2, 0.0, 1.0 / m2_2)
+    # the MRAC applies these factors (pytest.approx(rel=1e-12) per sample, its default abs 1e-12)
+    scale = np.array(record["scale"], dtype=float)
+    for mine, its in ((s1, scale[:, 0]), (s2, scale[:, 1])):
+        worst = int(np.argmax(np.abs(mine - its) - np.maximum(1e-12 * np.abs(its), 1e-12)))
+        assert abs(mine[worst] - its[worst]) <= max(1e-12 * abs(its[worst]), 1e-12), \
+            (worst, mine[worst], its[worst])
+    rows["Q"] = 0.5 * (p["I1"] * dr1 * dr1 + p["I2"] * dr2 * dr2
+                       + s1 * s1 * total([g * (Y1[:, i] * r1) ** 2 for i, g in enumerate(g1)])
+                       + s2 * s2 * total([g * (Y2[:, i] * r2) ** 2 for i, g in enumerate(g2)]))
+    rows["W"] = (1.0 - s1) * r1 * mismatch_1 + (1.0 - s2) * r2 * mismatch_2
+    rows["W_bound"] = (np.where(inside_1, dead_zones[0] * np.abs(mismatch_1),
+                                (1.0 - s1) * np.abs(r1 * mismatch_1))
+                       + np.where(inside_2, dead_zones[1] * np.abs(mismatch_2),
+                                  (1.0 - s2) * np.abs(r2 * mismatch_2)))
+    rows["Vdot_h"] = -h * (r1 * v["pd_1"] + r2 * v["pd_2"])  # -h*(k_1*r_1^2 + k_2*r_2^2) unbounded
+    rows["e_1"], rows["e_2"] = v["e_1"], v["e_2"]
+    rows["r_1"], rows["r_2"] = r1, r2
     rows["estimates"] = est
     rows["time"] = np.arange(n + 1) * h
     return rows
