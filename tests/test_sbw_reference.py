@@ -6,11 +6,14 @@ Tolerances and where they come from:
   not matter there);
 * Radau agreement (the issue's acceptance): theta_sw, y_rack, theta_rw within 0.5 % of their
   peak, theta_sw within one encoder count 2*pi/72000 rad, both driver cases, 1 ms macro step,
-  the FMU's default sub-stepping; the reference is scipy Radau (rtol 1e-9, atol 1e-12) driven by
-  the continuous tau_sw(t), the model sees tau_sw only at the 1 ms grid (start-of-step samples,
-  FMI semantics; end-of-step samples, as cosim run's Gauss-Seidel delivers them, with
+  the FMU's default sub-stepping; the reference is scipy Radau (rtol 1e-7, atol 1e-10: RADAU_TOL)
+  driven by the continuous tau_sw(t), the model sees tau_sw only at the 1 ms grid (start-of-step
+  samples, FMI semantics; end-of-step samples, as cosim run's Gauss-Seidel delivers them, with
   input_hold = interpolate).  Measured: slalom 0.059 counts, circle 0.006 counts (ROS2 sub-steps
-  only, exact_linear_steps = false: 0.167 and 0.004);
+  only, exact_linear_steps = false: 0.167 and 0.004).  The reference's own error is far below
+  that: against Radau at rtol 1e-9, atol 1e-12 (a third of the speed) it differs by at most
+  1.7e-6 counts in theta_sw and 6e-13 m in y_rack, in both cases and the four steering feels,
+  and its slow-manifold accelerations by 9e-6 rad/s^2 rms (slalom) and 4e-8 (circle);
 * Jacobian vs central differences: 1e-6 relative; the structured ROS2 solve vs a dense numpy
   ROS2 step: 1e-12 relative;
 * accelerations: with ROS2 sub-steps only, the outputs at least 10x closer (rms) to Radau's than
@@ -271,20 +274,23 @@ def test_pieces_kept_from_the_last_step_are_the_states_and_follow_a_set_state() 
 CASES = {"slalom": Driver({"profile": "slalom"}), "circle": Driver({"profile": "circle"})}
 
 
+#: (rtol, atol) of the 10 s Radau references (see the module docstring for what it costs in accuracy)
+RADAU_TOL = (1e-7, 1e-10)
+
+
+def radau_run(params: dict, driver: Driver) -> np.ndarray:
+    """States at t = 0, 1 ms, ..., 10 s by scipy Radau with the continuous tau_sw(t)."""
+    m = SbwReference(params)
+    sol = solve_ivp(lambda t, x: m.derivatives(x, driver.value(t)[0]), (0.0, 10.0), [0.0] * 7,
+                    method="Radau", rtol=RADAU_TOL[0], atol=RADAU_TOL[1], t_eval=np.arange(0, 10001) * 1e-3,
+                    jac=lambda t, x: m.jacobian(x, driver.value(t)[0]), max_step=0.01)
+    assert sol.success
+    return sol.y.T
+
+
 @pytest.fixture(scope="module")
 def radau_solutions() -> dict[str, np.ndarray]:
-    grid = np.arange(0, 10001) * 1e-3
-    solutions = {}
-    for case, driver in CASES.items():
-        m = SbwReference()
-        sol = solve_ivp(
-            lambda t, x, d=driver, m=m: m.derivatives(x, d.value(t)[0]),
-            (0.0, 10.0), [0.0] * 7, method="Radau", rtol=1e-9, atol=1e-12, t_eval=grid,
-            jac=lambda t, x, d=driver, m=m: m.jacobian(x, d.value(t)[0]), max_step=0.01,
-        )
-        assert sol.success
-        solutions[case] = sol.y.T
-    return solutions
+    return {case: radau_run({}, driver) for case, driver in CASES.items()}
 
 
 def _errors(states: np.ndarray, ref: np.ndarray) -> dict[str, tuple[float, float]]:
@@ -314,12 +320,8 @@ def test_agrees_with_radau_for_other_steering_feels(params: dict) -> None:
     acceptance accuracy in the slalom, the harder case (measured: 0.053..0.064 encoder counts; ROS2
     sub-steps only: 0.12..0.18)."""
     driver = CASES["slalom"]
-    m = SbwReference(params)
-    sol = solve_ivp(lambda t, x: m.derivatives(x, driver.value(t)[0]), (0.0, 10.0), [0.0] * 7,
-                    method="Radau", rtol=1e-9, atol=1e-12, t_eval=np.arange(0, 10001) * 1e-3,
-                    jac=lambda t, x: m.jacobian(x, driver.value(t)[0]), max_step=0.01)
     states = run_model(SbwReference(params), lambda t: driver.value(t)[0], 10.0)
-    errors = _errors(states, sol.y.T)
+    errors = _errors(states, radau_run(params, driver))
     for name, (err, peak) in errors.items():
         assert err <= 0.005 * peak, name
     assert errors["theta_sw"][0] <= ENCODER_COUNT
@@ -416,8 +418,22 @@ def test_extrapolated_hold_beats_zero_order_hold(radau_solutions: dict[str, np.n
     assert _errors(states, radau_solutions["slalom"])["theta_sw"][0] <= ENCODER_COUNT
 
 
+@pytest.fixture(scope="module")
+def step_reference() -> np.ndarray:
+    """theta_sw at 101 .. 600 ms after a 1 N.m step at 0.1 s, scipy Radau restarted at the step
+    (rtol 1e-8, atol 1e-11: within 2.5e-7 counts of rtol 1e-10, atol 1e-13)."""
+    ref = SbwReference()
+    before = solve_ivp(lambda t, x: ref.derivatives(x, 0.0), (0.0, 0.1), [0.0] * 7, method="Radau",
+                       rtol=1e-8, atol=1e-11, jac=lambda t, x: ref.jacobian(x, 0.0))
+    after = solve_ivp(lambda t, x: ref.derivatives(x, 1.0), (0.1, 0.6), before.y[:, -1], method="Radau",
+                      rtol=1e-8, atol=1e-11, jac=lambda t, x: ref.jacobian(x, 1.0),
+                      t_eval=np.arange(101, 601) * 1e-3)
+    return after.y[0]
+
+
 @pytest.mark.parametrize("jump_ratio", [None, math.inf])
-def test_step_input_is_held_not_overshot(jump_ratio: float | None, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_step_input_is_held_not_overshot(jump_ratio: float | None, monkeypatch: pytest.MonkeyPatch,
+                                         step_reference: np.ndarray) -> None:
     """A 1 N.m step at a grid point: the extrapolating hold must see the jump and hold it
     (without the jump guard, jump_ratio = inf, it ramps the torque to 2 N.m over the next step)."""
     import fmus.sbw_reference.model as reference_module
@@ -426,13 +442,7 @@ def test_step_input_is_held_not_overshot(jump_ratio: float | None, monkeypatch: 
         monkeypatch.setattr(reference_module, "JUMP_RATIO", jump_ratio)
     driver = Driver({"profile": "step", "step_time": 0.1, "step_amplitude": 1.0})
     states = run_model(SbwReference(), lambda t: driver.value(t)[0], 0.6)
-    ref = SbwReference()
-    before = solve_ivp(lambda t, x: ref.derivatives(x, 0.0), (0.0, 0.1), [0.0] * 7, method="Radau",
-                       rtol=1e-10, atol=1e-13, jac=lambda t, x: ref.jacobian(x, 0.0))
-    after = solve_ivp(lambda t, x: ref.derivatives(x, 1.0), (0.1, 0.6), before.y[:, -1], method="Radau",
-                      rtol=1e-10, atol=1e-13, jac=lambda t, x: ref.jacobian(x, 1.0),
-                      t_eval=np.arange(101, 601) * 1e-3)
-    error = np.max(np.abs(states[101:, 0] - after.y[0]))
+    error = np.max(np.abs(states[101:, 0] - step_reference))
     if jump_ratio is None:
         # measured 0.69 count: the ringing of the 1 kHz column mode after the step is resolved
         # down to min_substep = 1/16 ms only (0.17 count with 1/32 ms)
