@@ -81,7 +81,8 @@ def test_tanh_friction_is_the_stiff_case_and_substeps_converge() -> None:
 
     coarse = run(1e-3)  # one sub-step per macro step: L-stable, so no blow-up at h*Tsc/(I*v_eps) = 8.6
     default = run(1e-4)
-    fine = run(2e-6)
+    # second order: 1e-5 is within 2e-8 (relative) of 2e-6, a hundredth of the default's error
+    fine = run(1e-5)
     assert np.all(np.isfinite(coarse))
     scale = np.max(np.abs(fine), axis=0)
     err_default = np.max(np.abs(default - fine), axis=0) / scale
@@ -185,7 +186,10 @@ def _held_torque_cases() -> dict[str, list[tuple[int, float, float]]]:
 
 def _radau_reference(segments: list[tuple[int, float, float]]) -> np.ndarray:
     """Both axes (tanh friction, table 5.1) by scipy's Radau, restarted at every torque jump:
-    the states at the end of each segment."""
+    the states at the end of each segment.  rtol 1e-8, atol 1e-12: within 7e-11 (relative to each
+    state's peak) of rtol 1e-10, atol 1e-14 in all three cases, four orders below the closest
+    margin the test decides on (sine, theta_2: controlled 4.72e-9 against the grid's 4.94e-9),
+    at a third of the cost."""
     from scipy.integrate import solve_ivp
 
     p = PlantParameters()
@@ -209,7 +213,7 @@ def _radau_reference(segments: list[tuple[int, float, float]]) -> np.ndarray:
     y = np.zeros(4)
     rows = []
     for n, u1, u2 in segments:
-        y = solve_ivp(rhs, (0.0, n * H), y, method="Radau", rtol=1e-10, atol=1e-14, jac=jac,
+        y = solve_ivp(rhs, (0.0, n * H), y, method="Radau", rtol=1e-8, atol=1e-12, jac=jac,
                       args=(u1, u2)).y[:, -1]
         rows.append(y)
     return np.array(rows)
