@@ -131,8 +131,10 @@ def test_governor_generator_matches_an_independent_solution_and_keeps_the_limit(
         point = table.lookup(y[0])
         return [y[1] / point.speed, (force - damping(y[0], y[1]) * y[1]) / 0.1]
 
+    # LSODA (stiff near B_u,max: m_d/B_u = 0.1 ms): within 5e-8 of RK45 at max_step 2e-4 s (the same
+    # tolerances), at a sixth of the cost; the generator is 5e-4 .. 8e-4 off, the bound 1e-2
     ref = solve_ivp(rhs, (0.0, steps * dt), [0.0, 0.0], t_eval=np.arange(1, steps + 1) * dt,
-                    rtol=1e-9, atol=1e-11, max_step=2e-4)
+                    method="LSODA", rtol=1e-9, atol=1e-11)
     assert np.max(np.abs(np.array(speeds) - ref.y[1])) < 0.01 * max(ref.y[1].max(), 1e-9)
     assert s_values[-1] == pytest.approx(ref.y[0][-1], rel=2e-3)
     v_lim = np.array([damping.limit(s) for s in s_values])
