@@ -11,9 +11,11 @@ checks below), advances the ``sbw_plant`` model (:mod:`fmus.sbw_plant.model`)
 by exactly one cycle, and answers with the state frames (``SW_STATE``,
 ``RACK_STATE``; ``RIG_STATUS`` every 10 cycles and at once on a change).
 So a run through the emulator is deterministic whatever the wall-clock
-jitter, as long as the answers arrive within the cycle.  Before the master
-arms the first time, a sync only gets the current state back (the run has
-not started: the driver's clock starts at the first armed sync).
+jitter, as long as the answers arrive within the cycle.  Before the run
+starts, a sync only gets the current state back; the run starts (the plant
+advances, the driver's clock runs) at the first sync with ``RUN = 1`` or
+``ARMED = 1``: the master's first control cycle, which it runs disarmed and
+untimed before it arms (:mod:`hil.unit`).
 
 The person at the wheel is :class:`fmus.driver.model.Driver` with the
 system's driver parameters (the profile); the plant feels the continuous
@@ -37,8 +39,10 @@ Rig-side safety (what real drives do on their own): torque only while the
 last ``RIG_CONTROL`` is armed, carries no master fault, and the motor's own
 command frame of this cycle arrived with a valid CRC, a new counter and
 ENABLE=1; commands are clamped to the motor limits.  No sync for
-``watchdog_timeout`` seconds of wall time trips the rig watchdog: both motors
-off until the master re-arms (a rising edge of ARMED).
+``watchdog_timeout`` seconds of wall time while armed (the last sync had
+ARMED=1) trips the rig watchdog: both motors off until the master re-arms (a
+rising edge of ARMED).  While disarmed the motors are off anyway and the
+watchdog does not run.
 
 Loss of control (the safety layer's TRACKING / OVERSPEED / DEMAND_SATURATED checks must catch
 it): ``drive_limit`` (N.m the drive delivers at most: a weak drive; 70, its motor, by default),
@@ -251,7 +255,7 @@ class RigEmulator:
     # -- frame handling ---------------------------------------------------------
     def _check_watchdog(self) -> None:
         last = self._last_sync_wall
-        if self.started and last is not None and not self._watchdog:
+        if self._armed and last is not None and not self._watchdog:
             if time.perf_counter() - last > self.watchdog_timeout:
                 self._watchdog = True
                 self._applied = (0.0, 0.0)
@@ -287,6 +291,7 @@ class RigEmulator:
                      and not control["ESTOP_REQUEST"])
         if armed and not self._armed:
             self._watchdog = False  # re-arm edge clears the rig watchdog
+        if armed or (control is not None and control.get("RUN")):
             self.started = True
         self._armed = armed
         if control is not None:

@@ -48,6 +48,12 @@ after the reference and before the controller):
 3. the freshness watchdog runs; the outputs are the measurements of the
    cycle's end.
 
+The run's first cycle is untimed and disarmed (zero torque, ``RIG_CONTROL.RUN`` = 1: the
+emulator's plant and person start): it awaits the rig's answer without a deadline, so the
+master's slow first step (the first call into every unit) falls before the rig is armed; with
+``auto_arm`` the adapter arms when the second cycle starts, and the loop clock and the rig's
+watchdog (which runs only while armed) guard the paced cycles from there (docs/hil.md, "The loop").
+
 Commands go out only from this loop (no periodic sending by the driver or
 kernel, which would keep a torque on the bus if the process hung).  On
 ``close`` (end of run, exception, Ctrl-C) zero-torque disabled frames are
@@ -388,6 +394,7 @@ class RigSession:
         ok = self.monitor.arm(self.cycle)
         if ok:
             self._armed_once = True
+            self._arm_pending = False
         return ok
 
     # -- the control cycle ---------------------------------------------------------
@@ -400,16 +407,14 @@ class RigSession:
                                   f"{h} s (run with --step-size {h})")
         if not self._open:
             self.open()
-        if not self._stepping:
+        first = not self._stepping
+        if first:
+            # the run's first cycle: disarmed (zero torque, motors disabled) and untimed, so that the
+            # master's slow first step (first calls into every unit) falls before the rig is armed
             self._stepping = True
-            if self.config.disable_gc and gc.isenabled():
-                # a full collection can stall the loop for tens of ms: collect now, then keep
-                # the collector off while the loop runs (turned back on in close())
-                gc.collect()
-                gc.freeze()
-                gc.disable()
-                self._gc_disabled = True
-            self.clock.start()  # the first cycle's deadline is one period from now
+            self._running = True
+        elif not self._timed:
+            self._start_timed_loop()
         self._drain()
         monitor = self.monitor
         faults_before = len(monitor.history)
@@ -417,9 +422,12 @@ class RigSession:
                               self.demands["T_1_demand"], self.demands["T_2_demand"])
         self._answered.clear()
         self._send_cycle(cmd)
-        self.clock.wait(self._idle)
-        if self.config.lockstep:
-            self._await_answer()
+        if first:
+            self._await_first_answer()
+        else:
+            self.clock.wait(self._idle)
+            if self.config.lockstep:
+                self._await_answer()
         monitor.check_freshness(self.cycle)
         if monitor.safe_state and not monitor.ramping and self.last_command.enable:
             self._send_safe_commands()
@@ -450,7 +458,38 @@ class RigSession:
             print(f"rig safety: {record.fault.name} at t={time_:.6g} s (cycle {record.cycle}): "
                   f"{record.detail}; {what}. Hold the wheel; the rig stays safe until re-armed.", flush=True)
 
-    _stepping = False
+    _stepping = False  # the run's first cycle was sent
+    _running = False  # RIG_CONTROL.RUN: the run's cycles (from the first, disarmed one) go out
+    _timed = False  # armed (auto_arm) and the timed loop runs: from the run's second cycle
+    _arm_pending = False  # auto_arm: arm when the timed loop starts
+
+    def _start_timed_loop(self) -> None:
+        """After the untimed first cycle: arm (auto_arm), stop the collector, start the loop clock."""
+        self._timed = True
+        if self._arm_pending:
+            self._arm_pending = False
+            if not self.arm():
+                raise SimulationError("sbw_plant (rig): cannot arm: the e-stop is pressed")
+        if self.config.disable_gc and gc.isenabled():
+            # a full collection can stall the loop for tens of ms: collect now, then keep
+            # the collector off while the loop runs (turned back on in close())
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+            self._gc_disabled = True
+        self.clock.start()  # the first timed cycle's deadline is one period from now
+
+    def _await_first_answer(self) -> None:
+        """The untimed first cycle: wait (up to ``startup_timeout``) for both state frames of its
+        sync; a lock-step rig has then advanced one cycle, a free-running one sent fresh frames."""
+        deadline = time.perf_counter() + self.config.startup_timeout
+        while not {"SW_STATE", "RACK_STATE"} <= self._answered:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.0:
+                missing = sorted({"SW_STATE", "RACK_STATE"} - self._answered)
+                raise SimulationError(f"sbw_plant (rig): the rig did not answer the run's first cycle within "
+                                      f"{self.config.startup_timeout} s (no {', '.join(missing)} frames)")
+            self._idle(min(remaining, self.config.cycle_time))
 
     def _await_answer(self) -> None:
         """Lock-step rig: wait past the deadline (up to ``answer_timeout``) for this cycle's answer."""
@@ -492,6 +531,7 @@ class RigSession:
         ramping = self.monitor.ramping and cmd.enable
         self._send("RIG_CONTROL", {"ARMED": int((self.monitor.armed and fault == Fault.NONE) or ramping),
                                    "ESTOP_REQUEST": int(fault == Fault.E_STOP), "ROAD_LOAD": road,
+                                   "RUN": int(self._running),
                                    "MASTER_FAULT": 0 if ramping else int(fault)})
         if self._poll_emulator is not None:
             self._poll_emulator()
@@ -706,9 +746,12 @@ class _RigUnit(Unit):
         self.refresh()
 
     def exit_initialization(self) -> None:
-        if self.session.config.auto_arm and not self.session._armed_once:
-            if not self.session.arm():
+        session = self.session
+        if session.config.auto_arm and not session._armed_once:
+            # armed when the timed loop starts, after the run's untimed first cycle (RigSession.step)
+            if session.monitor.estop_pressed:
                 raise SimulationError(f"{self.name} (rig): cannot arm: the e-stop is pressed")
+            session._arm_pending = True
         self.refresh()
 
     def refresh(self) -> None:  # pragma: no cover - overridden

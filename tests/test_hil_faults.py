@@ -9,6 +9,7 @@ same virtual channel sees every frame, as ``candump`` would.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import can
@@ -57,9 +58,11 @@ class Rig:
         return out
 
 
-def open_rig() -> Rig:
+def open_rig(threaded: bool = False) -> Rig:
     cfg = load_config("emulated")
     cfg.on_fault = "continue"
+    if threaded:  # the emulator serves the bus from its own thread: its watchdog runs on wall time
+        cfg.emulator = {**(cfg.emulator or {}), "threaded": True}
     # the requests here are constants, not a closed loop: the tracking check, which judges a loop
     # (tests/test_rig_safety.py), would latch TRACKING after a re-arm on the sensor_jump's offset
     cfg.limits = replace(cfg.limits, max_tracking_error=math.inf)
@@ -153,6 +156,56 @@ def test_fault_zeroes_torque_within_two_cycles_and_latches(rig: Rig, kind: str, 
     # ... ramping up from zero at the rate limits (0.5 / 7 N.m per cycle), not jumping
     assert fb[0]["T_1"] <= 0.5 + 1e-3 and drive[0]["T_2"] <= 7.0 + 1e-2
     assert rig.session.monitor.fault == Fault.NONE
+
+
+@pytest.fixture
+def threaded_rig():
+    r = open_rig(threaded=True)
+    yield r
+    r.spy.shutdown()
+    r.plant.close()
+
+
+def _controls(frames) -> list[dict]:
+    return [sig for _, n, sig in frames if n == "RIG_CONTROL"]
+
+
+def test_a_slow_first_cycle_does_not_trip_the_rig_watchdog(threaded_rig: Rig) -> None:
+    """The run's first cycle goes out disarmed (zero torque, RUN=1) and untimed; the adapter arms
+    only when the timed loop starts, so a master whose first step takes longer than the rig's
+    watchdog (first calls into every unit) does not trip it (issue 27: RIG_FAULT at t = 0.001 s)."""
+    rig = threaded_rig
+    watchdog = rig.session.emulator.watchdog_timeout
+    rig.frames()  # the bring-up's frames
+    rig.cycles(1)
+    first = rig.frames()
+    assert [c["ARMED"] for c in _controls(first)] == [0] and _controls(first)[0]["RUN"] == 1
+    assert all(is_zero(n, s) for _, n, s in commands(first, 0))
+    assert rig.session.emulator.started  # the rig's run (plant, person) started with that sync
+    time.sleep(3 * watchdog)  # the master's slow first step, before the next sync
+    rig.cycles(20)
+    assert rig.session.monitor.fault == Fault.NONE, rig.session.monitor.history
+    assert not rig.session.emulator._watchdog
+    after = rig.frames()
+    assert all(c["ARMED"] == 1 and c["RUN"] == 1 for c in _controls(after))
+    live = commands(after, 0)[-2:]
+    assert [sig["ENABLE"] for _, _, sig in live] == [1, 1] and not any(is_zero(n, s) for _, n, s in live)
+
+
+def test_a_stall_after_arming_still_trips_the_rig_watchdog(threaded_rig: Rig) -> None:
+    """Once armed, the watchdog guards every cycle: a stall of 3x its timeout latches RIG_FAULT in
+    the first cycle after it, with zero torque on the bus."""
+    rig = threaded_rig
+    watchdog = rig.session.emulator.watchdog_timeout
+    rig.cycles(10)
+    assert rig.session.monitor.fault == Fault.NONE and rig.session.monitor.armed
+    stalled_at = rig.session.cycle
+    time.sleep(3 * watchdog)
+    rig.cycles(2)
+    monitor = rig.session.monitor
+    assert monitor.fault == Fault.RIG_FAULT and "watchdog" in monitor.history[0].detail
+    assert monitor.history[0].cycle <= stalled_at + 1
+    assert all(is_zero(n, s) for _, n, s in commands(rig.frames(), 0)[-2:])
 
 
 def test_estop_refuses_rearm_while_pressed(rig: Rig) -> None:
