@@ -1,8 +1,9 @@
 """The closed loop through the rig emulator tracks like the pure co-simulation.
 
 MRAC and reference run in the master, the plant (and the person at the wheel)
-in the emulator, over CAN, in real time: in-process on python-can's virtual
-bus and across processes over the loopback socketcand hub.  2 s of simulated
+in the emulator, over CAN: in-process on python-can's virtual bus (unpaced:
+:class:`UnpacedClock`, the paced run bit for bit) and across processes over
+the loopback socketcand hub, in real time.  2 s of simulated
 time per run (the errors are judged after 1 s, when the thesis says they have
 settled).
 
@@ -50,10 +51,14 @@ import pytest
 
 from cosim.simulation import open_system, simulate
 from hil.matrix import RAD_PER_COUNT
+from hil.realtime import RealTimeClock
 from hil.rig import load_config, units_for
 
-# real-time rig loops (1 kHz over CAN): they cannot share the machine's cores
-pytestmark = pytest.mark.serial
+# The rig loops across processes (1 kHz over TCP, in real time) cannot share the machine's cores:
+# marked serial one by one.  The in-process emulated rig runs judge tracking, not timing, and run
+# unpaced (UnpacedClock: the paced run cycle for cycle, shown by the serial identity test), so they
+# share the machine in the parallel part.
+SERIAL = pytest.mark.serial
 
 STOP = 2.0
 BOUND = 8 * RAD_PER_COUNT
@@ -72,6 +77,8 @@ def rig_run(system_name: str, config: str, tmp_path):
     # tested on their own in test_hil_faults.py), so give the lock-step generous slack here.
     slack_for_a_shared_machine(cfg)
     units = units_for(cfg, system, results_path=csv, verbose=False)
+    if config == "emulated":
+        unpaced(units)
     try:
         res = simulate(system, stop_time=STOP, replace_units=units, output=csv)
     finally:
@@ -91,7 +98,7 @@ def pure():
     return {name: pure_run(name) for name in ("sbw_circle", "sbw_slalom")}
 
 
-@pytest.mark.parametrize("config", ["emulated", "crossprocess"])
+@pytest.mark.parametrize("config", ["emulated", pytest.param("crossprocess", marks=SERIAL)])
 @pytest.mark.parametrize("system_name", ["sbw_circle", "sbw_slalom"])
 def test_rig_tracks_like_pure_cosimulation(system_name: str, config: str, pure, tmp_path) -> None:
     res, session = rig_run(system_name, config, tmp_path)
@@ -121,6 +128,33 @@ def test_rig_tracks_like_pure_cosimulation(system_name: str, config: str, pure, 
     assert session.frames_received >= 2 * res.stats.steps
 
 
+@SERIAL
+def test_an_unpaced_emulated_run_is_the_paced_run(tmp_path) -> None:
+    """What lets the emulated-rig tests run unpaced: the same results bit for bit (0.3 s of the
+    slalom, whose person and encoders move from the first cycles)."""
+    csv = {}
+    for how in ("paced", "unpaced"):
+        system, owned = open_system("sbw_slalom.ssp")
+        csv[how] = tmp_path / f"{how}.csv"
+        units = units_for(slack_for_a_shared_machine(load_config("emulated")), system, verbose=False)
+        if how == "unpaced":
+            unpaced(units)
+        try:
+            simulate(system, stop_time=0.3, replace_units=units, output=csv[how])
+        finally:
+            for unit in units.values():
+                unit.close()
+            if owned:
+                system.close()
+    paced = csv["paced"].read_bytes()
+    assert paced == csv["unpaced"].read_bytes()
+    assert paced.count(b"\n") == 1 + 301
+    theta = np.loadtxt(csv["paced"], delimiter=",", skiprows=1,
+                       usecols=csv["paced"].read_text().splitlines()[0].split(",").index("sbw_plant.theta_1"))
+    assert np.ptp(theta) > 10 * RAD_PER_COUNT  # the run moves: the equality is not of two rests
+
+
+@SERIAL
 def test_can_log_holds_both_directions(tmp_path) -> None:
     import can
 
@@ -139,6 +173,35 @@ def test_can_log_holds_both_directions(tmp_path) -> None:
     assert ids_tx == {0x100, 0x101, 0x102}
     assert {0x201, 0x202, 0x080} <= ids_rx
     assert math.isclose(sum(1 for m in frames if m.arbitration_id == 0x100) / 50, 1.0, abs_tol=0.2)
+
+
+class UnpacedClock(RealTimeClock):
+    """The rig loop's clock for runs that judge tracking, not timing: each cycle takes in what is on the
+    bus and goes on at once.  The in-process emulator answers every sync inside the send (one thread,
+    ``hil.emulator``) and advances its plant one cycle per sync, so such a run is the paced run cycle
+    for cycle (its CSV bit for bit: :func:`test_an_unpaced_emulated_run_is_the_paced_run`) in a
+    fraction of the wall time, and it can share the machine (no watchdog, no deadline)."""
+
+    def wait(self, idle=None) -> int:
+        if self.origin is None:
+            self.start()
+        if idle is not None:
+            idle(0.0)
+        self._record(self.clock(), 0.0)
+        self.index += 1
+        return 0
+
+
+def unpaced(units: dict) -> dict:
+    """The rig units of an in-process emulated rig (``mode = "in-process"``, not threaded), unpaced:
+    neither the master (``real_time``) nor the rig loop waits for the wall clock."""
+    session = units["sbw_plant"].session
+    emulator = session.config.emulator or {}
+    assert emulator.get("mode", "in-process") == "in-process" and not emulator.get("threaded"), emulator
+    session.clock = UnpacedClock(session.config.cycle_time, session.config.spin_margin)
+    for unit in units.values():
+        unit.real_time = False
+    return units
 
 
 def slack_for_a_shared_machine(cfg):
@@ -169,7 +232,7 @@ def test_thesis_regressors_on_quantised_encoders_diverge_and_the_safety_layer_st
     cfg = slack_for_a_shared_machine(load_config("emulated"))
     cfg.controller_set = {}
     system, owned = open_system(f"sbw_{case}.ssp")
-    units = units_for(cfg, system, verbose=False)
+    units = unpaced(units_for(cfg, system, verbose=False))
     # the thesis law: measured regressors, no clamp in the controller (the safety layer clamps)
     sets = {"mrac.regressor": "measured", "mrac.anti_windup": "none", "mrac.noise_factor": 0.0,
             "mrac.zone_filter_hz": 0.0, "mrac.T_1_limit": 1e12,
@@ -216,7 +279,7 @@ def fine_sensor_config(tmp_path):
 @pytest.mark.parametrize("system_name", ["sbw_circle", "sbw_slalom"])
 def test_without_quantisation_the_rig_tracks_as_the_pure_loop(system_name: str, pure, tmp_path) -> None:
     system, owned = open_system(f"{system_name}.ssp")
-    units = units_for(fine_sensor_config(tmp_path), system, verbose=False)
+    units = unpaced(units_for(fine_sensor_config(tmp_path), system, verbose=False))
     try:
         res = simulate(system, stop_time=STOP, replace_units=units)
     finally:
@@ -230,6 +293,7 @@ def test_without_quantisation_the_rig_tracks_as_the_pure_loop(system_name: str, 
         assert abs(rig_err - pure_err) <= 0.15 * pure_err + 1e-6, (error, rig_err, pure_err)
 
 
+@SERIAL
 @pytest.mark.parametrize(("kind", "fault_name"), [("bus_off", "BUS_OFF"), ("bad_crc", "BAD_CRC")])
 def test_faults_across_processes_stop_the_run(kind: str, fault_name: str, tmp_path) -> None:
     """The hub carries error frames too (socketcand '< error ... >'): bus-off reaches the master."""

@@ -197,12 +197,14 @@ def test_mrac_clamps_its_commands_and_freezes_while_clamped() -> None:
 # -- the rig systems against the emulated rig ----------------------------------------------------
 
 def emulated_rig_run(system_name: str, stop: float, set_values: dict | None = None):
-    from test_hil_loop import slack_for_a_shared_machine
+    """``--rig emulated``, unpaced (test_hil_loop.UnpacedClock: the paced run bit for bit; these
+    tests judge the control, not the timing, so they share the machine in the parallel part)."""
+    from test_hil_loop import slack_for_a_shared_machine, unpaced
 
     from hil.rig import load_config, units_for
 
     system, owned = open_system(f"{system_name}.ssp")
-    units = units_for(slack_for_a_shared_machine(load_config("emulated")), system, verbose=False)
+    units = unpaced(units_for(slack_for_a_shared_machine(load_config("emulated")), system, verbose=False))
     try:
         res = simulate(system, stop_time=stop, replace_units=units, set_values=set_values or {})
         return res, system
@@ -213,7 +215,6 @@ def emulated_rig_run(system_name: str, stop: float, set_values: dict | None = No
             system.close()
 
 
-@pytest.mark.serial  # a real-time rig run
 @pytest.mark.parametrize("case", ["circle", "slalom"])
 def test_rig_system_agrees_with_the_emulated_rig_within_one_count(case: str) -> None:
     stop = 3.0
@@ -231,7 +232,6 @@ def _after(res, name: str, t0: float = 1.0) -> float:
     return float(np.max(np.abs(res[name][res.time >= t0 - 1e-9])))
 
 
-@pytest.mark.serial  # a real-time rig run
 @pytest.mark.parametrize("case", ["circle", "slalom"])
 def test_default_gains_on_the_emulated_rig(case: str) -> None:
     """10 s through ``--rig emulated`` with the MRAC's defaults (no [controller.set]): no safety fault,
