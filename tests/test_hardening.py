@@ -385,9 +385,9 @@ from cosim.engine.observers import csv_writer
 w = csv_writer(sys.argv[1], 1, ["Real", "String"], 10)  # formats in this process
 w.flush_interval = 1e9  # nothing flushes but the two calls below
 w.start(["i", "s"], {}, ["Real", "String"])
-for i in range(2000):  # rows of 40 kB: the second flush is one 40 MB write
+for i in range(1010):  # rows of 40 kB: a first flush of 10 rows, then one 40 MB write
     w.sample(i * 1e-3, [i, "x" * 40_000])
-    if i == 999:
+    if i == 9:
         w.flush()
 import time
 start = time.perf_counter()
@@ -398,7 +398,7 @@ print(time.perf_counter() - start, flush=True)
 """
 
 
-@pytest.mark.serial  # timed kills and wall-clock limits, 80 MB files
+@pytest.mark.serial  # timed kills and wall-clock limits, 40 MB files
 def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
     """A process killed inside a large write(2) to a file keeps a part of it, cut at a page
     boundary: the writer pipes each flush to an appender that writes whole frames only, so a
@@ -427,10 +427,11 @@ def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
         text = out.read_text()
         assert text.endswith("\n"), f"a row cut in half by a kill {delay} s into the flush"
         rows = text.splitlines()
-        assert rows[0] == "time,i,s" and len(rows) in (1001, 2001), (delay, len(rows))
+        # the first flush's 10 rows are kept whatever the kill cuts; the 40 MB flush whole or not at all
+        assert rows[0] == "time,i,s" and len(rows) in (11, 1011), (delay, len(rows))
         for i, row in enumerate(rows[1:]):
             assert row == f"{i * 1e-3!r},{i},{'x' * 40_000}"
-        out.unlink()  # 40-80 MB each
+        out.unlink()  # up to 40 MB each
 
 
 def test_the_appender_drops_a_frame_cut_off_by_the_writers_death(tmp_path: Path) -> None:
