@@ -196,12 +196,16 @@ def test_non_monotone_timestamps(short_log, tmp_path, capsys):
 
 
 def test_long_log_streams_in_bounded_memory(tmp_path):
-    """200,000 frames (all but 2,000 of IDs outside the DBC): memory follows the samples, not the frames."""
+    """50,000 frames (all but 500 of IDs outside the DBC): memory follows the samples, not the frames.
+
+    (50,000 rather than 200,000: the read runs under tracemalloc, about 12x slower; the streaming
+    reader's peak does not grow with the frames (measured 0.7 MB at 200,000, 1.0 MB at 50,000), so the
+    bound is 4 MB instead of 8: the log read as python-can messages (13 MB at 50,000 frames) fails it.)"""
     matrix = CanMatrix()
     sync = matrix.encode("RIG_CONTROL", {"ARMED": 1, "ROAD_LOAD": 0.0}, 0)
 
     def frames():
-        for k in range(200_000):
+        for k in range(50_000):
             if k % 100 == 0:
                 yield 1.7e9 + k * 1e-5, sync.arbitration_id, bytes(sync.data)
             else:
@@ -215,10 +219,10 @@ def test_long_log_streams_in_bounded_memory(tmp_path):
     data = load_case_data(case, log)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    assert len(data.columns["time"]) == 2000
-    assert data.quality.frames_total == 200_000 and data.quality.unknown_frames == 198_000
-    # the whole log as python-can messages would be ~60 MB; streaming stays at a few MB
-    assert peak < 8e6, peak
+    assert len(data.columns["time"]) == 500
+    assert data.quality.frames_total == 50_000 and data.quality.unknown_frames == 49_500
+    # the whole log as python-can messages: 13 MB; streaming: about 1 MB
+    assert peak < 4e6, peak
 
 
 def test_missing_log(tmp_path, capsys):
