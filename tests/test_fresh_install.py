@@ -7,8 +7,15 @@ after all (an environment set up by hand), the command exits 2 with the exact pi
 line and no traceback, and a failed sweep leaves no ``<out>.sweep.json`` behind.
 
 The sources are copied to a temporary folder (a clone's view: its own ``build/``,
-so the FMUs of the repository's own environment are left alone); pip's cache is
-reused, so no wheel is downloaded twice.
+so the FMUs of the repository's own environment are left alone).  The fresh
+environment is made by ``python -m venv`` (with pip, as the README's set-up makes it)
+and the clone installed into it by ``uv pip install -e CLONE``: the same requirement
+set from the same ``pyproject.toml`` as ``pip install -e .``, in a fraction of the
+time (a fresh venv and the whole ``[test]`` install on the loaded 2-core machine:
+pip 195 s with a warm cache, uv 34 s; the two install the same 110 packages at the
+same versions, ``pip list --format=freeze`` compared).  What is proved is unchanged:
+the main dependencies alone (no extra) make the rig and a sweep work on a fresh
+environment.  uv's cache is reused, so no wheel is downloaded twice.
 """
 
 from __future__ import annotations
@@ -44,8 +51,12 @@ def fresh(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     base = getattr(sys, "_base_executable", sys.executable)
     made = _run([base, "-m", "venv", str(venv)], root)
     assert made.returncode == 0, made.stderr
-    pip = _run([str(venv / "bin" / "pip"), "install", "-q", "-e", str(clone)], root, timeout=900)
-    assert pip.returncode == 0, pip.stderr[-3000:]
+    uv = Path(sys.executable).parent / "uv"
+    assert uv.is_file(), "uv is missing (pip install -e '.[test]')"
+    python = venv / "bin" / "python"
+    install = _run([str(uv), "pip", "install", "-q", "--python", str(python), "-e", str(clone)], root,
+                   timeout=900)
+    assert install.returncode == 0, install.stderr[-3000:]
     work = root / "work"
     work.mkdir()
     return venv / "bin", work
