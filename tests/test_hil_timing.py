@@ -83,7 +83,8 @@ def test_overrun_skips_missed_deadlines_without_catch_up() -> None:
     assert np.allclose(np.diff([4.5e-3, *wake]), [0.5e-3, 1e-3, 1e-3], atol=2e-6)
 
 
-@pytest.mark.serial  # the 1 kHz clock on the wall clock
+# the 1 kHz clock on the wall clock, in the parallel part: what it asserts (every deadline met or
+# skipped, none early, 0.3 s at least) holds under any load; the period figures are a benchmark's
 def test_real_clock_at_1khz() -> None:
     clock = RealTimeClock(1e-3)
     clock.start()

@@ -190,7 +190,8 @@ def test_set_values_reach_the_units(tmp_path: Path) -> None:
         simulate(ssp, set_values={"mass.x": 1.0})
 
 
-@pytest.mark.serial  # paced by the wall clock
+# paced by the wall clock, in the parallel part: it asserts lower bounds only (a step never before its
+# deadline, a run never faster than its factor), which a loaded machine cannot break (issue 27)
 def test_real_time_pacing_follows_the_wall_clock() -> None:
     # lower bounds only: pacing can make a run slower, never faster than its factor; how close to
     # the factor a run gets depends on the machine's load (benchmarks/timing_figures.py prints it)
@@ -205,7 +206,8 @@ def test_real_time_pacing_follows_the_wall_clock() -> None:
     assert 0 < fast.stats.real_time_factor <= 3.06
 
 
-@pytest.mark.serial  # paced by the wall clock
+# paced by the wall clock, in the parallel part: it asserts lower bounds only (a step never before its
+# deadline, a run never faster than its factor), which a loaded machine cannot break (issue 27)
 def test_real_time_unit_paces_without_flag() -> None:
     class Paced(SpringDamper):
         real_time = True
@@ -283,7 +285,8 @@ def test_pacer_absolute_deadlines_and_no_catch_up_burst(monkeypatch: pytest.Monk
     np.testing.assert_allclose(gaps[9:], h, atol=1e-5)
 
 
-@pytest.mark.serial  # paced by the wall clock
+# paced by the wall clock, in the parallel part: it asserts lower bounds only (a step never before its
+# deadline, a run never faster than its factor), which a loaded machine cannot break (issue 27)
 def test_pacer_never_runs_a_step_before_its_deadline() -> None:
     """On the real clock, under any load: a step may be late, never early (the deadline is absolute,
     re-anchored at the present after an overrun)."""
