@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from growing_files import wait_until_stable
+from growing_files import wait_until_closed
 from ssp_factory import (
     ROOT,
     component,
@@ -423,7 +423,7 @@ def test_sigkill_inside_a_flush_leaves_whole_rows(tmp_path: Path) -> None:
         finally:
             if proc.poll() is None:
                 proc.kill()
-        wait_until_stable(out)
+        wait_until_closed(out)  # the appender child has written its last frame and exited
         text = out.read_text()
         assert text.endswith("\n"), f"a row cut in half by a kill {delay} s into the flush"
         rows = text.splitlines()
