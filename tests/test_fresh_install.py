@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_doc_examples import _real_time_priority
 
 REPO = Path(__file__).resolve().parent.parent
 IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "results", "site", "*.egg-info", "__pycache__",
@@ -37,9 +38,9 @@ IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "results", "site", "*.
 pytestmark = [pytest.mark.slow, pytest.mark.serial]
 
 
-def _run(args: list[str], cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+def _run(args: list[str], cwd: Path, timeout: float = 600, preexec_fn=None) -> subprocess.CompletedProcess:
     return subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+                          stdin=subprocess.DEVNULL, preexec_fn=preexec_fn)
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +65,11 @@ def fresh(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 def test_the_rig_and_a_sweep_work_after_the_main_set_up(fresh: tuple[Path, Path]) -> None:
     bin_dir, work = fresh
+    # SCHED_FIFO where permitted, as the doc examples' rig runs (test_doc_examples._real_time_priority):
+    # the emulated rig's 50 ms watchdog rightly trips when the loop is stalled, and on a machine that
+    # other jobs load a normal-priority loop was (RIG_FAULT at t = 0.186 s, under nice 10)
     rig = _run([str(bin_dir / "cosim"), "run", "sbw_circle.ssp", "--rig", "emulated", "--stop-time", "0.3",
-                "--quiet", "--no-metrics", "-o", "results/rig.csv"], work)
+                "--quiet", "--no-metrics", "-o", "results/rig.csv"], work, preexec_fn=_real_time_priority)
     assert rig.returncode == 0, rig.stderr[-3000:]
     rows = (work / "results" / "rig.csv").read_text().splitlines()
     assert len(rows) == 1 + 301  # header, t = 0 and the 300 steps of 1 ms
@@ -79,7 +83,8 @@ def test_the_rig_and_a_sweep_work_after_the_main_set_up(fresh: tuple[Path, Path]
 
 def test_a_missing_package_is_an_install_line_not_a_traceback(fresh: tuple[Path, Path]) -> None:
     bin_dir, work = fresh
-    removed = _run([str(bin_dir / "pip"), "uninstall", "-q", "-y", "distributed", "python-can"], work)
+    removed = _run([str(Path(sys.executable).parent / "uv"), "pip", "uninstall", "-q", "--python",
+                    str(bin_dir / "python"), "distributed", "python-can"], work)
     assert removed.returncode == 0, removed.stderr
     sweep = _run([str(bin_dir / "cosim"), "sweep", "sbw_slalom.ssp", "--vary", "sbw_plant.I1=1e-2,1.3e-2",
                   "--workers", "1", "--stop-time", "0.2", "--quiet", "-o", "results/no_dask.csv"], work)
