@@ -8,6 +8,7 @@ from pathlib import Path
 
 import can
 import pytest
+from test_doc_examples import _real_time_priority
 
 from cosim.errors import InputError
 from hil.bus import open_bus, socketcan_available
@@ -16,8 +17,11 @@ from hil.rig import bundled_configs, load_config
 
 
 def cosim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    # a rig run asks for SCHED_FIFO where permitted, as a rig PC runs its loop (and the doc examples'
+    # rig runs do): on a machine that other jobs load, a normal-priority 1 kHz loop can stall past the
+    # emulated rig's 50 ms watchdog (RIG_FAULT), the rig's right answer but not this test's subject
     return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                          timeout=300, cwd=cwd)
+                          timeout=300, cwd=cwd, preexec_fn=_real_time_priority if "--rig" in args else None)
 
 
 def test_bundled_configurations_load() -> None:
@@ -172,7 +176,8 @@ def test_ctrl_c_leaves_zero_torque_and_disarmed_rig_on_the_bus(tmp_path: Path) -
     out = tmp_path / "circle.csv"
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "sbw_circle.ssp", "--rig", "emulated",
                              "-o", str(out), "--stop-time", "20", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_real_time_priority)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:  # wait until the loop is running (rows in the CSV)
