@@ -62,7 +62,9 @@ def open_rig(threaded: bool = False) -> Rig:
     cfg = load_config("emulated")
     cfg.on_fault = "continue"
     if threaded:  # the emulator serves the bus from its own thread: its watchdog runs on wall time
-        cfg.emulator = {**(cfg.emulator or {}), "threaded": True}
+        # (0.2 s rather than the bundled 50 ms: the paced cycles around the stall under test must not
+        # trip it on a loaded machine; the stalls are 3x the timeout either way)
+        cfg.emulator = {**(cfg.emulator or {}), "threaded": True, "watchdog_timeout": 0.2}
     # the requests here are constants, not a closed loop: the tracking check, which judges a loop
     # (tests/test_rig_safety.py), would latch TRACKING after a re-arm on the sensor_jump's offset
     cfg.limits = replace(cfg.limits, max_tracking_error=math.inf)
@@ -173,7 +175,8 @@ def _controls(frames) -> list[dict]:
 def test_a_slow_first_cycle_does_not_trip_the_rig_watchdog(threaded_rig: Rig) -> None:
     """The run's first cycle goes out disarmed (zero torque, RUN=1) and untimed; the adapter arms
     only when the timed loop starts, so a master whose first step takes longer than the rig's
-    watchdog (first calls into every unit) does not trip it (issue 27: RIG_FAULT at t = 0.001 s)."""
+    watchdog (first calls into every unit) does not trip it (issue 27: RIG_FAULT at t = 0.001 s).
+    Before the change this failed: RIG_FAULT "rig watchdog tripped" at cycle 2."""
     rig = threaded_rig
     watchdog = rig.session.emulator.watchdog_timeout
     rig.frames()  # the bring-up's frames
