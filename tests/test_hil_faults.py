@@ -176,7 +176,7 @@ def test_a_slow_first_cycle_does_not_trip_the_rig_watchdog(threaded_rig: Rig) ->
     """The run's first cycle goes out disarmed (zero torque, RUN=1) and untimed; the adapter arms
     only when the timed loop starts, so a master whose first step takes longer than the rig's
     watchdog (first calls into every unit) does not trip it (issue 27: RIG_FAULT at t = 0.001 s).
-    Before the change this failed: RIG_FAULT "rig watchdog tripped" at cycle 2."""
+    Before the change this failed: RIG_FAULT "rig watchdog tripped" in the cycle after the slow step."""
     rig = threaded_rig
     watchdog = rig.session.emulator.watchdog_timeout
     rig.frames()  # the bring-up's frames
