@@ -380,6 +380,10 @@ class RigSession:
         while time.perf_counter() < deadline:
             self._send_cycle(Command(0.0, 0.0, False, self.monitor.fault))
             self.clock.wait(self._idle)
+            # an overrun wait returns at once without receiving: take in what arrived, so that a rig
+            # that answers at once (the in-process emulator) is up after one sync however late the
+            # wait was (the cycle count feeds the driver torque's time base: the run stays the same)
+            self._idle(0.0)
             self.cycle += 1
             if {"SW_STATE", "RACK_STATE"} <= seen:
                 return

@@ -154,6 +154,29 @@ def test_an_unpaced_emulated_run_is_the_paced_run(tmp_path) -> None:
     assert np.ptp(theta) > 10 * RAD_PER_COUNT  # the run moves: the equality is not of two rests
 
 
+def test_the_bring_up_takes_one_sync_however_late_its_wait() -> None:
+    """A wait that finds its deadline passed returns without receiving (RealTimeClock's overrun);
+    the bring-up then still takes the answer in, so the in-process emulator is up after one sync.
+    (Before, a late first wait cost a second sync, which shifted the driver torque's time base:
+    two paced runs of the slalom differed by 1e-16 from t = 0.25 s, the unpaced identity flaked.)"""
+    class LateClock(RealTimeClock):  # every deadline already passed: a stalled process
+        def wait(self, idle=None) -> int:
+            self.overruns += 1
+            self.index += 1
+            return 0
+
+    units = units_for(load_config("emulated"), None, verbose=False)
+    plant = units["sbw_plant"]
+    plant.session.clock = LateClock(1e-3)
+    try:
+        for unit in units.values():
+            unit.setup(0.0, None)
+        plant.enter_initialization()
+        assert plant.session.cycle == 1 and plant.session.clock.overruns == 1
+    finally:
+        plant.close()
+
+
 @SERIAL
 def test_can_log_holds_both_directions(tmp_path) -> None:
     import can
