@@ -33,8 +33,9 @@ IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "results", "site", "*.
                                 ".pytest_cache", ".ruff_cache", ".hypothesis", "*.fmu", "*.ssp")
 
 # serial: the first test drives the emulated rig's 1 kHz loop, whose 50 ms watchdog rightly trips when
-# the other xdist worker takes the core (it did once in CI: RIG_FAULT at t = 0.001 s); the second
-# uninstalls packages from the same fresh environment, so the two stay together, in file order
+# the other xdist worker takes the core (it did once in CI: RIG_FAULT at t = 0.001 s, the master's slow
+# first step, since run before the rig arms: docs/hil.md; a stall later in the run trips it still); the
+# second uninstalls packages from the same fresh environment, so the two stay together, in file order
 pytestmark = [pytest.mark.slow, pytest.mark.serial]
 
 
