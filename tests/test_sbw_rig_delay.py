@@ -185,3 +185,27 @@ def test_the_ringing_measure_sees_the_limit_cycle_of_the_low_pass_predictor() ->
     """The same case with the predictor of earlier releases: a limit cycle (so the test above can fail)."""
     res, _ = rig_run("slalom", {**delay(1, 2), "mrac.predictor": "lowpass"})
     assert ringing(res) > 15.0
+
+
+# -- a light drive under Jacobi stepping ----------------------------------------------------------------
+
+#: the reduced envelope's slalom Monte Carlo sample 5 (benchmarks/sbw_rig_envelope.py): a light drive (0.55x)
+LIGHT_DRIVE = {"I1": 0.0074, "B1": 0.2518, "Tsc1": 0.1168, "alpha1": 0.0685, "I2": 0.129, "B2": 0.6191,
+               "K2": 0.5323, "Tsc2": 0.7125, "alpha2": 1.0063}
+
+
+@pytest.mark.parametrize("drive_observer_hz", [None, 12.0])
+def test_a_light_drive_under_jacobi_stays_within_100_counts(drive_observer_hz: float | None) -> None:
+    """Jacobi's three cycles leave the drive loop 4.5 dB of gain margin at 38 Hz with the drive's observer at
+    12 Hz (benchmarks/sbw_rig_drive_margin.py), so a drive at 0.55x limit-cycles there: e_2 374 counts,
+    ringing 65, within 3 s. The ``jacobi`` set's 10.5 Hz drive observer keeps it within the issue's 100
+    counts (measured: 14, ringing 13); the run with 12 Hz shows the check can fail."""
+    sets = {f"sbw_plant.{k}": v for k, v in LIGHT_DRIVE.items()}
+    if drive_observer_hz is not None:
+        sets["mrac.observer_hz[2]"] = drive_observer_hz
+    res, _ = rig_run("slalom", sets, "jacobi", "jacobi")
+    e_2 = true_errors(res)[1]
+    if drive_observer_hz is None:
+        assert e_2 <= 100.0 and ringing(res) < 30.0
+    else:
+        assert e_2 > 100.0 and ringing(res) > 30.0
