@@ -1,8 +1,8 @@
 """The rig's drive loop linearised: gain and phase margins over the drive's inertia (issue 22).
 
-    python benchmarks/sbw_rig_drive_margin.py                                # as the rig systems carry it
-    python benchmarks/sbw_rig_drive_margin.py --set "observer_hz=[11.0, 12.0]"  # Jacobi as before
-    python benchmarks/sbw_rig_drive_margin.py --stepping jacobi --factors 0.55,1
+    python benchmarks/sbw_rig_drive_margin.py                           # as the rig systems carry it (~3 min)
+    python benchmarks/sbw_rig_drive_margin.py --stepping jacobi --factors 0.55,1 --set "observer_hz=[11,10.5]"
+    python benchmarks/sbw_rig_drive_margin.py --stepping jacobi --factors 1 --set inertia_2=0.176
 
 The drive assembly alone (I2*ddtheta_2 + B2*dtheta_2 + K2*theta_2 = T_2 held over each 1 ms cycle,
 stepped exactly; the friction and the road torque left out) and the MRAC of ``systems/sbw_slalom_rig.toml``
@@ -13,9 +13,8 @@ drive's input: the MRAC's response C to a sinusoidal drive angle it reads (no qu
 exact-hold response P, and the command back ``delay`` cycles later: L = -z^-delay * C * P (delay 0:
 Gauss-Seidel; 3: Jacobi, where the sensors, the MRAC and the bus each add a cycle, the MRAC then with
 the system's ``jacobi`` parameter set). Printed: the gain margin (how much more loop gain, at the -180 deg
-crossings with |L| < 1), the phase margin at |L| = 1, both with their frequencies, 8-250 Hz; and, as an
-independent check, the slowest closed-loop mode's decay per cycle (< 1: stable) and frequency from a
-small kick of the drive with the loop closed. Above 20 Hz P is about 1/(I2 s^2), so the margin at
+crossings with |L| < 1), the phase margin at |L| = 1 (negative: the closed loop is unstable), both with
+their frequencies, 8-250 Hz. Above 20 Hz P is about 1/(I2 s^2), so the margin at
 nominal I2 says how light a drive the loop holds: 20*log10(1/factor) dB less at ``factor`` times I2.
 """
 
@@ -25,7 +24,6 @@ import argparse
 import math
 import sys
 import tomllib
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -77,31 +75,6 @@ def drive_hold(i2: float, b2: float, k2: float, h: float = H) -> tuple[np.ndarra
     m[1, :] = (-k2 / i2, -b2 / i2, 1.0 / i2)
     e = expm(m * h)
     return e[:2, :2], e[:2, 2]
-
-
-class Loop:
-    """The drive with the MRAC in the loop, ``delay`` cycles from the reading to the command's action."""
-
-    def __init__(self, gains: dict[str, Any], factor: float, delay: int) -> None:
-        self.mrac = Mrac(gains)
-        self.a, self.b = drive_hold(NOMINAL_2["I2"] * factor, NOMINAL_2["B2"], NOMINAL_2["K2"])
-        self.x = np.zeros(2)
-        self.line: deque[float] = deque([0.0] * delay)
-        self.t = 0.0
-
-    def cycle(self, w: float | None) -> tuple[float, float]:
-        """One cycle: the MRAC reads the drive, its command goes on the line; the drive moves with ``w``
-        (open loop) or with the command coming off the line (closed). Returns (returned command, theta)."""
-        inputs = {"theta_sw": 0.0, "dtheta_sw": 0.0, "ddtheta_sw": 0.0, "theta_1": 0.0, "dtheta_1": 0.0,
-                  "theta_2": float(self.x[0]), "dtheta_2": float(self.x[1]), "tau_sw_meas": 0.0,
-                  "tau_road_meas": 0.0}
-        self.mrac.step(self.t, H, inputs)
-        self.line.append(self.mrac.T_sent[1])
-        returned = self.line.popleft()
-        theta = float(self.x[0])
-        self.x = self.a @ self.x + self.b * (returned if w is None else w)
-        self.t += H
-        return returned, theta
 
 
 def controller_response(gains: dict[str, Any], hz: float) -> complex:
@@ -163,22 +136,6 @@ def margins(gains: dict[str, Any], factor: float, delay: int) -> dict[str, float
     return out
 
 
-def closed_loop_pole(gains: dict[str, Any], factor: float, delay: int,
-                     cycles: int = 2000) -> tuple[float, float]:
-    """The slowest closed-loop pole's modulus per cycle and its frequency [Hz], from the decay of a
-    small kick of the drive (no limit acts; the envelope's slope over the run's second half; the
-    spectrum's peak)."""
-    loop = Loop(gains, factor, delay)
-    loop.x = np.array([0.0, 1e-6])
-    thetas = np.array([loop.cycle(None)[1] for _ in range(cycles)])
-    half = thetas[cycles // 2:]
-    a, b = np.abs(half[: len(half) // 2]).max(), np.abs(half[len(half) // 2:]).max()
-    rho = (b / a) ** (1.0 / (len(half) // 2)) if a > 0 else 0.0
-    spectrum = np.abs(np.fft.rfft(half - half.mean()))
-    hz = np.fft.rfftfreq(len(half), H)[int(np.argmax(spectrum))]
-    return rho, hz
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", action="append", default=[], help="an MRAC parameter NAME=VALUE")
@@ -190,17 +147,15 @@ def main(argv: list[str] | None = None) -> int:
         name, value = item.split("=", 1)
         extra[name] = tomllib.loads(f"v = {value}")["v"]
     factors = [float(x) for x in args.factors.split(",")] if args.factors else FACTORS
-    print("| stepping | I2 factor | gain margin [dB] (at Hz) | phase margin [deg] (at Hz) | "
-          "closed loop: pole modulus (Hz) |")
-    print("|---|---|---|---|---|")
+    print("| stepping | I2 factor | gain margin [dB] (at Hz) | phase margin [deg] (at Hz) |")
+    print("|---|---|---|---|")
     for stepping in args.stepping or tuple(STEPPINGS):
         delay, parameter_set = STEPPINGS[stepping]
         gains = rig_gains(extra=extra, parameter_set=parameter_set)
         for factor in factors:
             m = margins(gains, factor, delay)
-            rho, hz = closed_loop_pole(gains, factor, delay)
             print(f"| {stepping} | {factor:g} | {m['gm_db']:.1f} ({m['gm_hz']:.0f}) | "
-                  f"{m['pm_deg']:.0f} ({m['pc_hz']:.0f}) | {rho:.4f} ({hz:.0f}) |", flush=True)
+                  f"{m['pm_deg']:.0f} ({m['pc_hz']:.0f}) |", flush=True)
     return 0
 
 

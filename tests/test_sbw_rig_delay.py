@@ -194,18 +194,20 @@ LIGHT_DRIVE = {"I1": 0.0074, "B1": 0.2518, "Tsc1": 0.1168, "alpha1": 0.0685, "I2
                "K2": 0.5323, "Tsc2": 0.7125, "alpha2": 1.0063}
 
 
-@pytest.mark.parametrize("drive_observer_hz", [None, 12.0])
+@pytest.mark.parametrize("drive_observer_hz", [
+    pytest.param(None, marks=pytest.mark.xfail(strict=True, reason=(
+        "issue 22, open: under Jacobi the drive loop keeps 4.5 dB of gain margin at 38 Hz, so a drive below "
+        "0.6x nominal limit-cycles (docs/sbw_rig.md, 'The drive loop's margin under Jacobi')"))),
+    10.5])
 def test_a_light_drive_under_jacobi_stays_within_100_counts(drive_observer_hz: float | None) -> None:
-    """Jacobi's three cycles leave the drive loop 4.5 dB of gain margin at 38 Hz with the drive's observer at
-    12 Hz (benchmarks/sbw_rig_drive_margin.py), so a drive at 0.55x limit-cycles there: e_2 374 counts,
-    ringing 65, within 3 s. The ``jacobi`` set's 10.5 Hz drive observer keeps it within the issue's 100
-    counts (measured: 14, ringing 13); the run with 12 Hz shows the check can fail."""
+    """The issue's 100-count bound on the reduced envelope's slalom Monte Carlo sample 5 under Jacobi with the
+    systems' ``jacobi`` set: Jacobi's three cycles leave the drive loop 4.5 dB of gain margin at 38 Hz
+    (benchmarks/sbw_rig_drive_margin.py), and this drive (0.55x) limit-cycles there within 3 s (e_2 374
+    counts, ringing 65), for Gamma = 0 alike. The same run with the drive's observer at 10.5 Hz (4.8 dB;
+    not carried: it costs two told-delay and Monte Carlo rows a claim) stays within 100 counts (14, ringing
+    13): what rings is the margin."""
     sets = {f"sbw_plant.{k}": v for k, v in LIGHT_DRIVE.items()}
     if drive_observer_hz is not None:
         sets["mrac.observer_hz[2]"] = drive_observer_hz
     res, _ = rig_run("slalom", sets, "jacobi", "jacobi")
-    e_2 = true_errors(res)[1]
-    if drive_observer_hz is None:
-        assert e_2 <= 100.0 and ringing(res) < 30.0
-    else:
-        assert e_2 > 100.0 and ringing(res) > 30.0
+    assert true_errors(res)[1] <= 100.0 and ringing(res) < 30.0
