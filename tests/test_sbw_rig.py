@@ -215,21 +215,22 @@ def emulated_rig_run(system_name: str, stop: float, set_values: dict | None = No
             system.close()
 
 
-@pytest.mark.parametrize("case", ["circle", "slalom"])
-def test_rig_system_agrees_with_the_emulated_rig_within_one_count(case: str) -> None:
-    stop = 3.0
+def _after(res, name: str, t0: float = 1.0) -> float:
+    return float(np.max(np.abs(res[name][res.time >= t0 - 1e-9])))
+
+
+def _rig_system_agrees_with_the_emulated_rig_within_one_count(case: str, rig, stop: float = 3.0) -> None:
+    """The *_rig system against the emulated rig over ``stop`` s: each measured angle within one count.
+    ``rig``: an emulated rig run of at least ``stop`` s (its first ``stop`` s are a ``stop`` s run's,
+    bit for bit: the run is deterministic and nothing in it depends on its stop time)."""
     sim = simulate(f"sbw_{case}_rig.ssp", stop_time=stop)
-    rig, _ = emulated_rig_run(f"sbw_{case}", stop)
-    assert np.max(rig["sbw_plant.safety_fault"]) == 0.0
+    n = len(sim.time)
+    assert np.allclose(rig.time[:n], sim.time, rtol=0.0, atol=1e-12)
     for angle in ("theta_1", "theta_2"):
-        diff = np.abs(rig[f"sbw_plant.{angle}"] - sim[f"sbw_sensors.{angle}_meas"])
+        diff = np.abs(np.asarray(rig[f"sbw_plant.{angle}"])[:n] - sim[f"sbw_sensors.{angle}_meas"])
         assert diff.max() <= 1.0 * Q * (1 + 1e-9), f"{angle}: {diff.max() / Q:.2f} counts"
     # and the run is not trivially equal: the loop moves by hundreds of counts
     assert np.max(np.abs(sim["sbw_sensors.counts_1"])) > 100
-
-
-def _after(res, name: str, t0: float = 1.0) -> float:
-    return float(np.max(np.abs(res[name][res.time >= t0 - 1e-9])))
 
 
 @pytest.mark.parametrize("case", ["circle", "slalom"])
@@ -239,9 +240,13 @@ def test_default_gains_on_the_emulated_rig(case: str) -> None:
 
     Measured (docs/design/rig_mrac.md): circle e_1 1.2, e_2 6 counts (claim 34), settling 3.0 %;
     slalom e_1 3.7, e_2 4 counts (claim 4.7), settling 0.
+
+    The same run's first 3 s against the *_rig system, within one count (once its own test, with its
+    own 3 s emulated run: the first 3 s of this one are that run bit for bit).
     """
     res, system = emulated_rig_run(f"sbw_{case}", 10.0)
     assert np.max(res["sbw_plant.safety_fault"]) == 0.0
+    _rig_system_agrees_with_the_emulated_rig_within_one_count(case, res)
     m = metrics.compute(res, system)
     est = max(float(np.max(np.abs(res[n]))) for n in metrics.ESTIMATES)
     assert est < 200.0  # bounded (the thesis law on this rig: COMMAND_SATURATED after 0.34 s)
