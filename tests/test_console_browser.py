@@ -11,7 +11,6 @@ browser: the token, the bounds, pause and resume.
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -23,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from console_runs import start_console_run
 from ssp_factory import ROOT
 
 from cosim.engine.changes import events_path
@@ -32,22 +32,9 @@ STOP = 60.0  # s of simulated time, paced: the test stops the run itself long be
 
 
 def start_run(tmp: Path, *extra: str) -> tuple[subprocess.Popen[str], str]:
-    out = tmp / "rig.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "sbw_circle_rig.ssp", "--console",
-                             "--real-time", "--stop-time", str(STOP), "-o", str(out), "-q", "--no-metrics",
-                             "--console-signals", "mrac.e_1", "mrac.T_1", "sbw_plant.theta_1", *extra],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    deadline = time.monotonic() + 300  # the first run of a fresh clone builds the FMUs
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line and proc.poll() is not None:
-            raise AssertionError(f"the run ended before its console started: {proc.returncode}")
-        found = re.search(r"console: (http://127\.0\.0\.1:\d+/\?token=\S+)", line)
-        if found:
-            return proc, found.group(1)
-    proc.kill()
-    raise AssertionError("no console URL printed")
+    return start_console_run(["sbw_circle_rig.ssp", "--console", "--real-time", "--stop-time", str(STOP),
+                              "-o", str(tmp / "rig.csv"), "-q", "--no-metrics",
+                              "--console-signals", "mrac.e_1", "mrac.T_1", "sbw_plant.theta_1", *extra])
 
 
 def post(url: str, body: dict[str, Any]) -> tuple[int, dict[str, Any]]:

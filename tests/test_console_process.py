@@ -13,18 +13,16 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
-import re
 import signal
 import socket
 import struct
 import subprocess
-import sys
 import time
 import urllib.request
 from pathlib import Path
 
 import pytest
-from ssp_factory import ROOT
+from console_runs import start_console_run
 
 from cosim.console.ring import SampleRing
 
@@ -106,20 +104,8 @@ def test_ring_drops_what_the_writer_overwrote_during_the_copy(monkeypatch: pytes
 
 # -- the server's process ends with the run ------------------------------------------------------------------
 def start_run(tmp: Path, *extra: str, stop: float = 60.0) -> tuple[subprocess.Popen[str], str]:
-    command = [sys.executable, "-m", "cosim", "run", "sbw_circle.ssp", "--console", "--real-time",
-               "--stop-time", str(stop), "-o", str(tmp / "run.csv"), "-q", "--no-metrics", *extra]
-    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    deadline = time.monotonic() + 300  # the first run of a fresh clone builds the FMUs
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line and proc.poll() is not None:
-            raise AssertionError(f"the run ended before its console started: {proc.returncode}")
-        found = re.search(r"console: (http://127\.0\.0\.1:\d+/\?token=\S+)", line)
-        if found:
-            return proc, found.group(1)
-    proc.kill()
-    raise AssertionError("no console URL printed")
+    return start_console_run(["sbw_circle.ssp", "--console", "--real-time", "--stop-time", str(stop),
+                              "-o", str(tmp / "run.csv"), "-q", "--no-metrics", *extra])
 
 
 def children(pid: int) -> list[int]:
