@@ -35,6 +35,15 @@ def runs() -> dict:
     return out
 
 
+@pytest.fixture(scope="module")
+def plain_loops() -> dict:
+    """The thesis cases' 10 s loops of the plain models (default gains, regressors recorded), run once for
+    the tests that compare with them (a shorter run of the same loop is a prefix of this one)."""
+    from cosim.tuning.sbw_gains import closed_loop
+
+    return {case: closed_loop(case, record_regressors=True) for case in ("slalom", "circle")}
+
+
 @pytest.mark.parametrize("name", CASES)
 def test_tracking_and_torque_claims_hold(runs: dict, name: str) -> None:
     res = runs[name]
@@ -82,16 +91,15 @@ def test_the_plain_thesis_law_misses_the_settling_claim_in_the_slalom() -> None:
 
 
 @pytest.mark.parametrize("name", CASES)
-def test_ssp_run_equals_the_plain_model_loop(runs: dict, name: str) -> None:
+def test_ssp_run_equals_the_plain_model_loop(runs: dict, plain_loops: dict, name: str) -> None:
     # the SSP's wiring and the master's Gauss-Seidel order give exactly the loop of the plain models
-    from cosim.tuning.sbw_gains import closed_loop
-
-    plain = closed_loop(name.removeprefix("sbw_"), stop_time=2.0)
+    plain = plain_loops[name.removeprefix("sbw_")]
     res = runs[name]
-    n = len(plain.time)
+    n = int(np.searchsorted(plain.time, 2.0 + 1e-9))  # the first 2 s
+    assert plain.time[n - 1] == pytest.approx(2.0)
     for column, key in (("mrac.e_1", "e_1"), ("mrac.T_2", "T_2"), ("sbw_plant.theta_2", "theta_2"),
                         ("mrac.phi2_hat[9]", None)):
-        expected = plain[key] if key else plain["phi2_hat"][:, 8]
+        expected = plain[key][:n] if key else plain["phi2_hat"][:n, 8]
         assert np.allclose(res[column][:n], expected, rtol=1e-9, atol=1e-12), column
 
 
@@ -126,13 +134,13 @@ def frictionless_static_theta_sw(tau: float, boost_scale: float = 1.0, Ksc: floa
     return twist + y / Rp + tau / Ksc
 
 
-def test_steering_feel_changes_theta_sw_as_physics_says_and_the_plant_follows() -> None:
+def test_steering_feel_changes_theta_sw_as_physics_says_and_the_plant_follows(plain_loops: dict) -> None:
     from cosim.tuning.sbw_gains import closed_loop
 
     settings = {"default": {}, "high_boost": {"boost_scale": 1.5}, "stiff_column": {"Ksc": 2 * 33.898}}
     final = {}
     for label, ref in settings.items():
-        run = closed_loop("circle", reference=ref)
+        run = closed_loop("circle", reference=ref) if ref else plain_loops["circle"]
         after = run.time >= 1.0
         limit = claims.ERROR_FRACTION * float(np.max(np.abs(run["theta_sw"])))
         # the MRAC makes the plant follow each target
@@ -204,13 +212,11 @@ def test_plain_sampled_law_diverges_on_a_step() -> None:
 
 
 @pytest.mark.parametrize("case", ["slalom", "circle"])
-def test_normalisation_is_about_one_along_the_thesis_cases(case: str) -> None:
+def test_normalisation_is_about_one_along_the_thesis_cases(case: str, plain_loops: dict) -> None:
     """Measured: m_2^2 = 1 + h*Y_2^T Gamma_2 Y_2/normalisation_2 peaks at 1.27 (slalom; circle 1.25); on
     the steps where phi2_hat adapts (|r_2| > dead_zone_2: 44 in the slalom, 338 in the circle) its median
     is 1.008 and 1.020, its maximum 1.009 and 1.25; m_1^2 - 1 < 1e-3 (phi1_hat does not adapt there)."""
-    from cosim.tuning.sbw_gains import closed_loop
-
-    run = closed_loop(case, dict(DEFAULT_GAINS), record_regressors=True)
+    run = plain_loops[case]  # the default gains: DEFAULT_GAINS
     h = 1e-3
     m2_1 = 1 + h * np.sum(np.array(DEFAULT_GAINS["Gamma_1"]) * run["Y_1"] ** 2, axis=1) / DEFAULT_GAINS[
         "normalisation_1"]
