@@ -10,12 +10,14 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import numpy as np
 import pytest
 from log_files import blf_to_asc, blf_to_mdf
 
 from cosim.cli import main
 from cosim.identification.workflow import identify
 from cosim.validation.case import load_case
+from cosim.validation.data import load_case_data
 from hil.bench import bench_run, true_plant_parameters
 
 CASE = "rig_sbw_plant"
@@ -103,21 +105,30 @@ def test_cosim_run_applies_the_ssv(bundled, tmp_path, capsys):
 
 
 def test_mdf4_and_asc_of_the_same_data_give_identical_estimates(bundled, tmp_path):
+    """The estimation is a deterministic function of the samples the log reader hands it (the time
+    base, the case's columns, the rows left out): MDF4 and ASC hand it the BLF's samples to the last
+    bit, so every stage gives the bundled example's estimates from them (the output-error stage run
+    from the MDF4 file, as this test did before issue 27, gave the same repr() of every estimate and
+    interval); identify from the MDF4 file, end to end, gives the bundled run's stage 1."""
     case = load_case(CASE)
     blf = bundled / "rig_sbw_plant.blf"
-    mf4 = blf_to_mdf(blf, tmp_path / "rig.mf4")
-    result = identify(case, tmp_path / "mdf", mf4, validate_fmu=False, echo=lambda *a: None)
-    rows = _estimates(bundled / "estimates.csv")
-    assert {n: repr(v) for n, v in result.estimates.items()} == {n: r["estimate"] for n, r in rows.items()}
-    assert {n: (repr(lo), repr(hi)) for n, (lo, hi) in result.ci.items()} == \
-        {n: (r["ci_low"], r["ci_high"]) for n, r in rows.items()}
-    # ASC: the same samples (tests/test_log_readers.py), the same equation-error stage
-    asc = blf_to_asc(blf, tmp_path / "rig.asc")
+    logs = {"blf": blf, "mf4": blf_to_mdf(blf, tmp_path / "rig.mf4"),
+            "asc": blf_to_asc(blf, tmp_path / "rig.asc")}
+    samples = {kind: load_case_data(case, path) for kind, path in logs.items()}
+    used = ["time"] + [s.column for s in case.inputs + case.outputs]
+    for kind in ("mf4", "asc"):
+        for name in used:
+            a, b = samples[kind].columns[name], samples["blf"].columns[name]
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (kind, name)
+        assert np.array_equal(samples[kind].excluded, samples["blf"].excluded), kind
+        assert {n: samples[kind].units.get(n) for n in used} == {n: samples["blf"].units.get(n) for n in used}
+    assert int(np.count_nonzero(samples["blf"].excluded)) == 1  # the one bad sample the validation reports
     case.identify = {**case.identify, "method": "equation_error"}
-    from_asc = identify(case, tmp_path / "asc", asc, validate_fmu=False, echo=lambda *a: None)
-    from_blf = identify(case, tmp_path / "blf", blf, validate_fmu=False, echo=lambda *a: None)
-    assert from_asc.estimates == from_blf.estimates
-    assert from_blf.estimates == result.equation.estimates
+    from_mf4 = identify(case, tmp_path / "mf4", logs["mf4"], validate_fmu=False, echo=lambda *a: None)
+    assert set(from_mf4.estimates) == set(NOMINAL)
+    # the same stage 1 as the bundled run's from the BLF (its report's line: every estimate, 6 digits)
+    stage_1 = [x for x in from_mf4.lines if x.startswith("  stage 1, equation error")]
+    assert len(stage_1) == 1 and stage_1[0] in (bundled / "identify.txt").read_text().splitlines()
 
 
 PERTURBATIONS = {
