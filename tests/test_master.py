@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -304,20 +307,35 @@ def test_pacer_never_runs_a_step_before_its_deadline() -> None:
 
 
 def test_repeated_runs_share_one_extraction_whose_files_stay(tmp_path: Path) -> None:
-    import sys
+    """A per-process property, so in a fresh interpreter: an xdist worker's earlier tests may have run
+    the same FMUs through fmpy.simulate_fmu in this one (test_master_crosstool), which imports the
+    FMUs' packages and then deletes its extraction, leaving modules whose files are gone."""
+    script = textwrap.dedent(f"""
+        import sys
+        from pathlib import Path
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        import numpy as np
+        from ssp_factory import msd_ssp
+        import cosim.units.fmu_unit as fmu_unit
+        from cosim.simulation import simulate
 
-    import cosim.units.fmu_unit as fmu_unit
-
-    ssp = msd_ssp(tmp_path / "msd.ssp", stop=0.05)
-    simulate(ssp)
-    extracted = dict(fmu_unit._EXTRACTED)
-    first = simulate(ssp)
-    second = simulate(ssp)
-    assert fmu_unit._EXTRACTED == extracted  # the same FMU content is extracted once per process
-    np.testing.assert_array_equal(first["mass.x"], second["mass.x"])
-    # the bundled packages the FMUs imported into this interpreter still have their files
-    modules = [m for name, m in sys.modules.items() if name.startswith("_hc_engine_mass")]
-    assert modules and all(Path(m.__file__).exists() for m in modules if getattr(m, "__file__", None))
+        ssp = msd_ssp(Path({str(tmp_path)!r}) / "msd.ssp", stop=0.05)
+        simulate(ssp)
+        extracted = dict(fmu_unit._EXTRACTED)
+        first = simulate(ssp)
+        second = simulate(ssp)
+        assert fmu_unit._EXTRACTED == extracted, "the same FMU content is extracted once per process"
+        np.testing.assert_array_equal(first["mass.x"], second["mass.x"])
+        # the bundled packages the FMUs imported into this interpreter still have their files
+        modules = [m for name, m in sys.modules.items() if name.startswith("_hc_engine_mass")]
+        assert modules, "no package of the FMUs imported"
+        gone = [m.__file__ for m in modules if getattr(m, "__file__", None) and not Path(m.__file__).exists()]
+        assert not gone, gone
+        print("checked", len(modules), "modules")
+        """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "checked" in done.stdout
 
 
 def test_loop_through_unknown_dependencies_is_broken_not_an_error() -> None:
