@@ -483,3 +483,24 @@ def test_two_processes_building_one_unit_at_once(tmp_path: Path) -> None:
     assert [p.returncode for p in procs] == [0, 0], [err for _, err in results]
     assert sorted(int(stdout) for stdout, _ in results) == [0, 1]  # one built it, the other waited
     assert read_model_description(str(out / "build_gain.fmu")).modelName
+
+
+def test_a_stale_copy_of_the_same_unit_in_sys_modules_does_not_break_its_build(tmp_path: Path) -> None:
+    """An earlier run of this unit in the process (the direct loader; fmpy's in-process host) leaves its
+    package in sys.modules pointing into an extraction that is deleted since: the build imported that
+    one and failed ("No module named ..."), depending on which test ran before it on the worker."""
+    import sys
+    import types
+
+    from cosim.export.fmu_build import build_unit, collect_bundle
+
+    unit_dir = Path(__file__).parent / "units" / "engine_gain"
+    bundle = collect_bundle(unit_dir)
+    stale = types.ModuleType(bundle.package)
+    stale.__path__ = [str(tmp_path / "deleted_extraction" / bundle.package)]  # type: ignore[attr-defined]
+    sys.modules[bundle.package] = stale
+    try:
+        built = build_unit(unit_dir, tmp_path / "fmus", validate=False)
+    finally:
+        sys.modules.pop(bundle.package, None)
+    assert built.is_file()

@@ -508,6 +508,10 @@ def _build_unit(unit_dir: Path, out_dir: Path, fmus_dir: Path, *, force: bool, v
             entry_text = _entry_script(bundle)
         entry, package_dir = _stage(bundle, stage_dir, entry_text)
         saved_path = list(sys.path)
+        # an earlier run of this very unit in this process (the direct loader, or a host's embedded
+        # interpreter in it) left its package in sys.modules, pointing into an extraction that may be
+        # gone: import the staged copy, not that one
+        _forget_modules((bundle.package, bundle.entry_module))
         try:
             sys.path.insert(0, str(stage_dir))
             cls, variables = _variables_of(bundle, unit_dir)
