@@ -65,6 +65,10 @@ def open_rig(threaded: bool = False) -> Rig:
         # (0.2 s rather than the bundled 50 ms: the paced cycles around the stall under test must not
         # trip it on a loaded machine; the stalls are 3x the timeout either way)
         cfg.emulator = {**(cfg.emulator or {}), "threaded": True, "watchdog_timeout": 0.2}
+        # and the adapter waits up to 50 ms (not 2) for the emulator thread's answer: on a loaded machine
+        # that thread was once 2 cycles late and the paced cycles before the stall latched STALE_FRAME
+        # (these tests are about the watchdog, a stall of 0.6 s; late answers have tests of their own)
+        cfg.answer_timeout = 0.05
     # the requests here are constants, not a closed loop: the tracking check, which judges a loop
     # (tests/test_rig_safety.py), would latch TRACKING after a re-arm on the sensor_jump's offset
     cfg.limits = replace(cfg.limits, max_tracking_error=math.inf)
