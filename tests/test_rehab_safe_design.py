@@ -146,6 +146,84 @@ def test_governor_generator_matches_an_independent_solution_and_keeps_the_limit(
     assert gen.work >= 0.0 and gen.dissipated > 0.0
 
 
+def test_governor_at_rest_at_the_start_holds_in_one_substep():
+    """At rest at s_min, pushed backwards or not at all, the inelastic stop holds the mass for the whole
+    step in one sub-step (exact: x_d stays, no work, no dissipation).  The governor's damping there is
+    F_ref/v_floor, whose sub-step limit 0.1 m_d/B_u,max (2 us) made this 500 sub-steps per 1 ms step: a
+    patient pausing or pushing back at the start cost 5-9 ms of CPU per macro step."""
+    table = ellipse_table()
+    damping = GovernorDamping(table, 1.0, a_max=6.25, f_ref=5.0)
+    gen = TrajectoryGenerator(TableContour(table, 2), 0.1, (1.0, 1000.0), damping_u=damping, s_min=0.0)
+    start = gen.x_d
+    for push in (-5.0, 0.0, -0.25):
+        for _ in range(50):
+            frame = gen.frame()
+            gen.step(1e-3, [push * frame.u[0] + 3.0 * frame.p[0], push * frame.u[1] + 3.0 * frame.p[1]])
+    assert gen.substeps == 150
+    assert gen.s == 0.0 and gen.v_d1 == 0.0 and gen.x_d == start
+    assert gen.work == 0.0 and gen.dissipated == 0.0
+    for _ in range(200):  # a forward push still starts it, under the governor's limit from rest
+        frame = gen.frame()
+        gen.step(1e-3, [2.0 * frame.u[0], 2.0 * frame.u[1]])
+    assert gen.s > 0.0 and 0.0 < gen.v_d1 <= damping.limit(gen.s) * 1.03
+    assert abs(gen.energy_residual()) < 1e-4 * gen.dissipated
+
+
+def limited_reference(force_of_t, a_lim: float, t_end: float, v0: float = 0.0):
+    """solve_ivp of m dv/dt = clip(F(t) - B_u v, -m a, m a) (m 0.1 kg, B_u 1 N.s/m)."""
+    def rhs(t, y):
+        net = force_of_t(t) - 1.0 * y[0]
+        return [min(max(net / 0.1, -a_lim), a_lim)]
+    return rhs
+
+
+@pytest.mark.parametrize("a_lim", [6.25, 2.0])
+def test_acceleration_limit_matches_an_independent_solution_and_stays_passive(a_lim):
+    """Constrained generator with a_tangential_max on a constant-B_u ellipse, push +5 N for 0.6 s
+    then -3 N (a reversal): v(t) against solve_ivp of m dv/dt = clip(F - B_u v, +-m a); |dv/dt| <=
+    a throughout; (2.21) holds and D_d >= 0 at every step (the limited braking is paid from the energy
+    dissipated before: W_d >= -V_d(0) = 0)."""
+    table = ellipse_table()
+    gen = TrajectoryGenerator(TableContour(table, 2), 0.1, (1.0, 1000.0), s_min=0.0, s0=1.0,
+                              max_acceleration=a_lim)
+    dt, steps = 1e-3, 1500
+
+    def push(t):
+        return 5.0 if t < 0.6 else -3.0
+
+    speeds, lowest = [], 0.0
+    for k in range(steps):
+        frame = gen.frame()
+        f = push(k * dt)
+        gen.step(dt, [f * frame.u[0], f * frame.u[1]])
+        speeds.append(gen.v_d1)
+        lowest = min(lowest, gen.dissipated)
+    ref = solve_ivp(limited_reference(push, a_lim, steps * dt), (0.0, steps * dt), [0.0],
+                    t_eval=np.arange(1, steps + 1) * dt, method="RK45", rtol=1e-10, atol=1e-12,
+                    max_step=1e-4)
+    speeds = np.array(speeds)
+    assert np.max(np.abs(speeds - ref.y[0])) < 1e-3 * np.abs(ref.y[0]).max()
+    assert np.max(np.abs(np.diff(speeds))) <= a_lim * dt * (1 + 1e-9)
+    assert gen.limited_substeps > 0 and gen.unlimited_substeps == 0
+    assert lowest >= 0.0 and gen.work >= 0.0
+    assert abs(gen.energy_residual()) < 1e-4 * gen.dissipated
+
+
+def test_acceleration_limit_falls_back_to_the_unlimited_braking_when_the_tank_is_empty():
+    """A reversal right after the start: the limited braking would give back more than was
+    dissipated, so the generator brakes unlimited (the thesis's), counts it, and D_d stays >= 0."""
+    table = ellipse_table()
+    gen = TrajectoryGenerator(TableContour(table, 2), 0.1, (1.0, 1000.0), s_min=0.0, s0=1.0, v0=1.0,
+                              max_acceleration=0.5)
+    for _ in range(300):
+        frame = gen.frame()
+        gen.step(1e-3, [-5.0 * frame.u[0], -5.0 * frame.u[1]])
+        assert gen.dissipated >= 0.0
+    assert gen.unlimited_substeps > 0
+    assert gen.work >= -gen.energy0 - 1e-12
+    assert abs(gen.energy_residual()) < 1e-4 * (gen.dissipated + gen.energy0)
+
+
 def test_governor_in_full_mode_keeps_the_exact_energy_balance():
     """'full' mode with the governor: every frozen sub-step is exact, so (2.21) holds to
     round-off and (2.22) W_d >= -V_d(0) although the push reverses."""
@@ -263,9 +341,10 @@ def test_actuators_saturate_at_tau_max_and_not_without_it():
 
 # -- the thesis systems leave every mechanism off ----------------------------------------------------
 
-NEW_CONTROLLER = ("min_turn_radius", "plan_obstacle_margin", "plan_joint_margin", "a_max", "F_ref", "lambda",
-                  "feedforward", "wall_joint_zone", "wall_joint_stiffness", "wall_joint_damping",
-                  "wall_obstacle_zone", "wall_obstacle_stiffness", "wall_obstacle_damping")
+NEW_CONTROLLER = ("min_turn_radius", "plan_obstacle_margin", "plan_joint_margin", "a_max", "F_ref",
+                  "a_tangential_max", "lambda", "feedforward", "wall_joint_zone", "wall_joint_stiffness",
+                  "wall_joint_damping", "wall_obstacle_zone", "wall_obstacle_stiffness",
+                  "wall_obstacle_damping")
 
 
 def test_thesis_systems_and_defaults_leave_the_safe_mechanisms_off():
@@ -281,7 +360,7 @@ def test_thesis_systems_and_defaults_leave_the_safe_mechanisms_off():
               for v in rehab_controller.VARIABLES if v.causality == "parameter"}
     model = rehab_controller.make_model(None, params)
     assert model.walls is None and not model.feedforward and model.lam == 1.0
-    assert model.generator.damping_u is None
+    assert model.generator.damping_u is None and model.generator.max_acceleration == 0.0
     assert model.contour.table.period == pytest.approx(2 * math.pi)  # the thesis's path table
     plant_params = {v.name: v.start for v in arm_plant.VARIABLES if v.causality == "parameter"}
     assert list(plant_params["tau_max"]) == [0.0, 0.0, 0.0]

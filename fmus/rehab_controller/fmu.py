@@ -87,6 +87,10 @@ class rehab_controller(ShellSlave):
         Var("F_ref", "parameter", "N",
             "curvature speed limit: B_u(s) = max(B_u, F_ref/v_lim(s)), the push it is designed for",
             start=2.0),
+        Var("a_tangential_max", "parameter", "m/s2",
+            "largest tangential acceleration |dv_d1/dt| of the virtual mass, what the arm can follow "
+            "(0 = off, thesis); a limited braking is paid from the energy dissipated so far (passive)",
+            start=0.0),
         Var("k_s", "parameter", "1", "control gain k_s of (2.36)", start=99.0, variability="tunable",
             minimum=0.0, maximum=1e4),
         Var("lambda", "parameter", "1/s", "e_2 = de_1 + lambda e_1 (thesis: 1)", start=1.0,
@@ -139,6 +143,7 @@ class rehab_controller(ShellSlave):
             ),
             feedforward=bool(params["feedforward"]),
             a_max=float(params["a_max"]), F_ref=float(params["F_ref"]),
+            a_tangential_max=float(params["a_tangential_max"]),
         )
 
 

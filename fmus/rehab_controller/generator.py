@@ -67,6 +67,12 @@ import numpy as np
 MODES = ("constrained", "full")
 #: sub-step of a speed-dependent damping, as a fraction of m_d/B_u,max
 GOVERNOR_STEP = 0.1
+#: a sub-step at the acceleration limit that would end within this fraction of the sub-step is
+#: taken as the exact unlimited one
+EXIT_FLOOR = 0.01
+#: a tangential push below this (relative, N) at rest at the start of the path is round-off of a
+#: sideways push: the mass stays (it would move 1e-14 m in a 1 ms step)
+HOLD_NOISE = 1e-9
 
 
 class ContourFrame(NamedTuple):
@@ -153,6 +159,7 @@ class TrajectoryGenerator:
         max_substeps: int = 100000,
         s_min: float = -math.inf,
         damping_u: Callable[[float, float], float] | None = None,
+        max_acceleration: float = 0.0,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"generator mode must be one of {MODES}, got {mode!r}")
@@ -170,6 +177,15 @@ class TrajectoryGenerator:
         self.mass = float(mass)
         #: (s, v_d1) -> B_u (the curvature speed limit); None: the constant B_u
         self.damping_u = damping_u
+        if not max_acceleration >= 0.0:
+            raise ValueError(f"largest tangential acceleration must be >= 0 (0 = off), got {max_acceleration}"
+                             )
+        #: |dv_d1/dt| at most this (constrained mode; 0 = off, the thesis), while the tank allows
+        self.max_acceleration = float(max_acceleration)
+        #: sub-steps at the acceleration limit, and those in which the limit was wanted but the tank
+        #: (D_d) could not pay for it (diagnostics)
+        self.limited_substeps = 0
+        self.unlimited_substeps = 0
         self.mode = mode
         self.max_turn = float(max_turn)
         self.max_ds = float(max_ds)
@@ -289,9 +305,18 @@ class TrajectoryGenerator:
 
     def _constrained_substep(self, frame: ContourFrame, force: tuple[float, ...], t_left: float) -> float:
         s, v0, mass = self.s, self.v_d1, self.mass
+        f_u0 = _dot(force, frame.u)
+        if s <= self.s_min and v0 <= 0.0 and f_u0 <= HOLD_NOISE * (1.0 + _dot(force, force)):
+            # at rest at the start of the path, pushed backwards (or not at all): the inelastic stop
+            # holds the mass there for the rest of the step (the force is held), exactly; x_d does
+            # not move, so no work is done.  Without this the governor's limit below (its damping
+            # F_ref/v_floor at s_min: 2 us sub-steps) spent 500 sub-steps per macro step on nothing.
+            # (A sideways push has a round-off tangential part, either sign: HOLD_NOISE.)
+            self.dissipated += 0.5 * mass * v0 * v0
+            self.s, self.v_d1 = self.s_min, 0.0
+            return t_left
         constant = self.damping_u is None  # B_u constant: no governor limit
         b_u = self.damping[0] if constant else self.tangential_damping(s, v0)
-        f_u0 = _dot(force, frame.u)
         h = self._substep_length(frame, self._speed_bound(v0, f_u0, b_u), t_left)
         if not constant:
             h = self._governor_limit(h, b_u, s)
@@ -306,7 +331,16 @@ class TrajectoryGenerator:
         f_u = _dot(force, u_mid)
         if not constant:
             b_u = self.tangential_damping(s_mid, v0)
-        v1, travel, square = _exp_segment(v0, f_u, b_u, mass, h)
+        limited = self.max_acceleration > 0.0 and abs(f_u - b_u * v0) > mass * self.max_acceleration
+        if limited:
+            limited_step = self._limited_segment(v0, f_u0, f_u, b_u, h, s, frame.speed)
+            if limited_step is None:
+                limited = False
+            else:
+                h, v1, travel, speed_mid = limited_step
+                self.limited_substeps += 1
+        if not limited:
+            v1, travel, square = _exp_segment(v0, f_u, b_u, mass, h)
         s_new = s + travel / max(speed_mid, 1e-12)
         if s_new < self.s_min:
             # pushed backwards past the start of the path: a perfectly inelastic stop there; the
@@ -318,9 +352,45 @@ class TrajectoryGenerator:
             self.s, self.v_d1 = self.s_min, v_end
             return h
         self.s = s_new
+        if limited:
+            # the damper and the limit together: the work of the held push that is not kinetic energy
+            self.dissipated += f_u * travel - 0.5 * mass * (v1 * v1 - v0 * v0)
+        else:
+            self.dissipated += b_u * square
         self.v_d1 = v1
-        self.dissipated += b_u * square
         return h
+
+    def _limited_segment(self, v0: float, f_u0: float, f_u: float, b_u: float, h: float, s: float,
+                         speed: float) -> tuple[float, float, float, float] | None:
+        """A sub-step at the acceleration limit: ``dv_d1/dt = +-max_acceleration`` while the net
+        force ``f_u - b_u v`` asks for more (the sub-step ends where it stops asking).  Returns
+        ``(h, v(h), int v dt, |r_d'| at the midpoint)``, or None when the energy it would take from
+        the tank, the energy dissipated so far (D_d), is more than the tank holds: then the step
+        is the unlimited one, so that D_d >= 0 and with it (2.22) W_d >= -V_d(t0) always hold.
+
+        Limiting an acceleration dissipates; limiting a *deceleration* (a push against the motion,
+        which the limit makes last longer) gives energy back to the user, which only energy
+        dissipated earlier may pay for (an energy tank)."""
+        acc = math.copysign(self.max_acceleration, f_u - b_u * v0)
+        if b_u > 0.0:
+            # the net force falls back to the limit at v*: f_u - b_u v* = mass * acc
+            t_exit = ((f_u - self.mass * acc) / b_u - v0) / acc
+            if t_exit < EXIT_FLOOR * h:
+                # just above the limit: the exact sub-step's acceleration falls below it within 1 %
+                # of the sub-step (it decays monotonically); no sliver sub-steps on the boundary
+                return None
+            h = min(h, t_exit)
+        travel = v0 * h + 0.5 * acc * h * h
+        v1 = v0 + acc * h
+        if self._has_tangent:
+            _, speed_mid = self.contour.tangent(s + (v0 * 0.5 * h + 0.125 * acc * h * h) / max(speed, 1e-12))
+        else:
+            speed_mid = self.contour.frame(s + (v0 * 0.5 * h + 0.125 * acc * h * h) / max(speed, 1e-12)).speed
+        loss = f_u * travel - 0.5 * self.mass * (v1 * v1 - v0 * v0)
+        if self.dissipated + loss < 0.0:
+            self.unlimited_substeps += 1
+            return None
+        return h, v1, travel, speed_mid
 
     def _full_substep(self, frame: ContourFrame, force: tuple[float, ...], t_left: float) -> float:
         dim = self.dim

@@ -188,6 +188,7 @@ class RehabController:
         feedforward: bool = False,
         a_max: float = 0.0,
         F_ref: float = 5.0,
+        a_tangential_max: float = 0.0,
     ) -> None:
         self.arm = arm
         #: q -> (psi1, psi2, psi3, obstacle clearance) of the ACTUAL arm (None: not evaluated)
@@ -200,7 +201,8 @@ class RehabController:
         self.generator = TrajectoryGenerator(self.contour, mass, damping, mode=mode, s0=s0,
                                              max_turn=max_turn, max_ds=max_ds, max_stretch=max_stretch,
                                              s_min=_table_start(table),
-                                             damping_u=_speed_limited_damping(table, damping, a_max, F_ref))
+                                             damping_u=_speed_limited_damping(table, damping, a_max, F_ref),
+                                             max_acceleration=a_tangential_max)
         self.control = RobustController(self.dim, k_s, beta, eps)
         if not lam > 0.0:
             raise ValueError(f"lambda of e_2 = de_1 + lambda e_1 must be > 0, got {lam}")
