@@ -20,7 +20,7 @@ from cosim.simulation import simulate
 
 C = "rehab_controller."
 OFF_TIER1 = {C + "min_turn_radius": "0"}
-OFF_TIER2 = {C + "a_max": "0"}
+OFF_TIER2 = {C + "a_max": "0", C + "a_tangential_max": "0"}
 OFF_TIER3 = {C + "lambda": "1", C + "feedforward": "false", C + "wall_joint_zone": "0",
              C + "wall_obstacle_zone": "0", "arm_plant.tau_max[1]": "0", "arm_plant.tau_max[2]": "0",
              "arm_plant.tau_max[3]": "0"}
