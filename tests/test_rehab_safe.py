@@ -1,8 +1,9 @@
 """The safe therapy robots rehab_2link_safe and rehab_3link_safe (issue 14): the acceptance table.
 
-Each safe system runs once per module (its default experiment, 14 s: three complete laps and
-a fourth begun) through ``cosim.simulation.simulate`` with the FMUs; the thesis systems run
-for two laps only, for their lap time.  The goals (issue 14):
+Each safe system runs once per module through ``cosim.simulation.simulate`` with the FMUs, for
+SAFE_STOP = 11.6 s: three complete laps (they end at 11.41 s, 2-link, and 11.13 s, 3-link) and a
+fourth just begun, what the goals need (their default experiment, 14 s, adds only part of a fourth
+lap); the thesis systems run for two laps only, for their lap time.  The goals (issue 14):
 
 | measure                                         | 2-link safe  | 3-link safe  |
 |-------------------------------------------------|--------------|--------------|
@@ -41,11 +42,15 @@ def lap_times(res) -> list[float]:
     return list(np.diff(np.concatenate(([res.time[0]], starts))))
 
 
+#: three complete laps of both safe systems, and 0.2 s of a fourth
+SAFE_STOP = 11.6
+
+
 @pytest.fixture(scope="module")
 def safe_runs():
     runs = {}
     for kind in ("2link", "3link"):
-        res = simulate(f"rehab_{kind}_safe.ssp")
+        res = simulate(f"rehab_{kind}_safe.ssp", stop_time=SAFE_STOP)
         runs[kind] = (res, rehab_metrics.compute(res, res.system))
     return runs
 
