@@ -111,7 +111,13 @@ def test_safe_system_keeps_the_energy_balance_and_passivity(kind, safe_runs):
     assert m.values["W_min"] >= m.values["W_bound"]
 
 
-#: the 1 N.m-ish Frenet components a patient pushes with: multiples of 0.25 N within +-5 N (a float
+#: the push the safe systems are designed for (their F_ref): a stronger one (the box's corners reach 8.7 N)
+#: with the 3-link arm's gravity load can ask for more than its 30 N.m for a while (tracking stays within
+#: mm, the torque that acts is the actuators' limit)
+F_REF = 5.0
+
+
+#: the Frenet components [N] a patient pushes with: multiples of 0.25 N within +-5 N (a float
 #: strategy draws mostly zeros and subnormals: the earlier test pushed with tables of zeros)
 COMPONENT = st.integers(-20, 20).map(lambda k: 0.25 * k)
 #: a firm push: at least this component in every push segment (the first element is what Hypothesis
@@ -123,12 +129,16 @@ LENGTHS = [0.5, 0.05, 0.2, 0.8, 1.2, 0.35, 0.1]
 
 @st.composite
 def push_segment(draw, pause_allowed: bool = True):
-    """(length, pause, force): 0.05-1.2 s of a pause or a push with at least one component >= 1 N."""
+    """(length, pause, force): 0.05-1.2 s of a pause or a push with at least one component >= 1 N, most
+    often scaled to at most F_REF in magnitude (the design's push), else the box's up to 8.7 N."""
     length = draw(st.sampled_from(LENGTHS))
     pause = draw(st.booleans()) if pause_allowed else False
     force = draw(st.lists(COMPONENT, min_size=3, max_size=3))
-    lead = draw(st.integers(0, 2))
+    lead = draw(st.integers(0, 1))  # along u or p: a push the 2-link arm feels too
     force[lead] = draw(FIRM) * draw(st.sampled_from([1.0, -1.0]))
+    factor = F_REF / math.hypot(*force)
+    if factor < 1.0 and abs(force[lead]) * factor >= 1.0 and draw(st.sampled_from([True, False])):
+        force = [f * factor for f in force]  # most often within the design
     return length, pause, force
 
 
@@ -148,12 +158,6 @@ def push_table(segments, dim: int) -> str:
         rows.append([t + length - 0.005] + value)
         t += length
     return "; ".join(", ".join(f"{v:.4f}" for v in row) for row in rows)
-
-
-#: the push the safe systems are designed for (their F_ref): a stronger one (the box's corners reach 8.7 N)
-#: with the 3-link arm's gravity load can ask for more than its 30 N.m for a while (tracking stays within
-#: mm, the torque that acts is the actuators' limit)
-F_REF = 5.0
 
 
 def hard_reversal(segments) -> bool:
