@@ -221,6 +221,9 @@ def test_acceleration_limit_falls_back_to_the_unlimited_braking_when_the_tank_is
         assert gen.dissipated >= 0.0
     assert gen.unlimited_substeps > 0
     assert gen.work >= -gen.energy0 - 1e-12
+    with pytest.raises(ValueError, match="constrained"):
+        TrajectoryGenerator(TableContour(table, 2, orthonormal=True), 0.1, (1.0, 1000.0), mode="full",
+                            max_acceleration=1.0)
     assert abs(gen.energy_residual()) < 1e-4 * (gen.dissipated + gen.energy0)
 
 

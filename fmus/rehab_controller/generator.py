@@ -180,6 +180,8 @@ class TrajectoryGenerator:
         if not max_acceleration >= 0.0:
             raise ValueError(f"largest tangential acceleration must be >= 0 (0 = off), got {max_acceleration}"
                              )
+        if max_acceleration > 0.0 and mode != "constrained":
+            raise ValueError("the tangential acceleration limit needs generator mode 'constrained'")
         #: |dv_d1/dt| at most this (constrained mode; 0 = off, the thesis), while the tank allows
         self.max_acceleration = float(max_acceleration)
         #: sub-steps at the acceleration limit, and those in which the limit was wanted but the tank
