@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 #: (theta [rad], omega [rad/s], delta [N.m], and with a ramp load d delta/dt [N.m/s]) of one assembly
 AxisState = tuple[float, ...]
@@ -153,6 +153,8 @@ class StatePredictor:
             raise ValueError(f"mrac: the load model's order must be 1 (constant) or 2 (ramp), "
                              f"got {load_order!r}")
         self.axes = axes
+        #: the inertias the observer gains are placed for (set_inertia rescales the gains from them)
+        self._base_inertia = tuple(axis.inertia for axis in axes)
         self.observer_hz = observer_hz
         self.load_order = load_order
         self._gains: tuple[float | None, tuple[tuple[float, ...], ...]] = (None, ())
@@ -169,9 +171,35 @@ class StatePredictor:
     def gains(self, h: float) -> tuple[tuple[float, ...], ...]:
         if self._gains[0] != h:
             poles = [math.exp(-2.0 * math.pi * f * h) for f in self.observer_hz]
-            self._gains = (h, tuple(observer_gain(axis.inertia, h, pole, self.load_order)
-                                    for axis, pole in zip(self.axes, poles, strict=True)))
+            self._base_gains = tuple(observer_gain(inertia, h, pole, self.load_order)
+                                     for inertia, pole in zip(self._base_inertia, poles, strict=True))
+            self._gains = (h, self._scaled_gains())
         return self._gains[1]
+
+    def _scaled_gains(self) -> tuple[tuple[float, ...], ...]:
+        """The base gains at the axes' inertias now: with the load in acceleration units (delta / I) the
+        transition does not depend on I, so the angle's and speed's gains do not either and the load's scale
+        with I (exact; ``observer_gain`` at the new inertia gives the same to rounding)."""
+        out = []
+        for gain, axis, base in zip(self._base_gains, self.axes, self._base_inertia, strict=True):
+            ratio = axis.inertia / base
+            out.append(gain if ratio == 1.0 else gain[:2] + tuple(ratio * g for g in gain[2:]))
+        return tuple(out)
+
+    def set_inertia(self, index: int, inertia: float) -> None:
+        """The model's inertia of assembly ``index`` (0: feedback, 1: drive) from now on, for the rollout and
+        the observer (its error poles stay where they were placed): the MRAC schedules the drive's on an
+        on-line estimate (:mod:`.inertia_estimator`)."""
+        axis = self.axes[index]
+        if not inertia > 0.0:
+            raise ValueError(f"mrac: the predictor's inertia must be > 0, got {inertia!r}")
+        if inertia == axis.inertia:
+            return
+        axes = list(self.axes)
+        axes[index] = replace(axis, inertia=inertia)
+        self.axes = tuple(axes)
+        if self._gains[0] is not None:
+            self._gains = (self._gains[0], self._scaled_gains())
 
     def correct(self, readings: Sequence[tuple[float, float]], h: float) -> list[AxisState]:
         """The observers' states at the readings' time: the prior corrected by the measured angles

@@ -139,6 +139,17 @@ class mrac(ShellSlave):
             "assembly [B1, K1, Tsc1] (inertia: inertia_1)", start=tuple(DEFAULT_GAINS["nominal_1"]), size=3),
         Var("nominal_2", "parameter", ("N.m.s/rad", "N.m/rad", "N.m"), "the model predictor's drive "
             "assembly [B2, K2, Tsc2] (inertia: inertia_2)", start=tuple(DEFAULT_GAINS["nominal_2"]), size=3),
+        Var("inertia_gate_2", "parameter", "N.m", "the model predictor's drive inertia scheduled on an "
+            "on-line estimate, learnt while the command band-passed to inertia_band_hz has an RMS above this "
+            "over inertia_window (a drive that rings; 0: off)", start=DEFAULT_GAINS["inertia_gate_2"]),
+        Var("inertia_band_hz", "parameter", "Hz", "the inertia estimate's band [high-pass, low-pass]",
+            start=tuple(DEFAULT_GAINS["inertia_band_hz"]), size=2),
+        Var("inertia_window", "parameter", "s", "averaging time of the inertia estimate's gate",
+            start=DEFAULT_GAINS["inertia_window"]),
+        Var("inertia_range_2", "parameter", "1", "the scheduled drive inertia kept within [min, max] times "
+            "inertia_2", start=tuple(DEFAULT_GAINS["inertia_range_2"]), size=2),
+        Var("inertia_tolerance_2", "parameter", "1", "the predictor's drive stays at inertia_2 while the "
+            "estimate is within this fraction of it", start=DEFAULT_GAINS["inertia_tolerance_2"]),
         enumeration_parameter("anti_windup", (
             ("freeze", "estimates held while a command is clamped"),
             ("augmented", "augmented error (Karason & Annaswamy)"),

@@ -64,6 +64,7 @@ from typing import Any
 
 from ..shell import UnitStepError
 from .delay_predictor import NominalAxis, StatePredictor
+from .inertia_estimator import InertiaEstimator
 
 #: names of the estimates in spec order (the thesis's parameter vectors)
 PHI1_NAMES = ("B1", "K1", "Tsc1", "alpha1", "I1")
@@ -136,6 +137,18 @@ DEFAULT_GAINS: dict[str, Any] = {
     #: the model predictor's nominal assemblies [B, K, Tsc] (spec sbw.md table 5.1; I: inertia_1/2)
     "nominal_1": (0.19, 0.0, 0.1),
     "nominal_2": (0.6, 1.0, 0.5),
+    #: N.m, the drive predictor's inertia scheduled on an on-line estimate of the drive's (fmus/mrac/
+    #: inertia_estimator.py), learnt while the command band-passed to inertia_band_hz has an RMS above this
+    #: over inertia_window: a drive that rings (0: off, the predictor's drive at inertia_2)
+    "inertia_gate_2": 0.0,
+    "inertia_band_hz": (30.0, 150.0),  # Hz
+    "inertia_window": 0.05,  # s
+    #: the scheduled inertia kept within these factors of inertia_2 (the envelope's +-50 %)
+    "inertia_range_2": (0.5, 1.5),
+    #: the predictor's drive stays at inertia_2 while the estimate is within this fraction of it: a model
+    #: error the nominal loop's margin holds (under Jacobi 4.5 dB at nominal, 2.6 dB for a drive 0.8x), so the
+    #: loops that pass with the nominal model keep it to the bit
+    "inertia_tolerance_2": 0.2,
     "anti_windup": "freeze",
     "regressor": "mixed",
     #: projection bounds of the estimates (Ioannou & Sun ch. 8), off by default (+-1e12: no bound;
@@ -222,6 +235,14 @@ class MracGains:
     #: [B, K, Tsc] of the nominal assemblies the model predictor rolls forward
     nominal_1: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["nominal_1"]))
     nominal_2: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["nominal_2"]))
+    #: N.m, the drive predictor's inertia scheduled on an estimate learnt while the band-passed command's RMS
+    #: is above this (0: off; needs predictor = "model")
+    inertia_gate_2: float = DEFAULT_GAINS["inertia_gate_2"]
+    inertia_band_hz: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["inertia_band_hz"]))
+    inertia_window: float = DEFAULT_GAINS["inertia_window"]  # s
+    inertia_range_2: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["inertia_range_2"]))
+    #: the predictor's drive stays at inertia_2 while |estimate/inertia_2 - 1| <= this
+    inertia_tolerance_2: float = DEFAULT_GAINS["inertia_tolerance_2"]
     #: adaptation while a command is clamped: "freeze" (no update of that loop), "augmented" (the
     #: update driven by r_i minus the error the clamp caused, Karason & Annaswamy 1994), "none"
     anti_windup: str = DEFAULT_GAINS["anti_windup"]
@@ -273,6 +294,23 @@ class MracGains:
             if len(value) != 3 or not all(x >= 0.0 and math.isfinite(x) for x in value):
                 raise ValueError(f"mrac: {name} needs 3 finite values >= 0 ([B, K, Tsc]), got {value}")
             setattr(self, name, value)
+        for name in ("inertia_gate_2", "inertia_window", "inertia_tolerance_2"):
+            value = float(getattr(self, name))
+            if not (value >= 0.0 and math.isfinite(value)):
+                raise ValueError(f"mrac: {name} must be finite and >= 0, got {getattr(self, name)!r}")
+            setattr(self, name, value)
+        if self.inertia_gate_2 > 0.0 and self.predictor != "model":
+            raise ValueError(f"mrac: inertia_gate_2 > 0 schedules the model predictor's drive: it needs "
+                             f"predictor = \"model\", got {self.predictor!r}")
+        self.inertia_band_hz = [float(x) for x in self.inertia_band_hz]
+        band = self.inertia_band_hz
+        if len(band) != 2 or not 0.0 < band[0] < band[1] < math.inf:
+            raise ValueError(f"mrac: inertia_band_hz needs [low, high] with 0 < low < high, got {band}")
+        self.inertia_range_2 = [float(x) for x in self.inertia_range_2]
+        span = self.inertia_range_2
+        if len(span) != 2 or not 0.0 < span[0] <= 1.0 <= span[1] < math.inf:
+            raise ValueError(f"mrac: inertia_range_2 needs [min, max] factors of inertia_2 with "
+                             f"0 < min <= 1 <= max, got {span}")
         if self.anti_windup not in ANTI_WINDUP:
             raise ValueError(f"mrac: anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
         if self.regressor not in REGRESSORS:
@@ -372,6 +410,11 @@ class Mrac:
                                                gains.observer_hz, gains.measurement_delay,
                                                gains.command_delay + gains.measurement_delay)
                                 if gains.predictor == "model" else None)
+        #: the drive's inertia estimate the predictor's drive is scheduled on (inertia_gate_2 > 0)
+        self.inertia_estimator = (InertiaEstimator(gains.inertia_gate_2, gains.inertia_band_hz,
+                                                   gains.inertia_window)
+                                  if gains.inertia_gate_2 > 0.0 and self.state_predictor is not None
+                                  else None)
         #: (the inputs' names and objects, step's last evaluation on them), (dt, the decision filter's gains)
         self._last_evaluation: tuple[tuple[str, ...], tuple[Any, ...], dict[str, Any]] | None = None
         self._filter_gains: tuple[float | None, tuple[float, float]] = (None, (1.0, 1.0))
@@ -667,6 +710,26 @@ class Mrac:
             c = math.exp(-g.leakage_2 * dt)
             self.phi2_hat = [p0 + c * (p - p0) for p, p0 in zip(self.phi2_hat, g.phi2_hat_0, strict=True)]
 
+    def _schedule_drive(self, theta_2: float, applied: float, dt: float) -> None:
+        """The drive's reading and the command that acted up to it into the inertia estimate; the predictor's
+        drive at the estimate once there is one off inertia_2 by more than inertia_tolerance_2 (kept within
+        inertia_range_2 of inertia_2), else at inertia_2."""
+        estimate = self.inertia_estimator.update(theta_2, applied, dt)
+        if estimate is not None:
+            g = self.gains
+            nominal = g.inertia_2
+            if abs(estimate / nominal - 1.0) <= g.inertia_tolerance_2:
+                scheduled = nominal
+            else:
+                scheduled = min(max(estimate, g.inertia_range_2[0] * nominal), g.inertia_range_2[1] * nominal)
+            self.state_predictor.set_inertia(1, scheduled)
+
+    @property
+    def drive_inertia(self) -> float:
+        """The inertia the predictor's drive model has now [kg.m2] (inertia_2 without a predictor)."""
+        predictor = self.state_predictor
+        return predictor.axes[1].inertia if predictor is not None else self.gains.inertia_2
+
     def step(self, t: float, dt: float, inputs: dict[str, Any]) -> None:
         if not dt > 0.0:
             raise UnitStepError(f"step size must be > 0, got {dt!r}")
@@ -680,8 +743,12 @@ class Mrac:
             self.T_mean = [m + a * (c - m) for m, c in zip(self.T_mean, self.T_sent, strict=True)]
             if self.state_predictor is not None:
                 self.state_predictor.advance(applied, dt)
-        elif self.state_predictor is not None:  # no delay: the last command acted over the last cycle
-            self.state_predictor.advance(self.T_sent, dt)
+        else:  # no delay: the last command acted over the last cycle
+            applied = self.T_sent
+            if self.state_predictor is not None:
+                self.state_predictor.advance(applied, dt)
+        if self.inertia_estimator is not None:
+            self._schedule_drive(float(inputs.get("theta_2", 0.0)), applied[1], dt)
         values = self.evaluate(inputs)
         g = self.gains
         if g.speed_zone_1 or g.speed_zone_2:
