@@ -3,6 +3,7 @@
     python benchmarks/sbw_rig_drive_margin.py                           # as the rig systems carry it (~3 min)
     python benchmarks/sbw_rig_drive_margin.py --stepping jacobi --factors 0.55,1 --set "observer_hz=[11,10.5]"
     python benchmarks/sbw_rig_drive_margin.py --stepping jacobi --factors 1 --set inertia_2=0.176
+    python benchmarks/sbw_rig_drive_margin.py --stepping jacobi --scheduled   # the model at the drive's I2
 
 The drive assembly alone (I2*ddtheta_2 + B2*dtheta_2 + K2*theta_2 = T_2 held over each 1 ms cycle,
 stepped exactly; the friction and the road torque left out) and the MRAC of ``systems/sbw_slalom_rig.toml``
@@ -62,6 +63,9 @@ def rig_gains(system: str = "sbw_slalom_rig", extra: dict[str, Any] | None = Non
             gains[name] = array
         else:
             gains[name] = value
+    # the linearised loop has a fixed model: the inertia schedule (the jacobi set's inertia_gate_2) off; where
+    # it has converged, the predictor's drive is at the drive's inertia (--scheduled: inertia_2 = I2)
+    gains["inertia_gate_2"] = 0.0
     gains.update(extra or {})
     return gains
 
@@ -141,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], help="an MRAC parameter NAME=VALUE")
     parser.add_argument("--stepping", choices=tuple(STEPPINGS), action="append")
     parser.add_argument("--factors", help="I2 factors, comma-separated (default 0.5 .. 1.5)")
+    parser.add_argument("--scheduled", action="store_true",
+                        help="the predictor's drive at the drive's inertia (the inertia schedule converged)")
     args = parser.parse_args(argv)
     extra: dict[str, Any] = {}
     for item in args.set:
@@ -153,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
         delay, parameter_set = STEPPINGS[stepping]
         gains = rig_gains(extra=extra, parameter_set=parameter_set)
         for factor in factors:
+            if args.scheduled:
+                gains = {**gains, "inertia_2": NOMINAL_2["I2"] * factor}
             m = margins(gains, factor, delay)
             print(f"| {stepping} | {factor:g} | {m['gm_db']:.1f} ({m['gm_hz']:.0f}) | "
                   f"{m['pm_deg']:.0f} ({m['pc_hz']:.0f}) |", flush=True)

@@ -194,20 +194,29 @@ LIGHT_DRIVE = {"I1": 0.0074, "B1": 0.2518, "Tsc1": 0.1168, "alpha1": 0.0685, "I2
                "K2": 0.5323, "Tsc2": 0.7125, "alpha2": 1.0063}
 
 
-@pytest.mark.parametrize("drive_observer_hz", [
-    pytest.param(None, marks=pytest.mark.xfail(strict=True, reason=(
-        "issue 22, open: under Jacobi the drive loop keeps 4.5 dB of gain margin at 38 Hz, so a drive below "
-        "0.6x nominal limit-cycles (docs/sbw_rig.md, 'The drive loop's margin under Jacobi')"))),
-    10.5])
-def test_a_light_drive_under_jacobi_stays_within_100_counts(drive_observer_hz: float | None) -> None:
+@pytest.mark.parametrize("schedule", ["as carried", "off"])
+def test_a_light_drive_under_jacobi_stays_within_100_counts(schedule: str) -> None:
     """The issue's 100-count bound on the reduced envelope's slalom Monte Carlo sample 5 under Jacobi with the
-    systems' ``jacobi`` set: Jacobi's three cycles leave the drive loop 4.5 dB of gain margin at 38 Hz
-    (benchmarks/sbw_rig_drive_margin.py), and this drive (0.55x) limit-cycles there within 3 s (e_2 374
-    counts, ringing 65), for Gamma = 0 alike. The same run with the drive's observer at 10.5 Hz (4.8 dB;
-    not carried: it costs two told-delay and Monte Carlo rows a claim) stays within 100 counts (14, ringing
-    13): what rings is the margin."""
+    systems' ``jacobi`` set. With the predictor's drive at the nominal inertia (``mrac.inertia_gate_2 = 0``,
+    the set before) Jacobi's three cycles leave the drive loop 4.5 dB of gain margin at 38 Hz
+    (benchmarks/sbw_rig_drive_margin.py), and this drive (0.55x) limit-cycles within 3 s (e_2 374 counts,
+    ringing 65), for Gamma = 0 alike. As carried, the predictor's drive is scheduled on the on-line estimate
+    of the drive's inertia, learnt while the drive rings (fmus/mrac/inertia_estimator.py): measured e_2 5.4
+    counts."""
     sets = {f"sbw_plant.{k}": v for k, v in LIGHT_DRIVE.items()}
-    if drive_observer_hz is not None:
-        sets["mrac.observer_hz[2]"] = drive_observer_hz
+    if schedule == "off":
+        sets["mrac.inertia_gate_2"] = 0.0
     res, _ = rig_run("slalom", sets, "jacobi", "jacobi")
-    assert true_errors(res)[1] <= 100.0 and ringing(res) < 30.0
+    within = true_errors(res)[1] <= 100.0 and ringing(res) < 30.0
+    assert within == (schedule == "as carried")  # off: the margin rings, and the schedule is what holds it
+    assert not np.any(np.asarray(res["sbw_bus.fault"]))
+
+
+def test_the_schedule_leaves_a_loop_that_tracks_to_the_bit() -> None:
+    """The nominal slalom under Jacobi: the drive never rings, the estimate never counts, and the run with the
+    schedule is the run without it, sample for sample (so is every row of the envelope that passed before,
+    docs/sbw_rig.md)."""
+    with_schedule, _ = rig_run("slalom", {}, "jacobi", "jacobi")
+    without, _ = rig_run("slalom", {"mrac.inertia_gate_2": 0.0}, "jacobi", "jacobi")
+    for name in ("mrac.T_1", "mrac.T_2", "sbw_plant.theta_2"):
+        assert np.array_equal(np.asarray(with_schedule[name]), np.asarray(without[name])), name
