@@ -100,8 +100,8 @@ def test_the_schedule_is_off_by_default_and_checked() -> None:
     assert Mrac().inertia_estimator is None
     assert Mrac({"predictor": "model"}).inertia_estimator is None
     assert Mrac({"predictor": "model", "inertia_gate_2": 2.0}).inertia_estimator is not None
-    for bad, match in (({"inertia_gate_2": 2.0}, "predictor"),
-                       ({"predictor": "model", "inertia_gate_2": -1.0}, "inertia_gate_2"),
+    assert Mrac({"inertia_gate_2": 2.0}).inertia_estimator is None  # the low-pass predictor has no model
+    for bad, match in (({"predictor": "model", "inertia_gate_2": -1.0}, "inertia_gate_2"),
                        ({"predictor": "model", "inertia_band_hz": [150.0, 30.0]}, "inertia_band_hz"),
                        ({"predictor": "model", "inertia_range_2": [1.2, 1.5]}, "inertia_range_2")):
         with pytest.raises(ValueError, match=match):

@@ -141,7 +141,8 @@ class mrac(ShellSlave):
             "assembly [B2, K2, Tsc2] (inertia: inertia_2)", start=tuple(DEFAULT_GAINS["nominal_2"]), size=3),
         Var("inertia_gate_2", "parameter", "N.m", "the model predictor's drive inertia scheduled on an "
             "on-line estimate, learnt while the command band-passed to inertia_band_hz has an RMS above this "
-            "over inertia_window (a drive that rings; 0: off)", start=DEFAULT_GAINS["inertia_gate_2"]),
+            "over inertia_window (a drive that rings; 0: off; predictor = model only)",
+            start=DEFAULT_GAINS["inertia_gate_2"]),
         Var("inertia_band_hz", "parameter", "Hz", "the inertia estimate's band [high-pass, low-pass]",
             start=tuple(DEFAULT_GAINS["inertia_band_hz"]), size=2),
         Var("inertia_window", "parameter", "s", "averaging time of the inertia estimate's gate",

@@ -236,7 +236,7 @@ class MracGains:
     nominal_1: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["nominal_1"]))
     nominal_2: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["nominal_2"]))
     #: N.m, the drive predictor's inertia scheduled on an estimate learnt while the band-passed command's RMS
-    #: is above this (0: off; needs predictor = "model")
+    #: is above this (0: off; with predictor = "lowpass" there is no model to schedule: off too)
     inertia_gate_2: float = DEFAULT_GAINS["inertia_gate_2"]
     inertia_band_hz: list[float] = field(default_factory=lambda: list(DEFAULT_GAINS["inertia_band_hz"]))
     inertia_window: float = DEFAULT_GAINS["inertia_window"]  # s
@@ -299,9 +299,6 @@ class MracGains:
             if not (value >= 0.0 and math.isfinite(value)):
                 raise ValueError(f"mrac: {name} must be finite and >= 0, got {getattr(self, name)!r}")
             setattr(self, name, value)
-        if self.inertia_gate_2 > 0.0 and self.predictor != "model":
-            raise ValueError(f"mrac: inertia_gate_2 > 0 schedules the model predictor's drive: it needs "
-                             f"predictor = \"model\", got {self.predictor!r}")
         self.inertia_band_hz = [float(x) for x in self.inertia_band_hz]
         band = self.inertia_band_hz
         if len(band) != 2 or not 0.0 < band[0] < band[1] < math.inf:
