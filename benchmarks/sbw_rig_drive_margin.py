@@ -63,7 +63,7 @@ def rig_gains(system: str = "sbw_slalom_rig", extra: dict[str, Any] | None = Non
             gains[name] = array
         else:
             gains[name] = value
-    # the linearised loop has a fixed model: the inertia schedule (the jacobi set's inertia_gate_2) off; where
+    # the linearised loop has a fixed model: the inertia schedule (the rig systems' inertia_gate_2) off; where
     # it has converged, the predictor's drive is at the drive's inertia (--scheduled: inertia_2 = I2)
     gains["inertia_gate_2"] = 0.0
     gains.update(extra or {})

@@ -75,8 +75,8 @@ def test_controller_settings_go_below_the_command_line(tmp_path: Path) -> None:
                for name, value in rig["components"][unit]["parameters"].items()
                if name in ("zone_filter_hz", "dead_zone_2", "max_zone_2", "speed_zone_2",
                            "acceleration_zone_1", "acceleration_zone_2", "max_acceleration", "max_jerk",
-                           "max_speed")}
-    assert len(box) == 30 and len(scalars) == 9 and len(cfg.controller_set) == 42
+                           "max_speed", "inertia_gate_2")}
+    assert len(box) == 30 and len(scalars) == 10 and len(cfg.controller_set) == 43
     assert {k: cfg.controller_set[k] for k in box} == box
     assert {k: cfg.controller_set[k] for k in scalars} == scalars
     # and the delay-aware state predictor (issue 22 section 2), as the rig system names it

@@ -198,7 +198,7 @@ LIGHT_DRIVE = {"I1": 0.0074, "B1": 0.2518, "Tsc1": 0.1168, "alpha1": 0.0685, "I2
 def test_a_light_drive_under_jacobi_stays_within_100_counts(schedule: str) -> None:
     """The issue's 100-count bound on the reduced envelope's slalom Monte Carlo sample 5 under Jacobi with the
     systems' ``jacobi`` set. With the predictor's drive at the nominal inertia (``mrac.inertia_gate_2 = 0``,
-    the set before) Jacobi's three cycles leave the drive loop 4.5 dB of gain margin at 38 Hz
+    the systems before) Jacobi's three cycles leave the drive loop 4.5 dB of gain margin at 38 Hz
     (benchmarks/sbw_rig_drive_margin.py), and this drive (0.55x) limit-cycles within 3 s (e_2 374 counts,
     ringing 65), for Gamma = 0 alike. As carried, the predictor's drive is scheduled on the on-line estimate
     of the drive's inertia, learnt while the drive rings (fmus/mrac/inertia_estimator.py): measured e_2 5.4
