@@ -21,14 +21,16 @@ median of each kind's p99s and the verdict::
 ``overruns added``: the with-runs' overruns minus the without-runs' (summed).
 
     python benchmarks/console_overhead.py [--system sbw_circle_rig.ssp] [--seconds 4] [--warmup 5]
-        [--repeats 3] [--client auto|chromium|sse|blank] [--pin] [--browser-nice N] [--fifo [PRIORITY]]
+        [--repeats 3] [--client auto|chromium|sse|blank] [--pin] [--browser-nice N] [--rt-priority N]
 
-``--pin`` puts the loop's process on core 0 and the browser and the console's server process on core 1
+The loop runs as ``cosim run --real-time`` runs it: its thread at SCHED_FIFO priority 80 from the first
+paced step (``cosim.engine.loop_priority``; where permitted: root or CAP_SYS_NICE; the first run prints
+what it got), both in the runs without and with the console, while the browser and the console's
+server stay at normal priority.  ``--rt-priority 0`` measures the loop at normal priority (``cosim run
+--real-time --rt-priority 0``), ``--rt-priority N`` at another priority.  ``--pin`` puts the loop's
+process on core 0 and the browser and the console's server process on core 1
 (``os.sched_setaffinity``, as a rig PC would be set up), ``--browser-nice N`` runs the browser below
-the loop's priority, ``--fifo`` runs the loop's thread at SCHED_FIFO (priority 80, as a rig config's
-``sched_fifo = true`` does through ``hil.realtime.try_realtime_scheduling``; from the first macro
-step, both in the runs without and with the console; where permitted: root or CAP_SYS_NICE) while the
-browser and the server stay at normal priority; the default measurement does none of these.  The
+the loop's priority; the default measurement does neither.  The
 machine may be shared: the load average is printed before and after, and a figure taken at a load
 above the core count says what the machine gave at that moment, not what the console costs on a
 quiet one.
@@ -179,13 +181,10 @@ def own_cpu() -> tuple[float, float]:
 class _StepClock:
     """A manipulator noting the wall clock at every macro step; CPU readings at the timed part's start."""
 
-    def __init__(self, warmup: float, client: ClientCpu, fifo: int | None = None) -> None:
+    def __init__(self, warmup: float, client: ClientCpu) -> None:
         self.warmup = warmup
         self.client = client
         self.server = ClientCpu(None)
-        #: SCHED_FIFO priority of the loop's thread from the first step (None: as it is)
-        self.fifo = fifo
-        self.scheduling: list[str] = []
         self.steal = 0.0
         self.walls: list[float] = []
         self.first_timed: int | None = None
@@ -197,10 +196,6 @@ class _StepClock:
         self.pacer = pacer
 
     def step_commencing(self, t: float) -> None:
-        if self.fifo is not None and not self.scheduling:  # as the rig does, once its units initialized
-            from hil.realtime import try_realtime_scheduling
-
-            self.scheduling = try_realtime_scheduling(True, self.fifo)
         if self.first_timed is None and t >= self.warmup - 1e-9:
             self.client.begin()  # a few small /proc reads; this step's interval is left out
             self.server.begin()
@@ -238,7 +233,7 @@ class Run:
     plots: int | None = None  # plots on the page at the end (0: it drew nothing, the figure says nothing)
     seconds: float = 0.0
     page_seconds: float = 0.0  # since the client attached (the page's counters count from there)
-    scheduling: list[str] = field(default_factory=list)  # what --fifo got
+    scheduling: str = ""  # what the run's real-time priority request got (RunStats.scheduling)
     steal: float = 0.0  # CPU s per s the hypervisor took from the machine (both cores)
     gaps: int = 0  # periods of 50 ms or more: a stopped machine (also counted as overruns)
 
@@ -308,7 +303,7 @@ class Browser:
 
 
 def measure(system: str, seconds: float, warmup: float, with_console: bool, client: str,
-            core: int | None, browser_nice: int = 0, fifo: int | None = None) -> Run:
+            core: int | None, browser_nice: int = 0, rt_priority: int = 80) -> Run:
     console = Console(window=WINDOW) if with_console else None
     browser: Browser | None = None
     reader: subprocess.Popen[str] | None = None
@@ -350,21 +345,17 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
             attached.append(time.perf_counter())
         console.attach = attach  # type: ignore[method-assign]
     attached: list[float] = []
-    clock = _StepClock(warmup, cpu, fifo)
+    clock = _StepClock(warmup, cpu)
     plan = _TimedPlan(console, clock)
     run = Run(label, console is not None)
     try:
         with tempfile.TemporaryDirectory(prefix="console_overhead_") as tmp:
             try:
                 res = simulate(system, stop_time=warmup + seconds, real_time=1.0, output=Path(tmp) / "r.csv",
-                               changes=plan, in_memory=False)
+                               changes=plan, in_memory=False, rt_priority=rt_priority)
             finally:
                 ended = (time.perf_counter(), *own_cpu())
                 stolen = steal() - clock.steal
-                if fifo is not None:
-                    from hil.realtime import restore_scheduling
-
-                    restore_scheduling()
                 used = clock.client.end()
                 server_used = sum(clock.server.end().values())
                 if browser is not None and client != "blank":
@@ -390,7 +381,7 @@ def measure(system: str, seconds: float, warmup: float, with_console: bool, clie
     run.loop_cpu = (ended[2] - clock.begun[2]) / wall
     run.others_cpu = max(0.0, (ended[1] - ended[2]) - (clock.begun[1] - clock.begun[2])) / wall
     run.server_cpu = server_used / wall
-    run.scheduling = clock.scheduling
+    run.scheduling = res.stats.scheduling
     run.steal = stolen / wall
     run.client_cpu = {k: v / wall for k, v in used.items()}
     walls = np.asarray(clock.walls[clock.first_timed or 1:])  # the interval of the CPU readings left out
@@ -420,10 +411,11 @@ def main() -> None:
                              "Chromium open on about:blank beside the console (the browser's own share)")
     parser.add_argument("--pin", action="store_true",
                         help="the loop's process on core 0, the browser on core 1 (as on a rig PC)")
-    parser.add_argument("--fifo", type=int, nargs="?", const=80, default=None, metavar="PRIORITY",
-                        help="the loop's thread at SCHED_FIFO (default priority 80, a rig config's "
-                             "sched_fifo), from the first step of every run; the browser and the "
-                             "console's server at normal priority")
+    parser.add_argument("--rt-priority", type=int, default=80, metavar="N",
+                        help="the loop's thread at SCHED_FIFO priority N from the first step of every run, "
+                             "as cosim run --real-time does (default 80, cosim run's default); 0: normal "
+                             "priority (cosim run --rt-priority 0); the browser and the console's server "
+                             "stay at normal priority")
     parser.add_argument("--browser-nice", type=int, default=0, metavar="N",
                         help="run the browser's processes at nice N (default 0: the loop's priority, as a "
                              "browser the user starts; a rig PC would rather raise the loop's)")
@@ -439,16 +431,17 @@ def main() -> None:
           f"{args.warmup:g} s at 1 ms, real time; loop process nice {os.nice(0)}, "
           f"{'pinned to core 0, the browser to core 1' if args.pin else 'not pinned'}"
           + (f", the browser at nice {args.browser_nice}" if args.browser_nice else "")
-          + (f", the loop's thread at SCHED_FIFO {args.fifo} from its first step" if args.fifo else ""),
+          + (f", the loop's thread asks for SCHED_FIFO {args.rt_priority} (cosim run --real-time's default)"
+             if args.rt_priority else ", the loop's thread at normal priority (--rt-priority 0)"),
           flush=True)
     runs: list[Run] = []
     for _ in range(args.repeats):
         for with_console in (False, True):
             run = measure(args.system, args.seconds, args.warmup, with_console, args.client, core,
-                          args.browser_nice, args.fifo)
+                          args.browser_nice, args.rt_priority)
             runs.append(run)
-            if args.fifo is not None and len(runs) == 1:
-                print("; ".join(run.scheduling) or "SCHED_FIFO: not asked (the run took no step)", flush=True)
+            if args.rt_priority and len(runs) == 1:
+                print(run.scheduling or "SCHED_FIFO: not asked (the run took no step)", flush=True)
             print(run.line(), flush=True)
     without = [r for r in runs if not r.with_console]
     with_ = [r for r in runs if r.with_console]

@@ -24,13 +24,14 @@ import sys
 import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .engine.component import Unit
+from .engine.loop_priority import DEFAULT_PRIORITY, check_priority, loop_priority
 from .engine.master import Master, RunStats
 from .engine.observers import MemoryRecorder, ProgressBar, csv_writer, units_path
 from .engine.pacing import Pacer
@@ -264,6 +265,7 @@ def simulate(
     changes: Any = None,
     isolate: str | Iterable[str] | None = None,
     unit_memory_limit: int | None = None,
+    rt_priority: int = DEFAULT_PRIORITY,
 ) -> Results:
     """Run ``system`` and return its :class:`Results` (see the module docstring).
 
@@ -281,10 +283,17 @@ def simulate(
     (:mod:`cosim.units.isolated_unit`): None/``"auto"`` every FMU this checkout did not build,
     ``"all"``, ``"none"``, or instance names; ``unit_memory_limit``: such a worker's address-space
     limit [MiB] (default 4096; not with ``unit_pool``, whose units are its own).
+    ``rt_priority``: with ``real_time``, the loop's thread runs its steps at this SCHED_FIFO priority
+    where permitted (:mod:`cosim.engine.loop_priority`; reported in ``stats.scheduling``, never fatal);
+    0: normal priority.
     """
     for label, limit in (("max_wall_time", max_wall_time), ("max_step_wall_time", max_step_wall_time)):
         if limit is not None and not (limit > 0 and math.isfinite(limit)):
             raise InputError(f"{label} {limit!r}: must be a positive number of seconds")
+    try:
+        check_priority(rt_priority)
+    except ValueError as exc:
+        raise InputError(f"rt_priority: {exc}") from None
     sys_obj, owned = open_system(system)
     if unit_pool is not None and (unit_pool.system is not sys_obj or replace_units
                                   or unit_loader not in ("auto", unit_pool.unit_loader)):
@@ -295,6 +304,7 @@ def simulate(
     options = _Options(in_memory, max_wall_time, max_step_wall_time, hard_stop, sys_obj if owned else None,
                        unit_pool, isolate, unit_memory_limit)
     options.changes = changes
+    options.rt_priority = rt_priority if real_time is not None else 0  # a rig config sets its own
     try:
         return _run(sys_obj, stop_time, step_size, start_time, algorithm, parameter_set, set_values, output,
                     record, quiet, real_time, replace_units, output_interval, step_multiples, options,
@@ -320,6 +330,7 @@ class _Options:
         self.owned_system = owned_system
         self.unit_pool = unit_pool
         self.changes: Any = None  # a cosim.engine.changes.ChangePlan
+        self.rt_priority = 0  # SCHED_FIFO priority of the paced loop's thread (0: as it is)
 
 
 def time_axis(system: System, start_time: float | None, stop_time: float | None,
@@ -497,6 +508,7 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                    on_hard_stop=hard_stop if options.hard_stop else None)
     failure: BaseException | None = None
     stepping = False
+    priority = ExitStack()  # the loop's real-time priority, from the first paced step to the end
     try:
         with _interrupt_flag() as interrupted, dog:
             try:
@@ -515,6 +527,8 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 for s in sample:
                     s(t, first)
                 stats.unit_time = {name: 0.0 for name in units}  # count stepping only
+                if pacer is not None and options.rt_priority:
+                    stats.scheduling = priority.enter_context(loop_priority(options.rt_priority))
                 wall0 = time.perf_counter()
                 if pacer is not None:
                     pacer.start(t)
@@ -575,6 +589,7 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
         failure = exc
         raise
     finally:
+        priority.close()  # normal priority again before the results are finished
         if stats.wall_time == 0.0 and stats.steps:
             stats.wall_time = max(1e-9, time.perf_counter() - locals().get("wall0", time.perf_counter()))
         progress.close()

@@ -41,6 +41,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--output-interval", type=float, metavar="DT", help="record every DT seconds")
     p.add_argument("--real-time", nargs="?", const=1.0, type=float, metavar="FACTOR",
                    help="pace against the wall clock (FACTOR x real time, default 1)")
+    p.add_argument("--rt-priority", type=int, default=80, metavar="N",
+                   help="with --real-time: run the loop's thread at SCHED_FIFO priority N (1-99, default "
+                        "80, as a rig config's sched_fifo) where permitted (root or CAP_SYS_NICE; the "
+                        "summary says what it got, never fatal); 0: normal priority")
     p.add_argument("--rig", metavar="CONFIG", help="HIL rig configuration (TOML): units replaced by the rig")
     p.add_argument("--unit-loader", choices=("auto", "binary", "python"), default="auto",
                    help="how pythonfmu FMUs are called: auto (default: directly in this interpreter for "
@@ -162,6 +166,10 @@ def check_options(args: argparse.Namespace) -> None:
         raise InputError(f"--unit-memory-limit {limit}: a number of MiB (0: no limit)")
     if args.real_time is not None and not args.real_time > 0:
         raise InputError(f"--real-time {args.real_time}: the factor must be positive")
+    priority = getattr(args, "rt_priority", 0)
+    if not 0 <= priority <= 99:
+        raise InputError(f"--rt-priority {priority}: 0 (normal priority) or a SCHED_FIFO priority "
+                         "from 1 to 99")
 
 
 def check_output(output: Path, inputs: list[str | None]) -> None:
@@ -219,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
                 replace_units=replace, output_interval=args.output_interval, in_memory=False,
                 max_wall_time=args.max_wall_time, max_step_wall_time=args.max_step_wall_time,
                 hard_stop="cosim run", unit_loader=args.unit_loader, changes=plan, isolate=args.isolate,
-                unit_memory_limit=args.unit_memory_limit,
+                unit_memory_limit=args.unit_memory_limit, rt_priority=args.rt_priority,
             )
         finally:
             if plan is not None and plan.console is not None:

@@ -72,6 +72,7 @@ class RunStats:
     record_time: float = 0.0  # wall time spent recording results (CSV, memory)
     wait_time: float = 0.0  # wall time spent waiting for real-time deadlines
     overruns: int = 0  # real-time deadlines missed
+    scheduling: str = ""  # what the paced loop's real-time priority request got ("": none asked)
 
     @property
     def simulated_time(self) -> float:

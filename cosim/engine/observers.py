@@ -470,6 +470,8 @@ def summary_lines(stats: Any, csv_path: Path | None) -> list[str]:
         f"time in units: {stats.time_in_units:.3f} s; master overhead {stats.overhead_share * 100:.1f} % "
         f"({stats.algorithm_share * 100:.1f} % without writing results)",
     ]
+    if getattr(stats, "scheduling", ""):
+        lines.append(f"real-time priority: {stats.scheduling}")
     if stats.overruns:
         # not the rig loop's "overruns" (every cycle late by any amount): steps a whole step behind
         lines.append(f"real-time overruns: {stats.overruns} (macro steps more than one step behind the wall "
