@@ -246,12 +246,17 @@ class CoulombAxis:
         return math.copysign(w, rhs)
 
     def advance(self, h: float, u: float) -> None:
-        """One TR-BDF2 step of length ``h`` with the torque ``u`` held.
+        """One TR-BDF2 step of length ``h`` with the torque ``u`` held (:meth:`advance_repeated`, once)."""
+        self.advance_repeated(h, u, 1)
 
-        The same arithmetic as :meth:`acceleration` and two :meth:`_solve_stage` calls, operation
-        for operation (so the results are the same to the last bit), written out with the
-        stage coefficients that depend on ``h`` only computed once: this is the hot loop of the
-        plant (two axes x 10 sub-steps per 1 ms step).
+    def advance_repeated(self, h: float, u: float, n: int) -> None:
+        """``n`` TR-BDF2 steps of length ``h`` with the torque ``u`` held.
+
+        The same arithmetic as :meth:`acceleration` and two :meth:`_solve_stage` calls per step,
+        operation for operation (so the results are the same to the last bit), written out with the
+        stage coefficients that depend on ``h`` only computed once and the ``n`` steps in one loop
+        over local variables: this is the hot loop of the fixed grid (two axes x 10 sub-steps per
+        1 ms step; the replays of ``cosim identify`` run it millions of times).
         """
         I, B, K, Tsc = self.I, self.B, self.K, self.Tsc
         stage = self._stage.get(h)
@@ -261,32 +266,73 @@ class CoulombAxis:
             dh = _D * h
             stage = self._stage[h] = (dh, 1.0 + dh * B / I + dh * dh * K / I, dh * Tsc / I)
         dh, a_lin, b = stage
-        theta0, omega0 = self.theta, self.omega
-        # acceleration(theta0, omega0, u)
-        drive = u - B * omega0 - K * theta0
-        if Tsc == 0.0:
-            friction = 0.0
-        elif not self.sign_friction:
-            friction = Tsc * math.tanh(omega0 / self.v_eps)
-        elif omega0 > 0.0:
-            friction = Tsc
-        elif omega0 < 0.0:
-            friction = -Tsc
-        else:
-            friction = max(-Tsc, min(Tsc, drive))
-        acc0 = (drive - friction) / I
+        sign_friction = self.sign_friction
+        v_eps = self.v_eps
+        b_v = b / v_eps
+        tanh, copysign = math.tanh, math.copysign
         gh = _GAMMA * h
-        # stage 1: trapezoidal rule over gamma*h
-        c_theta = theta0 + 0.5 * gh * omega0
-        c_omega = omega0 + 0.5 * gh * acc0
-        omega_g = self._stage_velocity(c_theta, c_omega, dh, u, a_lin, b)
-        theta_g = c_theta + dh * omega_g
-        # stage 2: BDF2 through t0, t0 + gamma*h, t0 + h
-        c_theta = _BDF_NEW * theta_g - _BDF_OLD * theta0
-        c_omega = _BDF_NEW * omega_g - _BDF_OLD * omega0
-        omega1 = self._stage_velocity(c_theta, c_omega, dh, u, a_lin, b)
-        self.theta = c_theta + dh * omega1
-        self.omega = omega1
+        theta0, omega0 = self.theta, self.omega
+        for _ in range(n):
+            # acceleration(theta0, omega0, u)
+            drive = u - B * omega0 - K * theta0
+            if Tsc == 0.0:
+                friction = 0.0
+            elif not sign_friction:
+                friction = Tsc * tanh(omega0 / v_eps)
+            elif omega0 > 0.0:
+                friction = Tsc
+            elif omega0 < 0.0:
+                friction = -Tsc
+            else:
+                friction = max(-Tsc, min(Tsc, drive))
+            acc0 = (drive - friction) / I
+            # stage 1: trapezoidal rule over gamma*h (the stage's velocity: _solve_stage)
+            c_theta = theta0 + 0.5 * gh * omega0
+            c_omega = omega0 + 0.5 * gh * acc0
+            rhs = c_omega + dh * (u - K * c_theta) / I
+            if b == 0.0:
+                w = rhs / a_lin
+            elif sign_friction:
+                w = 0.0 if abs(rhs) <= b else (rhs - copysign(b, rhs)) / a_lin
+            else:
+                target = abs(rhs)
+                w = max(target / (a_lin + b_v), (target - b) / a_lin)
+                for _ in range(50):
+                    th = tanh(w / v_eps)
+                    g = a_lin * w + b * th - target
+                    if g >= 0.0:
+                        break
+                    step = -g / (a_lin + b * (1.0 - th * th) / v_eps)
+                    w += step
+                    if step <= 1e-13 * (w + v_eps):
+                        break
+                w = copysign(w, rhs)
+            omega_g = w
+            theta_g = c_theta + dh * omega_g
+            # stage 2: BDF2 through t0, t0 + gamma*h, t0 + h (the same solve)
+            c_theta = _BDF_NEW * theta_g - _BDF_OLD * theta0
+            c_omega = _BDF_NEW * omega_g - _BDF_OLD * omega0
+            rhs = c_omega + dh * (u - K * c_theta) / I
+            if b == 0.0:
+                w = rhs / a_lin
+            elif sign_friction:
+                w = 0.0 if abs(rhs) <= b else (rhs - copysign(b, rhs)) / a_lin
+            else:
+                target = abs(rhs)
+                w = max(target / (a_lin + b_v), (target - b) / a_lin)
+                for _ in range(50):
+                    th = tanh(w / v_eps)
+                    g = a_lin * w + b * th - target
+                    if g >= 0.0:
+                        break
+                    step = -g / (a_lin + b * (1.0 - th * th) / v_eps)
+                    w += step
+                    if step <= 1e-13 * (w + v_eps):
+                        break
+                w = copysign(w, rhs)
+            omega0 = w
+            theta0 = c_theta + dh * w
+        self.theta, self.omega = theta0, omega0
 
     def advance_controlled(self, dt: float, u: float) -> None:
         """Advance a macro step ``dt`` with the torque ``u`` held, to the tolerances of the axis.
@@ -557,10 +603,13 @@ class SbwPlant:
         else:
             n = max(1, math.ceil(dt / p.max_substep - 1e-9))
             h = dt / n
-            for _ in range(n):
-                feedback.advance(h, u1)
-                tau_road = self.aligning_torque(drive.theta) if self._road_from_angle else road_input
-                drive.advance(h, p.alpha2 * tau_road + T_2)
+            if self._road_from_angle:
+                for _ in range(n):
+                    feedback.advance(h, u1)
+                    drive.advance(h, p.alpha2 * self.aligning_torque(drive.theta) + T_2)
+            else:  # the axes are independent over the step: each its n sub-steps in one loop
+                feedback.advance_repeated(h, u1, n)
+                drive.advance_repeated(h, p.alpha2 * road_input + T_2, n)
             feedback.tr_bdf2_steps += n
             drive.tr_bdf2_steps += n
         for value in (feedback.theta, feedback.omega, drive.theta, drive.omega):
