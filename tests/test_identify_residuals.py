@@ -39,6 +39,13 @@ def test_correlations_match_direct_sums():
     for i, k in enumerate(range(-5, 6)):
         value = sum(e[t + k] * u[t] for t in range(300) if 0 <= t + k < 300) / norm
         assert c[i] == pytest.approx(value, abs=1e-12)
+    # lags beyond the series (n = 4, lags to 6): no wrap-around of the FFT, the sums are empty
+    e, u = e[:4], u[:4]
+    c = cross_correlation(e, u, 6)
+    norm = np.sqrt(np.sum(e * e) * np.sum(u * u))
+    for i, k in enumerate(range(-6, 7)):
+        value = sum(e[t + k] * u[t] for t in range(4) if 0 <= t + k < 4) / norm
+        assert c[i] == pytest.approx(value, abs=1e-12), k
 
 
 def test_white_residual_is_adequate_and_ljung_box_is_chi_square():

@@ -129,10 +129,14 @@ def cross_correlation(e: np.ndarray, u: np.ndarray, max_lag: int) -> np.ndarray:
     norm = float(np.sqrt((e @ e) * (u @ u)))
     if norm <= 0.0:
         return np.zeros(2 * max_lag + 1)
+    # by FFT, as autocorrelation (zero-padded to >= 2n: no wrap-around): the same sums to rounding,
+    # and no BLAS call per lag (51 dot products of 20,000 samples took 0.27 s of CPU per call
+    # through OpenBLAS's threads on a shared machine, 0.3 % of that this way)
     n = e.size
-    values = [float(e[k:] @ u[: n - k]) if k >= 0 else float(e[: n + k] @ u[-k:])
-              for k in range(-max_lag, max_lag + 1)]
-    return np.array(values) / norm
+    size = 1 << int(np.ceil(np.log2(max(2 * n, n + max_lag))))
+    c = np.fft.irfft(np.fft.rfft(e, size) * np.conj(np.fft.rfft(u, size)), size)
+    values = np.concatenate([c[size - max_lag:], c[: max_lag + 1]])  # k = -max_lag .. max_lag
+    return values / norm
 
 
 def ljung_box(r: np.ndarray, n: int) -> tuple[float, float]:
