@@ -87,7 +87,9 @@ def _plant_solution(t: np.ndarray, inputs: dict[str, np.ndarray], p: dict[str, f
     out = [state.copy()]
     for k in range(len(t) - 1):
         u = (inputs["T_1"][k], inputs["T_2"][k], inputs["tau_sw"][k], inputs["tau_road"][k])
-        sol = solve_ivp(rhs, (t[k], t[k + 1]), state, method="Radau", rtol=1e-9, atol=1e-12, args=(u,),
+        # rtol 1e-7 differs from rtol 1e-9 by 1.1e-10 rad (angles), 4.6e-10 rad/s: five orders inside
+        # the case's 2e-5 rad / 1e-4 rad/s, at half the CPU
+        sol = solve_ivp(rhs, (t[k], t[k + 1]), state, method="Radau", rtol=1e-7, atol=1e-10, args=(u,),
                         jac=jac)
         state = sol.y[:, -1]
         out.append(state.copy())
@@ -100,7 +102,7 @@ def plant_case(tmp_path_factory) -> Path:
     t = np.round(np.arange(0.0, 2.0 + 1e-9, 0.01), 10)
     inputs = _inputs(t)
     states = _plant_solution(t, inputs, PLANT)
-    header = "# sbw_plant driven by known torques; states from scipy Radau (rtol 1e-9), inputs held\n"
+    header = "# sbw_plant driven by known torques; states from scipy Radau (rtol 1e-7), inputs held\n"
     header += "# units: t = s, T1 = N.m, T2 = N.m, tau_sw = N.m, tau_road = N.m, th1 = deg, w1 = rad/s, "
     header += "th2 = deg, w2 = rad/s\nt,T1,T2,tau_sw,tau_road,th1,w1,th2,w2\n"
     rows = []
