@@ -18,7 +18,7 @@ from cosim.cli import main
 from cosim.identification.workflow import identify
 from cosim.validation.case import load_case
 from cosim.validation.data import load_case_data
-from hil.bench import bench_run, true_plant_parameters
+from hil.bench import DEFAULT_EXCITATION, bench_run, true_plant_parameters
 
 CASE = "rig_sbw_plant"
 COULOMB = ("Tsc1", "Tsc2")
@@ -136,15 +136,23 @@ PERTURBATIONS = {
                                     "Tsc2": 0.65}, 7),
     "mild": ({"I1": 1.3e-2, "B1": 0.165, "Tsc1": 0.12, "I2": 0.26, "B2": 0.7, "K2": 1.5, "Tsc2": 0.42}, 11),
 }
+CHIRP_S = 10.0  # s: the bench run and both chirps
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(PERTURBATIONS))
 def test_other_perturbations(name, tmp_path):
-    """Two more true plants (the bundled one is the third), other latency seeds."""
+    """Two more true plants (the bundled one is the third), other latency seeds.
+
+    The bundled example's chirps (0.2 -> 20 Hz on T_1, 0.1 -> 10 Hz on T_2) swept in 10 s instead
+    of 20 s: the same bands excite the same dynamics in half the samples, so the fit, its intervals
+    and the fit metrics test the same thing (measured: every estimate within 0.001 % of the truth,
+    every true value inside its interval, as with the 20 s chirps) at half the bench run and replays.
+    """
     plant, seed = PERTURBATIONS[name]
     log = tmp_path / f"{name}.blf"
-    bench_run("rig_sbw_plant", log, duration=20.0, seed=seed, plant=plant)
+    excitation = {ch: {**profile, "chirp_duration": CHIRP_S} for ch, profile in DEFAULT_EXCITATION.items()}
+    bench_run("rig_sbw_plant", log, duration=CHIRP_S, seed=seed, plant=plant, excitation=excitation)
     result = identify(load_case(CASE), tmp_path, log, validate_fmu=False, echo=lambda *a: None)
     _check(result.estimates, result.ci, plant)
     assert all(a.nrmse < 1e-4 for a in result.fit_after)
