@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from shared_builds import run_folder
 
 REPO = Path(__file__).resolve().parent.parent
 MARKER = re.compile(r"^<!-- runnable(?::\s*exit\s+(\d+))?\s*-->\s*$")
@@ -141,14 +142,37 @@ def _real_time_priority() -> None:
         pass
 
 
-@pytest.mark.parametrize("example", example_params())
-def test_doc_example(example: Example, tmp_path: Path) -> None:
-    before = {p.name for p in REPO.iterdir()}
-    _clone_view(tmp_path)
+@pytest.fixture(scope="session")
+def bytecode_folders(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(Python's bytecode, the FMUs' bytecode cache) for every example of this test run.
+
+    As on a user's machine, where Python keeps the bytecode it compiles: with ``PYTHONDONTWRITEBYTECODE``
+    (this machine's environment sets it) or a venv installed without bytecode (``uv pip install``, as
+    .ci/run does), every ``cosim`` of every example compiled cosim, numpy, scipy, matplotlib ... from
+    source again.  Both caches are keyed on the sources (Python's on their path and mtime, the FMUs' on
+    their content) and written atomically, so the xdist workers share them; they live under this test
+    run's temporary folder, never in the repository or the user's home."""
+    folder = run_folder(tmp_path_factory, "doc_examples_bytecode")
+    return folder / "pycache", folder / "fmu_bytecode"
+
+
+def example_env(bytecode: tuple[Path, Path]) -> dict[str, str]:
+    """The environment of an example: a shell after ``. .venv/bin/activate`` that keeps its bytecode."""
     env = dict(os.environ)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     env["MPLBACKEND"] = "Agg"
     env.pop("PYTHONPATH", None)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env["PYTHONPYCACHEPREFIX"] = str(bytecode[0])
+    env["HAPTIC_COSIM_BYTECODE_CACHE"] = str(bytecode[1])
+    return env
+
+
+@pytest.mark.parametrize("example", example_params())
+def test_doc_example(example: Example, tmp_path: Path, bytecode_folders: tuple[Path, Path]) -> None:
+    before = {p.name for p in REPO.iterdir()}
+    _clone_view(tmp_path)
+    env = example_env(bytecode_folders)
     try:
         proc = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", example.script], cwd=tmp_path, env=env,
                               capture_output=True, text=True, timeout=TIMEOUT, stdin=subprocess.DEVNULL,
