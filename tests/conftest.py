@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -35,3 +36,18 @@ def startup_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     monkeypatch.setenv("HAPTIC_COSIM_BYTECODE_CACHE", str(folder))
     monkeypatch.setattr(sys, "dont_write_bytecode", False)
     return folder
+
+
+@pytest.fixture(scope="session", autouse=True)
+def standalone_runtime_cache_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """``$HAPTIC_COSIM_RUNTIME_CACHE`` for the whole run (tests/shared_builds.py): the first process that
+    builds a standalone FMU (test_standalone_fmu, test_fmi3_units, a ``cosim build --standalone``) bundles
+    the runtime, every other worker reads its archive back instead of building it again (about 9 CPU-s)."""
+    from shared_builds import standalone_runtime_cache
+
+    from cosim.export.standalone_runtime import CACHE_ENV
+
+    folder = standalone_runtime_cache(tmp_path_factory)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(CACHE_ENV, str(folder))
+        yield folder

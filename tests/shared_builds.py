@@ -40,3 +40,10 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory, name: str) -> Path:
     folder = base / name
     folder.mkdir(parents=True, exist_ok=True)
     return folder
+
+
+def standalone_runtime_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The standalone runtime's archive cache of this test run (``$HAPTIC_COSIM_RUNTIME_CACHE``): every
+    worker that builds a standalone FMU reads the runtime the first one built (keyed on its inputs)
+    instead of building and compressing its 66 MB again."""
+    return run_folder(tmp_path_factory, "standalone_runtime")

@@ -31,7 +31,13 @@ from system_packages import ecos_executable
 
 from cosim.export.fmu_build import build_unit, discover_units, read_stamp
 from cosim.export.libpython_link import patchelf_tool
-from cosim.export.standalone_runtime import build_paths
+from cosim.export.standalone_runtime import (
+    build_paths,
+    build_runtime,
+    cache_entry,
+    read_cached,
+    store_cached,
+)
 from cosim.export.system_fmu import declared_starts
 from cosim.export.systems import build_system, list_systems
 
@@ -125,6 +131,26 @@ def test_standalone_fmus_are_small_and_carry_no_build_path(standalone_fmus: dict
                 assert not hits, f"{unit}: {name} contains the build path(s) {hits}"
                 if data[:4] == b"\x7fELF":
                     _check_runpath(data, tmp_path, f"{unit}: {name}")
+
+
+def test_runtime_cache_gives_back_the_runtime_built(standalone_fmus: dict[str, Path],
+                                                    standalone_runtime_cache_env: Path,
+                                                    tmp_path: Path) -> None:
+    """The runtime archive kept for other processes ($HAPTIC_COSIM_RUNTIME_CACHE) reads back as the
+    members this process holds and its archive byte for byte, so an FMU built from it is the same file.
+    (This process may have built its runtime before the variable was set, or read it from the cache.)"""
+    runtime_cache = standalone_runtime_cache_env  # tests/conftest.py
+    built = build_runtime()
+    entry = cache_entry(runtime_cache)
+    if not entry.exists():
+        store_cached(entry, built)
+    cached = read_cached(entry)
+    assert cached is not None and cached is not built and cached.libpython_soname == built.libpython_soname
+    assert cached.members == built.members
+    assert cached.archive() == built.archive() == entry.read_bytes()
+    damaged = tmp_path / entry.name
+    damaged.write_bytes(entry.read_bytes()[:-1000])
+    assert read_cached(damaged) is None  # a cut entry is built again, not used
 
 
 def _check_runpath(elf: bytes, tmp: Path, what: str) -> None:

@@ -119,12 +119,72 @@ def libpython_file() -> tuple[str, Path]:
     return str(soname), path
 
 
+#: a folder where the runtime's compressed archive is kept across processes (unset: built in each process)
+CACHE_ENV = "HAPTIC_COSIM_RUNTIME_CACHE"
+
+
 def build_runtime() -> Runtime:
-    """The runtime of this interpreter and numpy (built once per process)."""
+    """The runtime of this interpreter and numpy (built once per process).
+
+    With ``$HAPTIC_COSIM_RUNTIME_CACHE`` set to a folder, its compressed archive is also kept there,
+    keyed on what it is made of (:func:`_disk_key`), and a later process reads it back instead of
+    building and compressing it again (8-9 CPU-s): the test suite's processes share one build."""
     key = runtime_signature()
     if key not in _cache:
-        _cache[key] = _build_runtime()
+        folder = os.environ.get(CACHE_ENV, "").strip()
+        _cache[key] = _cached_runtime(Path(folder)) if folder else _build_runtime()
     return _cache[key]
+
+
+def _disk_key() -> str:
+    """The inputs of the runtime: the signature, this module's code, and the files it bundles from."""
+    digest = hashlib.sha256(runtime_signature().encode())
+    digest.update(Path(__file__).read_bytes())
+    _, lib_path = libpython_file()
+    roots = [lib_path, _base_lib_dynload(), _stdlib_dir(), Path(numpy.__file__).parent]
+    for root in roots:
+        stat = root.stat()
+        digest.update(f"{root} {stat.st_size} {stat.st_mtime_ns}\n".encode())
+    return digest.hexdigest()[:32]
+
+
+def cache_entry(folder: Path) -> Path:
+    """The file of this runtime in the cache folder ``folder``."""
+    return folder / f"runtime_{_disk_key()}.zip"
+
+
+def read_cached(entry: Path) -> Runtime | None:
+    """The runtime kept in ``entry``; None if it is not there or damaged (a CRC error)."""
+    try:
+        archive = entry.read_bytes()
+        with zipfile.ZipFile(io.BytesIO(archive)) as zf:
+            members = {name: zf.read(name) for name in zf.namelist()}
+    except (OSError, zipfile.BadZipFile):
+        return None
+    soname = libpython_file()[0]
+    if f"{BINARIES}/{soname}" not in members:
+        return None
+    return Runtime(members=members, libpython_soname=soname, _archive=[archive])
+
+
+def store_cached(entry: Path, runtime: Runtime) -> None:
+    """Keep ``runtime``'s archive in ``entry`` (atomically: a concurrent reader sees all of it or none)."""
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=entry.parent, prefix=".runtime_", delete=False) as tmp:
+            tmp.write(runtime.archive())
+        os.replace(tmp.name, entry)
+    except OSError:
+        pass  # an unwritable cache only costs the next process the build
+
+
+def _cached_runtime(folder: Path) -> Runtime:
+    entry = cache_entry(folder)
+    runtime = read_cached(entry)
+    if runtime is None:
+        runtime = _build_runtime()
+        store_cached(entry, runtime)
+    return runtime
 
 
 def _tool(name: str) -> str:
