@@ -34,7 +34,7 @@ from .engine.component import Unit
 from .engine.loop_priority import DEFAULT_PRIORITY, check_priority, loop_priority
 from .engine.master import Master, RunStats
 from .engine.observers import MemoryRecorder, ProgressBar, csv_writer, units_path
-from .engine.pacing import Pacer
+from .engine.pacing import Pacer, frozen_heap
 from .engine.results_csv import read_header, read_numbers
 from .engine.system import System
 from .engine.watchdog import WallClockExceeded, Watchdog
@@ -527,8 +527,10 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 for s in sample:
                     s(t, first)
                 stats.unit_time = {name: 0.0 for name in units}  # count stepping only
-                if pacer is not None and options.rt_priority:
-                    stats.scheduling = priority.enter_context(loop_priority(options.rt_priority))
+                if pacer is not None:
+                    priority.enter_context(frozen_heap())  # no full collection of the loaded heap mid-run
+                    if options.rt_priority:
+                        stats.scheduling = priority.enter_context(loop_priority(options.rt_priority))
                 wall0 = time.perf_counter()
                 if pacer is not None:
                     pacer.start(t)

@@ -126,3 +126,35 @@ def test_cli_refuses_a_priority_outside_0_to_99() -> None:
                           "--rt-priority", "120"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert "--rt-priority 120: 0 (normal priority) or a SCHED_FIFO priority from 1 to 99" in out.stderr
+
+
+class _HeapNoter(SpringDamper):
+    """A spring that notes how many objects the collector has frozen at every step."""
+
+    frozen: list[int] = []
+
+    def advance(self, time: float, step_size: float) -> None:
+        import gc
+
+        _HeapNoter.frozen.append(gc.get_freeze_count())
+
+
+def test_a_paced_run_keeps_the_loaded_heap_out_of_the_collector_and_gives_it_back() -> None:
+    """A full collection of the loaded heap (numpy, scipy, the units) takes a whole 1 kHz period at
+    a moment the loop cannot choose: a paced run freezes the heap it starts with, and unfreezes it."""
+    import gc
+
+    def system():
+        return python_system(
+            "msd", {"mass": lambda: Mass("mass"), "spring": lambda: _HeapNoter("spring")},
+            [("mass.x", "spring.x"), ("mass.v", "spring.v"), ("spring.F", "mass.F")], stop=0.02, step=0.001,
+            parameters={"mass.m": 1.0, "mass.x0": 0.1})
+
+    assert gc.get_freeze_count() == 0
+    _HeapNoter.frozen = []
+    simulate(system(), real_time=4.0, rt_priority=0)
+    assert len(_HeapNoter.frozen) == 20 and min(_HeapNoter.frozen) > 1000  # this process's whole heap
+    assert gc.get_freeze_count() == 0 and gc.isenabled()
+    _HeapNoter.frozen = []
+    simulate(system())  # unpaced: as fast as it can, nothing to protect
+    assert _HeapNoter.frozen == [0] * 20

@@ -11,7 +11,29 @@ sub-millisecond accuracy without burning a core for the whole step.
 
 from __future__ import annotations
 
+import gc
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+
+@contextmanager
+def frozen_heap() -> Iterator[None]:
+    """The heap as it is when the paced loop starts moved out of the collector's reach
+    (``gc.collect(); gc.freeze()``), given back at the end (``gc.unfreeze()``).
+
+    A full collection traverses every tracked object: with numpy, scipy and the units loaded that
+    takes milliseconds, a whole 1 kHz period, at a moment the loop cannot choose.  Frozen, the
+    collections left (of what the run itself allocates) take microseconds.  The collector stays on,
+    so a run that makes reference cycles does not grow without bound (the rig adapter, with its
+    bounded loop, turns it off instead: ``disable_gc`` in ``hil/configs``).
+    """
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 class Pacer:
