@@ -21,7 +21,7 @@ median of each kind's p99s and the verdict::
 ``overruns added``: the with-runs' overruns minus the without-runs' (summed).
 
     python benchmarks/console_overhead.py [--system sbw_circle_rig.ssp] [--seconds 4] [--warmup 5]
-        [--repeats 3] [--client auto|chromium|sse|blank] [--pin] [--browser-nice N] [--rt-priority N]
+        [--repeats 8] [--client auto|chromium|sse|blank] [--pin] [--browser-nice N] [--rt-priority N]
 
 The loop runs as ``cosim run --real-time`` runs it: its thread at SCHED_FIFO priority 80 from the first
 paced step (``cosim.engine.loop_priority``; where permitted: root or CAP_SYS_NICE; the first run prints
@@ -404,7 +404,9 @@ def main() -> None:
     parser.add_argument("--warmup", type=float, default=WINDOW,
                         help="seconds at each run's start left out: the page loads and fills its rolling "
                              f"window (default {WINDOW:g}, the window)")
-    parser.add_argument("--repeats", type=int, default=3, help="pairs of runs, without then with (default 3)")
+    parser.add_argument("--repeats", type=int, default=8,
+                        help="pairs of runs, without then with (default 8: this machine's own stalls come in "
+                             "bursts that 3 pairs do not average out)")
     parser.add_argument("--client", choices=("auto", "chromium", "sse", "blank"), default="auto",
                         help="what reads the console: headless Chromium (auto: when installed), an SSE "
                              "reader process (the server's work without a browser's rendering), or blank: "

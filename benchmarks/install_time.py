@@ -6,8 +6,9 @@ Times, each in a fresh ``python3 -m venv`` under a temporary folder (nothing of 
 * ``pip``: ``venv/bin/pip install -q -e '.[test]'`` (pip's cache as it is: warm on a machine that
   installed before);
 * ``pip --no-cache-dir``: the same with a cold cache (every wheel downloaded);
-* ``uv``: ``venv/bin/pip install -q uv && venv/bin/uv pip install -q --python venv/bin/python -e
-  '.[test]'`` (the README's command), with uv's cache in the temporary folder (cold), then again (warm);
+* ``uv``: ``venv/bin/pip install -q uv && venv/bin/uv pip install -q --compile-bytecode --python
+  venv/bin/python -e '.[test]'`` (the README's command), with uv's cache in the temporary folder
+  (cold), then again (warm);
 
 each wall time including the ``venv`` step, and compares the installed sets (``pip list --format=freeze``
 of the pip and the uv environment, the project itself left out).  Measured on the project's 2-core
@@ -62,7 +63,7 @@ def main() -> int:
         for name, label in (("uv", "uv (cold uv cache)"), ("uv_warm", "uv (warm uv cache)")):
             v = venv[name]
             timed(label, f"python3 -m venv {v} && {v}/bin/pip install -q uv && "
-                  f"{v}/bin/uv pip install -q --python {v}/bin/python -e '.[test]'", env)
+                  f"{v}/bin/uv pip install -q --compile-bytecode --python {v}/bin/python -e '.[test]'", env)
         by_pip, by_uv = installed(venv["pip"]), installed(venv["uv"])
         same = by_pip == by_uv
         print(f"installed: pip {len(by_pip)} packages, uv {len(by_uv)}: "

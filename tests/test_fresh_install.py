@@ -56,8 +56,10 @@ def fresh(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     uv = Path(sys.executable).parent / "uv"
     assert uv.is_file(), "uv is missing (pip install -e '.[test]')"
     python = venv / "bin" / "python"
-    install = _run([str(uv), "pip", "install", "-q", "--python", str(python), "-e", str(clone)], root,
-                   timeout=900)
+    # --compile-bytecode: as pip does by default (and the README's test set-up); without, every process
+    # of the fresh environment compiles numpy, scipy, ... again (this machine sets PYTHONDONTWRITEBYTECODE)
+    install = _run([str(uv), "pip", "install", "-q", "--compile-bytecode", "--python", str(python), "-e",
+                    str(clone)], root, timeout=900)
     assert install.returncode == 0, install.stderr[-3000:]
     work = root / "work"
     work.mkdir()
