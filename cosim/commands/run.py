@@ -166,10 +166,13 @@ def check_options(args: argparse.Namespace) -> None:
         raise InputError(f"--unit-memory-limit {limit}: a number of MiB (0: no limit)")
     if args.real_time is not None and not args.real_time > 0:
         raise InputError(f"--real-time {args.real_time}: the factor must be positive")
+    from ..engine.loop_priority import PRIORITY_RANGE, check_priority
+
     priority = getattr(args, "rt_priority", 0)
-    if not 0 <= priority <= 99:
-        raise InputError(f"--rt-priority {priority}: 0 (normal priority) or a SCHED_FIFO priority "
-                         "from 1 to 99")
+    try:
+        check_priority(priority)
+    except ValueError:
+        raise InputError(f"--rt-priority {priority}: {PRIORITY_RANGE}") from None
 
 
 def check_output(output: Path, inputs: list[str | None]) -> None:

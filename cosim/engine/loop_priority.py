@@ -26,11 +26,14 @@ from contextlib import contextmanager
 DEFAULT_PRIORITY = 80
 
 
+#: what a valid priority is, for the messages of every caller (the API's and the command line's)
+PRIORITY_RANGE = "0 (normal priority) or a SCHED_FIFO priority from 1 to 99"
+
+
 def check_priority(priority: int) -> int:
     """``priority`` if it is 0 (normal priority) or a SCHED_FIFO priority 1..99, else ValueError."""
     if not isinstance(priority, int) or isinstance(priority, bool) or not 0 <= priority <= 99:
-        raise ValueError(f"real-time priority {priority!r}: 0 (normal priority) or a SCHED_FIFO "
-                         "priority from 1 to 99")
+        raise ValueError(f"real-time priority {priority!r}: {PRIORITY_RANGE}")
     return priority
 
 
