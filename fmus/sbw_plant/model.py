@@ -172,6 +172,26 @@ def _expm_affine(a11: float, a12: float, a21: float, a22: float, h: float) -> tu
     return result[0][0], result[0][1], result[1][0], result[1][1], result[0][2], result[1][2]
 
 
+def _tanh_velocity(rhs: float, a_lin: float, b: float, b_v: float, v_eps: float) -> float:
+    """The stage velocity with tanh friction: the root w of a_lin*w + b*tanh(w/v_eps) = rhs
+    (``b_v`` = b / v_eps).  Solved for |w| from |rhs| (the root has the sign of rhs): g is increasing
+    and concave on w >= 0, so Newton started below the root climbs to it monotonically; both starts
+    are lower bounds (tanh(x) <= x, tanh(x) <= 1)."""
+    tanh = math.tanh
+    target = abs(rhs)
+    w = max(target / (a_lin + b_v), (target - b) / a_lin)
+    for _ in range(50):
+        th = tanh(w / v_eps)
+        g = a_lin * w + b * th - target
+        if g >= 0.0:
+            break
+        step = -g / (a_lin + b * (1.0 - th * th) / v_eps)
+        w += step
+        if step <= 1e-13 * (w + v_eps):
+            break
+    return math.copysign(w, rhs)
+
+
 class CoulombAxis:
     """``I*dd(theta) + B*d(theta) + K*theta + Tsc*sgn(d theta) = u``, TR-BDF2 sub-steps.
 
@@ -228,22 +248,7 @@ class CoulombAxis:
             if abs(rhs) <= b:
                 return 0.0
             return (rhs - math.copysign(b, rhs)) / a_lin
-        # tanh: solve a_lin*w + b*tanh(w/v_eps) = |rhs| for w >= 0 (the root has the sign of rhs).
-        # g is increasing and concave on w >= 0, so Newton started below the root climbs to it
-        # monotonically; both starts below are lower bounds (tanh(x) <= x, tanh(x) <= 1).
-        v_eps = self.v_eps
-        target = abs(rhs)
-        w = max(target / (a_lin + b / v_eps), (target - b) / a_lin)
-        for _ in range(50):
-            th = math.tanh(w / v_eps)
-            g = a_lin * w + b * th - target
-            if g >= 0.0:
-                break
-            step = -g / (a_lin + b * (1.0 - th * th) / v_eps)
-            w += step
-            if step <= 1e-13 * (w + v_eps):
-                break
-        return math.copysign(w, rhs)
+        return _tanh_velocity(rhs, a_lin, b, b / self.v_eps, self.v_eps)
 
     def advance(self, h: float, u: float) -> None:
         """One TR-BDF2 step of length ``h`` with the torque ``u`` held (:meth:`advance_repeated`, once)."""
@@ -295,18 +300,7 @@ class CoulombAxis:
             elif sign_friction:
                 w = 0.0 if abs(rhs) <= b else (rhs - copysign(b, rhs)) / a_lin
             else:
-                target = abs(rhs)
-                w = max(target / (a_lin + b_v), (target - b) / a_lin)
-                for _ in range(50):
-                    th = tanh(w / v_eps)
-                    g = a_lin * w + b * th - target
-                    if g >= 0.0:
-                        break
-                    step = -g / (a_lin + b * (1.0 - th * th) / v_eps)
-                    w += step
-                    if step <= 1e-13 * (w + v_eps):
-                        break
-                w = copysign(w, rhs)
+                w = _tanh_velocity(rhs, a_lin, b, b_v, v_eps)
             omega_g = w
             theta_g = c_theta + dh * omega_g
             # stage 2: BDF2 through t0, t0 + gamma*h, t0 + h (the same solve)
@@ -318,18 +312,7 @@ class CoulombAxis:
             elif sign_friction:
                 w = 0.0 if abs(rhs) <= b else (rhs - copysign(b, rhs)) / a_lin
             else:
-                target = abs(rhs)
-                w = max(target / (a_lin + b_v), (target - b) / a_lin)
-                for _ in range(50):
-                    th = tanh(w / v_eps)
-                    g = a_lin * w + b * th - target
-                    if g >= 0.0:
-                        break
-                    step = -g / (a_lin + b * (1.0 - th * th) / v_eps)
-                    w += step
-                    if step <= 1e-13 * (w + v_eps):
-                        break
-                w = copysign(w, rhs)
+                w = _tanh_velocity(rhs, a_lin, b, b_v, v_eps)
             omega0 = w
             theta0 = c_theta + dh * w
         self.theta, self.omega = theta0, omega0
