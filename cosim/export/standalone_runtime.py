@@ -169,11 +169,11 @@ def read_cached(entry: Path) -> Runtime | None:
 
 def store_cached(entry: Path, runtime: Runtime) -> None:
     """Keep ``runtime``'s archive in ``entry`` (atomically: a concurrent reader sees all of it or none)."""
+    from ..engine.results_csv import write_atomically
+
     try:
         entry.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=entry.parent, prefix=".runtime_", delete=False) as tmp:
-            tmp.write(runtime.archive())
-        os.replace(tmp.name, entry)
+        write_atomically(entry, runtime.archive())  # a failed write leaves no temporary file behind
     except OSError:
         pass  # an unwritable cache only costs the next process the build
 
