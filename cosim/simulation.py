@@ -527,7 +527,8 @@ def _loop(system: System, master: Master, units: dict[str, Unit], start: float, 
                 for s in sample:
                     s(t, first)
                 stats.unit_time = {name: 0.0 for name in units}  # count stepping only
-                if pacer is not None:
+                if pacer is not None and real_time is not None:  # a rig unit's pacing: its config decides
+                    # (hil.unit's disable_gc collects, freezes and stops the collector itself)
                     priority.enter_context(frozen_heap())  # no full collection of the loaded heap mid-run
                     if options.rt_priority:
                         stats.scheduling = priority.enter_context(loop_priority(options.rt_priority))
