@@ -325,24 +325,18 @@ class TrajectoryGenerator:
         # predict the midpoint in s, freeze the frame (and B_u) there (second order)
         travel = _exp_travel(v0, f_u0, b_u, mass, 0.5 * h)
         s_mid = s + travel / max(frame.speed, 1e-12)
-        if self._has_tangent:
-            u_mid, speed_mid = self.contour.tangent(s_mid)
-        else:
-            mid = self.contour.frame(s_mid)
-            u_mid, speed_mid = mid.u, mid.speed
+        u_mid, speed_mid = self._tangent_at(s_mid)
         f_u = _dot(force, u_mid)
         if not constant:
             b_u = self.tangential_damping(s_mid, v0)
-        limited = self.max_acceleration > 0.0 and abs(f_u - b_u * v0) > mass * self.max_acceleration
-        if limited:
-            limited_step = self._limited_segment(v0, f_u0, f_u, b_u, h, s, frame.speed)
-            if limited_step is None:
-                limited = False
-            else:
-                h, v1, travel, speed_mid = limited_step
-                self.limited_substeps += 1
-        if not limited:
+        limited_step = None
+        if self.max_acceleration > 0.0 and abs(f_u - b_u * v0) > mass * self.max_acceleration:
+            limited_step = self._limited_segment(v0, f_u, b_u, h, s, frame.speed)
+        if limited_step is None:
             v1, travel, square = _exp_segment(v0, f_u, b_u, mass, h)
+        else:
+            h, v1, travel, speed_mid = limited_step
+            self.limited_substeps += 1
         s_new = s + travel / max(speed_mid, 1e-12)
         if s_new < self.s_min:
             # pushed backwards past the start of the path: a perfectly inelastic stop there; the
@@ -354,15 +348,22 @@ class TrajectoryGenerator:
             self.s, self.v_d1 = self.s_min, v_end
             return h
         self.s = s_new
-        if limited:
+        if limited_step is None:
+            self.dissipated += b_u * square
+        else:
             # the damper and the limit together: the work of the held push that is not kinetic energy
             self.dissipated += f_u * travel - 0.5 * mass * (v1 * v1 - v0 * v0)
-        else:
-            self.dissipated += b_u * square
         self.v_d1 = v1
         return h
 
-    def _limited_segment(self, v0: float, f_u0: float, f_u: float, b_u: float, h: float, s: float,
+    def _tangent_at(self, s: float) -> tuple[tuple[float, ...], float]:
+        """The unit tangent and |r_d'| of the contour at ``s`` (its cheap ``tangent`` where it has one)."""
+        if self._has_tangent:
+            return self.contour.tangent(s)
+        mid = self.contour.frame(s)
+        return mid.u, mid.speed
+
+    def _limited_segment(self, v0: float, f_u: float, b_u: float, h: float, s: float,
                          speed: float) -> tuple[float, float, float, float] | None:
         """A sub-step at the acceleration limit: ``dv_d1/dt = +-max_acceleration`` while the net
         force ``f_u - b_u v`` asks for more (the sub-step ends where it stops asking).  Returns
@@ -384,10 +385,7 @@ class TrajectoryGenerator:
             h = min(h, t_exit)
         travel = v0 * h + 0.5 * acc * h * h
         v1 = v0 + acc * h
-        if self._has_tangent:
-            _, speed_mid = self.contour.tangent(s + (v0 * 0.5 * h + 0.125 * acc * h * h) / max(speed, 1e-12))
-        else:
-            speed_mid = self.contour.frame(s + (v0 * 0.5 * h + 0.125 * acc * h * h) / max(speed, 1e-12)).speed
+        _, speed_mid = self._tangent_at(s + (v0 * 0.5 * h + 0.125 * acc * h * h) / max(speed, 1e-12))
         loss = f_u * travel - 0.5 * self.mass * (v1 * v1 - v0 * v0)
         if self.dissipated + loss < 0.0:
             self.unlimited_substeps += 1
